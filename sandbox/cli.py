@@ -1,0 +1,133 @@
+"""The command line (CONTRACT section 2).
+
+Exit status: 0 when the command did its job, 2 for invalid input (one message on stderr,
+no traceback), 1 for an internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from sandbox.errors import SandboxError
+
+STUDIES = ("sim1", "sim2", "sim3", "exp1", "exp2", "all")
+AVAILABLE_STUDIES = ("sim1",)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors as SandboxError (exit 2, one message)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise SandboxError(f"{self.prog}: {message}")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="sandbox", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    run = sub.add_parser("run", help="one headless run of a scene with its scripted leader")
+    run.add_argument("scene", help="scene file (YAML)")
+    run.add_argument("--method", choices=("ia-acbf", "cbf", "apf", "none"))
+    run.add_argument("--framework", choices=("proxy", "direct"))
+    run.add_argument("--duration", type=float, help="simulated seconds (default: the scene's)")
+    run.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="KEY=VALUE", help="override a scene key by its dotted path")  # fmt: skip
+    run.add_argument("--out", default=None, help="folder for metrics.json and trace.npz "
+                     "(default: out/<scene name>)")  # fmt: skip
+
+    reproduce = sub.add_parser("reproduce", help="run one of the paper's studies")
+    reproduce.add_argument("study", choices=STUDIES)
+    reproduce.add_argument("--out", default="results", help="folder for the results")
+
+    bench = sub.add_parser("bench", help="performance benchmarks (median, p99)")
+    bench.add_argument("which", nargs="?", default="all", choices=("safety", "tick", "all"))
+    bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    check = sub.add_parser("check", help="validate a scene file")
+    check.add_argument("scene")
+    check.add_argument("--set", dest="overrides", action="append", default=[],
+                       metavar="KEY=VALUE")  # fmt: skip
+    return parser
+
+
+def _progress(done: int, total: int) -> None:
+    if total < 2500 or (done % 250 and done != total):
+        return
+    width = 30
+    filled = width * done // total
+    sys.stderr.write(f"\r  [{'#' * filled}{'.' * (width - filled)}] {done}/{total} ticks")
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from sandbox.runner import run_scene, summary
+    from sandbox.scene import load_scene
+
+    overrides = list(args.overrides)
+    if args.method:
+        overrides.append(f"safety.method={args.method}")
+    if args.framework:
+        overrides.append(f"safety.framework={args.framework}")
+    if args.duration is not None:
+        overrides.append(f"duration_s={args.duration}")
+    scene = load_scene(args.scene, overrides)
+    out = args.out if args.out is not None else f"out/{scene.name}"
+    result = run_scene(scene, out_dir=out, progress=_progress if sys.stderr.isatty() else None)
+    print(summary(result.metrics))
+    print(f"  wrote {out}/metrics.json and {out}/trace.npz")
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from sandbox.studies import run_study
+
+    studies = AVAILABLE_STUDIES if args.study == "all" else (args.study,)
+    for study in studies:
+        if study not in AVAILABLE_STUDIES:
+            raise SandboxError(
+                f"reproduce: study {study!r} is not available yet; available: "
+                f"{', '.join(AVAILABLE_STUDIES)}"
+            )
+        run_study(study, args.out)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from sandbox import bench
+
+    if args.which == "tick":
+        raise SandboxError("bench: 'tick' needs the Panda follower, not available yet; "
+                           "available: safety")  # fmt: skip
+    results = bench.run_safety_benchmarks()
+    print(json.dumps({"safety": results}, indent=2) if args.json else bench.format_safety(results))
+    return 0
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from sandbox.scene import load_scene
+
+    scene = load_scene(args.scene, args.overrides)
+    print(f"{args.scene}: ok ({scene.name}: robot {scene.robot}, {len(scene.objects)} objects, "
+          f"leader {scene.leader.kind})")  # fmt: skip
+    return 0
+
+
+COMMANDS = {"run": _cmd_run, "reproduce": _cmd_reproduce, "bench": _cmd_bench, "check": _cmd_check}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of `python -m sandbox`; returns the exit status."""
+    try:
+        args = _parser().parse_args(argv)
+        return COMMANDS[args.command](args)
+    except SandboxError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,5 @@
+"""Followers: the robots that track the safety layer's proxy (SPEC section 7).
+
+`panda` (PyBullet) and `point2d` (Simulation 1) are imported from their modules, so that
+a point2d run never loads the simulator.
+"""

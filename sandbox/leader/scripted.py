@@ -1,0 +1,64 @@
+"""Scripted leader: a piecewise-linear trajectory in time (studies, tests)."""
+
+from __future__ import annotations
+
+import bisect
+from collections.abc import Sequence
+
+import numpy as np
+
+from sandbox.leader.base import LeaderSample
+
+
+class ScriptedLeader:
+    """Piecewise-linear reference through waypoints, held before the first and after the last.
+
+    Args:
+        times: (k,) strictly increasing waypoint times [s].
+        points: (k, 3) waypoints [m].
+        gripper: (t [s], closed) events; the gripper holds the state of the last event
+            at or before the sample time (open before the first).
+    """
+
+    def __init__(
+        self,
+        times: np.ndarray | Sequence[float],
+        points: np.ndarray | Sequence[Sequence[float]],
+        gripper: Sequence[tuple[float, bool]] = (),
+    ) -> None:
+        self.times = np.asarray(times, dtype=float).reshape(-1)
+        self.points = np.asarray(points, dtype=float).reshape(-1, 3)
+        if len(self.times) == 0 or len(self.times) != len(self.points):
+            raise ValueError("a scripted leader needs as many times as points, at least one")
+        if np.any(np.diff(self.times) <= 0):
+            raise ValueError("waypoint times must be strictly increasing")
+        self._gripper = sorted(gripper)
+        self._t = self.times.tolist()
+        self._p = [tuple(p) for p in self.points.tolist()]
+
+    def position(self, t: float) -> np.ndarray:
+        """(3,) reference at time t [m]."""
+        return np.array(self.position_tuple(t))
+
+    def position_tuple(self, t: float) -> tuple[float, float, float]:
+        """The reference at time t as plain floats (the control loop's fast path) [m]."""
+        times, points = self._t, self._p
+        if t <= times[0]:
+            return points[0]
+        if t >= times[-1]:
+            return points[-1]
+        i = bisect.bisect_right(times, t) - 1
+        s = (t - times[i]) / (times[i + 1] - times[i])
+        (ax, ay, az), (bx, by, bz) = points[i], points[i + 1]
+        return ax + s * (bx - ax), ay + s * (by - ay), az + s * (bz - az)
+
+    def gripper_closed(self, t: float) -> bool:
+        closed = False
+        for t_event, state in self._gripper:
+            if t_event > t:
+                break
+            closed = state
+        return closed
+
+    def sample(self, t: float) -> LeaderSample:
+        return LeaderSample(position=self.position(t), gripper_closed=self.gripper_closed(t))

@@ -1,0 +1,135 @@
+"""What a run measures (SPEC section 8) and its `metrics.json` (CONTRACT section 3)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sandbox.loop import SOLVE_PATHS, Trace
+from sandbox.scene import ObjectSpec, Scene
+
+VIOLATION_TOLERANCE = 1e-3  # [m] h~ below minus this counts as a boundary violation
+
+
+def distance_to_polyline(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """Distance of every point to a polyline.
+
+    Args:
+        points: (k, 3) [m].
+        vertices: (m, 3) polyline vertices [m]; one vertex is a point.
+
+    Returns:
+        (k,) distances [m].
+    """
+    if len(vertices) == 1:
+        return np.linalg.norm(points - vertices[0], axis=1)
+    a, b = vertices[:-1], vertices[1:]  # (s, 3)
+    ab = b - a
+    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
+    s = np.einsum("kij,ij->ki", points[:, None, :] - a[None], ab) / length2  # (k, s)
+    s = np.clip(s, 0.0, 1.0)
+    nearest = a[None] + s[..., None] * ab[None]  # (k, s, 3)
+    return np.min(np.linalg.norm(points[:, None, :] - nearest, axis=2), axis=1)
+
+
+def point_clearance(points: np.ndarray, obj: ObjectSpec, *, planar: bool = False) -> np.ndarray:
+    """Signed distance of points to an object's true geometry (negative inside).
+
+    Args:
+        points: (k, 3) [m].
+        obj: A sphere (a circle when `planar`) or a box, axis-aligned.
+        planar: Ignore z (the point2d robot of Simulation 1).
+
+    Returns:
+        (k,) signed distances [m].
+    """
+    offset = points - obj.position
+    if planar:
+        offset = offset.copy()
+        offset[:, 2] = 0.0
+    if obj.shape == "sphere":
+        return np.linalg.norm(offset, axis=1) - float(obj.radius)
+    half = np.asarray(obj.size) / 2.0
+    q = np.abs(offset) - half
+    if planar:
+        q[:, 2] = -np.inf
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+    inside = np.minimum(np.max(q, axis=1), 0.0)
+    return outside + inside
+
+
+def episodes(flags: np.ndarray) -> int:
+    """Number of runs of True in a (k,) boolean array."""
+    flags = np.asarray(flags, dtype=bool)
+    if not len(flags):
+        return 0
+    return int(flags[0]) + int(np.count_nonzero(flags[1:] & ~flags[:-1]))
+
+
+def _stats(values: np.ndarray) -> dict[str, float]:
+    if not len(values):
+        return {"median": 0.0, "p99": 0.0}
+    return {"median": float(np.median(values)), "p99": float(np.percentile(values, 99))}
+
+
+def compute_metrics(
+    scene: Scene,
+    trace: Trace,
+    *,
+    clearance: dict[str, np.ndarray],
+    contact: dict[str, np.ndarray],
+    wall_time_s: float,
+    task_success: bool | None = None,
+) -> dict:
+    """The `metrics.json` of a run.
+
+    Args:
+        scene: The scene that ran (with its overrides applied).
+        trace: The run's trace.
+        clearance: Per object, (k,) smallest distance robot - object per tick [m]
+            (nan while the object is excluded, e.g. held).
+        contact: Per object, (k,) whether the robot touched it in that tick.
+        wall_time_s: Wall-clock duration of the run [s].
+        task_success: The `sort_halves` judgement, if the scene has that task.
+
+    Returns:
+        The metrics as a JSON-ready dict, keys as in CONTRACT section 3.
+    """
+    arrays = trace.arrays()
+    p_f = arrays["p_follower"]
+    leader = scene.leader
+    path_error = distance_to_polyline(p_f, leader.points) if len(leader.points) else np.zeros(0)
+    h = arrays["h_tilde"]
+    names = trace.names
+    reached = None
+    if scene.task is not None and scene.task.kind == "reach_goal" and len(p_f):
+        goal = np.asarray(scene.task.goal, dtype=float)
+        reached = bool(np.linalg.norm(p_f[-1] - goal) <= scene.task.tolerance)
+    obstacles = [o.name for o in scene.objects if o.role == "obstacle"]
+    return {
+        "scene": scene.name,
+        "robot": scene.robot,
+        "method": scene.safety.method,
+        "framework": scene.safety.framework,
+        "duration_s": float(trace.length * scene.dt),
+        "steps": int(trace.length),
+        "reached_goal": reached,
+        "task_success": task_success,
+        "max_path_error_m": float(np.max(path_error, initial=0.0)),
+        "mean_path_error_m": float(np.mean(path_error)) if len(path_error) else 0.0,
+        "min_clearance_m": {name: float(np.nanmin(c)) if np.any(~np.isnan(c)) else None
+                            for name, c in clearance.items()},  # fmt: skip
+        "collisions": int(sum(episodes(contact[name]) for name in obstacles if name in contact)),
+        "min_boundary_margin_m": float(np.min(h)) if h.size else None,
+        "boundary_violations": int(np.count_nonzero(np.any(h < -VIOLATION_TOLERANCE, axis=1)))
+        if h.size
+        else 0,
+        "qp_failures": int(np.count_nonzero(~arrays["qp_ok"])),
+        "max_delta_h_m": {n: float(np.max(arrays["delta_h"][:, i], initial=0.0))
+                          for i, n in enumerate(names)},  # fmt: skip
+        "final_delta_h_m": {n: float(arrays["delta_h"][-1, i]) if trace.length else 0.0
+                            for i, n in enumerate(names)},  # fmt: skip
+        "solve_paths": {p: int(np.count_nonzero(arrays["solve_path"] == i))
+                        for i, p in enumerate(SOLVE_PATHS)},  # fmt: skip
+        "timing": {"tick_us": _stats(arrays["tick_us"]), "safety_us": _stats(arrays["safety_us"])},
+        "wall_time_s": float(wall_time_s),
+    }

@@ -1,0 +1,132 @@
+"""Headless runs: a scene -> leader, safety layer and follower -> control loop -> metrics."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from sandbox.errors import SandboxError
+from sandbox.follower.point2d import Point2DFollower
+from sandbox.leader.scripted import ScriptedLeader
+from sandbox.loop import ControlLoop, Trace
+from sandbox.metrics import compute_metrics, point_clearance
+from sandbox.safety import Boundary, SafetyLayer
+from sandbox.scene import Scene
+
+
+@dataclass
+class RunResult:
+    """A finished headless run."""
+
+    scene: Scene
+    trace: Trace
+    metrics: dict
+
+
+def boundaries_of(scene: Scene) -> list[Boundary]:
+    """The safety boundaries of a scene: one per object that has a `boundary_radius`."""
+    return [
+        Boundary(name=o.name, center=o.position, radius=o.boundary_radius,
+                 adaptation=dict(o.adaptation))  # fmt: skip
+        for o in scene.objects
+        if o.boundary_radius is not None
+    ]
+
+
+def scripted_leader(scene: Scene) -> ScriptedLeader:
+    leader = scene.leader
+    if leader.kind != "scripted":
+        raise SandboxError(
+            f"{scene.source}: leader.kind: a headless run needs a scripted leader, "
+            f"got {leader.kind!r}"
+        )
+    events = [(e.t, e.action == "close") for e in leader.gripper]
+    return ScriptedLeader(leader.times, leader.points, events)
+
+
+def run_scene(
+    scene: Scene,
+    *,
+    out_dir: str | Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunResult:
+    """Run a scene headless with its scripted leader, as fast as possible.
+
+    Args:
+        scene: The scene (overrides already applied).
+        out_dir: If given, write `metrics.json` and `trace.npz` there.
+        progress: Called as progress(done, total) after every tick.
+
+    Returns:
+        The trace and the metrics.
+    """
+    if scene.robot != "point2d":
+        raise SandboxError(f"{scene.source}: robot: headless runs of {scene.robot!r} scenes "
+                           "are not available yet; available: point2d")  # fmt: skip
+    leader = scripted_leader(scene)
+    start = leader.position(0.0)
+    safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
+    spec = scene.follower
+    disturbance = spec.disturbance
+    follower = Point2DFollower(
+        dt=scene.dt,
+        mass_error=spec.mass_error,
+        amplitude=disturbance.amplitude if disturbance else 0.0,
+        omega=disturbance.omega if disturbance else 1.0,
+    )
+    follower.reset(start)
+    loop = ControlLoop(safety=safety, follower=follower, leader=leader, dt=scene.dt)
+    steps = int(round(scene.duration_s * scene.rate_hz))
+    wall0 = time.perf_counter()
+    trace = loop.run(steps, progress)
+    wall = time.perf_counter() - wall0
+    p_f = trace.arrays()["p_follower"]
+    clearance = {o.name: point_clearance(p_f, o, planar=True) for o in scene.objects}
+    contact = {name: c < 0.0 for name, c in clearance.items()}
+    metrics = compute_metrics(scene, trace, clearance=clearance, contact=contact,
+                              wall_time_s=wall)  # fmt: skip
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        trace.save(out / "trace.npz")
+    return RunResult(scene=scene, trace=trace, metrics=metrics)
+
+
+def summary(metrics: dict) -> str:
+    """A one-screen summary of a run's metrics."""
+    lines = [
+        f"scene {metrics['scene']}  robot {metrics['robot']}  method {metrics['method']}  "
+        f"framework {metrics['framework']}",
+        f"  {metrics['steps']} ticks, {metrics['duration_s']:.2f} s simulated in "
+        f"{metrics['wall_time_s']:.2f} s",
+        f"  path error: max {metrics['max_path_error_m'] * 1e3:.1f} mm, "
+        f"mean {metrics['mean_path_error_m'] * 1e3:.1f} mm",
+    ]
+    if metrics["reached_goal"] is not None:
+        lines.append(f"  reached goal: {'yes' if metrics['reached_goal'] else 'no'}")
+    if metrics["task_success"] is not None:
+        lines.append(f"  task success: {'yes' if metrics['task_success'] else 'no'}")
+    clear = ", ".join(f"{k} {v * 1e3:.1f} mm" for k, v in metrics["min_clearance_m"].items()
+                      if v is not None)  # fmt: skip
+    if clear:
+        lines.append(f"  min clearance: {clear}")
+    lines.append(
+        f"  obstacle collisions: {metrics['collisions']}, boundary violations: "
+        f"{metrics['boundary_violations']} ticks, solver fallbacks: {metrics['qp_failures']}"
+    )
+    margin = metrics["min_boundary_margin_m"]
+    if margin is not None:
+        dh = ", ".join(f"{k} {v * 1e3:.1f} mm" for k, v in metrics["max_delta_h_m"].items())
+        lines.append(f"  min boundary margin {margin * 1e3:.2f} mm; max delta h: {dh}")
+    timing = metrics["timing"]
+    lines.append(
+        f"  tick {timing['tick_us']['median']:.0f} us median / {timing['tick_us']['p99']:.0f} "
+        f"us p99; safety step {timing['safety_us']['median']:.0f} / "
+        f"{timing['safety_us']['p99']:.0f} us"
+    )
+    return "\n".join(lines)
+

@@ -1,0 +1,162 @@
+"""Configuration of the safety layer: every parameter of the paper, with its unit and default.
+
+Where the paper gives a value it is the default and the docstring says so. Where it is silent
+(the nominal gains, the barrier rates, r, D, k, c1, c2 and the saturations), the default is
+ours, chosen to reproduce the paper's behaviour, and `docs/safety.md` explains the choice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from sandbox.errors import ConfigError
+
+Method = Literal["ia-acbf", "cbf", "apf", "none"]
+Framework = Literal["proxy", "direct"]
+
+METHODS: tuple[str, ...] = ("ia-acbf", "cbf", "apf", "none")
+FRAMEWORKS: tuple[str, ...] = ("proxy", "direct")
+
+#: Parameters of the intention quantification and adaptation that a boundary may override.
+ADAPTATION_FIELDS: tuple[str, ...] = (
+    "growth_rate",
+    "decay_rate",
+    "learning_gain",
+    "c1",
+    "c2",
+    "delta_h_min",
+    "delta_h_max",
+)
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Parameters of the safety layer (SPEC sections 2-6).
+
+    Attributes:
+        method: `ia-acbf` (adaptive boundaries), `cbf` (fixed boundaries), `apf`
+            (potential field added to the nominal input) or `none` (no filter).
+        framework: `proxy` (the filter acts on the virtual proxy, paper Sec. III) or
+            `direct` (the filter acts on the robot's own state through its nominal model,
+            the paper's "classical CBF" cases). The layer itself is the same; the control
+            loop decides whose state it is given.
+        proxy_mass: M_p = m_p I3 [kg]. Paper Tables I and II: 1.
+        stiffness: K_p of the nominal PD, eq. (10) [N/m]. Ours.
+        damping: D_p of the nominal PD, eq. (10) [N s/m]. Ours: critical damping for 1 kg.
+        reference_filter_hz: Cut-off of the first-order filter on the finite-difference
+            reference velocity and acceleration [Hz]. Ours.
+        reference_acceleration: Use the filtered reference acceleration as the
+            feed-forward term M_p a_r of eq. (10); False uses 0 (SPEC section 2).
+        alpha1: Rate of the first barrier order, psi = dh/dt + alpha1 h [1/s]. Ours: the
+            proxy may approach a boundary at up to alpha1 h.
+        alpha2: Rate of the second order, dpsi/dt + alpha2 psi >= 0 [1/s]. Ours.
+        u_max: Optional bound on each component of the safe input [N]; None: unbounded.
+        p_ref: Event 1 tracking-error threshold, eq. (14) [m]. Paper: 0.02.
+        h_ref: Event 2 boundary threshold, eq. (15) [m]. Paper: 0.0025.
+        u_ref1: Event 3 input threshold on ||u_no||, eq. (16) [N]. Paper: 0.5.
+        u_ref2: Event 4 threshold on rho = u_p.u_no / ||u_no||^2, eq. (17) [-]. Paper: 0.4.
+        growth_rate: r of the confidence growth, eq. (18) [1/s]. Ours: c reaches c2 = 0.95
+            after 0.6 s of continuous interaction, and only 0.92 after 0.5 s.
+        decay_rate: D of the confidence decay, eq. (19) [1/s]. Ours: 1 -> c1 in 1 s.
+        learning_gain: k of the boundary adaptation, eq. (20) [m per tick]. Ours: the
+            boundary shrinks at 0.04 m/s at 500 Hz, slower than a proxy held within h_ref of
+            it can follow (alpha1 h_ref = 0.05 m/s), so Event 2 holds while it shrinks.
+        c1: Confidence at or below which the boundary recovers, eq. (20) [-]. Ours.
+        c2: Confidence at or above which the boundary shrinks, eq. (20) [-]. Ours.
+        delta_h_min: Lower saturation of Delta h, eq. (21) [m]. Ours: 0, the boundary never
+            grows past its initial radius.
+        delta_h_max: Upper saturation of Delta h, eq. (21) [m]; None: the boundary's own
+            initial radius r0 (it may shrink to a point, so an object can be grasped).
+        apf_gain: eta of the Khatib repulsion eta (1/rho - 1/rho0) / rho^2 [N m^3]. Ours.
+        apf_influence: rho0, the distance from the boundary surface within which the
+            repulsion acts [m]. Ours.
+        qp_eps: Absolute and relative tolerance of OSQP. 1e-8 makes it exact enough that the
+            barrier is not violated by the solver (DESIGN.md).
+        fast_path: Solve the QP in closed form when at most two rows are active, checked by
+            the KKT conditions, and call OSQP only otherwise. Same result within 1e-6.
+    """
+
+    method: Method = "ia-acbf"
+    framework: Framework = "proxy"
+    proxy_mass: float = 1.0
+    stiffness: float = 400.0
+    damping: float = 40.0
+    reference_filter_hz: float = 20.0
+    reference_acceleration: bool = True
+    alpha1: float = 20.0
+    alpha2: float = 20.0
+    u_max: float | None = None
+    p_ref: float = 0.02
+    h_ref: float = 0.0025
+    u_ref1: float = 0.5
+    u_ref2: float = 0.4
+    growth_rate: float = 5.0
+    decay_rate: float = 2.3
+    learning_gain: float = 8e-5
+    c1: float = 0.1
+    c2: float = 0.95
+    delta_h_min: float = 0.0
+    delta_h_max: float | None = None
+    apf_gain: float = 1e-5
+    apf_influence: float = 0.05
+    qp_eps: float = 1e-8
+    fast_path: bool = True
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.framework not in FRAMEWORKS:
+            raise ConfigError(
+                f"framework must be one of {', '.join(FRAMEWORKS)}, got {self.framework!r}"
+            )
+        positive = ("proxy_mass", "reference_filter_hz", "alpha1", "alpha2", "qp_eps")
+        non_negative = (
+            "stiffness", "damping", "p_ref", "h_ref", "u_ref1", "u_ref2", "growth_rate",
+            "decay_rate", "learning_gain", "apf_gain", "apf_influence",
+        )  # fmt: skip
+        for name in positive:
+            _check_range(name, getattr(self, name), low=0.0, low_open=True)
+        for name in non_negative:
+            _check_range(name, getattr(self, name), low=0.0)
+        if self.u_max is not None:
+            _check_range("u_max", self.u_max, low=0.0, low_open=True)
+        check_adaptation(self.c1, self.c2, self.delta_h_min, self.delta_h_max)
+
+    def replace(self, **changes: object) -> SafetyConfig:
+        """A copy with some fields changed (validated like a new one)."""
+        return dataclasses.replace(self, **changes)
+
+
+def field_names() -> tuple[str, ...]:
+    """Names of every `SafetyConfig` field, in declaration order."""
+    return tuple(f.name for f in dataclasses.fields(SafetyConfig))
+
+
+def _check_range(
+    name: str, value: float, *, low: float | None = None, high: float | None = None,
+    low_open: bool = False,
+) -> None:  # fmt: skip
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ConfigError(f"{name} must be {'>' if low_open else '>='} {low:g}, got {value!r}")
+    if high is not None and value > high:
+        raise ConfigError(f"{name} must be <= {high:g}, got {value!r}")
+
+
+def check_adaptation(c1: float, c2: float, dh_min: float, dh_max: float | None) -> None:
+    """Check the confidence thresholds and saturations of eqs. (20)-(21)."""
+    _check_range("c1", c1, low=0.0, high=1.0)
+    _check_range("c2", c2, low=0.0, high=1.0)
+    if c1 >= c2:
+        raise ConfigError(f"c1 must be below c2, got c1={c1!r}, c2={c2!r}")
+    _check_range("delta_h_min", dh_min)
+    if dh_max is not None:
+        _check_range("delta_h_max", dh_max)
+        if dh_max < dh_min:
+            raise ConfigError(
+                f"delta_h_max must be >= delta_h_min, got {dh_max!r} < {dh_min!r}"
+            )

@@ -1,0 +1,146 @@
+"""IA-ACBF: intention detection (eqs. 14-17), quantification (18-19) and adaptation (20-21).
+
+Everything here is per boundary and vectorised over the n boundaries.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+
+class Events(NamedTuple):
+    """The four events of the intention detection of one tick (SPEC section 4).
+
+    Attributes:
+        e1: Proxy and follower synchronised, ||p_p - p_f|| <= p_ref, eq. (14).
+        e2: Per boundary: proxy near boundary i, h~_i <= h_ref, eq. (15).
+        e3: Operator input effective, ||u_no|| >= u_ref1, eq. (16).
+        e4: Operator input constrained, rho <= u_ref2, eq. (17).
+        rho: u_p . u_no / ||u_no||^2, the share of u_no that survives the filter
+            (1 when u_no = 0).
+    """
+
+    e1: bool
+    e2: tuple[bool, ...]
+    e3: bool
+    e4: bool
+    rho: float
+
+    @property
+    def interaction(self) -> tuple[bool, ...]:
+        """Transient intention per boundary: True = object interaction (all four events)."""
+        common = self.e1 and self.e3 and self.e4
+        return tuple(common and e2 for e2 in self.e2)
+
+
+def detect(
+    *,
+    p_proxy: Sequence[float],
+    p_follower: Sequence[float] | None,
+    h_tilde: Sequence[float],
+    u_nominal: Sequence[float],
+    u_safe: Sequence[float],
+    p_ref: float,
+    h_ref: float,
+    u_ref1: float,
+    u_ref2: float,
+) -> Events:
+    """Evaluate Events 1-4 (eqs. 14-17).
+
+    Args:
+        p_proxy: (3,) proxy position [m].
+        p_follower: (3,) follower tool point [m]; None: assumed synchronised.
+        h_tilde: n adaptive barrier values [m].
+        u_nominal: (3,) nominal input [N].
+        u_safe: (3,) filtered input [N].
+        p_ref: Event 1 threshold [m].
+        h_ref: Event 2 threshold [m].
+        u_ref1: Event 3 threshold [N].
+        u_ref2: Event 4 threshold [-].
+
+    Returns:
+        The events.
+    """
+    if p_follower is None:
+        e1 = True
+    else:
+        gx, gy, gz = (a - b for a, b in zip(p_proxy, p_follower, strict=True))
+        e1 = gx * gx + gy * gy + gz * gz <= p_ref * p_ref
+    nx, ny, nz = u_nominal
+    norm2 = nx * nx + ny * ny + nz * nz
+    rho = (u_safe[0] * nx + u_safe[1] * ny + u_safe[2] * nz) / norm2 if norm2 > 0.0 else 1.0
+    return Events(
+        e1=bool(e1),
+        e2=tuple(h <= h_ref for h in h_tilde),
+        e3=norm2 >= u_ref1 * u_ref1,
+        e4=rho <= u_ref2,
+        rho=rho,
+    )
+
+
+class AdaptationParams(NamedTuple):
+    """Per-boundary parameters of eqs. (18)-(21), n values each."""
+
+    growth_rate: tuple[float, ...]  # r [1/s]
+    decay_rate: tuple[float, ...]  # D [1/s]
+    learning_gain: tuple[float, ...]  # k [m per tick]
+    c1: tuple[float, ...]
+    c2: tuple[float, ...]
+    delta_h_min: tuple[float, ...]  # [m]
+    delta_h_max: tuple[float, ...]  # [m]
+
+
+class IntentionState:
+    """Confidence and boundary adaptation of n boundaries.
+
+    Two phases per boundary, growth (interaction) and decay (avoidance). On a phase switch
+    the phase starts from the confidence reached, c0 <- c_t, with its time t <- 0; within a
+    phase t grows by dt every tick (SPEC section 5: the paper's pseudo-code resets t on every
+    decay tick, which would freeze the decay; this follows the text). Initially: decay
+    phase, c = c0 = 0, t = 0, Delta h = 0 (the Algorithm's Initialize line).
+
+    Args:
+        n: Number of boundaries.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.growing = [False] * n
+        self.c0 = [0.0] * n
+        self.t = [0.0] * n
+        self.confidence = [0.0] * n
+        self.delta_h = [0.0] * n
+
+    def update(
+        self, interaction: Sequence[bool], params: AdaptationParams, dt: float, *,
+        adapt: bool = True,
+    ) -> None:  # fmt: skip
+        """Advance one tick.
+
+        Args:
+            interaction: n transient intentions, True = object interaction.
+            params: Per-boundary parameters.
+            dt: Tick [s].
+            adapt: Update Delta h (eqs. 20-21); False keeps it (the fixed-boundary methods
+                still report their confidence).
+        """
+        growing, c0, t, conf, delta_h = self.growing, self.c0, self.t, self.confidence, self.delta_h
+        r, d, k, c1, c2, low, high = params
+        exp = math.exp
+        for i, now in enumerate(interaction):
+            if now != growing[i]:  # phase switch
+                growing[i], c0[i], t[i] = now, conf[i], 0.0
+            ti = t[i] = t[i] + dt
+            if now:
+                c = conf[i] = (1.0 - c0[i]) * (1.0 - exp(-r[i] * ti)) + c0[i]  # (18)
+            else:
+                c = conf[i] = c0[i] * exp(-d[i] * ti)  # (19)
+            if adapt:
+                if c >= c2[i]:  # (20)
+                    value = delta_h[i] + k[i]
+                elif c <= c1[i]:
+                    value = delta_h[i] - k[i]
+                else:
+                    continue
+                delta_h[i] = min(max(value, low[i]), high[i])  # (21)
