@@ -132,3 +132,68 @@ def format_safety(results: list[dict]) -> str:
         )
     lines.append("(paper: 4.54 us per safety step on a 4.7 GHz desktop)")
     return "\n".join(lines)
+
+
+def bench_tick(*, steps: int = 3000, block: int = 100) -> dict:
+    """Time one full Panda tick with 4 boundaries against the PyBullet floor, interleaved.
+
+    A full tick is leader sample, safety step, inverse kinematics, joint PD torques and two
+    physics substeps (`ControlLoop.tick` without recording). The floor is what PyBullet
+    alone costs per tick: per substep one joint-state read, one torque write and one
+    `stepSimulation`. Blocks of `block` ticks of each alternate, so both see the same load.
+    """
+    from sandbox._pybullet import pybullet
+    from sandbox.follower.panda import ARM_JOINTS, JOINTS, PandaFollower
+    from sandbox.leader.scripted import ScriptedLeader
+    from sandbox.loop import ControlLoop
+    from sandbox.runner import PANDA_SUBSTEPS
+    from sandbox.world import World
+
+    trace = safety_trace(4, steps=steps)
+    world = World((), dt_physics=trace.dt / PANDA_SUBSTEPS)
+    try:
+        follower = PandaFollower(world, rate_hz=1.0 / trace.dt, substeps=PANDA_SUBSTEPS)
+        follower.reset(trace.references[0])
+        times = np.arange(steps) * trace.dt
+        leader = ScriptedLeader(times, trace.references)
+        layer = SafetyLayer(SafetyConfig(), trace.boundaries, trace.references[0], dt=trace.dt)
+        loop = ControlLoop(safety=layer, follower=follower, leader=leader, dt=trace.dt)
+        body, cid = follower.body_id, world.client_id
+        hold = [0.0] * len(ARM_JOINTS)
+        full, floor = [], []
+        clock = time.perf_counter
+        while len(full) < steps:
+            for _ in range(min(block, steps - len(full))):
+                t0 = clock()
+                loop.tick()
+                full.append(clock() - t0)
+            hold = [s[3] for s in pybullet.getJointStates(body, ARM_JOINTS, physicsClientId=cid)]
+            for _ in range(block):
+                t0 = clock()
+                for _ in range(PANDA_SUBSTEPS):
+                    pybullet.getJointStates(body, JOINTS, physicsClientId=cid)
+                    pybullet.setJointMotorControlArray(body, ARM_JOINTS, pybullet.TORQUE_CONTROL,
+                                                       forces=hold, physicsClientId=cid)  # fmt: skip
+                    pybullet.stepSimulation(physicsClientId=cid)
+                floor.append(clock() - t0)
+    finally:
+        world.close()
+    full_stats, floor_stats = _stats(full), _stats(floor)
+    return {
+        "boundaries": 4,
+        "tick_us": full_stats,
+        "pybullet_floor_us": floor_stats,
+        "ratio_median": full_stats["median"] / floor_stats["median"],
+        "realtime_factor": trace.dt / (full_stats["median"] * 1e-6),
+    }
+
+
+def format_tick(result: dict) -> str:
+    t, f = result["tick_us"], result["pybullet_floor_us"]
+    return "\n".join([
+        "full Panda tick (leader, safety with 4 boundaries, IK, torque, 2 physics substeps) [us]",
+        f"  tick            median {t['median']:7.1f}   p99 {t['p99']:7.1f}",
+        f"  PyBullet floor  median {f['median']:7.1f}   p99 {f['p99']:7.1f}",
+        f"  ratio tick / floor (medians) {result['ratio_median']:.2f}; "
+        f"{result['realtime_factor']:.1f}x real time at 500 Hz",
+    ])  # fmt: skip

@@ -100,18 +100,26 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from sandbox import bench
 
-    if args.which == "tick":
-        raise SandboxError("bench: 'tick' needs the Panda follower, not available yet; "
-                           "available: safety")  # fmt: skip
-    results = bench.run_safety_benchmarks()
-    print(json.dumps({"safety": results}, indent=2) if args.json else bench.format_safety(results))
+    results: dict = {}
+    if args.which in ("safety", "all"):
+        results["safety"] = bench.run_safety_benchmarks()
+    if args.which in ("tick", "all"):
+        results["tick"] = bench.bench_tick()
+    if args.json:
+        print(json.dumps(results, indent=2))
+    else:
+        texts = [bench.format_safety(results["safety"])] if "safety" in results else []
+        texts += [bench.format_tick(results["tick"])] if "tick" in results else []
+        print("\n\n".join(texts))
     return 0
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    from sandbox.runner import check_reach
     from sandbox.scene import load_scene
 
     scene = load_scene(args.scene, args.overrides)
+    check_reach(scene)
     print(f"{args.scene}: ok ({scene.name}: robot {scene.robot}, {len(scene.objects)} objects, "
           f"leader {scene.leader.kind})")  # fmt: skip
     return 0

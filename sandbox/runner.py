@@ -8,13 +8,17 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from sandbox.errors import SandboxError
+import numpy as np
+
+from sandbox.errors import SandboxError, SceneError
 from sandbox.follower.point2d import Point2DFollower
 from sandbox.leader.scripted import ScriptedLeader
 from sandbox.loop import ControlLoop, Trace
 from sandbox.metrics import compute_metrics, point_clearance
 from sandbox.safety import Boundary, SafetyLayer
 from sandbox.scene import Scene
+
+PANDA_SUBSTEPS = 2  # physics steps per control tick (1 kHz physics at 500 Hz control)
 
 
 @dataclass
@@ -24,6 +28,7 @@ class RunResult:
     scene: Scene
     trace: Trace
     metrics: dict
+    clearance: dict[str, np.ndarray]  # per object, (k,) robot-object distance per tick [m]
 
 
 def boundaries_of(scene: Scene) -> list[Boundary]:
@@ -47,6 +52,45 @@ def scripted_leader(scene: Scene) -> ScriptedLeader:
     return ScriptedLeader(leader.times, leader.points, events)
 
 
+def check_reach(scene: Scene) -> None:
+    """Refuse a Panda scene whose leader leaves the arm's reach (gripper pointing down).
+
+    Raises:
+        SceneError: Naming the first waypoint out of reach.
+    """
+    if scene.robot != "panda":
+        return
+    from sandbox.follower.panda import reachable
+
+    for i, point in enumerate(scene.leader.points):
+        if not reachable(point):
+            shown = ", ".join(f"{x:g}" for x in point)
+            raise SceneError(
+                scene.source, f"leader.waypoints[{i}].p",
+                f"[{shown}] is out of the Panda's reach with the gripper pointing down; "
+                "reachable points lie within about 0.85 m of the shoulder (0, 0, 0.333) and "
+                "0.15 m or more from the base axis, above the ground",
+            )  # fmt: skip
+
+
+class _Contacts:
+    """Per-tick clearance and contact of the Panda with every object (true geometry)."""
+
+    MAX_DISTANCE = 0.1  # [m] clearances beyond this are recorded as this (a lower bound)
+
+    def __init__(self, world, body_id: int, names: tuple[str, ...], steps: int) -> None:
+        self.world, self.body_id, self.names = world, body_id, names
+        self.clearance = {name: np.full(steps, np.nan) for name in names}
+        self.contact = {name: np.zeros(steps, dtype=bool) for name in names}
+
+    def __call__(self, k: int) -> None:
+        clearances = self.world.clearances(self.body_id, self.names, self.MAX_DISTANCE)
+        touching = self.world.contacts(self.body_id, self.names)
+        for name in self.names:
+            self.clearance[name][k] = clearances[name]
+            self.contact[name][k] = name in touching
+
+
 def run_scene(
     scene: Scene,
     *,
@@ -63,29 +107,46 @@ def run_scene(
     Returns:
         The trace and the metrics.
     """
-    if scene.robot != "point2d":
-        raise SandboxError(f"{scene.source}: robot: headless runs of {scene.robot!r} scenes "
-                           "are not available yet; available: point2d")  # fmt: skip
     leader = scripted_leader(scene)
     start = leader.position(0.0)
     safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
-    spec = scene.follower
-    disturbance = spec.disturbance
-    follower = Point2DFollower(
-        dt=scene.dt,
-        mass_error=spec.mass_error,
-        amplitude=disturbance.amplitude if disturbance else 0.0,
-        omega=disturbance.omega if disturbance else 1.0,
-    )
-    follower.reset(start)
-    loop = ControlLoop(safety=safety, follower=follower, leader=leader, dt=scene.dt)
     steps = int(round(scene.duration_s * scene.rate_hz))
+    names = tuple(o.name for o in scene.objects)
+    if scene.robot == "panda":
+        check_reach(scene)
+        from sandbox.follower.panda import PandaFollower
+        from sandbox.world import World
+
+        world = World(scene.objects, dt_physics=scene.dt / PANDA_SUBSTEPS)
+        follower = PandaFollower(world, rate_hz=scene.rate_hz, substeps=PANDA_SUBSTEPS,
+                                 payload=scene.follower.payload)  # fmt: skip
+        judge = _Contacts(world, follower.body_id, names, steps)
+    else:
+        spec = scene.follower
+        disturbance = spec.disturbance
+        follower = Point2DFollower(
+            dt=scene.dt,
+            mass_error=spec.mass_error,
+            amplitude=disturbance.amplitude if disturbance else 0.0,
+            omega=disturbance.omega if disturbance else 1.0,
+        )
+        judge = None
+    follower.reset(start)
+    loop = ControlLoop(safety=safety, follower=follower, leader=leader, dt=scene.dt,
+                       on_tick=judge)  # fmt: skip
     wall0 = time.perf_counter()
-    trace = loop.run(steps, progress)
+    try:
+        trace = loop.run(steps, progress)
+    finally:
+        if judge is not None:
+            judge.world.close()
     wall = time.perf_counter() - wall0
-    p_f = trace.arrays()["p_follower"]
-    clearance = {o.name: point_clearance(p_f, o, planar=True) for o in scene.objects}
-    contact = {name: c < 0.0 for name, c in clearance.items()}
+    if judge is not None:
+        clearance, contact = judge.clearance, judge.contact
+    else:
+        p_f = trace.arrays()["p_follower"]
+        clearance = {o.name: point_clearance(p_f, o, planar=True) for o in scene.objects}
+        contact = {name: c < 0.0 for name, c in clearance.items()}
     metrics = compute_metrics(scene, trace, clearance=clearance, contact=contact,
                               wall_time_s=wall)  # fmt: skip
     if out_dir is not None:
@@ -93,7 +154,7 @@ def run_scene(
         out.mkdir(parents=True, exist_ok=True)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         trace.save(out / "trace.npz")
-    return RunResult(scene=scene, trace=trace, metrics=metrics)
+    return RunResult(scene=scene, trace=trace, metrics=metrics, clearance=clearance)
 
 
 def summary(metrics: dict) -> str:

@@ -1,0 +1,546 @@
+"""The follower: PyBullet's Franka Panda, torque-controlled along a tool-point target (SPEC 7).
+
+Tool point: link 11 `panda_grasptarget` of pybullet_data's `franka_panda/panda.urdf`, between
+the fingertips (7 mm above their ends). The gripper is held pointing straight down; `yaw`
+turns it about world z (0: the fingers open along world y).
+
+Joint-space tracking, eq. (11) with SPEC's sign fix:
+
+- Once per control period (`command`), `q_p` by inverse kinematics of the target with the
+  fixed orientation: PyBullet's damped least squares, warm started from the previous `q_p`
+  with a small damping, so that 2 iterations land within ~1e-7 m of a target that moved a
+  few millimetres. Each correction is the minimum-norm joint motion, so the elbow stays near
+  the posture `reset` chose (a null-space IK towards `HOME`); over 300 s of random motion
+  the redundant joints stayed within 0.35 rad of it.
+- `qdot_p` is the finite difference of successive `q_p` over the control period: exact for
+  the IK's own trajectory, consistent with the orientation hold, and free (the Jacobian
+  pseudo-inverse of the target velocity costs ~40 us more per period here).
+- At every physics substep (`step`), `tau = K_f (q_p - q_f) + D_f (qdot_p - qdot_f) +
+  C(q_f, qdot_f) qdot_f + g(q_f)` on the period's `q_p`, `qdot_p`, with Coriolis and
+  gravity from `calculateInverseDynamics` at zero acceleration, clipped to the URDF's effort
+  limits. (PyBullet clears TORQUE_CONTROL forces after every `stepSimulation`, so a torque
+  is sent before each substep.) Holding one torque over the two 1 kHz substeps is unstable
+  with DESIGN.md's gains: joints 1 and 3 then oscillate by 0.09 rad whenever joint 2 is
+  near 0 (their axes align, e.g. at [0.55, 0, 0.25]); recomputed at 1 kHz, the same gains
+  track a 0.1 m/s circle to 0.3 mm.
+
+`command_acceleration` is the `direct` framework (SPEC section 6): operational-space control
+of the tool point through the nominal model, its torque held over the period. Any payload
+is unknown to both controllers: they use the plain Panda model, so it acts as a disturbance.
+
+`reachable` tells whether a tool point can be reached with the downward orientation.
+
+The per-period path is written for speed, measured on the 2-core development machine: it
+calls `pybullet` with `physicsClientId` directly (`BulletClient`'s attribute lookup costs ~3
+us per call) and does its 7-element arithmetic on Python floats (numpy's per-call overhead
+made the PD 11 us instead of 3 us).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet_data
+
+from sandbox._pybullet import BulletClient, connect, pybullet
+from sandbox.errors import ConfigError
+from sandbox.scene import Payload
+from sandbox.world import World
+
+PANDA_URDF = "franka_panda/panda.urdf"
+ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
+FINGER_JOINTS = (9, 10)
+JOINTS = ARM_JOINTS + FINGER_JOINTS  # every movable joint, in PyBullet's DoF order
+TOOL_LINK = 11  # panda_grasptarget
+
+#: Rest posture [rad]: elbow up, hand down, fingers along world y. Seed and null-space
+#: target of the IK in `reset`, posture target of the operational-space control.
+HOME = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
+HOME.setflags(write=False)
+
+FINGER_OPEN = 0.04  # opening of each finger when open [m]
+FINGER_FORCE = 20.0  # force limit of each finger's position motor, the URDF's effort [N]
+
+PAYLOAD_RADIUS = 0.02  # radius of the payload sphere [m]
+
+#: A tool point is reachable when the IK lands within this distance of it [m].
+REACH_TOLERANCE = 5e-3
+SHOULDER = np.array([0.0, 0.0, 0.333])  # joint 2's axis above the base [m]
+REACH_RADIUS = 0.855  # farthest tool point from the shoulder [m]
+MIN_RADIUS_XY = 0.15  # nearest tool point to the base's vertical axis [m]
+
+#: Damping of the warm-started IK, per joint; PyBullet's default (0.1) converges slowly.
+_TRACKING_DAMPING = [1e-3] * len(JOINTS)
+_RESET_ITERATIONS = 200
+_ZEROS = [0.0] * len(JOINTS)
+
+
+@dataclass(frozen=True)
+class PandaGains:
+    """Gains of the Panda's controllers.
+
+    The joint gains are DESIGN.md's, stable with the PD recomputed at every 1 kHz physics
+    step; a large damping on joint 7 diverges.
+
+    Attributes:
+        joint_kp: K_f of eq. (11), one per arm joint [N m/rad].
+        joint_kd: D_f of eq. (11), one per arm joint [N m s/rad].
+        orientation_kp: Operational-space orientation stiffness [1/s^2].
+        orientation_kd: Operational-space orientation damping [1/s].
+        posture_kp: Operational-space null-space joint stiffness towards `HOME` [N m/rad].
+        posture_kd: Operational-space null-space joint damping [N m s/rad].
+    """
+
+    joint_kp: tuple[float, ...] = (600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0)
+    joint_kd: tuple[float, ...] = (30.0, 30.0, 30.0, 30.0, 10.0, 10.0, 2.0)
+    orientation_kp: float = 400.0
+    orientation_kd: float = 40.0
+    posture_kp: float = 10.0
+    posture_kd: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("joint_kp", "joint_kd"):
+            values = getattr(self, name)
+            if len(values) != len(ARM_JOINTS) or min(values) < 0.0:
+                raise ConfigError(f"{name} must be 7 values >= 0, got {values}")
+        for name in ("orientation_kp", "orientation_kd", "posture_kp", "posture_kd"):
+            if getattr(self, name) < 0.0:
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+
+def downward_orientation(yaw: float = 0.0) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of the tool frame pointing down, turned by `yaw` [rad] about z.
+
+    The tool frame is `Rz(yaw) Rx(pi)`: its z axis points down and the fingers open along
+    (sin yaw, -cos yaw, 0), i.e. along world y for yaw = 0 and world x for yaw = pi/2.
+    """
+    return (math.cos(0.5 * yaw), math.sin(0.5 * yaw), 0.0, 0.0)
+
+
+class PandaFollower:
+    """The Franka Panda in a `World`, tracking a tool-point target.
+
+    Args:
+        world: The world to load the robot into; its `dt_physics` must be
+            `1 / (rate_hz * substeps)`.
+        rate_hz: Control rate [Hz].
+        substeps: Physics steps per control period.
+        payload: Unmodelled swinging payload (Experiment 1): a sphere of `payload.mass` and
+            radius `PAYLOAD_RADIUS` hung `payload.length` below the tool point by a ball
+            joint (a point-to-point constraint). It collides with the world, not with the
+            robot. None: no payload.
+        yaw: Rotation of the downward gripper about world z [rad]; see
+            `downward_orientation`.
+        gains: Controller gains; None: `PandaGains()`.
+        ik_iterations: IK iterations per control period, >= 1.
+
+    Raises:
+        ConfigError: On an argument out of range or a world whose time step does not match.
+    """
+
+    def __init__(
+        self,
+        world: World,
+        *,
+        rate_hz: float = 500.0,
+        substeps: int = 2,
+        payload: Payload | None = None,
+        yaw: float = 0.0,
+        gains: PandaGains | None = None,
+        ik_iterations: int = 2,
+    ) -> None:
+        if not rate_hz > 0.0:
+            raise ConfigError(f"rate_hz must be > 0 Hz, got {rate_hz}")
+        if not (isinstance(substeps, int) and substeps >= 1):
+            raise ConfigError(f"substeps must be an integer >= 1, got {substeps}")
+        if not (isinstance(ik_iterations, int) and ik_iterations >= 1):
+            raise ConfigError(f"ik_iterations must be an integer >= 1, got {ik_iterations}")
+        dt_physics = 1.0 / (rate_hz * substeps)
+        if not math.isclose(world.dt_physics, dt_physics, rel_tol=1e-9):
+            raise ConfigError(
+                f"the world's dt_physics is {world.dt_physics} s but 1 / (rate_hz * substeps)"
+                f" = {dt_physics} s: build the World with dt_physics={dt_physics}"
+            )
+        if payload is not None and not (payload.mass > 0.0 and payload.length > 0.0):
+            raise ConfigError(f"payload mass and length must be > 0, got {payload}")
+        self._world = world
+        self._cid = world.client_id
+        self._rate = float(rate_hz)
+        self._substeps = substeps
+        self._gains = PandaGains() if gains is None else gains
+        self._ik_iterations = ik_iterations
+        self._orientation = downward_orientation(yaw)
+        self._rotation = np.array(pybullet.getMatrixFromQuaternion(self._orientation)).reshape(3, 3)
+        client = world.client
+        self._body = _load_panda(client)
+        self._lower, self._upper, self._effort = (
+            limit.tolist() for limit in _arm_limits(client, self._body)
+        )
+        # With `currentPositions`, calculateInverseKinematics takes the target in the base's
+        # inertial frame (measured: 5 cm off in z otherwise); the base is not rotated.
+        self._base_com = client.getBasePositionAndOrientation(self._body)[0]
+        # The base stands on the ground: that permanent contact costs ~70 us per physics step.
+        client.setCollisionFilterPair(self._body, world.ground_id, -1, -1, 0)
+        client.setJointMotorControlArray(
+            self._body, ARM_JOINTS, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(ARM_JOINTS)
+        )
+        self._payload = payload
+        self._payload_body = None if payload is None else self._attach_payload(payload)
+        self._gripper_closed = False
+        self.set_gripper(closed=False)
+        self._q_target = HOME.tolist()  # q_p, 7 [rad]
+        self._qd_target = [0.0] * len(ARM_JOINTS)  # qdot_p, 7 [rad/s]
+        # Torque of `command_acceleration`, held over the period, 7 [N m]; None: joint PD.
+        self._held_torque: list[float] | None = None
+        self._jacobian_prev: np.ndarray | None = None  # (6, 7), for Jdot qdot
+        self._set_rest(HOME.tolist())
+
+    @property
+    def world(self) -> World:
+        """The world the robot lives in."""
+        return self._world
+
+    @property
+    def body_id(self) -> int:
+        """PyBullet body id of the robot."""
+        return self._body
+
+    @property
+    def payload_body_id(self) -> int | None:
+        """PyBullet body id of the payload sphere, None without payload."""
+        return self._payload_body
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self._rate
+
+    @property
+    def gripper_closed(self) -> bool:
+        """The last gripper command."""
+        return self._gripper_closed
+
+    @property
+    def joint_target(self) -> np.ndarray:
+        """The IK joint target q_p of the current period, (7,) [rad]."""
+        return np.array(self._q_target)
+
+    def reset(self, tool_point: Sequence[float]) -> None:
+        """Put the robot at rest with its tool point at `tool_point`.
+
+        The joints are set (not driven) to the IK solution from `HOME` with a null-space
+        pull towards it; the fingers to the current gripper command; the payload, if any,
+        hangs at rest below the tool point.
+
+        Args:
+            tool_point: (3,) [m].
+
+        Raises:
+            ConfigError: When the tool point cannot be reached within `REACH_TOLERANCE`;
+                the robot then stays where it was.
+        """
+        target = np.asarray(tool_point, dtype=float)
+        q = _solve_from_home(self._world.client, self._body, target, self._orientation)
+        q_before = self.joint_positions()[: len(ARM_JOINTS)]
+        self._set_rest(np.clip(q, self._lower, self._upper).tolist())
+        error = float(np.linalg.norm(self.tool_point() - target))
+        if error > REACH_TOLERANCE:
+            self._set_rest(q_before.tolist())
+            raise ConfigError(
+                f"tool point {target.tolist()} is out of the Panda's reach with the gripper"
+                f" pointing down (IK error {error:.4f} m > {REACH_TOLERANCE} m)"
+            )
+
+    def command(self, p_target: Sequence[float], v_target: Sequence[float] | None = None) -> None:
+        """Set the joint-space tracking target for the coming period, eq. (11).
+
+        Args:
+            p_target: Tool-point target p_p, (3,) [m]; the orientation is the fixed
+                downward one.
+            v_target: Target velocity (3,) [m/s], taken for the `Follower` protocol and not
+                used: qdot_p is the finite difference of successive q_p (module docstring).
+        """
+        solution = pybullet.calculateInverseKinematics(
+            self._body,
+            TOOL_LINK,
+            np.subtract(p_target, self._base_com).tolist(),
+            self._orientation,
+            currentPositions=[*self._q_target, FINGER_OPEN, FINGER_OPEN],
+            jointDamping=_TRACKING_DAMPING,
+            maxNumIterations=self._ik_iterations,
+            residualThreshold=1e-9,
+            physicsClientId=self._cid,
+        )
+        q_target = [
+            q if low <= q <= high else low if q < low else high
+            for q, low, high in zip(solution, self._lower, self._upper, strict=False)
+        ]
+        self._qd_target = [
+            (q - q_prev) * self._rate for q, q_prev in zip(q_target, self._q_target, strict=True)
+        ]
+        self._q_target = q_target
+        self._held_torque = None
+        self._jacobian_prev = None
+
+    def command_acceleration(self, a_tool: Sequence[float]) -> None:
+        """Compute the torque giving the tool point acceleration `a_tool` (`direct` framework).
+
+        Operational-space control through the nominal model (the URDF's, without payload):
+        `tau = J^T Lambda (a - Jdot qdot) + N^T (kp_n (q_home - q) - kd_n qdot) + C qdot + g`
+        with the 6-D task `a = [a_tool; kp_o e_o - kd_o omega]` holding the downward
+        orientation, `Lambda = (J M^-1 J^T)^-1`, `N^T = I - J^T Jbar^T`,
+        `Jbar = M^-1 J^T Lambda`. `Jdot qdot` is the finite difference of J over the control
+        period times qdot (0 on the first call after `reset`). The torque is held over the
+        period. The joint target follows the measured joints, so `command` can take over.
+
+        Args:
+            a_tool: Desired tool-point acceleration, (3,) [m/s^2].
+        """
+        cid, body = self._cid, self._body
+        q_all, qd_all = self._joint_states()
+        q, qd = np.array(q_all[:7]), np.array(qd_all[:7])
+        self._q_target, self._qd_target = q_all[:7], qd_all[:7]
+        mass = np.array(pybullet.calculateMassMatrix(body, q_all, physicsClientId=cid))[:7, :7]
+        linear, angular = pybullet.calculateJacobian(
+            body, TOOL_LINK, [0.0, 0.0, 0.0], q_all, qd_all, _ZEROS, physicsClientId=cid
+        )
+        jacobian = np.array(linear + angular)[:, :7]  # (6, 7)
+        bias = pybullet.calculateInverseDynamics(body, q_all, qd_all, _ZEROS, physicsClientId=cid)
+        orientation = pybullet.getLinkState(
+            body, TOOL_LINK, computeForwardKinematics=1, physicsClientId=cid
+        )[5]
+        rotation = np.array(pybullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        # Orientation error, a rotation vector for small errors [rad], (3,).
+        e_orientation = 0.5 * np.cross(rotation.T, self._rotation.T).sum(axis=0)
+        omega = jacobian[3:] @ qd  # [rad/s]
+        gains = self._gains
+        a_task = np.concatenate(
+            [a_tool, gains.orientation_kp * e_orientation - gains.orientation_kd * omega]
+        )
+        if self._jacobian_prev is not None:
+            a_task -= (jacobian - self._jacobian_prev) @ qd * self._rate
+        self._jacobian_prev = jacobian
+        mass_inv = np.linalg.inv(mass)
+        lam = np.linalg.inv(jacobian @ mass_inv @ jacobian.T)  # (6, 6)
+        jacobian_bar = mass_inv @ jacobian.T @ lam  # (7, 6)
+        posture = gains.posture_kp * (HOME - q) - gains.posture_kd * qd  # (7,) [N m]
+        null_projector_t = np.eye(7) - jacobian.T @ jacobian_bar.T  # N^T (7, 7)
+        tau = jacobian.T @ (lam @ a_task) + null_projector_t @ posture + bias[:7]
+        effort = np.array(self._effort)
+        self._held_torque = np.clip(tau, -effort, effort).tolist()
+
+    def set_gripper(self, closed: bool) -> None:
+        """Close the fingers (target 0, squeezing with FINGER_FORCE) or open them (0.04 m each)."""
+        self._gripper_closed = bool(closed)
+        opening = 0.0 if closed else FINGER_OPEN
+        self._world.client.setJointMotorControlArray(
+            self._body,
+            FINGER_JOINTS,
+            pybullet.POSITION_CONTROL,
+            targetPositions=[opening, opening],
+            forces=[FINGER_FORCE, FINGER_FORCE],
+        )
+
+    def step(self) -> None:
+        """Advance the physics by one control period (`substeps` physics steps).
+
+        After `command`, the joint PD runs at every physics step on the period's `q_p`,
+        `qdot_p`; after `command_acceleration`, its torque is held over the period.
+        """
+        for _ in range(self._substeps):
+            tau = self._joint_pd() if self._held_torque is None else self._held_torque
+            pybullet.setJointMotorControlArray(
+                self._body,
+                ARM_JOINTS,
+                pybullet.TORQUE_CONTROL,
+                forces=tau,
+                physicsClientId=self._cid,
+            )
+            self._world.step()
+
+    def tool_point(self) -> np.ndarray:
+        """Tool-point position p_f, (3,) [m]."""
+        state = pybullet.getLinkState(
+            self._body, TOOL_LINK, computeForwardKinematics=1, physicsClientId=self._cid
+        )
+        return np.array(state[4])
+
+    def tool_velocity(self) -> np.ndarray:
+        """Tool-point linear velocity, (3,) [m/s]."""
+        state = pybullet.getLinkState(
+            self._body,
+            TOOL_LINK,
+            computeLinkVelocity=1,
+            computeForwardKinematics=1,
+            physicsClientId=self._cid,
+        )
+        return np.array(state[6])
+
+    def joint_positions(self) -> np.ndarray:
+        """Joint positions, 7 arm joints [rad] then 2 fingers [m], (9,)."""
+        return np.array(self._joint_states()[0])
+
+    def _set_rest(self, q: list[float]) -> None:
+        """Set the arm at rest at `q`, 7 [rad], hold it there, hang the payload below."""
+        client = self._world.client
+        fingers = 0.0 if self._gripper_closed else FINGER_OPEN
+        for joint, angle in zip(JOINTS, (*q, fingers, fingers), strict=True):
+            client.resetJointState(self._body, joint, angle, targetVelocity=0.0)
+        self._q_target = list(q)
+        self._qd_target = [0.0] * len(ARM_JOINTS)
+        self._jacobian_prev = None
+        self._held_torque = None
+        if self._payload_body is not None:
+            below = self.tool_point() - [0.0, 0.0, self._payload.length]
+            client.resetBasePositionAndOrientation(self._payload_body, below, [0, 0, 0, 1])
+            client.resetBaseVelocity(self._payload_body, [0.0] * 3, [0.0] * 3)
+
+    def _joint_pd(self) -> list[float]:
+        """Eq. (11) with SPEC's sign, plus Coriolis and gravity, clipped: tau, 7 [N m]."""
+        q_all, qd_all = self._joint_states()
+        bias = pybullet.calculateInverseDynamics(
+            self._body, q_all, qd_all, _ZEROS, physicsClientId=self._cid
+        )
+        tau = []
+        for kp, kd, q_p, q, qd_p, qd, g, limit in zip(
+            self._gains.joint_kp,
+            self._gains.joint_kd,
+            self._q_target,
+            q_all,  # the fingers' entries are past the 7 arm joints, left out
+            self._qd_target,
+            qd_all,
+            bias,
+            self._effort,
+            strict=False,
+        ):
+            torque = kp * (q_p - q) + kd * (qd_p - qd) + g
+            tau.append(limit if torque > limit else -limit if torque < -limit else torque)
+        return tau
+
+    def _joint_states(self) -> tuple[list[float], list[float]]:
+        """Positions and velocities of the 9 movable joints, as lists for PyBullet."""
+        states = pybullet.getJointStates(self._body, JOINTS, physicsClientId=self._cid)
+        return [s[0] for s in states], [s[1] for s in states]
+
+    def _attach_payload(self, payload: Payload) -> int:
+        client = self._world.client
+        body = client.createMultiBody(
+            baseMass=payload.mass,
+            baseCollisionShapeIndex=client.createCollisionShape(
+                pybullet.GEOM_SPHERE, radius=PAYLOAD_RADIUS
+            ),
+            baseVisualShapeIndex=client.createVisualShape(
+                pybullet.GEOM_SPHERE, radius=PAYLOAD_RADIUS, rgbaColor=[0.3, 0.3, 0.3, 1.0]
+            ),
+        )
+        client.createConstraint(
+            self._body,
+            TOOL_LINK,
+            body,
+            -1,
+            pybullet.JOINT_POINT2POINT,
+            jointAxis=[0.0, 0.0, 0.0],
+            parentFramePosition=[0.0, 0.0, 0.0],
+            childFramePosition=[0.0, 0.0, payload.length],
+        )
+        for link in range(-1, client.getNumJoints(self._body)):
+            client.setCollisionFilterPair(self._body, body, link, -1, 0)
+        return body
+
+
+def reachable(tool_point: Sequence[float], *, yaw: float = 0.0) -> bool:
+    """Whether the Panda can put its tool point at `tool_point` with the gripper down.
+
+    True when the point lies in the workspace shell (at most `REACH_RADIUS` from the
+    shoulder, at least `MIN_RADIUS_XY` from the base's vertical axis, not below the ground)
+    and the IK from `HOME`, within the joint limits, lands within `REACH_TOLERANCE` of it.
+    Uses a private kinematic model, created on the first call (~0.1 s) and kept; later
+    calls take ~2 ms.
+
+    Args:
+        tool_point: (3,) [m].
+        yaw: Gripper yaw about world z [rad], as `PandaFollower`'s.
+    """
+    target = np.asarray(tool_point, dtype=float)
+    if (
+        np.linalg.norm(target - SHOULDER) > REACH_RADIUS
+        or math.hypot(target[0], target[1]) < MIN_RADIUS_XY
+        or target[2] < 0.0
+    ):
+        return False
+    client, body, lower, upper = _kinematic_model()
+    q = np.clip(_solve_from_home(client, body, target, downward_orientation(yaw)), lower, upper)
+    for joint, angle in zip(ARM_JOINTS, q, strict=True):
+        client.resetJointState(body, joint, angle)
+    reached = client.getLinkState(body, TOOL_LINK, computeForwardKinematics=1)[4]
+    return float(np.linalg.norm(np.subtract(reached, target))) <= REACH_TOLERANCE
+
+
+@functools.cache
+def _kinematic_model() -> tuple[BulletClient, int, np.ndarray, np.ndarray]:
+    """A Panda alone in its own DIRECT client, for `reachable`."""
+    client = connect()
+    body = _load_panda(client)
+    lower, upper, _ = _arm_limits(client, body)
+    return client, body, lower, upper
+
+
+def _load_panda(client: BulletClient) -> int:
+    client.setAdditionalSearchPath(pybullet_data.getDataPath())
+    return client.loadURDF(PANDA_URDF, [0.0, 0.0, 0.0], useFixedBase=True)
+
+
+def _arm_limits(client: BulletClient, body: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lower and upper position limits [rad] and effort limits [N m] of the arm, (7,) each."""
+    infos = [client.getJointInfo(body, joint) for joint in ARM_JOINTS]
+    return (
+        np.array([info[8] for info in infos]),
+        np.array([info[9] for info in infos]),
+        np.array([info[10] for info in infos]),
+    )
+
+
+def _solve_from_home(
+    client: BulletClient,
+    body: int,
+    target: np.ndarray,
+    orientation: tuple[float, float, float, float],
+) -> np.ndarray:
+    """Arm angles (7,) [rad] putting the tool point at `target` (3,) [m], from `HOME`.
+
+    A null-space IK pulled towards `HOME` chooses the elbow; it stops ~1.5 mm short of the
+    target (PyBullet's null-space term leaks into the task), so undamped iterations polish
+    the solution. Both run from explicit seeds: the body's joint state is not used.
+    """
+    lower, upper, _ = _arm_limits(client, body)
+    base_com = np.array(client.getBasePositionAndOrientation(body)[0])
+    goal = (target - base_com).tolist()
+    home = [*HOME, FINGER_OPEN, FINGER_OPEN]
+    q = client.calculateInverseKinematics(
+        body,
+        TOOL_LINK,
+        goal,
+        orientation,
+        lowerLimits=[*lower, 0.0, 0.0],
+        upperLimits=[*upper, FINGER_OPEN, FINGER_OPEN],
+        jointRanges=[*(upper - lower), FINGER_OPEN, FINGER_OPEN],
+        restPoses=home,
+        currentPositions=home,
+        maxNumIterations=_RESET_ITERATIONS,
+        residualThreshold=1e-9,
+    )
+    q = client.calculateInverseKinematics(
+        body,
+        TOOL_LINK,
+        goal,
+        orientation,
+        currentPositions=list(q),
+        jointDamping=_TRACKING_DAMPING,
+        maxNumIterations=_RESET_ITERATIONS,
+        residualThreshold=1e-9,
+    )
+    return np.array(q[: len(ARM_JOINTS)])

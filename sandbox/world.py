@@ -1,0 +1,241 @@
+"""The PyBullet world: ground plane, scene objects, contacts and clearances (SPEC sections 7-8).
+
+A `World` owns one PyBullet client in DIRECT mode. Every call goes through that client, never
+the global default one, so several worlds can live in one process (tests, studies run side by
+side). The ground is the collision plane z = 0; objects are placed by their centre in world
+coordinates (CONTRACT section 1). Movable objects are dynamic bodies with their mass, the
+others are static (mass 0). The robot is loaded into the same client by its follower.
+
+Cost of the queries (measured on the 2-core development machine, DIRECT mode):
+`getClosestPoints` culls robot links by their bounding boxes inside Bullet, so `clearances`
+costs about 10 us per object whose box is farther than `max_distance` from every robot link
+and up to about 50 us per object when all eleven links are within `max_distance`. Keep
+`max_distance` small (a few centimetres to a decimetre) when calling it every tick. `contacts`
+is one `getContactPoints` call, about 5 us.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+import pybullet_data
+
+from sandbox._pybullet import BulletClient, connect, pybullet
+from sandbox.errors import ConfigError
+from sandbox.scene import ObjectSpec
+
+GRAVITY = -9.81  # [m/s^2] along world z
+
+#: Bullet inflates the convex hulls of URDF mesh links by this collision margin [m]
+#: (PyBullet's URDF default; measured: distances come out exactly 1 mm short).
+#: `clearances` adds it back, so a robot touches an object at a clearance of about +1 mm.
+ROBOT_COLLISION_MARGIN = 1e-3
+
+#: Rolling and spinning friction of spheres, so that a ball that was pushed or released
+#: comes to rest instead of rolling for ever on the plane.
+SPHERE_ROLLING_FRICTION = 0.002
+SPHERE_SPINNING_FRICTION = 0.002
+
+
+class World:
+    """A PyBullet world holding the ground plane and the scene's objects.
+
+    Args:
+        objects: The scene's objects; names must be unique.
+        dt_physics: Physics time step, one `step()` [s]; the follower's control period
+            divided by its substeps.
+
+    Raises:
+        ConfigError: When `dt_physics` is not positive, names repeat, an object lacks the
+            size (box) or radius (sphere) of its shape, or a movable one a positive mass.
+    """
+
+    def __init__(self, objects: Sequence[ObjectSpec] = (), *, dt_physics: float) -> None:
+        if not dt_physics > 0.0:
+            raise ConfigError(f"dt_physics must be > 0 s, got {dt_physics}")
+        names = [spec.name for spec in objects]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"object names must be unique, got {names}")
+        for spec in objects:
+            _check_object(spec)
+        self._dt_physics = float(dt_physics)
+        self._client = connect()
+        self._cid = self._client._client
+        self._client.setAdditionalSearchPath(pybullet_data.getDataPath())
+        self._client.setGravity(0.0, 0.0, GRAVITY)
+        self._client.setTimeStep(self._dt_physics)
+        self._ground = self._client.loadURDF("plane.urdf", [0.0, 0.0, 0.0])
+        self._bodies = {spec.name: self._create_body(spec) for spec in objects}
+        self._names_of = {body: name for name, body in self._bodies.items()}
+
+    @property
+    def client(self) -> BulletClient:
+        """The PyBullet client every call on this world must go through."""
+        return self._client
+
+    @property
+    def client_id(self) -> int:
+        """The PyBullet physics client id, for direct `pybullet.f(..., physicsClientId=)` calls.
+
+        Hot paths use it: `BulletClient`'s attribute lookup costs ~3 us per call.
+        """
+        return self._cid
+
+    @property
+    def dt_physics(self) -> float:
+        """Physics time step [s]."""
+        return self._dt_physics
+
+    @property
+    def ground_id(self) -> int:
+        """Body id of the ground plane z = 0."""
+        return self._ground
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Object names, in scene order."""
+        return tuple(self._bodies)
+
+    def body_of(self, name: str) -> int:
+        """PyBullet body id of object `name`.
+
+        Raises:
+            KeyError: When there is no such object; the message lists the names.
+        """
+        self._check_names((name,))
+        return self._bodies[name]
+
+    def step(self) -> None:
+        """Advance the physics by one time step `dt_physics`."""
+        pybullet.stepSimulation(physicsClientId=self._cid)
+
+    def object_position(self, name: str) -> np.ndarray:
+        """Centre of object `name` in world coordinates, (3,) [m]."""
+        position, _ = pybullet.getBasePositionAndOrientation(
+            self.body_of(name), physicsClientId=self._cid
+        )
+        return np.array(position)
+
+    def contacts(self, robot_body_id: int, names: Iterable[str] | None = None) -> set[str]:
+        """Objects in contact with any link of the robot after the last step.
+
+        A contact is a point of Bullet's contact manifolds with a distance <= 0 (touching or
+        interpenetrating); manifold points kept at a small positive distance do not count.
+
+        Args:
+            robot_body_id: Body id of the robot.
+            names: Objects to check; None: all.
+
+        Returns:
+            The names of the objects touched.
+        """
+        wanted = self._wanted(names)
+        touched = set()
+        for point in pybullet.getContactPoints(bodyA=robot_body_id, physicsClientId=self._cid):
+            name = self._names_of.get(point[2])
+            if name in wanted and point[8] <= 0.0:
+                touched.add(name)
+        return touched
+
+    def clearances(
+        self,
+        robot_body_id: int,
+        names: Iterable[str] | None = None,
+        max_distance: float = 0.1,
+    ) -> dict[str, float]:
+        """Smallest distance between any robot link and each object's true geometry.
+
+        Robot links are their collision hulls (without Bullet's margin,
+        `ROBOT_COLLISION_MARGIN`), objects their box or sphere (`getClosestPoints`; exact
+        for spheres and box faces, up to 0.7 mm too large near a box corner, which Bullet
+        rounds by its 1 mm margin).
+        Objects farther than `max_distance` from every link are not measured: they get
+        `max_distance` itself, a lower bound of their clearance. Cost: see the module
+        docstring.
+
+        Args:
+            robot_body_id: Body id of the robot.
+            names: Objects to measure; None: all.
+            max_distance: Search radius [m], > 0.
+
+        Returns:
+            Clearance per object [m]; negative = interpenetration depth.
+        """
+        if not max_distance > 0.0:
+            raise ConfigError(f"max_distance must be > 0 m, got {max_distance}")
+        result = {}
+        for name in self._wanted(names):
+            points = pybullet.getClosestPoints(
+                bodyA=robot_body_id,
+                bodyB=self._bodies[name],
+                distance=max_distance,
+                physicsClientId=self._cid,
+            )
+            nearest = min((point[8] for point in points), default=math.inf)
+            result[name] = min(nearest + ROBOT_COLLISION_MARGIN, max_distance)
+        return result
+
+    def close(self) -> None:
+        """Disconnect the PyBullet client; the world is unusable afterwards."""
+        if self._client is not None:
+            self._client.disconnect()
+            self._client = None
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _create_body(self, spec: ObjectSpec) -> int:
+        client = self._client
+        rgba = [*spec.color, 1.0]
+        if spec.shape == "box":
+            half = [0.5 * float(s) for s in spec.size]
+            collision = client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+            visual = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=rgba)
+        else:
+            radius = float(spec.radius)
+            collision = client.createCollisionShape(pybullet.GEOM_SPHERE, radius=radius)
+            visual = client.createVisualShape(pybullet.GEOM_SPHERE, radius=radius, rgbaColor=rgba)
+        body = client.createMultiBody(
+            baseMass=float(spec.mass) if spec.movable else 0.0,
+            baseCollisionShapeIndex=collision,
+            baseVisualShapeIndex=visual,
+            basePosition=[float(x) for x in spec.position],
+        )
+        if spec.shape == "sphere":
+            client.changeDynamics(
+                body,
+                -1,
+                rollingFriction=SPHERE_ROLLING_FRICTION,
+                spinningFriction=SPHERE_SPINNING_FRICTION,
+            )
+        return body
+
+    def _wanted(self, names: Iterable[str] | None) -> tuple[str, ...]:
+        if names is None:
+            return self.names
+        names = tuple(names)
+        self._check_names(names)
+        return names
+
+    def _check_names(self, names: Iterable[str]) -> None:
+        for name in names:
+            if name not in self._bodies:
+                known = ", ".join(self._bodies) or "(none)"
+                raise KeyError(f"no object {name!r} in the world; objects: {known}")
+
+
+def _check_object(spec: ObjectSpec) -> None:
+    """Raise ConfigError when `spec` lacks what its shape needs or a movable one its mass."""
+    if spec.shape not in ("box", "sphere"):
+        raise ConfigError(f"object {spec.name!r}: shape must be box or sphere, got {spec.shape!r}")
+    if spec.shape == "box" and spec.size is None:
+        raise ConfigError(f"object {spec.name!r}: a box needs `size`")
+    if spec.shape == "sphere" and spec.radius is None:
+        raise ConfigError(f"object {spec.name!r}: a sphere needs `radius`")
+    if spec.movable and not spec.mass > 0.0:
+        raise ConfigError(f"object {spec.name!r}: a movable object needs a mass > 0 kg")

@@ -1,0 +1,35 @@
+# Experiment 1 of the paper (Sec. VI-A, Table II, Figs. 6-8): robustness to an unmodelled
+# payload. The operator sweeps the gripper across a red ball (r = 0.03 m, the obstacle,
+# 1.5 cm off the line so the barrier steers around one side of it) and back; a 0.5 kg mass
+# hangs from the hand on a 0.12 m pendulum that no controller knows of.
+# This file is Table II's case 3: the proxy framework with m_p = 1 kg, under the payload.
+# `python -m sandbox reproduce exp1` derives the other cases with --set:
+#   case 1: classical CBF, no payload (the baseline)  safety.framework=direct, follower.payload=null
+#   case 2: classical CBF under the payload           safety.framework=direct
+#   case 4: a heavier proxy under the payload         safety.proxy_mass=5
+version: 1
+name: exp1-payload
+description: Sweep past a ball obstacle with an unmodelled swinging payload (paper Experiment 1).
+robot: panda
+rate_hz: 500
+duration_s: 6.0
+
+safety:
+  method: cbf
+  framework: proxy
+  proxy_mass: 1.0
+
+follower:
+  payload: {mass: 0.5, length: 0.12}
+
+leader:
+  kind: scripted
+  waypoints:
+    - {t: 0.0, p: [0.45, -0.2, 0.25]}
+    - {t: 0.5, p: [0.45, -0.2, 0.25]}
+    - {t: 2.5, p: [0.45, 0.2, 0.25]}
+    - {t: 4.5, p: [0.45, -0.2, 0.25]}
+
+objects:
+  - {name: ball, shape: sphere, radius: 0.03, position: [0.465, 0.0, 0.25], color: red,
+     role: obstacle, boundary_radius: 0.06, movable: false}

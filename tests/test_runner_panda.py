@@ -1,0 +1,61 @@
+"""Headless Panda runs through the shared control loop (real PyBullet)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sandbox.runner import run_scene
+from sandbox.scene import scene_from_dict
+from test_cli import sandbox, write
+
+FREE = {
+    "version": 1,
+    "name": "free-line",
+    "robot": "panda",
+    "duration_s": 2.5,
+    "safety": {"method": "ia-acbf"},
+    "leader": {"waypoints": [{"t": 0.0, "p": [0.45, -0.1, 0.25]},
+                             {"t": 2.0, "p": [0.45, 0.1, 0.25]}]},  # fmt: skip
+    "objects": [{"name": "ball", "shape": "sphere", "radius": 0.03, "color": "red",
+                 "position": [0.6, 0.2, 0.03], "boundary_radius": 0.05}],  # fmt: skip
+    "task": {"kind": "reach_goal", "goal": [0.45, 0.1, 0.25], "tolerance": 0.01},
+}
+
+
+def test_free_space_run_tracks_the_reference_and_writes_contract_metrics(tmp_path):
+    result = run_scene(scene_from_dict(FREE, "inline"), out_dir=tmp_path)
+    m = result.metrics
+    assert m["robot"] == "panda" and m["steps"] == 1250
+    assert m["reached_goal"] is True
+    assert m["max_path_error_m"] < 0.005  # 0.1 m/s in free space
+    assert m["collisions"] == 0 and m["qp_failures"] == 0
+    assert 0.05 < m["min_clearance_m"]["ball"] <= 0.1  # recorded as at most the query range
+    assert (tmp_path / "metrics.json").exists() and (tmp_path / "trace.npz").exists()
+    trace = np.load(tmp_path / "trace.npz")
+    assert trace["p_follower"].shape == (1250, 3)
+
+
+def test_direct_framework_drives_the_panda_itself():
+    scene = scene_from_dict({**FREE, "safety": {"method": "cbf", "framework": "direct"}}, "inline")
+    result = run_scene(scene)
+    arrays = result.trace.arrays()
+    assert result.metrics["reached_goal"] is True
+    # in the direct framework the layer's state is the robot's own tool point
+    assert np.allclose(arrays["p_proxy"][:-1], arrays["p_follower"][1:], atol=2e-3)
+
+
+def test_unreachable_waypoints_are_refused_by_check_and_run(tmp_path):
+    text = (
+        "version: 1\nname: far\nrobot: panda\nleader:\n  waypoints:\n"
+        "    - {t: 0.0, p: [0.45, 0.0, 0.25]}\n    - {t: 1.0, p: [1.5, 0.0, 0.2]}\n"
+    )
+    path = write(tmp_path, text)
+    message = (
+        f"error: {path}: leader.waypoints[1].p: [1.5, 0, 0.2] is out of the Panda's reach "
+        "with the gripper pointing down; reachable points lie within about 0.85 m of the "
+        "shoulder (0, 0, 0.333) and 0.15 m or more from the base axis, above the ground\n"
+    )
+    for command in ("check", "run"):
+        result = sandbox(command, str(path))
+        assert result.returncode == 2
+        assert result.stderr == message
