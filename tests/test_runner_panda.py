@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from test_cli import sandbox, write
 
 from sandbox.runner import run_scene
 from sandbox.scene import scene_from_dict
-from test_cli import sandbox, write
 
 FREE = {
     "version": 1,
