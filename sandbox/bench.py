@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sandbox.safety import Boundary, SafetyConfig, SafetyLayer, barrier_rows
+from sandbox.safety.layer import KERNEL_AVAILABLE
 from sandbox.safety.qp import QPFailure, SafetyQP
 
 WORKSPACE_CENTER = np.array([0.45, 0.0, 0.3])
@@ -72,31 +73,74 @@ def _stats(samples_s: list[float]) -> dict[str, float]:
     return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)), "n": len(us)}
 
 
-def bench_safety(n_boundaries: int, *, steps: int = 5000, method: str = "ia-acbf") -> dict:
-    """Time whole safety steps, and OSQP alone on the same rows.
+def bench_safety(
+    n_boundaries: int, *, steps: int = 5000, method: str = "ia-acbf",
+    kernels: tuple[str, ...] | None = None,
+) -> dict:  # fmt: skip
+    """Time whole safety steps on each path of the tick, and OSQP alone on the same rows.
+
+    Args:
+        kernels: The paths to time, `python` (the reference) and `c` (the compiled kernel);
+            None: both, or `python` alone when the kernel is not built.
 
     Returns:
         `step_us` (one `SafetyLayer.step`: nominal input, filter, intention modules,
-        integration), `osqp_us` (OSQP update + solve on the rows of the ticks where u_no
+        integration) on the path a SafetyLayer takes by default, named by `kernel`;
+        `step_us_by_kernel` (each path's), `python_over_c` (the ratio of their medians, None
+        without both), `osqp_us` (OSQP update + solve on the rows of the ticks where u_no
         was not safe), and the share of ticks where the filter changed u_no.
     """
+    if kernels is None:
+        kernels = ("python", "c") if KERNEL_AVAILABLE else ("python",)
     trace = safety_trace(n_boundaries, steps=steps)
     config = SafetyConfig(method=method)
-    layer = SafetyLayer(config, trace.boundaries, trace.references[0], dt=trace.dt)
     osqp = SafetyQP(n_boundaries, eps=config.qp_eps, fast_path=False)
+    by_kernel, osqp_times, active = {}, [], 0
+    for i, kernel in enumerate(kernels):  # the same trace on each path, OSQP on the first
+        step_times, osqp_times_k, active_k = _time_steps(trace, config, kernel,
+                                                         osqp if i == 0 else None)  # fmt: skip
+        by_kernel[kernel] = _stats(step_times)
+        if i == 0:
+            osqp_times, active = osqp_times_k, active_k
+    default = "c" if KERNEL_AVAILABLE and "c" in by_kernel else kernels[0]
+    both = "c" in by_kernel and "python" in by_kernel
+    return {
+        "boundaries": n_boundaries,
+        "ticks": steps,
+        "filter_active_share": active / steps,
+        "kernel": default,
+        "step_us": by_kernel[default],
+        "step_us_by_kernel": by_kernel,
+        "python_over_c": (
+            by_kernel["python"]["median"] / by_kernel["c"]["median"] if both else None
+        ),
+        "osqp_us": _stats(osqp_times) if osqp_times else None,
+    }
+
+
+def _time_steps(
+    trace: SafetyTrace, config: SafetyConfig, kernel: str, osqp: SafetyQP | None
+) -> tuple[list[float], list[float], int]:
+    """Step times [s] over the trace; with `osqp`: also OSQP's on the active ticks' rows."""
+    n_boundaries = len(trace.boundaries)
+    layer = SafetyLayer(config, trace.boundaries, trace.references[0], dt=trace.dt,
+                        kernel=kernel)  # fmt: skip
     step_times, osqp_times, active = [], [], 0
     clock = time.perf_counter
+    zeros = [(0.0, 0.0, 0.0)] * n_boundaries
     for p_ref in trace.references:
-        p, v = layer.position.tolist(), layer.velocity.tolist()
-        radii = layer.radii.tolist()
-        centers = layer.centers.tolist()
-        zeros = [(0.0, 0.0, 0.0)] * n_boundaries
+        if osqp is not None:
+            p, v = layer.position.tolist(), layer.velocity.tolist()
+            radii = layer.radii.tolist()
+            centers = layer.centers.tolist()
         t0 = clock()
         out = layer.step(p_ref)
         step_times.append(clock() - t0)
         if out.solve_path == "free":
             continue
         active += 1
+        if osqp is None:
+            continue
         rows = barrier_rows(p, v, centers, zeros, zeros, radii, mass=config.proxy_mass,
                             alpha1=config.alpha1, alpha2=config.alpha2, dt=trace.dt)  # fmt: skip
         u_no = out.u_nominal.tolist()
@@ -104,13 +148,7 @@ def bench_safety(n_boundaries: int, *, steps: int = 5000, method: str = "ia-acbf
         with contextlib.suppress(QPFailure):
             osqp.solve(u_no, rows.A, rows.b)
         osqp_times.append(clock() - t0)
-    return {
-        "boundaries": n_boundaries,
-        "ticks": steps,
-        "filter_active_share": active / steps,
-        "step_us": _stats(step_times),
-        "osqp_us": _stats(osqp_times) if osqp_times else None,
-    }
+    return step_times, osqp_times, active
 
 
 def run_safety_benchmarks(counts: tuple[int, ...] = (1, 4, 16)) -> list[dict]:
@@ -120,16 +158,23 @@ def run_safety_benchmarks(counts: tuple[int, ...] = (1, 4, 16)) -> list[dict]:
 def format_safety(results: list[dict]) -> str:
     lines = [
         "safety step (nominal input, filter, intention, integration) and OSQP alone [us]",
-        f"{'boundaries':>10} {'active':>7} {'step median':>12} {'step p99':>9} "
+        f"{'boundaries':>10} {'active':>7} {'kernel':>7} {'step median':>12} {'step p99':>9} "
         f"{'osqp median':>12} {'osqp p99':>9} {'osqp/step':>10}",
     ]
     for r in results:
         o = r["osqp_us"] or {"median": math.nan, "p99": math.nan}
-        lines.append(
-            f"{r['boundaries']:>10} {r['filter_active_share']:>7.0%} "
-            f"{r['step_us']['median']:>12.1f} {r['step_us']['p99']:>9.1f} "
-            f"{o['median']:>12.1f} {o['p99']:>9.1f} {o['median'] / r['step_us']['median']:>10.2f}"
-        )
+        for kernel, step in r["step_us_by_kernel"].items():
+            lines.append(
+                f"{r['boundaries']:>10} {r['filter_active_share']:>7.0%} {kernel:>7} "
+                f"{step['median']:>12.1f} {step['p99']:>9.1f} "
+                f"{o['median']:>12.1f} {o['p99']:>9.1f} {o['median'] / step['median']:>10.2f}"
+            )
+    ratios = [f"{r['boundaries']}: {r['python_over_c']:.1f}x" for r in results
+              if r["python_over_c"] is not None]  # fmt: skip
+    if ratios:
+        lines.append(f"kernel: step median python / c  {', '.join(ratios)}")
+    else:
+        lines.append("kernel: the C kernel is not built; python only")
     lines.append("(paper: 4.54 us per safety step on a 4.7 GHz desktop)")
     return "\n".join(lines)
 
@@ -196,4 +241,75 @@ def format_tick(result: dict) -> str:
         f"  PyBullet floor  median {f['median']:7.1f}   p99 {f['p99']:7.1f}",
         f"  ratio tick / floor (medians) {result['ratio_median']:.2f}; "
         f"{result['realtime_factor']:.1f}x real time at 500 Hz",
+    ])  # fmt: skip
+
+
+def bench_serve(*, seconds: float = 30.0, port: int = 0) -> dict:
+    """The loop's timing with the viser server running and one websocket client watching.
+
+    The client is a `ViewerProbe` (viser's own protocol, like a browser tab); it drags the
+    gizmo round a 5 cm circle at 30 Hz so the robot, and so the page, keep moving.
+
+    Returns:
+        The share of ticks on time (started within one period of their deadline), the tick
+        p99 (median and worst of the per-second p99s), and the rate at which the client
+        received tool-point updates.
+    """
+    import socket
+    import threading
+
+    from sandbox.paths import DEFAULT_SCENE, SCENES_DIR
+    from sandbox.ui.app import SandboxApp
+    from sandbox.ui.probe import ViewerProbe
+
+    if port == 0:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+    app = SandboxApp(DEFAULT_SCENE, SCENES_DIR, host="127.0.0.1", port=port)
+    viewer = threading.Thread(target=app.serve_forever, name="viewer", daemon=True)
+    viewer.start()
+    probe = None
+    try:
+        while app.last_snapshot is None:  # the loop process is up and publishing
+            time.sleep(0.1)
+        probe = ViewerProbe(f"ws://127.0.0.1:{port}")
+        start = app.last_snapshot.status
+        center = np.array([0.45, 0.0, 0.25])
+        p99s, t0 = [], time.monotonic()
+        n_updates0 = 0
+        while (elapsed := time.monotonic() - t0) < seconds:
+            angle = 2.0 * math.pi * elapsed / 4.0
+            probe.drag_gizmo(tuple(center + 0.05 * np.array([math.cos(angle), math.sin(angle), 0])))
+            time.sleep(1.0 / 30.0)
+            if int(elapsed * 2) != int((elapsed - 1 / 30) * 2):  # twice a second
+                p99s.append(app.last_snapshot.status["tick_p99_us"])
+            if elapsed < 1.0:
+                n_updates0 = probe.updates["/tool"]
+        end = app.last_snapshot.status
+        ticks = end["ticks"] - start["ticks"]
+        late = end["late_ticks"] - start["late_ticks"]
+        rate = (probe.updates["/tool"] - n_updates0) / (seconds - 1.0)
+    finally:
+        if probe is not None:
+            probe.close()
+        app.close()
+    return {
+        "seconds": seconds,
+        "ticks": int(ticks),
+        "on_time_share": 1.0 - late / max(ticks, 1),
+        "tick_p99_us": {"median": float(np.median(p99s)), "max": float(np.max(p99s))},
+        "tick_median_us": end["tick_us"],
+        "viewer_updates_hz": rate,
+    }
+
+
+def format_serve(result: dict) -> str:
+    p99 = result["tick_p99_us"]
+    return "\n".join([
+        f"serve: {result['seconds']:.0f} s with the viser server and one websocket client",
+        f"  ticks on time {result['on_time_share']:.2%} of {result['ticks']} (target 99.9%)",
+        f"  tick median {result['tick_median_us']:.0f} us; p99 per second: median "
+        f"{p99['median']:.0f} us, worst {p99['max']:.0f} us",
+        f"  viewer updates {result['viewer_updates_hz']:.1f} Hz (target 25 Hz)",
     ])  # fmt: skip

@@ -42,8 +42,16 @@ def _parser() -> argparse.ArgumentParser:
     reproduce.add_argument("study", choices=STUDIES)
     reproduce.add_argument("--out", default="results", help="folder for the results")
 
+    serve = sub.add_parser("serve", help="the browser sandbox")
+    serve.add_argument("scene", nargs="?", default=None,
+                       help="scene file (default: scenes/ball_classification.yaml)")  # fmt: skip
+    serve.add_argument("--host", default="127.0.0.1",
+                       help="interface to bind (default 127.0.0.1: this machine only)")  # fmt: skip
+    serve.add_argument("--port", type=int, default=8080)
+
     bench = sub.add_parser("bench", help="performance benchmarks (median, p99)")
-    bench.add_argument("which", nargs="?", default="all", choices=("safety", "tick", "all"))
+    bench.add_argument("which", nargs="?", default="all",
+                       choices=("safety", "tick", "serve", "all"))  # fmt: skip
     bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
     check = sub.add_parser("check", help="validate a scene file")
@@ -105,11 +113,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         results["safety"] = bench.run_safety_benchmarks()
     if args.which in ("tick", "all"):
         results["tick"] = bench.bench_tick()
+    if args.which in ("serve", "all"):
+        results["serve"] = bench.bench_serve()
     if args.json:
         print(json.dumps(results, indent=2))
     else:
         texts = [bench.format_safety(results["safety"])] if "safety" in results else []
         texts += [bench.format_tick(results["tick"])] if "tick" in results else []
+        texts += [bench.format_serve(results["serve"])] if "serve" in results else []
         print("\n\n".join(texts))
     return 0
 
@@ -125,7 +136,15 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": _cmd_run, "reproduce": _cmd_reproduce, "bench": _cmd_bench, "check": _cmd_check}
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from sandbox.paths import DEFAULT_SCENE, SCENES_DIR
+    from sandbox.ui.app import serve
+
+    serve(args.scene or DEFAULT_SCENE, scenes_dir=SCENES_DIR, host=args.host, port=args.port)
+    return 0
+
+
+COMMANDS = {"serve": _cmd_serve, "run": _cmd_run, "reproduce": _cmd_reproduce, "bench": _cmd_bench, "check": _cmd_check}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

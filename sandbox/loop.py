@@ -108,6 +108,7 @@ class ControlLoop:
         self.k = 0
         self.direct = safety.config.framework == "direct"
         self.last: StepResult | None = None
+        self.last_tick_us = self.last_safety_us = 0.0  # wall time of the last tick [us]
         self.gripper_closed = False
 
     def tick(self, trace: Trace | None = None) -> StepResult:
@@ -131,10 +132,11 @@ class ControlLoop:
         self.gripper_closed = sample.gripper_closed
         follower.step()
         t3 = time.perf_counter_ns()
+        self.last_tick_us, self.last_safety_us = (t3 - t0) * 1e-3, (t2 - t1) * 1e-3
         if trace is not None:
             self._record(trace, t, sample.position, p_f, out, sample.stale)
-            trace.tick_us[self.k] = (t3 - t0) * 1e-3
-            trace.safety_us[self.k] = (t2 - t1) * 1e-3
+            trace.tick_us[self.k] = self.last_tick_us
+            trace.safety_us[self.k] = self.last_safety_us
             trace.length = self.k + 1
         if self.on_tick is not None:
             self.on_tick(self.k)

@@ -7,16 +7,21 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sandbox.errors import SandboxError, SceneError
+from sandbox.follower.base import Follower
 from sandbox.follower.point2d import Point2DFollower
 from sandbox.leader.scripted import ScriptedLeader
 from sandbox.loop import ControlLoop, Trace
 from sandbox.metrics import compute_metrics, point_clearance
 from sandbox.safety import Boundary, SafetyLayer
 from sandbox.scene import Scene
+
+if TYPE_CHECKING:
+    from sandbox.world import World
 
 PANDA_SUBSTEPS = 2  # physics steps per control tick (1 kHz physics at 500 Hz control)
 
@@ -39,6 +44,15 @@ def boundaries_of(scene: Scene) -> list[Boundary]:
         for o in scene.objects
         if o.boundary_radius is not None
     ]
+
+
+DEFAULT_START = (0.45, 0.0, 0.3)  # [m] tool point when a scene's leader gives no waypoint
+
+
+def start_point(scene: Scene) -> np.ndarray:
+    """(3,) where a run starts: the leader's first waypoint, else `DEFAULT_START` [m]."""
+    points = scene.leader.points
+    return np.array(points[0] if len(points) else DEFAULT_START, dtype=float)
 
 
 def scripted_leader(scene: Scene) -> ScriptedLeader:
@@ -91,6 +105,32 @@ class _Contacts:
             self.contact[name][k] = name in touching
 
 
+def build_follower(scene: Scene) -> tuple[Follower, World | None]:
+    """The scene's robot (and, for the Panda, the PyBullet world it lives in).
+
+    Raises:
+        SceneError: A Panda scene whose leader leaves the arm's reach.
+    """
+    if scene.robot == "panda":
+        check_reach(scene)
+        from sandbox.follower.panda import PandaFollower
+        from sandbox.world import World
+
+        world = World(scene.objects, dt_physics=scene.dt / PANDA_SUBSTEPS)
+        follower = PandaFollower(world, rate_hz=scene.rate_hz, substeps=PANDA_SUBSTEPS,
+                                 payload=scene.follower.payload)  # fmt: skip
+        return follower, world
+    spec = scene.follower
+    disturbance = spec.disturbance
+    follower = Point2DFollower(
+        dt=scene.dt,
+        mass_error=spec.mass_error,
+        amplitude=disturbance.amplitude if disturbance else 0.0,
+        omega=disturbance.omega if disturbance else 1.0,
+    )
+    return follower, None
+
+
 def run_scene(
     scene: Scene,
     *,
@@ -111,26 +151,11 @@ def run_scene(
     start = leader.position(0.0)
     safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
     steps = int(round(scene.duration_s * scene.rate_hz))
-    names = tuple(o.name for o in scene.objects)
-    if scene.robot == "panda":
-        check_reach(scene)
-        from sandbox.follower.panda import PandaFollower
-        from sandbox.world import World
-
-        world = World(scene.objects, dt_physics=scene.dt / PANDA_SUBSTEPS)
-        follower = PandaFollower(world, rate_hz=scene.rate_hz, substeps=PANDA_SUBSTEPS,
-                                 payload=scene.follower.payload)  # fmt: skip
+    follower, world = build_follower(scene)
+    judge = None
+    if world is not None:
+        names = tuple(o.name for o in scene.objects)
         judge = _Contacts(world, follower.body_id, names, steps)
-    else:
-        spec = scene.follower
-        disturbance = spec.disturbance
-        follower = Point2DFollower(
-            dt=scene.dt,
-            mass_error=spec.mass_error,
-            amplitude=disturbance.amplitude if disturbance else 0.0,
-            omega=disturbance.omega if disturbance else 1.0,
-        )
-        judge = None
     follower.reset(start)
     loop = ControlLoop(safety=safety, follower=follower, leader=leader, dt=scene.dt,
                        on_tick=judge)  # fmt: skip

@@ -12,9 +12,8 @@ matplotlib.use("Agg")  # files only, no display
 
 import matplotlib.pyplot as plt  # noqa: E402
 
+from sandbox.paths import SCENES_DIR  # noqa: E402
 from sandbox.scene import Scene  # noqa: E402
-
-SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
 
 
 def scene_path(name: str) -> Path:

@@ -1,0 +1,167 @@
+"""`python -m sandbox serve`: the viser server in this process, the 500 Hz loop in another.
+
+Measured here, a viser server in the same process as a 500 Hz Python loop stalls ticks for up
+to tens of milliseconds (GIL contention), so the loop runs in its own process (DESIGN.md).
+The page's gizmo pose and gripper go to the loop as latest values, settings as commands; the
+loop publishes snapshots that this process draws at the viewer's rate. A slow or closed
+browser tab only slows this process, never the loop.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import viser
+
+from sandbox.runner import check_reach, start_point
+from sandbox.scene import Scene, load_scene
+from sandbox.ui.engine import run_engine
+from sandbox.ui.panel import Panel
+from sandbox.ui.shared import Mailbox
+from sandbox.ui.snapshot import SnapshotLayout
+from sandbox.ui.view import SceneView
+
+VIEW_HZ = 30.0
+PLOT_HZ = 5.0
+SNAPSHOT_CAPACITY = 4096  # floats: 4 status blocks of a 64-object, 64-boundary scene
+
+
+class SandboxApp:
+    """The page and the loop process behind it.
+
+    Args:
+        scene_path: The scene to open.
+        scenes_dir: The folder the scene picker lists (only its *.yaml files).
+        host: Interface to bind; 127.0.0.1 unless the user asks for another.
+        port: TCP port.
+    """
+
+    def __init__(self, scene_path: Path, scenes_dir: Path, *, host: str, port: int) -> None:
+        self.scenes = {p.name: p for p in sorted(scenes_dir.glob("*.yaml"))}
+        self.scene_path = scene_path
+        self.scene = self._load(scene_path)
+        ctx = mp.get_context("spawn")  # no forked PyBullet or viser threads in the child
+        self.gizmo_box = Mailbox(4, ctx)
+        self.snapshot_box = Mailbox(SNAPSHOT_CAPACITY, ctx)
+        self.commands = ctx.Queue()
+        self.stop_event = ctx.Event()
+        self.process = ctx.Process(
+            target=run_engine, name="sandbox-loop", daemon=True,
+            args=(str(scene_path), self.gizmo_box, self.snapshot_box, self.commands,
+                  self.stop_event),
+        )  # fmt: skip
+        self.process.start()
+        self.server = viser.ViserServer(host=host, port=port, label="IA-ACBF sandbox")
+        self.generation = 1
+        self.gripper_closed = False
+        self.view: SceneView | None = None
+        self.panel: Panel | None = None
+        self.last_snapshot = None
+        self.views_drawn = 0
+        self._closed = False
+        self._build()
+
+    @staticmethod
+    def _load(path: Path) -> Scene:
+        scene = load_scene(path)
+        check_reach(scene)
+        return scene
+
+    def _build(self) -> None:
+        scene = self.scene
+        start = start_point(scene)
+        self.layout = SnapshotLayout(len(scene.objects),
+                                     sum(o.boundary_radius is not None for o in scene.objects))  # fmt: skip
+        self.view = SceneView(self.server, scene, start)
+        self.view.gizmo.on_update(lambda _: self._send_gizmo())
+        names = tuple(o.name for o in scene.objects if o.boundary_radius is not None)
+        current = self.scene_path.name if self.scene_path.name in self.scenes else ""
+        self.panel = Panel(
+            self.server, names=names, config=scene.safety,
+            scenes=list(self.scenes) or [current], current_scene=current or next(iter(self.scenes), ""),
+            send=self.commands.put, on_gripper=self._set_gripper, on_home=self._gizmo_home,
+            on_scene=self._switch_scene,
+        )  # fmt: skip
+        self._send_gizmo()
+
+    def _send_gizmo(self) -> None:
+        assert self.view is not None
+        x, y, z = self.view.gizmo.position
+        self.gizmo_box.write(np.array([x, y, z, float(self.gripper_closed)]))
+
+    def _set_gripper(self, closed: bool) -> None:
+        self.gripper_closed = closed
+        self._send_gizmo()
+
+    def _gizmo_home(self) -> None:
+        if self.last_snapshot is not None and self.view is not None:
+            self.view.gizmo.position = tuple(self.last_snapshot.vectors["p_tool"])
+            self._send_gizmo()
+
+    def _switch_scene(self, name: str) -> None:
+        path = self.scenes.get(name)  # only the listed files: the page opens no other path
+        if path is None or path == self.scene_path:
+            return
+        self.server.scene.reset()
+        if self.panel is not None:
+            self.panel.remove()
+        self.scene_path, self.scene = path, self._load(path)
+        self.generation += 1
+        self.commands.put(("load", str(path)))
+        self._build()
+
+    def serve_forever(self) -> None:
+        """Draw snapshots until interrupted (Ctrl-C), then stop the loop and free the port."""
+        next_plot = 0.0
+        try:
+            while self.process.is_alive() and not self._closed:
+                values = self.snapshot_box.read()
+                if values is not None and len(values) == self.layout.size:
+                    snap = self.layout.decode(values)
+                    if int(snap.status["generation"]) == self.generation:
+                        self.last_snapshot = snap
+                        self.view.update(snap)
+                        self.panel.record(snap)
+                        self.views_drawn += 1
+                        now = time.monotonic()
+                        if now >= next_plot:
+                            self.panel.refresh(snap)
+                            next_plot = now + 1.0 / PLOT_HZ
+                time.sleep(1.0 / VIEW_HZ)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Stop the loop process and the server (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self.stop_event.set()
+        self.process.join(timeout=5.0)
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(timeout=2.0)
+        self.server.stop()
+
+
+def serve(scene_path: str | Path, *, scenes_dir: Path, host: str = "127.0.0.1",
+          port: int = 8080) -> None:  # fmt: skip
+    """Open the sandbox page on http://host:port and run until Ctrl-C."""
+    app = SandboxApp(Path(scene_path), scenes_dir, host=host, port=port)
+    signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops as cleanly as Ctrl-C
+    try:
+        print(f"sandbox: {app.scene.name} on http://{host}:{port} (Ctrl-C stops)", flush=True)
+        app.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut shutdown
+        app.close()
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt

@@ -1,0 +1,235 @@
+"""The loop process of `serve`: the scene's control loop paced to the wall clock at 500 Hz.
+
+It never waits for the viewer. The gizmo pose and gripper arrive in a `Mailbox` (latest
+value wins); settings and commands arrive on a queue drained every few ticks without
+blocking; a `Snapshot` goes out in another mailbox at the viewer's rate.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import queue
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from sandbox.leader.base import LeaderSample
+from sandbox.loop import ControlLoop
+from sandbox.runner import boundaries_of, build_follower, start_point
+from sandbox.safety import SafetyLayer
+from sandbox.scene import Scene, load_scene
+from sandbox.ui.shared import Mailbox
+from sandbox.ui.snapshot import N_LINKS, PER_BOUNDARY, Snapshot, SnapshotLayout
+
+SNAPSHOT_HZ = 30.0
+COMMAND_EVERY = 10  # ticks between two looks at the command queue (20 ms at 500 Hz)
+LOOP_NICENESS = -10  # the loop process's priority, if the OS allows raising it
+STATS_WINDOW = 500  # ticks behind the status medians (1 s at 500 Hz)
+
+
+class GizmoLeader:
+    """The leader of `serve`: the pose the browser's transform gizmo was last dragged to.
+
+    The viewer writes [x, y, z, gripper] into `mailbox`; `sample` reads the latest value
+    (a few microseconds, never blocking) and holds it between drags.
+    """
+
+    def __init__(self, mailbox: Mailbox, start: np.ndarray) -> None:
+        self.mailbox = mailbox
+        self.position = np.array(start, dtype=float)
+        self.gripper_closed = False
+
+    def sample(self, t: float) -> LeaderSample:
+        values = self.mailbox.read()
+        if values is not None and len(values) == 4 and np.all(np.isfinite(values)):
+            self.position = values[:3]
+            self.gripper_closed = bool(values[3] > 0.5)
+        return LeaderSample(position=self.position, gripper_closed=self.gripper_closed)
+
+
+class Engine:
+    """One scene's loop, its pacing and its snapshots (runs inside the loop process)."""
+
+    def __init__(self, scene: Scene, gizmo: Mailbox, snapshots: Mailbox, generation: int) -> None:
+        self.scene = scene
+        self.snapshots = snapshots
+        self.generation = generation
+        start = start_point(scene)
+        self.layout = SnapshotLayout(len(scene.objects), len(boundaries_of(scene)))
+        self.safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
+        self.follower, self.world = build_follower(scene)
+        self.follower.reset(start)
+        self.leader = GizmoLeader(gizmo, start)
+        self.loop = ControlLoop(safety=self.safety, follower=self.follower, leader=self.leader,
+                                dt=scene.dt)  # fmt: skip
+        self.paused = False
+        self.late_ticks = 0
+        self.tick_times: deque[float] = deque(maxlen=STATS_WINDOW)
+        self.safety_times: deque[float] = deque(maxlen=STATS_WINDOW)
+        self.tick_starts: deque[float] = deque(maxlen=STATS_WINDOW)
+
+    def close(self) -> None:
+        if self.world is not None:
+            self.world.close()
+
+    def apply(self, command: tuple[str, Any]) -> None:
+        """A command from the viewer (the queue's latest values, in order)."""
+        kind, value = command
+        if kind == "config":
+            changes = {k: v for k, v in value.items() if v != getattr(self.safety.config, k)}
+            if changes:
+                self.safety.update_config(dataclasses.replace(self.safety.config, **changes))
+        elif kind == "pause":
+            self.paused = bool(value)
+
+    def tick(self, start: float) -> None:
+        self.tick_starts.append(start)
+        self.loop.tick()
+        self.tick_times.append(self.loop.last_tick_us)
+        self.safety_times.append(self.loop.last_safety_us)
+
+    def publish(self) -> None:
+        out = self.loop.last
+        scene, safety = self.scene, self.safety
+        n = len(safety.names)
+        starts = self.tick_starts
+        rate = (len(starts) - 1) / (starts[-1] - starts[0]) if len(starts) > 1 and \
+            starts[-1] > starts[0] else 0.0  # fmt: skip
+        status = {
+            "generation": self.generation, "t": self.loop.k * scene.dt, "loop_hz": rate,
+            "late_ticks": self.late_ticks, "ticks": self.loop.k,
+            "tick_us": float(np.median(self.tick_times)) if self.tick_times else 0.0,
+            "tick_p99_us": float(np.percentile(self.tick_times, 99)) if self.tick_times else 0.0,
+            "safety_us": float(np.median(self.safety_times)) if self.safety_times else 0.0,
+            "qp_failures": safety.qp_failures, "stale": 0.0, "paused": float(self.paused),
+            "gripper_closed": float(self.leader.gripper_closed),
+            "e1": float(out.events.e1) if out else 0.0, "e3": float(out.events.e3) if out else 0.0,
+            "e4": float(out.events.e4) if out else 0.0, "rho": out.events.rho if out else 1.0,
+        }  # fmt: skip
+        zeros = np.zeros(3)
+        vectors = {
+            "p_reference": self.leader.position, "p_proxy": safety.position,
+            "p_tool": self.follower.tool_point(),
+            "u_nominal": out.u_nominal if out else zeros, "u_safe": out.u_safe if out else zeros,
+        }  # fmt: skip
+        boundaries = np.zeros((n, len(PER_BOUNDARY)))
+        if n:
+            boundaries[:, 0:3] = safety.centers
+            boundaries[:, 3] = safety.radii
+            if out is not None:
+                boundaries[:, 4] = out.confidence
+                boundaries[:, 5] = out.delta_h
+                boundaries[:, 6] = out.interaction
+                boundaries[:, 7] = out.events.e2
+                boundaries[:, 8] = out.h_tilde
+        links, objects = self._poses()
+        snapshot = Snapshot(status, vectors, links, objects, boundaries)
+        self.snapshots.write(self.layout.encode(snapshot))
+
+    def _poses(self) -> tuple[np.ndarray, np.ndarray]:
+        links = np.zeros((N_LINKS, 7))
+        links[:, 6] = 1.0
+        objects = np.zeros((len(self.scene.objects), 7))
+        objects[:, 6] = 1.0
+        if self.world is None:
+            return links, objects
+        from sandbox._pybullet import pybullet
+
+        cid, body = self.world.client_id, self.follower.body_id
+        states = pybullet.getLinkStates(body, list(range(N_LINKS - 1)),
+                                        computeForwardKinematics=1, physicsClientId=cid)  # fmt: skip
+        for i, state in enumerate(states):
+            links[i + 1, :3], links[i + 1, 3:] = state[4], state[5]
+        for i, o in enumerate(self.scene.objects):
+            position, orientation = pybullet.getBasePositionAndOrientation(
+                self.world.body_of(o.name), physicsClientId=cid)  # fmt: skip
+            objects[i, :3], objects[i, 3:] = position, orientation
+        return links, objects
+
+
+def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: Any,
+               stop: Any) -> None:  # fmt: skip
+    """Entry point of the loop process: run the scene until `stop` is set.
+
+    Args:
+        scene_path: The scene file (validated by the parent already).
+        gizmo: Mailbox of [x, y, z, gripper] from the viewer.
+        snapshots: Mailbox for the snapshots to the viewer.
+        commands: Queue of (kind, value) from the viewer: ("config", {field: value}),
+            ("pause", bool), ("reset", None), ("load", path).
+        stop: Event that ends the process.
+    """
+    _raise_priority()
+    generation = 1
+    engine = Engine(load_scene(scene_path), gizmo, snapshots, generation)
+    period = engine.scene.dt
+    publish_every = max(1, int(round(1.0 / (SNAPSHOT_HZ * period))))
+    deadline = time.perf_counter()
+    k = 0
+    try:
+        while not stop.is_set():
+            if k % COMMAND_EVERY == 0:
+                for kind, value in _drain(commands):
+                    if kind in ("reset", "load"):
+                        engine.close()
+                        generation += 1
+                        path = value if kind == "load" else scene_path
+                        scene_path = path
+                        engine = Engine(load_scene(path), gizmo, snapshots, generation)
+                        period = engine.scene.dt
+                        deadline = time.perf_counter()
+                    else:
+                        engine.apply((kind, value))
+            now = time.perf_counter()
+            if deadline - now > 2e-4:
+                time.sleep(deadline - now - 1e-4)
+            while time.perf_counter() < deadline:  # the last 100 us: yield, then check
+                time.sleep(0)
+            start = time.perf_counter()
+            if start - deadline > period:
+                engine.late_ticks += 1
+                if start - deadline > 0.1:  # a long stall (suspend): do not try to catch up
+                    deadline = start
+            if not engine.paused:
+                engine.tick(start)
+            if k % publish_every == 0:
+                engine.publish()
+            deadline += period
+            k += 1
+    except KeyboardInterrupt:  # Ctrl-C reaches the whole process group; the parent stops us
+        pass
+    finally:
+        engine.close()
+
+
+def _raise_priority() -> None:
+    """Ask the OS to run the loop before the viewer, where it allows (else a no-op).
+
+    On a 2-core machine the viewer, the browser and the loop compete for the cores. The
+    loop asks for the lowest real-time priority (SCHED_FIFO 1: it sleeps most of each
+    period, so it cannot starve the rest), else a higher nice value.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        return
+    except (AttributeError, PermissionError, OSError):
+        pass
+    with contextlib.suppress(OSError):  # PermissionError included
+        os.setpriority(os.PRIO_PROCESS, 0, LOOP_NICENESS)
+
+
+def _drain(commands: Any) -> list[tuple[str, Any]]:
+    """Everything waiting on the queue, without blocking; config changes merged."""
+    items: list[tuple[str, Any]] = []
+    while True:
+        try:
+            items.append(commands.get_nowait())
+        except queue.Empty:
+            return items
+        except (EOFError, OSError):  # the viewer is gone
+            return items
+

@@ -1,0 +1,167 @@
+"""The side panel: leader controls, method and parameters, live plots and status.
+
+Every control sends its value to the loop process as a command; nothing here touches the
+simulation directly.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import viser
+import viser.uplot as uplot
+
+from sandbox.safety.config import METHODS, SafetyConfig
+from sandbox.ui.snapshot import Snapshot
+
+PLOT_SECONDS = 10.0
+PLOT_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2",
+               "#17becf")  # fmt: skip
+
+#: (field, label, min, max, step) of the parameter sliders.
+SLIDERS = (
+    ("proxy_mass", "proxy mass M_p [kg]", 0.2, 10.0, 0.1),
+    ("stiffness", "K_p [N/m]", 50.0, 2000.0, 10.0),
+    ("damping", "D_p [N s/m]", 5.0, 200.0, 1.0),
+    ("p_ref", "p_ref (E1) [m]", 0.002, 0.1, 0.001),
+    ("h_ref", "h_ref (E2) [m]", 0.0005, 0.02, 0.0005),
+    ("u_ref1", "u_ref1 (E3) [N]", 0.05, 5.0, 0.05),
+    ("u_ref2", "u_ref2 (E4)", 0.05, 1.0, 0.05),
+    ("growth_rate", "r, growth [1/s]", 0.5, 20.0, 0.1),
+    ("decay_rate", "D, decay [1/s]", 0.2, 20.0, 0.1),
+    ("learning_gain", "k [m/tick]", 1e-5, 5e-4, 1e-5),
+    ("c1", "c1", 0.0, 0.5, 0.01),
+    ("c2", "c2", 0.5, 1.0, 0.01),
+)
+
+
+class Panel:
+    """The GUI of one scene.
+
+    Args:
+        server: The viser server.
+        names: Boundary names, in the layer's order.
+        config: The scene's safety configuration (the sliders' starting values).
+        scenes: Scene files the picker offers, by display name.
+        current_scene: Display name of the scene shown.
+        send: Sends a (kind, value) command to the loop process.
+        on_gripper: Called with the gripper command (True = closed).
+        on_home: Called when the user asks to put the gizmo back on the tool point.
+        on_scene: Called with a display name from the scene picker.
+    """
+
+    def __init__(
+        self, server: viser.ViserServer, *, names: tuple[str, ...], config: SafetyConfig,
+        scenes: list[str], current_scene: str, send: Callable[[tuple[str, Any]], None],
+        on_gripper: Callable[[bool], None], on_home: Callable[[], None],
+        on_scene: Callable[[str], None],
+    ) -> None:  # fmt: skip
+        gui = server.gui
+        self.names = names
+        self.send = send
+        self.handles: list[Any] = []
+        add = self._keep
+
+        with gui.add_folder("Leader") as folder:
+            self.handles.append(folder)
+            gripper = add(gui.add_button_group("gripper", ("open", "close")))
+            gripper.on_click(lambda event: on_gripper(event.target.value == "close"))
+            home = add(gui.add_button("gizmo to tool point", hint="Put the gizmo on the tool"))
+            home.on_click(lambda _: on_home())
+        with gui.add_folder("Safety") as folder:
+            self.handles.append(folder)
+            method = add(gui.add_dropdown("method", METHODS, initial_value=config.method))
+            method.on_update(lambda event: send(("config", {"method": event.target.value})))
+            pause = add(gui.add_checkbox("paused", False))
+            pause.on_update(lambda event: send(("pause", event.target.value)))
+            reset = add(gui.add_button("reset scene"))
+            reset.on_click(lambda _: send(("reset", None)))
+            picker = add(gui.add_dropdown("scene", scenes, initial_value=current_scene))
+            picker.on_update(lambda event: on_scene(event.target.value))
+        with gui.add_folder("Parameters", expand_by_default=False) as folder:
+            self.handles.append(folder)
+            for field, label, low, high, step in SLIDERS:
+                value = float(np.clip(getattr(config, field), low, high))
+                slider = add(gui.add_slider(label, low, high, step, value))
+                slider.on_update(self._on_slider(field))
+        self.status = add(gui.add_markdown("starting..."))
+        self.history: deque[tuple[float, np.ndarray, np.ndarray, tuple]] = deque()
+        self.plots = self._make_plots(gui)
+
+    def _keep(self, handle: Any) -> Any:
+        self.handles.append(handle)
+        return handle
+
+    def _on_slider(self, field: str) -> Callable[[Any], None]:
+        return lambda event: self.send(("config", {field: float(event.target.value)}))
+
+    def _make_plots(self, gui: Any) -> dict[str, Any]:
+        n = len(self.names)
+        x = np.zeros(1)
+        series = (uplot.Series(label="t [s]"),) + tuple(
+            uplot.Series(label=name, stroke=PLOT_COLORS[i % len(PLOT_COLORS)], width=2)
+            for i, name in enumerate(self.names)
+        )
+        scales = {"x": uplot.Scale(time=False)}
+        plots = {
+            "confidence": self._keep(gui.add_uplot(
+                data=(x,) + (x,) * n, series=series, title="confidence c_t",
+                scales={**scales, "y": uplot.Scale(range=(0.0, 1.0))}, aspect=2.2,
+            )),
+            "delta_h": self._keep(gui.add_uplot(
+                data=(x,) + (x,) * n, series=series, title="delta h [mm]", scales=scales,
+                aspect=2.2,
+            )),
+        }  # fmt: skip
+        event_series = (uplot.Series(label="t [s]"),) + tuple(
+            uplot.Series(label=label, stroke=PLOT_COLORS[i], width=2)
+            for i, label in enumerate(("E1 sync", "E2 near (any)", "E3 input", "E4 blocked"))
+        )
+        plots["events"] = self._keep(gui.add_uplot(
+            data=(x,) * 5, series=event_series, title="events (stacked, on = high)",
+            scales={**scales, "y": uplot.Scale(range=(-0.2, 4.2))}, aspect=2.2,
+        ))  # fmt: skip
+        return plots
+
+    def remove(self) -> None:
+        for handle in reversed(self.handles):
+            handle.remove()
+
+    def record(self, snap: Snapshot) -> None:
+        """Add a snapshot to the plot history (call for every snapshot)."""
+        t = snap.status["t"]
+        if self.history and t < self.history[-1][0]:
+            self.history.clear()  # the scene was reset
+        events = (snap.status["e1"], float(np.any(snap.boundary("e2"))), snap.status["e3"],
+                  snap.status["e4"])  # fmt: skip
+        self.history.append((t, snap.boundary("confidence").copy(),
+                             snap.boundary("delta_h").copy(), events))  # fmt: skip
+        while self.history and self.history[0][0] < t - PLOT_SECONDS:
+            self.history.popleft()
+
+    def refresh(self, snap: Snapshot) -> None:
+        """Redraw the plots and the status text (call at a few Hz)."""
+        if not self.history:
+            return
+        t = np.array([h[0] for h in self.history])
+        confidence = np.array([h[1] for h in self.history]).reshape(len(t), -1)
+        delta_h = np.array([h[2] for h in self.history]).reshape(len(t), -1) * 1e3
+        events = np.array([h[3] for h in self.history])
+        self.plots["confidence"].data = (t, *confidence.T)
+        self.plots["delta_h"].data = (t, *delta_h.T)
+        self.plots["events"].data = (t, *(events.T * 0.8 + np.arange(4)[:, None]))
+        s = snap.status
+        flags = []
+        if s["paused"]:
+            flags.append("**paused**")
+        if s["stale"]:
+            flags.append("**leader stale**")
+        self.status.content = "\n".join([
+            f"loop **{s['loop_hz']:.0f} Hz**, late ticks {int(s['late_ticks'])}, "
+            f"tick {s['tick_us']:.0f} us, safety step {s['safety_us']:.0f} us",
+            f"solver fallbacks {int(s['qp_failures'])}, t = {s['t']:.1f} s "
+            f"{' '.join(flags)}",
+        ])  # fmt: skip

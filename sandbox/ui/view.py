@@ -1,0 +1,156 @@
+"""The 3-D scene of the page: the Panda, the objects, the safety spheres, the proxy, the gizmo.
+
+The viewer never runs physics: every pose comes from the loop's snapshots. The Panda is drawn
+from pybullet_data's own visual meshes, one frame per link posed from the snapshot, so the
+page shows exactly the robot the loop simulates.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pybullet_data
+import trimesh
+import viser
+
+from sandbox.scene import Scene
+from sandbox.ui.snapshot import Snapshot
+
+PANDA_URDF = Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
+
+#: Boundary states and their colours (r, g, b) on the page.
+BOUNDARY_COLORS = {
+    "idle": (90, 140, 220),  # at its initial radius, no interaction
+    "growing": (245, 180, 30),  # interaction: the confidence is growing
+    "shrunk": (60, 190, 90),  # Delta h > 0, holding or shrinking
+    "recovering": (235, 110, 40),  # Delta h coming back down to its initial radius
+}
+BOUNDARY_OPACITY = 0.22
+
+
+def _wxyz(xyzw: np.ndarray) -> tuple[float, float, float, float]:
+    x, y, z, w = (float(v) for v in xyzw)
+    return w, x, y, z
+
+
+def _rgb(color: tuple[float, float, float]) -> tuple[int, int, int]:
+    return tuple(int(round(255 * c)) for c in color)  # type: ignore[return-value]
+
+
+def panda_visuals() -> list[tuple[int, Path, np.ndarray]]:
+    """(snapshot link row, mesh file, 4x4 visual origin) of every Panda link with a mesh.
+
+    Row 0 is the base (panda_link0), row i + 1 is PyBullet link i (joint i's child).
+    """
+    root = ET.parse(PANDA_URDF).getroot()
+    order = ["panda_link0"] + [j.find("child").get("link") for j in root.findall("joint")]
+    visuals = []
+    for link in root.findall("link"):
+        visual = link.find("visual")
+        mesh = None if visual is None else visual.find("geometry/mesh")
+        if mesh is None:
+            continue
+        origin = visual.find("origin")
+        xyz = np.zeros(3) if origin is None else np.array(origin.get("xyz", "0 0 0").split(), float)
+        rpy = np.zeros(3) if origin is None else np.array(origin.get("rpy", "0 0 0").split(), float)
+        transform = trimesh.transformations.euler_matrix(*rpy, axes="sxyz")
+        transform[:3, 3] = xyz
+        path = PANDA_URDF.parent / mesh.get("filename").removeprefix("package://")
+        visuals.append((order.index(link.get("name")), path, transform))
+    return visuals
+
+
+class SceneView:
+    """Everything drawn in the 3-D view, built from a scene and moved by snapshots.
+
+    Args:
+        server: The viser server.
+        scene: The scene shown.
+        gizmo_start: (3,) where the transform gizmo starts [m].
+    """
+
+    def __init__(self, server: viser.ViserServer, scene: Scene, gizmo_start: np.ndarray) -> None:
+        self.server, self.scene = server, scene
+        api = server.scene
+        server.initial_camera.position = (1.05, -0.7, 0.62)
+        server.initial_camera.look_at = (0.42, 0.0, 0.18)
+        api.add_grid("/ground", width=1.6, height=1.6, cell_size=0.1, section_size=0.5,
+                     position=(0.4, 0.0, 0.0))  # fmt: skip
+        self.links: dict[int, viser.FrameHandle] = {}
+        if scene.robot == "panda":
+            for row, path, transform in panda_visuals():
+                if row not in self.links:
+                    self.links[row] = api.add_frame(f"/panda/link{row}", show_axes=False)
+                mesh = trimesh.load(path, force="mesh")
+                mesh.apply_transform(transform)
+                api.add_mesh_trimesh(f"/panda/link{row}/{path.stem}", mesh)
+        self.objects = {}
+        for o in scene.objects:
+            name = f"/objects/{o.name}"
+            if o.shape == "sphere":
+                handle = api.add_icosphere(name, radius=float(o.radius), color=_rgb(o.color),
+                                           position=tuple(o.position))  # fmt: skip
+            else:
+                handle = api.add_box(name, color=_rgb(o.color), dimensions=tuple(o.size),
+                                     position=tuple(o.position))  # fmt: skip
+            self.objects[o.name] = handle
+        self.spheres = []
+        for o in scene.objects:
+            if o.boundary_radius is None:
+                continue
+            self.spheres.append(api.add_icosphere(
+                f"/boundaries/{o.name}", radius=1.0, scale=float(o.boundary_radius),
+                color=BOUNDARY_COLORS["idle"], opacity=BOUNDARY_OPACITY, position=tuple(o.position),
+                cast_shadow=False, receive_shadow=False,
+            ))  # fmt: skip
+        self._states = ["idle"] * len(self.spheres)
+        self._last_delta_h = np.zeros(len(self.spheres))
+        self.proxy = api.add_icosphere("/proxy", radius=0.008, color=(230, 30, 200))
+        self.tool = api.add_frame("/tool", axes_length=0.04, axes_radius=0.002)
+        self.reference = api.add_icosphere("/reference", radius=0.006, color=(40, 40, 40),
+                                           opacity=0.6)  # fmt: skip
+        points = scene.leader.points
+        if scene.leader.kind == "scripted" and len(points) > 1:
+            segments = np.stack([points[:-1], points[1:]], axis=1)
+            api.add_line_segments("/reference_path", segments, colors=(120, 120, 120),
+                                  thickness=0.003)  # fmt: skip
+        self.gizmo = api.add_transform_controls(
+            "/gizmo", scale=0.15, disable_rotations=True, position=tuple(gizmo_start),
+            depth_test=False,
+        )  # fmt: skip
+
+    def update(self, snap: Snapshot) -> None:
+        """Move everything to the snapshot's state (call at the viewer's rate)."""
+        with self.server.atomic():
+            for row, frame in self.links.items():
+                pose = snap.links[row]
+                frame.position, frame.wxyz = tuple(pose[:3]), _wxyz(pose[3:])
+            for i, o in enumerate(self.scene.objects):
+                if o.movable:
+                    pose = snap.objects[i]
+                    self.objects[o.name].position = tuple(pose[:3])
+                    self.objects[o.name].wxyz = _wxyz(pose[3:])
+            delta_h = snap.boundary("delta_h")
+            for i, sphere in enumerate(self.spheres):
+                sphere.position = tuple(snap.boundaries[i, 0:3])
+                sphere.scale = max(float(snap.boundary("radius")[i]), 1e-4)
+                state = self.boundary_state(bool(snap.boundary("interaction")[i]), delta_h[i],
+                                            self._last_delta_h[i])  # fmt: skip
+                if state != self._states[i]:
+                    sphere.color = BOUNDARY_COLORS[state]
+                    self._states[i] = state
+            self._last_delta_h = delta_h.copy()
+            self.proxy.position = tuple(snap.vectors["p_proxy"])
+            self.tool.position = tuple(snap.vectors["p_tool"])
+            self.reference.position = tuple(snap.vectors["p_reference"])
+
+    @staticmethod
+    def boundary_state(interaction: bool, delta_h: float, previous: float) -> str:
+        """idle, growing (interaction seen), shrunk, or recovering (Delta h decreasing)."""
+        if interaction:
+            return "growing"
+        if delta_h < previous - 1e-9:
+            return "recovering"
+        return "shrunk" if delta_h > 1e-6 else "idle"

@@ -1,0 +1,134 @@
+"""The browser sandbox as a user meets it: `python -m sandbox serve` in its own process, a real
+headless Chromium on the page, and a websocket client that drags the gizmo like the page."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cdp import Browser, chromium_path
+from sandbox.ui.probe import ViewerProbe
+
+ROOT = Path(__file__).resolve().parents[1]
+ARTIFACTS = ROOT / "test-artifacts"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def listening_addresses(port: int) -> set[str]:
+    """Local addresses of the TCP sockets listening on `port` (from /proc/net/tcp)."""
+    found = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        address, port_hex = local.split(":")
+        if int(port_hex, 16) == port and state == "0A":  # LISTEN
+            found.add(socket.inet_ntoa(bytes.fromhex(address)[::-1]))
+    return found
+
+
+class Served:
+    def __init__(self, port: int) -> None:
+        self.port = port
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "sandbox", "serve", "--port", str(port)], cwd=ROOT,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        deadline = time.monotonic() + 120
+        self.output = []
+        while time.monotonic() < deadline:
+            line = self.process.stdout.readline()
+            self.output.append(line)
+            if line.startswith("sandbox:") or self.process.poll() is not None:
+                break
+        assert self.process.poll() is None, "".join(self.output)
+
+    def stop(self) -> int:
+        self.process.send_signal(signal.SIGINT)  # what Ctrl-C sends
+        return self.process.wait(timeout=30)
+
+
+@pytest.fixture(scope="module")
+def served():
+    server = Served(free_port())
+    yield server
+    if server.process.poll() is None:
+        server.stop()
+
+
+def test_binds_to_loopback_only_by_default(served):
+    assert listening_addresses(served.port) == {"127.0.0.1"}
+
+
+def test_dragging_the_gizmo_moves_the_follower_toward_it(served):
+    probe = ViewerProbe(f"ws://127.0.0.1:{served.port}")
+    try:
+        deadline = time.monotonic() + 30
+        while "/tool" not in probe.positions and time.monotonic() < deadline:
+            time.sleep(0.1)
+        start = np.array(probe.positions["/tool"])
+        target = start + np.array([0.05, 0.08, -0.05])
+        probe.drag_gizmo(tuple(target))
+        time.sleep(3.0)
+        end = np.array(probe.positions["/tool"])
+    finally:
+        probe.close()
+    assert np.linalg.norm(target - start) > 0.1
+    assert np.linalg.norm(end - target) < 0.01  # free space: the tool reaches the gizmo
+
+
+def test_page_renders_the_scene_and_the_plots(served):
+    if chromium_path() is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI must install Debian's chromium for the browser test")
+        pytest.skip("no chromium on this machine (apt-get install chromium)")
+    import matplotlib.image
+
+    browser = Browser(1500, 950)
+    try:
+        browser.goto(f"http://127.0.0.1:{served.port}/")
+        text = browser.wait_for(
+            "document.querySelectorAll('canvas').length > 0 && "
+            "document.body.innerText.includes('confidence c_t') && document.body.innerText"
+        )
+        time.sleep(10.0)  # software WebGL: let the meshes arrive and draw
+        png = browser.screenshot()
+    finally:
+        browser.close()
+    ARTIFACTS.mkdir(exist_ok=True)
+    (ARTIFACTS / "serve.png").write_bytes(png)
+    for label in ("confidence c_t", "delta h [mm]", "events", "method", "gizmo to tool point",
+                  "red1", "pink2", "loop"):  # fmt: skip
+        assert label in text
+    image = matplotlib.image.imread(ARTIFACTS / "serve.png")[..., :3]
+    view = image[:, : int(image.shape[1] * 0.75)]  # the 3-D view, left of the panel
+    drawn = np.mean(np.any(view < 0.85, axis=2))
+    red = np.sum((view[..., 0] > 0.6) & (view[..., 0] - view[..., 1] > 0.3)
+                 & (view[..., 0] - view[..., 2] > 0.3))  # fmt: skip
+    grey_robot = np.sum(np.all(np.abs(view - view.mean(axis=2, keepdims=True)) < 0.03, axis=2)
+                        & (view[..., 0] < 0.6))  # fmt: skip
+    assert drawn > 0.03, "the 3-D view is (almost) empty"
+    assert red > 200, "no red ball drawn"
+    assert grey_robot > 2000, "no robot drawn"
+
+
+def test_ctrl_c_stops_both_processes_and_frees_the_port():
+    port = free_port()
+    server = Served(port)
+    assert server.stop() == 0
+    time.sleep(0.5)
+    with socket.socket() as s:  # the port is free again
+        s.bind(("127.0.0.1", port))
+    assert "sandbox-loop" not in subprocess.run(["ps", "-eo", "comm"], capture_output=True,
+                                                text=True).stdout  # fmt: skip
