@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-N_LINKS = 12  # the Panda's base and its 11 links (link 11 is the tool point)
+N_LINKS = 13  # the Panda's base and its 12 PyBullet links (link 11 is the tool point)
 STATUS_FIELDS = (
     "generation",  # scene generation: bumped on every (re)load so stale layouts are ignored
     "t",  # simulated time [s]
