@@ -58,6 +58,7 @@ typedef struct {
     int growing;
     double c0, t, confidence, delta_h;
     /* this tick */
+    double delta_h_start; /* Delta h at the start of the tick [m] */
     double radius;     /* r0 - Delta h at the start of the tick [m] */
     double a[3], b;    /* barrier row a . u >= b */
     double h_tilde;    /* h~ at the current state [m] */
@@ -179,7 +180,18 @@ read_rows3(PyObject *obj, Py_ssize_t n, double (*out)[3], const char *what)
 static PyObject *
 tuple3(const double x[3])
 {
-    return Py_BuildValue("(ddd)", x[0], x[1], x[2]);
+    PyObject *out = PyTuple_New(3);
+    if (out == NULL)
+        return NULL;
+    for (int j = 0; j < 3; j++) {
+        PyObject *item = PyFloat_FromDouble(x[j]);
+        if (item == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(out, j, item);
+    }
+    return out;
 }
 
 /* The double at `offset` in every BoundaryState, as a tuple of floats. */
@@ -250,6 +262,7 @@ barrier_rows(KernelObject *k)
     const double inv_dt = 1.0 / dt, inv_dt2 = 1.0 / (dt * dt), inv_m = 1.0 / k->proxy_mass;
     for (Py_ssize_t i = 0; i < k->n; i++) {
         BoundaryState *bd = &k->bd[i];
+        bd->delta_h_start = bd->delta_h;
         const double radius = bd->radius = bd->r0 - bd->delta_h;
         double e[3], w[3], back[3], f[3], n[3];
         for (int j = 0; j < 3; j++) {
@@ -480,46 +493,45 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
         BoundaryState *bd = &k->bd[i];
         bd->e2 = bd->h_new <= k->h_ref;
         bd->interaction = e1 && e3 && e4 && bd->e2 && bd->enabled;
-        const double delta_h = bd->delta_h;
         update_intention(bd, dt, adapt);
-        changed |= bd->delta_h != delta_h;
+        changed |= bd->delta_h != bd->delta_h_start;
     }
     if (changed) { /* report h~ with the boundary as it now is */
         for (Py_ssize_t i = 0; i < k->n; i++) {
             BoundaryState *bd = &k->bd[i];
-            bd->h_new = bd->h_new + bd->delta_h - (bd->r0 - bd->radius);
+            bd->h_new = bd->h_new + bd->delta_h - bd->delta_h_start;
         }
     }
 
-    PyObject *result = PyTuple_New(N_RESULT);
+    /* The result tuple, in StepResult's order. */
+    PyObject *result = PyTuple_New(N_RESULT), *item;
     if (result == NULL)
         return NULL;
-    PyObject *items[N_RESULT] = {
-        tuple3(u_no),
-        tuple3(u_safe),
-        tuple3(k->p),
-        tuple3(k->v),
-        BOUNDARY_DOUBLES(k, h_new),
-        BOUNDARY_DOUBLES(k, confidence),
-        BOUNDARY_DOUBLES(k, delta_h),
-        BOUNDARY_FLAGS(k, interaction),
-        PyBool_FromLong(e1),
-        BOUNDARY_FLAGS(k, e2),
-        PyBool_FromLong(e3),
-        PyBool_FromLong(e4),
-        PyFloat_FromDouble(rho),
-        PyBool_FromLong(qp_ok),
-        Py_NewRef(solve_path),
-    };
-    int failed = 0;
-    for (int i = 0; i < N_RESULT; i++) {
-        failed |= items[i] == NULL;
-        PyTuple_SET_ITEM(result, i, items[i]); /* a NULL item is fine for the tuple's dealloc */
-    }
-    if (failed) {
-        Py_DECREF(result);
-        return NULL;
-    }
+    Py_ssize_t at = 0;
+#define PUT(expr)                                                                          \
+    do {                                                                                   \
+        if ((item = (expr)) == NULL) {                                                     \
+            Py_DECREF(result); /* the items not set yet are NULL: fine for the dealloc */ \
+            return NULL;                                                                   \
+        }                                                                                  \
+        PyTuple_SET_ITEM(result, at++, item);                                              \
+    } while (0)
+    PUT(tuple3(u_no));                       /* u_nominal */
+    PUT(tuple3(u_safe));                     /* u_safe */
+    PUT(tuple3(k->p));                       /* position */
+    PUT(tuple3(k->v));                       /* velocity */
+    PUT(BOUNDARY_DOUBLES(k, h_new));         /* h_tilde */
+    PUT(BOUNDARY_DOUBLES(k, confidence));    /* confidence */
+    PUT(BOUNDARY_DOUBLES(k, delta_h));       /* delta_h */
+    PUT(BOUNDARY_FLAGS(k, interaction));     /* interaction */
+    PUT(PyBool_FromLong(e1));                /* events: e1, e2, e3, e4, rho */
+    PUT(BOUNDARY_FLAGS(k, e2));
+    PUT(PyBool_FromLong(e3));
+    PUT(PyBool_FromLong(e4));
+    PUT(PyFloat_FromDouble(rho));
+    PUT(PyBool_FromLong(qp_ok));             /* qp_ok */
+    PUT(Py_NewRef(solve_path));              /* solve_path */
+#undef PUT
     return result;
 }
 
@@ -613,9 +625,8 @@ Kernel_configure(KernelObject *self, PyObject *args, PyObject *kwds)
     else if (strcmp(method_name, "none") == 0)
         method = METHOD_NONE;
     else {
-        PyErr_Format(PyExc_ValueError, "method must be one of ia-acbf, cbf, apf, none, got %R",
-                     PyTuple_GET_SIZE(args) > 8 ? PyTuple_GET_ITEM(args, 8)
-                                                : PyDict_GetItemString(kwds, "method"));
+        PyErr_Format(PyExc_ValueError, "method must be one of ia-acbf, cbf, apf, none, got '%s'",
+                     method_name);
         return NULL;
     }
     if (u_max_obj != Py_None) {
@@ -811,15 +822,25 @@ PyDoc_STRVAR(intention_doc,
 static PyObject *
 Kernel_intention(KernelObject *self, PyObject *Py_UNUSED(ignored))
 {
-    PyObject *items[5] = {
-        BOUNDARY_FLAGS(self, growing), BOUNDARY_DOUBLES(self, c0), BOUNDARY_DOUBLES(self, t),
-        BOUNDARY_DOUBLES(self, confidence), BOUNDARY_DOUBLES(self, delta_h),
+    static const size_t offsets[4] = {
+        offsetof(BoundaryState, c0), offsetof(BoundaryState, t),
+        offsetof(BoundaryState, confidence), offsetof(BoundaryState, delta_h),
     };
-    PyObject *out = NULL;
-    if (items[0] && items[1] && items[2] && items[3] && items[4])
-        out = PyTuple_Pack(5, items[0], items[1], items[2], items[3], items[4]);
-    for (int f = 0; f < 5; f++)
-        Py_XDECREF(items[f]);
+    PyObject *out = PyTuple_New(5), *item;
+    if (out == NULL)
+        return NULL;
+    if ((item = BOUNDARY_FLAGS(self, growing)) == NULL) {
+        Py_DECREF(out);
+        return NULL;
+    }
+    PyTuple_SET_ITEM(out, 0, item);
+    for (int f = 0; f < 4; f++) {
+        if ((item = boundary_doubles(self, offsets[f])) == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(out, f + 1, item);
+    }
     return out;
 }
 
@@ -873,7 +894,7 @@ PyDoc_STRVAR(step_doc,
 static PyObject *
 Kernel_step(KernelObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    double r[3], v_r[3], a_r[3], u_safe[3];
+    double r[3], p_follower[3], v_r[3], a_r[3], u_safe[3];
     if (nargs < 1 || nargs > 2) {
         PyErr_Format(PyExc_TypeError, "step takes 1 or 2 arguments, got %zd", nargs);
         return NULL;
@@ -885,10 +906,13 @@ Kernel_step(KernelObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (read_vec3(args[0], r, "p_reference") < 0)
         return NULL;
     int has_follower = nargs == 2 && args[1] != Py_None;
-    if (has_follower && read_vec3(args[1], self->p_follower, "p_follower") < 0)
+    if (has_follower && read_vec3(args[1], p_follower, "p_follower") < 0)
         return NULL;
-    self->has_follower = has_follower;
+    /* The arguments are read: from here on nothing fails until the result is built. */
     self->pending = 0;
+    self->has_follower = has_follower;
+    if (has_follower)
+        memcpy(self->p_follower, p_follower, sizeof p_follower);
 
     update_reference(self, r, v_r, a_r);
     /* Nominal input, eq. (10) with the reference acceleration (SPEC section 2). */
@@ -937,24 +961,28 @@ Kernel_pending(KernelObject *self, PyObject *Py_UNUSED(ignored))
         PyErr_SetString(PyExc_RuntimeError, "no tick is waiting for finish()");
         return NULL;
     }
-    PyObject *u_no = tuple3(self->u_nominal);
-    PyObject *A = PyTuple_New(self->n);
-    PyObject *b = BOUNDARY_DOUBLES(self, b);
-    PyObject *out = NULL;
-    if (u_no == NULL || A == NULL || b == NULL)
-        goto done;
+    PyObject *out = PyTuple_New(3), *item;
+    if (out == NULL)
+        return NULL;
+    if ((item = tuple3(self->u_nominal)) == NULL)
+        goto error;
+    PyTuple_SET_ITEM(out, 0, item);
+    if ((item = PyTuple_New(self->n)) == NULL)
+        goto error;
+    PyTuple_SET_ITEM(out, 1, item); /* A, filled below */
     for (Py_ssize_t i = 0; i < self->n; i++) {
         PyObject *row = tuple3(self->bd[i].a);
         if (row == NULL)
-            goto done;
-        PyTuple_SET_ITEM(A, i, row);
+            goto error;
+        PyTuple_SET_ITEM(item, i, row);
     }
-    out = PyTuple_Pack(3, u_no, A, b);
-done:
-    Py_XDECREF(u_no);
-    Py_XDECREF(A);
-    Py_XDECREF(b);
+    if ((item = BOUNDARY_DOUBLES(self, b)) == NULL)
+        goto error;
+    PyTuple_SET_ITEM(out, 2, item);
     return out;
+error:
+    Py_DECREF(out);
+    return NULL;
 }
 
 PyDoc_STRVAR(finish_doc,

@@ -15,6 +15,13 @@ The tick works on plain Python floats: for 3-vectors and a handful of boundaries
 several times faster than numpy calls (each costs ~1 us here). Arrays appear at the edges:
 `StepResult` turns a field into a read-only numpy array when it is first read.
 
+The C kernel. When the extension `sandbox.safety._kernel` is built (`pip install`, see
+setup.py) the per-tick arithmetic runs in C (`_kernel.c`, a transcription of the code here,
+same floats): steps 1-5 in one call, except the OSQP solve and the braking fallback, which
+stay here (`_filter`). With it the per-tick state (proxy, reference filter, intention state)
+lives in the kernel and the properties read it there; the code below is the reference and
+the path taken without the extension or with `SafetyLayer(..., kernel="python")`.
+
 When the QP has no solution (or its inputs are not finite) the proxy brakes: the safe input
 is the one that stops it within the tick, u = -m_p v / dt, clipped to `u_max` if set. A
 stopped proxy stays where it is, which is safe for fixed boundaries. The tick is flagged
@@ -25,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -36,20 +43,50 @@ from sandbox.safety.config import ADAPTATION_FIELDS, SafetyConfig, check_adaptat
 from sandbox.safety.intention import AdaptationParams, Events, IntentionState, detect
 from sandbox.safety.qp import QPFailure, SafetyQP, SolvePath
 
+try:
+    from sandbox.safety import _kernel
+except ImportError:  # not built (an install without a compiler): the pure-Python path
+    _kernel = None
 
-class _ArrayField:
-    """A StepResult field stored as a tuple and read as a read-only numpy array (cached)."""
+#: Which implementation of the tick a SafetyLayer runs: `auto` (C when built), `python`, `c`.
+KernelChoice = Literal["auto", "python", "c"]
+KERNELS: tuple[str, ...] = ("auto", "python", "c")
+KERNEL_AVAILABLE = _kernel is not None
+
+
+class _Field:
+    """A StepResult attribute: item `index` of the result's raw tuple, cached when first read."""
+
+    def __init__(self, index: int | slice) -> None:
+        self.index = index
 
     def __set_name__(self, owner: type, name: str) -> None:
-        self.name, self.raw = name, "_" + name
+        self.name = name
 
-    def __get__(self, obj: Any, objtype: type | None = None) -> np.ndarray:
+    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
         if obj is None:
-            return self  # type: ignore[return-value]
-        value = np.array(getattr(obj, self.raw))
-        value.setflags(write=False)
-        obj.__dict__[self.name] = value
+            return self
+        value = obj.__dict__[self.name] = self.convert(obj._raw[self.index])
         return value
+
+    def convert(self, raw: Any) -> Any:
+        return raw
+
+
+class _ArrayField(_Field):
+    """A StepResult field stored as a tuple and read as a read-only numpy array (cached)."""
+
+    def convert(self, raw: tuple) -> np.ndarray:
+        value = np.array(raw)
+        value.setflags(write=False)
+        return value
+
+
+class _EventsField(_Field):
+    """StepResult.events, an `Events` built from the raw e1, e2, e3, e4, rho (cached)."""
+
+    def convert(self, raw: tuple) -> Events:
+        return Events._make(raw)
 
 
 class StepResult:
@@ -67,33 +104,45 @@ class StepResult:
         events: Events 1-4 of this tick.
         qp_ok: False when the braking fallback was used.
         solve_path: `free` (u_no was safe or no filter), `closed-form`, `osqp` or `fallback`.
+
+    Every field is kept in one tuple `_raw` (the C kernel returns it as is) and converted
+    when first read.
     """
 
-    u_nominal = _ArrayField()
-    u_safe = _ArrayField()
-    position = _ArrayField()
-    velocity = _ArrayField()
-    h_tilde = _ArrayField()
-    confidence = _ArrayField()
-    delta_h = _ArrayField()
-    interaction = _ArrayField()
+    u_nominal = _ArrayField(0)
+    u_safe = _ArrayField(1)
+    position = _ArrayField(2)
+    velocity = _ArrayField(3)
+    h_tilde = _ArrayField(4)
+    confidence = _ArrayField(5)
+    delta_h = _ArrayField(6)
+    interaction = _ArrayField(7)
+    events = _EventsField(slice(8, 13))  # e1, e2, e3, e4, rho
+    qp_ok = _Field(13)
+    solve_path = _Field(14)
 
     def __init__(
         self, *, u_nominal: tuple, u_safe: tuple, position: tuple, velocity: tuple,
         h_tilde: tuple, confidence: tuple, delta_h: tuple, interaction: tuple, events: Events,
         qp_ok: bool, solve_path: SolvePath,
     ) -> None:  # fmt: skip
-        self._u_nominal, self._u_safe = u_nominal, u_safe
-        self._position, self._velocity = position, velocity
-        self._h_tilde, self._confidence, self._delta_h = h_tilde, confidence, delta_h
-        self._interaction = interaction
-        self.events, self.qp_ok, self.solve_path = events, qp_ok, solve_path
+        self._raw = (u_nominal, u_safe, position, velocity, h_tilde, confidence, delta_h,
+                     interaction, *events, qp_ok, solve_path)  # fmt: skip
+        self.events = events
+
+    @classmethod
+    def _from_raw(cls, raw: tuple) -> StepResult:
+        """The result of a kernel tick: `raw` in the order of the fields above."""
+        self = cls.__new__(cls)
+        self._raw = raw
+        return self
 
 
 class SafetyLayer:
     """Point-mass virtual proxy behind a barrier filter with IA-ACBF boundary adaptation.
 
-    Pure Python, numpy and OSQP: no simulator or viewer is needed to run it.
+    Python, numpy and OSQP, and the optional C kernel: no simulator or viewer is needed to
+    run it.
 
     Args:
         config: Parameters (SPEC defaults).
@@ -101,9 +150,12 @@ class SafetyLayer:
             objects (not which are to be grasped).
         initial_position: (3,) proxy start, at rest [m].
         dt: Tick [s]; `config.alpha2 * dt` must be below 1.
+        kernel: `auto` runs the tick in the C kernel when it is built and in Python
+            otherwise; `python` or `c` choose (`c` fails when it is not built).
 
     Raises:
-        ConfigError: Invalid arguments (duplicate names, bad shapes, a too long tick).
+        ConfigError: Invalid arguments (duplicate names, bad shapes, a too long tick,
+            `kernel="c"` without the extension).
     """
 
     def __init__(
@@ -113,9 +165,17 @@ class SafetyLayer:
         initial_position: np.ndarray | Sequence[float] = (0.0, 0.0, 0.0),
         *,
         dt: float = 0.002,
+        kernel: KernelChoice = "auto",
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ConfigError(f"dt must be a positive number of seconds, got {dt!r}")
+        if kernel not in KERNELS:
+            raise ConfigError(f"kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
+        if kernel == "c" and _kernel is None:
+            raise ConfigError(
+                "kernel='c' but the extension sandbox.safety._kernel is not built (pip install "
+                "needs a C compiler); use 'auto' or 'python'"
+            )
         self.dt = dt
         self.boundaries = tuple(boundaries)
         self.names = tuple(b.name for b in self.boundaries)
@@ -127,7 +187,13 @@ class SafetyLayer:
         self._center_velocities = [(0.0, 0.0, 0.0)] * n
         self._center_accelerations = [(0.0, 0.0, 0.0)] * n
         self._enabled = [True] * n
-        self.intention = IntentionState(n)
+        if _kernel is not None and kernel != "python":
+            self._kernel = _kernel.Kernel(self._radii0)  # owns the per-tick state
+            self._kernel.set_centers(self._centers, self._center_velocities,
+                                     self._center_accelerations)  # fmt: skip
+        else:
+            self._kernel = None
+            self._intention = IntentionState(n)
         self.qp: SafetyQP | None = None
         self.qp_failures = 0
         self.ticks = 0
@@ -173,14 +239,49 @@ class SafetyLayer:
         if previous is None or any(getattr(previous, k) != getattr(config, k) for k in solver_keys):
             self.qp = SafetyQP(len(self.boundaries), u_max=config.u_max, eps=config.qp_eps,
                                fast_path=config.fast_path)  # fmt: skip
-        if config.method != "ia-acbf":
-            self.intention.delta_h[:] = [0.0] * len(self.boundaries)
         self._filter_gain = 1.0 - math.exp(-2.0 * math.pi * config.reference_filter_hz * self.dt)
+        if self._kernel is not None:
+            self._kernel.configure(
+                dt=self.dt, proxy_mass=config.proxy_mass, stiffness=config.stiffness,
+                damping=config.damping, reference_acceleration=config.reference_acceleration,
+                alpha1=config.alpha1, alpha2=config.alpha2, filter_gain=self._filter_gain,
+                method=config.method, u_max=config.u_max, fast_path=config.fast_path,
+                p_ref=config.p_ref, h_ref=config.h_ref, u_ref1=config.u_ref1,
+                u_ref2=config.u_ref2, apf_gain=config.apf_gain,
+                apf_influence=config.apf_influence,
+            )  # fmt: skip
+            self._kernel.set_params(*self.params)
+        if config.method != "ia-acbf":
+            intention = self.intention
+            intention.delta_h[:] = [0.0] * len(self.boundaries)
+            if self._kernel is not None:  # `intention` was the kernel's copy: write it back
+                self._kernel.set_intention(intention.growing, intention.c0, intention.t,
+                                           intention.confidence, intention.delta_h)  # fmt: skip
 
     # -- state -----------------------------------------------------------------------------
 
+    @property
+    def kernel(self) -> str:
+        """`c` when the tick runs in the C kernel, else `python`."""
+        return "python" if self._kernel is None else "c"
+
+    @property
+    def intention(self) -> IntentionState:
+        """Confidence and Delta h of every boundary. With the C kernel a copy of its state:
+        changing it does not change the layer."""
+        if self._kernel is None:
+            return self._intention
+        state = IntentionState(len(self.boundaries))
+        growing, c0, t, confidence, delta_h = self._kernel.intention()
+        state.growing, state.c0, state.t = list(growing), list(c0), list(t)
+        state.confidence, state.delta_h = list(confidence), list(delta_h)
+        return state
+
     def reset(self, position: np.ndarray | Sequence[float]) -> None:
         """Put the proxy at rest at `position` and forget the reference history."""
+        if self._kernel is not None:
+            self._kernel.reset(_vec3(position, "position"))
+            return
         self._p = _vec3(position, "position")
         self._v = (0.0, 0.0, 0.0)
         self._p_ref_prev: tuple[float, float, float] | None = None
@@ -190,18 +291,21 @@ class SafetyLayer:
     def set_state(self, position: np.ndarray | Sequence[float],
                   velocity: np.ndarray | Sequence[float]) -> None:  # fmt: skip
         """Overwrite the state the barrier acts on (the `direct` framework: the robot's own)."""
+        if self._kernel is not None:
+            self._kernel.set_state(_vec3(position, "position"), _vec3(velocity, "velocity"))
+            return
         self._p = _vec3(position, "position")
         self._v = _vec3(velocity, "velocity")
 
     @property
     def position(self) -> np.ndarray:
         """(3,) proxy position [m]."""
-        return np.array(self._p)
+        return np.array(self._p if self._kernel is None else self._kernel.position)
 
     @property
     def velocity(self) -> np.ndarray:
         """(3,) proxy velocity [m/s]."""
-        return np.array(self._v)
+        return np.array(self._v if self._kernel is None else self._kernel.velocity)
 
     @property
     def centers(self) -> np.ndarray:
@@ -239,6 +343,9 @@ class SafetyLayer:
         self._center_accelerations = (
             zero if accelerations is None else _rows3(accelerations, n, "accelerations")
         )
+        if self._kernel is not None:
+            self._kernel.set_centers(self._centers, self._center_velocities,
+                                     self._center_accelerations)  # fmt: skip
 
     def set_boundary_enabled(self, name: str, enabled: bool) -> None:
         """Switch a boundary's row on or off (off: it no longer constrains the proxy)."""
@@ -248,6 +355,8 @@ class SafetyLayer:
             raise ConfigError(
                 f"no boundary named {name!r}; boundaries: {', '.join(self.names)}"
             ) from None
+        if self._kernel is not None:
+            self._kernel.set_enabled(self._enabled)
 
     # -- the tick --------------------------------------------------------------------------
 
@@ -264,6 +373,15 @@ class SafetyLayer:
         Returns:
             What the step computed; the layer's state is updated.
         """
+        if self._kernel is not None:  # the same tick in C; OSQP and the fallback in _filter
+            raw = self._kernel.step(p_reference, p_follower)
+            if raw is None:
+                u_no, A, b = self._kernel.pending()
+                u_p, path, qp_ok = self._filter(u_no, A, b, self._kernel.velocity,
+                                                force_osqp=True)  # fmt: skip
+                raw = self._kernel.finish(*u_p, path, qp_ok)
+            self.ticks += 1
+            return StepResult._from_raw(raw)
         cfg, dt, m = self._config, self.dt, self._config.proxy_mass
         rx, ry, rz = p_reference.tolist() if isinstance(p_reference, np.ndarray) else p_reference
         if isinstance(p_follower, np.ndarray):
@@ -277,7 +395,7 @@ class SafetyLayer:
             mff * arz + kd * (vrz - vz) + kp * (rz - pz),
         )
 
-        delta_h = tuple(self.intention.delta_h)
+        delta_h = tuple(self._intention.delta_h)
         radii = [r0 - dh for r0, dh in zip(self._radii0, delta_h, strict=True)]
         rows = barrier_rows(
             self._p, self._v, self._centers, self._center_velocities,
@@ -286,7 +404,7 @@ class SafetyLayer:
         )  # fmt: skip
         qp_ok, path = True, "free"
         if cfg.method in ("ia-acbf", "cbf"):
-            u_p, path, qp_ok = self._filter(u_no, rows.A, rows.b)
+            u_p, path, qp_ok = self._filter(u_no, rows.A, rows.b, self._v)
         elif cfg.method == "apf":
             on = self._enabled
             force = repulsion(
@@ -306,7 +424,8 @@ class SafetyLayer:
 
         h_new = []
         for (cx, cy, cz), r in zip(self._centers, radii, strict=True):
-            h_new.append(math.sqrt((px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2) - r)
+            dx, dy, dz = px - cx, py - cy, pz - cz  # products, not ** 2 (libm pow: 1 ulp off)
+            h_new.append(math.sqrt(dx * dx + dy * dy + dz * dz) - r)
         events = detect(
             p_proxy=self._p, p_follower=p_follower, h_tilde=h_new, u_nominal=u_no, u_safe=u_p,
             p_ref=cfg.p_ref, h_ref=cfg.h_ref, u_ref1=cfg.u_ref1, u_ref2=cfg.u_ref2,
@@ -314,8 +433,8 @@ class SafetyLayer:
         interaction = events.interaction
         if not all(self._enabled):  # a disabled boundary is never interacted with
             interaction = tuple(i and e for i, e in zip(interaction, self._enabled, strict=True))
-        self.intention.update(interaction, self.params, dt, adapt=cfg.method == "ia-acbf")
-        new_delta_h = tuple(self.intention.delta_h)
+        self._intention.update(interaction, self.params, dt, adapt=cfg.method == "ia-acbf")
+        new_delta_h = tuple(self._intention.delta_h)
         if new_delta_h != delta_h:  # report h~ with the boundary as it now is
             h_new = [h + new - old for h, new, old in zip(h_new, new_delta_h, delta_h,
                                                           strict=True)]  # fmt: skip
@@ -326,7 +445,7 @@ class SafetyLayer:
             position=self._p,
             velocity=self._v,
             h_tilde=tuple(h_new),
-            confidence=tuple(self.intention.confidence),
+            confidence=tuple(self._intention.confidence),
             delta_h=new_delta_h,
             interaction=interaction,
             events=events,
@@ -356,18 +475,23 @@ class SafetyLayer:
         return self._v_ref, self._a_ref
 
     def _filter(
-        self, u_no: tuple[float, float, float], A: list, b: list
-    ) -> tuple[tuple[float, float, float], SolvePath, bool]:
+        self, u_no: Sequence[float], A: Sequence, b: Sequence[float], v: Sequence[float],
+        force_osqp: bool = False,
+    ) -> tuple[tuple[float, float, float], SolvePath, bool]:  # fmt: skip
+        """The safe input u_p, its solve path and whether it is not the fallback.
+
+        `force_osqp`: the C kernel already found u_no unsafe and no closed form.
+        """
         assert self.qp is not None
         if all(map(math.isfinite, u_no)) and all(map(math.isfinite, b)):
             try:
-                solution = self.qp.solve(u_no, A, b, self._enabled)
+                solution = self.qp.solve(u_no, A, b, self._enabled, force_osqp=force_osqp)
                 return solution.u, solution.path, True
             except QPFailure:
                 pass
         self.qp_failures += 1
         k, u_max = -self._config.proxy_mass / self.dt, self._config.u_max
-        brake = (k * self._v[0], k * self._v[1], k * self._v[2])
+        brake = (k * v[0], k * v[1], k * v[2])
         if u_max is not None:
             brake = tuple(min(max(x, -u_max), u_max) for x in brake)
         return brake, "fallback", False
