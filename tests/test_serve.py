@@ -88,13 +88,27 @@ def test_dragging_the_gizmo_moves_the_follower_toward_it(served):
     assert np.linalg.norm(end - target) < 0.01  # free space: the tool reaches the gizmo
 
 
+def drawn_fractions(png_path: Path) -> tuple[float, int, int]:
+    """(share of non-background pixels, red-ball pixels, grey robot pixels) of the 3-D view."""
+    import matplotlib.image
+
+    image = matplotlib.image.imread(png_path)[..., :3]
+    view = image[:, : int(image.shape[1] * 0.75)]  # left of the panel
+    drawn = float(np.mean(np.any(view < 0.85, axis=2)))
+    red = int(np.sum((view[..., 0] > 0.6) & (view[..., 0] - view[..., 1] > 0.3)
+                     & (view[..., 0] - view[..., 2] > 0.3)))  # fmt: skip
+    grey = int(np.sum(np.all(np.abs(view - view.mean(axis=2, keepdims=True)) < 0.03, axis=2)
+                      & (view[..., 0] < 0.6)))  # fmt: skip
+    return drawn, red, grey
+
+
 def test_page_renders_the_scene_and_the_plots(served):
     if chromium_path() is None:
         if os.environ.get("CI"):
             pytest.fail("CI must install Debian's chromium for the browser test")
         pytest.skip("no chromium on this machine (apt-get install chromium)")
-    import matplotlib.image
-
+    ARTIFACTS.mkdir(exist_ok=True)
+    shot = ARTIFACTS / "serve.png"
     browser = Browser(1500, 950)
     try:
         browser.goto(f"http://127.0.0.1:{served.port}/")
@@ -102,25 +116,22 @@ def test_page_renders_the_scene_and_the_plots(served):
             "document.querySelectorAll('canvas').length > 0 && "
             "document.body.innerText.includes('confidence c_t') && document.body.innerText"
         )
-        time.sleep(10.0)  # software WebGL: let the meshes arrive and draw
-        png = browser.screenshot()
+        # Software WebGL on a busy machine: take screenshots until the meshes have arrived.
+        deadline = time.monotonic() + 120
+        while True:
+            shot.write_bytes(browser.screenshot())
+            drawn, red, grey = drawn_fractions(shot)
+            if (drawn > 0.03 and red > 200 and grey > 2000) or time.monotonic() > deadline:
+                break
+            time.sleep(3.0)
     finally:
         browser.close()
-    ARTIFACTS.mkdir(exist_ok=True)
-    (ARTIFACTS / "serve.png").write_bytes(png)
     for label in ("confidence c_t", "delta h [mm]", "events", "method", "gizmo to tool point",
                   "red1", "pink2", "loop"):  # fmt: skip
         assert label in text
-    image = matplotlib.image.imread(ARTIFACTS / "serve.png")[..., :3]
-    view = image[:, : int(image.shape[1] * 0.75)]  # the 3-D view, left of the panel
-    drawn = np.mean(np.any(view < 0.85, axis=2))
-    red = np.sum((view[..., 0] > 0.6) & (view[..., 0] - view[..., 1] > 0.3)
-                 & (view[..., 0] - view[..., 2] > 0.3))  # fmt: skip
-    grey_robot = np.sum(np.all(np.abs(view - view.mean(axis=2, keepdims=True)) < 0.03, axis=2)
-                        & (view[..., 0] < 0.6))  # fmt: skip
     assert drawn > 0.03, "the 3-D view is (almost) empty"
     assert red > 200, "no red ball drawn"
-    assert grey_robot > 2000, "no robot drawn"
+    assert grey > 2000, "no robot drawn"
 
 
 def test_ctrl_c_stops_both_processes_and_frees_the_port():
