@@ -45,3 +45,31 @@ def test_engine_follows_the_gizmo_applies_settings_and_publishes():
     assert np.allclose(snap.links[12, :3], snap.vectors["p_tool"], atol=1e-6)  # the tool link
     assert np.allclose(snap.boundary("radius"), 0.05)
     assert np.allclose(snap.objects[:, :3], [o.position for o in scene.objects], atol=2e-3)
+
+
+def test_holding_the_gizmo_inside_a_sphere_shrinks_it_and_the_page_shows_it():
+    from sandbox.ui.view import SceneView
+
+    scene = load_scene(DEFAULT_SCENE)
+    gizmo, snapshots = Mailbox(4), Mailbox(4096)
+    engine = Engine(scene, gizmo, snapshots, generation=1)
+    red1 = next(o for o in scene.objects if o.name == "red1")
+    try:
+        above = np.array([*red1.position[:2], 0.15])
+        gizmo.write(np.array([*above, 0.0]))
+        for _ in range(500):  # 1 s to get above the ball
+            engine.tick(0.0)
+        gizmo.write(np.array([*red1.position[:2], red1.position[2] + 0.03, 0.0]))  # inside
+        radii = []
+        for k in range(1500):  # hold for 3 s
+            engine.tick(0.0)
+            radii.append(engine.safety.radii[0])
+    finally:
+        engine.close()
+    first_shrink = next(k for k, r in enumerate(radii) if r < 0.05) * scene.dt
+    assert 0.3 < first_shrink < 2.0
+    assert radii[-1] < 0.045
+    assert SceneView.boundary_state(True, 0.0, 0.0) == "growing"
+    assert SceneView.boundary_state(False, 0.004, 0.004) == "shrunk"
+    assert SceneView.boundary_state(False, 0.003, 0.004) == "recovering"
+    assert SceneView.boundary_state(False, 0.0, 0.0) == "idle"
