@@ -61,7 +61,7 @@ def test_holding_the_gizmo_inside_a_sphere_shrinks_it_and_the_page_shows_it():
             engine.tick(0.0)
         gizmo.write(np.array([*red1.position[:2], red1.position[2] + 0.03, 0.0]))  # inside
         radii = []
-        for k in range(1500):  # hold for 3 s
+        for _ in range(1500):  # hold for 3 s
             engine.tick(0.0)
             radii.append(engine.safety.radii[0])
     finally:
