@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from sandbox.errors import SandboxError
 from sandbox.runner import check_reach, start_point
 from sandbox.scene import Scene, load_scene
 from sandbox.ui.engine import run_engine
@@ -106,10 +107,16 @@ class SandboxApp:
         path = self.scenes.get(name)  # only the listed files: the page opens no other path
         if path is None or path == self.scene_path:
             return
+        try:
+            scene = self._load(path)
+        except SandboxError as e:  # a broken file in scenes/: say so, keep the current scene
+            if self.panel is not None:
+                self.panel.notice = f"cannot open {name}: {e}"
+            return
         self.server.scene.reset()
         if self.panel is not None:
             self.panel.remove()
-        self.scene_path, self.scene = path, self._load(path)
+        self.scene_path, self.scene = path, scene
         self.generation += 1
         self.commands.put(("load", str(path)))
         self._build()

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from sandbox.errors import SandboxError
 from sandbox.leader.base import LeaderSample
 from sandbox.loop import ControlLoop
 from sandbox.runner import boundaries_of, build_follower, start_point
@@ -67,6 +68,7 @@ class Engine:
         self.loop = ControlLoop(safety=self.safety, follower=self.follower, leader=self.leader,
                                 dt=scene.dt)  # fmt: skip
         self.paused = False
+        self.rejected = ""  # the last setting refused, for the status panel
         self.late_ticks = 0
         self.tick_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.safety_times: deque[float] = deque(maxlen=STATS_WINDOW)
@@ -82,7 +84,10 @@ class Engine:
         if kind == "config":
             changes = {k: v for k, v in value.items() if v != getattr(self.safety.config, k)}
             if changes:
-                self.safety.update_config(dataclasses.replace(self.safety.config, **changes))
+                try:
+                    self.safety.update_config(dataclasses.replace(self.safety.config, **changes))
+                except SandboxError as e:  # e.g. c1 dragged above c2: keep the last valid one
+                    self.rejected = str(e)
         elif kind == "pause":
             self.paused = bool(value)
 

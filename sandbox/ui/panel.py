@@ -14,6 +14,7 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from sandbox.errors import SandboxError
 from sandbox.safety.config import METHODS, SafetyConfig
 from sandbox.ui.snapshot import Snapshot
 
@@ -62,6 +63,8 @@ class Panel:
         gui = server.gui
         self.names = names
         self.send = send
+        self.config = config
+        self.notice = ""  # one line of news for the status text (a refused setting, ...)
         self.handles: list[Any] = []
         add = self._keep
 
@@ -74,7 +77,7 @@ class Panel:
         with gui.add_folder("Safety") as folder:
             self.handles.append(folder)
             method = add(gui.add_dropdown("method", METHODS, initial_value=config.method))
-            method.on_update(lambda event: send(("config", {"method": event.target.value})))
+            method.on_update(lambda event: self._change("method", event.target.value))
             pause = add(gui.add_checkbox("paused", False))
             pause.on_update(lambda event: send(("pause", event.target.value)))
             reset = add(gui.add_button("reset scene"))
@@ -96,7 +99,17 @@ class Panel:
         return handle
 
     def _on_slider(self, field: str) -> Callable[[Any], None]:
-        return lambda event: self.send(("config", {field: float(event.target.value)}))
+        return lambda event: self._change(field, float(event.target.value))
+
+    def _change(self, field: str, value: Any) -> None:
+        """Send a setting to the loop if it makes a valid configuration, else say why not."""
+        try:
+            self.config = self.config.replace(**{field: value})
+        except SandboxError as e:
+            self.notice = f"not applied: {e}"
+            return
+        self.notice = ""
+        self.send(("config", {field: value}))
 
     def _make_plots(self, gui: Any) -> dict[str, Any]:
         n = len(self.names)
@@ -159,9 +172,10 @@ class Panel:
             flags.append("**paused**")
         if s["stale"]:
             flags.append("**leader stale**")
-        self.status.content = "\n".join([
+        self.status.content = "  \n".join([
             f"loop **{s['loop_hz']:.0f} Hz**, late ticks {int(s['late_ticks'])}, "
             f"tick {s['tick_us']:.0f} us, safety step {s['safety_us']:.0f} us",
             f"solver fallbacks {int(s['qp_failures'])}, t = {s['t']:.1f} s "
             f"{' '.join(flags)}",
+            *([f"**{self.notice}**"] if self.notice else []),
         ])  # fmt: skip

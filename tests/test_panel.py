@@ -1,0 +1,29 @@
+"""The side panel on a real viser server: settings reach the loop only when they are valid."""
+
+from __future__ import annotations
+
+import viser
+from test_serve import free_port
+
+from sandbox.safety import SafetyConfig
+from sandbox.ui.panel import Panel
+
+
+def test_invalid_settings_are_refused_with_the_reason_and_valid_ones_sent():
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    sent = []
+    try:
+        panel = Panel(server, names=("b1", "b2"), config=SafetyConfig(), scenes=["a.yaml"],
+                      current_scene="a.yaml", send=sent.append, on_gripper=lambda c: None,
+                      on_home=lambda: None, on_scene=lambda name: None)  # fmt: skip
+        panel._change("c1", 0.97)  # above c2 = 0.95
+        assert sent == []
+        assert panel.notice == "not applied: c1 must be below c2, got c1=0.97, c2=0.95"
+        panel._change("c2", 0.99)
+        panel._change("c1", 0.97)
+        panel._change("method", "apf")
+        assert sent == [("config", {"c2": 0.99}), ("config", {"c1": 0.97}),
+                        ("config", {"method": "apf"})]  # fmt: skip
+        assert panel.notice == "" and panel.config.method == "apf"
+    finally:
+        server.stop()
