@@ -7,6 +7,9 @@
 #   case 1: classical CBF, no payload (the baseline)  safety.framework=direct, follower.payload=null
 #   case 2: classical CBF under the payload           safety.framework=direct
 #   case 4: a heavier proxy under the payload         safety.proxy_mass=5
+# The fingers are closed for the run: open, the leading finger reaches 7 cm ahead of the
+# tool point and touches the ball under every method (the safety sphere is 3 cm larger than
+# the ball); closed, the gripper is 2.1 x 5.3 cm and clears it (docs/studies.md).
 version: 1
 name: exp1-payload
 description: Sweep past a ball obstacle with an unmodelled swinging payload (paper Experiment 1).
@@ -29,6 +32,8 @@ leader:
     - {t: 0.5, p: [0.45, -0.2, 0.25]}
     - {t: 2.5, p: [0.45, 0.2, 0.25]}
     - {t: 4.5, p: [0.45, -0.2, 0.25]}
+  gripper:
+    - {t: 0.0, action: close}
 
 objects:
   - {name: ball, shape: sphere, radius: 0.03, position: [0.465, 0.0, 0.25], color: red,

@@ -1,0 +1,259 @@
+"""Experiment 1: robustness to an unmodelled payload, and the proxy's mass (paper Sec. VI-A).
+
+The operator sweeps the gripper across a red ball (r = 0.03 m, 1.5 cm off the line, so the
+barrier steers the robot around one side of it) and back, while a 0.5-kg mass swings from the
+hand on a 0.12-m pendulum that no controller knows of (`scenes/exp1_payload.yaml`). Table II's
+four cases, all with the fixed-boundary barrier:
+
+- case 1: classical CBF on the robot itself (`direct`), no payload: the baseline trajectory;
+- case 2: classical CBF on the robot itself, with the payload;
+- case 3: the hierarchical framework, proxy m_p = 1 kg, with the payload;
+- case 4: the hierarchical framework, a heavier proxy (m_p = 5 kg), with the payload.
+
+Measured, from the follower's tool point (`panda_grasptarget`) sampled every tick:
+
+- `mean_error_m`: the time-aligned distance to case 1's tool point, averaged over the run
+  (as Simulation 1 does);
+- smoothness: `rms_jerk_mps3` (and `rms_acceleration_mps2`), the root mean square over the
+  run of the tool point's jerk (acceleration), by central finite differences at the 2-ms tick.
+  Smoother = smaller RMS jerk;
+- distance to the obstacle: the smallest distance of the tool point to the ball's surface
+  (`tool_obstacle_distance_m`), of the proxy to it (`proxy_obstacle_distance_m`, proxy cases),
+  and the smallest clearance of any robot link (`min_clearance_m`, the run's metrics).
+
+The nominal gains (K_p = 400 N/m, D_p = 40 N s/m) are the same in every case, so the 5-kg
+proxy is a slower, less damped filter of the operator's motion than the 1-kg one. Its barrier,
+though, is written with its own mass (SPEC section 3: one row `n^T u / m_p >= ...`): kept
+exactly in discrete time, it stops a heavy proxy at the boundary as surely as a light one.
+`docs/studies.md` explains what this means for the paper's finding that the heavier proxy
+came closer to the obstacle.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from sandbox.runner import RunResult, run_scene
+from sandbox.scene import ObjectSpec, load_scene
+from sandbox.studies.report import markdown_table, scene_path, text_table, write_results
+
+SCENE = "exp1_payload.yaml"
+HEAVY_PROXY_MASS = 5.0  # [kg], case 4
+
+#: case -> (method, uncertainty, proxy, --set overrides of the scene)
+CASES: dict[str, tuple[str, str, str, list[str]]] = {
+    "1": ("classical CBF, baseline", "no payload", "-",
+          ["safety.framework=direct", "follower.payload=null"]),
+    "2": ("classical CBF", "payload", "-", ["safety.framework=direct"]),
+    "3": ("proxy framework", "payload", "m_p = 1 kg", []),
+    "4": ("proxy framework", "payload", f"m_p = {HEAVY_PROXY_MASS:g} kg",
+          [f"safety.proxy_mass={HEAVY_PROXY_MASS}"]),
+}  # fmt: skip
+PAPER: dict[str, dict[str, float]] = {
+    "2": {"mean_error_m": 0.0386},
+    "3": {"mean_error_m": 0.0134, "obstacle_distance_m": 0.055},
+    "4": {"mean_error_m": 0.0238, "obstacle_distance_m": 0.005},
+}
+COLORS = {"1": "black", "2": "tab:red", "3": "tab:blue", "4": "tab:orange"}
+PLOTS = ("trajectories.png", "error.png", "obstacle_distance.png", "smoothness.png")
+
+
+def run_cases(overrides: list[str] | tuple[str, ...] = ()) -> dict[str, RunResult]:
+    """Run Table II's four cases on the shipped scene, each with `overrides` added."""
+    return {
+        case: run_scene(load_scene(scene_path(SCENE), [*sets, *overrides]))
+        for case, (_, _, _, sets) in CASES.items()
+    }
+
+
+def derivatives(points: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Velocity, acceleration and jerk of a sampled path by central differences, (k, 3) each."""
+    velocity = np.gradient(points, dt, axis=0)
+    acceleration = np.gradient(velocity, dt, axis=0)
+    return velocity, acceleration, np.gradient(acceleration, dt, axis=0)
+
+
+def surface_distance(points: np.ndarray, obj: ObjectSpec) -> np.ndarray:
+    """Distance of points (k, 3) to a sphere obstacle's surface, (k,) [m]."""
+    return np.linalg.norm(points - obj.position, axis=1) - float(obj.radius)
+
+
+def evaluate(runs: dict[str, RunResult]) -> dict:
+    """The study's figures for every case (case 1 is the baseline)."""
+    base = runs["1"].trace.arrays()["p_follower"]
+    cases = {}
+    for case, run in runs.items():
+        arrays = run.trace.arrays()
+        tool = arrays["p_follower"]
+        _, acceleration, jerk = derivatives(tool, run.scene.dt)
+        ball = _obstacle(run)
+        entry = {
+            "method": CASES[case][0],
+            "uncertainty": CASES[case][1],
+            "proxy": CASES[case][2],
+            "mean_error_m": float(np.mean(np.linalg.norm(tool - base, axis=1))),
+            "rms_acceleration_mps2": float(np.sqrt(np.mean(np.sum(acceleration**2, axis=1)))),
+            "rms_jerk_mps3": float(np.sqrt(np.mean(np.sum(jerk**2, axis=1)))),
+            "tool_obstacle_distance_m": float(np.min(surface_distance(tool, ball))),
+            "min_clearance_m": run.metrics["min_clearance_m"][ball.name],
+            "collisions": run.metrics["collisions"],
+            "metrics": run.metrics,
+            "paper": PAPER.get(case),
+        }
+        if run.scene.safety.framework == "proxy":
+            proxy = arrays["p_proxy"]
+            entry["proxy_obstacle_distance_m"] = float(np.min(surface_distance(proxy, ball)))
+            entry["proxy_boundary_margin_m"] = run.metrics["min_boundary_margin_m"]
+        cases[case] = entry
+    return cases
+
+
+def reproduce(out: Path) -> dict:
+    """Run the four cases, print the table beside the paper's, write results and plots."""
+    runs = run_cases()
+    cases = evaluate(runs)
+    c2, c3, c4 = cases["2"], cases["3"], cases["4"]
+    results = {
+        "study": "exp1",
+        "scene": SCENE,
+        "cases": cases,
+        "error_reduction_proxy_vs_cbf": 1.0 - c3["mean_error_m"] / c2["mean_error_m"],
+        "error_increase_heavy_proxy": c4["mean_error_m"] / c3["mean_error_m"] - 1.0,
+        "jerk_reduction_heavy_proxy": 1.0 - c4["rms_jerk_mps3"] / c3["rms_jerk_mps3"],
+    }
+    header = ["case", "method", "payload", "proxy", "mean err. vs 1 [m] (paper)",
+              "RMS jerk [m/s^3]", "RMS acc. [m/s^2]", "tool / proxy to ball [m] (paper)",
+              "clearance [mm]"]  # fmt: skip
+    rows = []
+    for case, e in cases.items():
+        paper = e["paper"] or {}
+        err = "baseline" if case == "1" else f"{e['mean_error_m']:.4f}" + (
+            f" ({paper['mean_error_m']:.4f})" if "mean_error_m" in paper else "")  # fmt: skip
+        proxy = e.get("proxy_obstacle_distance_m")
+        dist = f"{e['tool_obstacle_distance_m']:.4f} / " + (
+            f"{proxy:.4f}" if proxy is not None else "-") + (
+            f" ({paper['obstacle_distance_m']:.3f})" if "obstacle_distance_m" in paper else "")  # fmt: skip
+        rows.append([case, e["method"], e["uncertainty"], e["proxy"], err,
+                     f"{e['rms_jerk_mps3']:.1f}", f"{e['rms_acceleration_mps2']:.2f}", dist,
+                     f"{e['min_clearance_m'] * 1e3:.1f}"])  # fmt: skip
+    notes = [
+        f"Set 1, proxy framework vs classical CBF under the payload: mean error reduced by "
+        f"{results['error_reduction_proxy_vs_cbf']:.1%} (paper: 65.3%).",
+        f"Set 2, heavier proxy: mean error {results['error_increase_heavy_proxy']:+.1%} "
+        f"(paper: +77.6%), RMS jerk {-results['jerk_reduction_heavy_proxy']:+.1%} "
+        "(paper: smoother).",
+        "Distance to the obstacle: the barrier holds both proxies exactly at their boundary "
+        "(0.03 m from the ball's surface); the paper's heavier proxy came within 0.005 m. "
+        "See docs/studies.md.",
+    ]
+    print("Experiment 1: unmodelled payload and proxy mass (paper Table II, Figs. 7-8)")
+    print(text_table(header, rows))
+    for note in notes:
+        print(note)
+    table_md = "# Experiment 1\n\n" + markdown_table(header, rows) + "\n\n" + "\n\n".join(notes)
+    write_results(out, results, table_md)
+    plot(out, runs)
+    print(f"wrote {out}/results.json, table.md, " + ", ".join(PLOTS))
+    return results
+
+
+def _obstacle(run: RunResult) -> ObjectSpec:
+    return next(o for o in run.scene.objects if o.role == "obstacle")
+
+
+def _label(case: str) -> str:
+    method, uncertainty, proxy, _ = CASES[case]
+    return f"case {case}: {method}, {uncertainty}" + ("" if proxy == "-" else f", {proxy}")
+
+
+def plot(out: Path, runs: dict[str, RunResult]) -> None:
+    """Write the study's figures into `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    ball = _obstacle(runs["3"])
+    arrays = {case: run.trace.arrays() for case, run in runs.items()}
+
+    # Trajectories, top view with y across (the sweep direction) and x up.
+    fig, ax = plt.subplots(figsize=(10, 4.4))
+    cx, cy = float(ball.position[0]), float(ball.position[1])
+    ax.add_patch(plt.Circle((cy, cx), float(ball.radius), color=ball.color, alpha=0.6))
+    ax.add_patch(plt.Circle((cy, cx), ball.boundary_radius, fill=False, ls="--",
+                            color=ball.color, label="safety boundary"))  # fmt: skip
+    ref = runs["3"].scene.leader.points
+    ax.plot(ref[:, 1], ref[:, 0], ":", color="gray", lw=1.5, label="operator's line")
+    for case, a in arrays.items():
+        p = a["p_follower"]
+        ax.plot(p[:, 1], p[:, 0], color=COLORS[case], lw=1.4, label=_label(case))
+    for case in ("3", "4"):
+        q = arrays[case]["p_proxy"]
+        ax.plot(q[:, 1], q[:, 0], "--", color=COLORS[case], lw=0.8,
+                label=f"case {case} proxy")  # fmt: skip
+    ax.set_aspect("equal")
+    ax.set_xlim(-0.23, 0.23)
+    ax.set_ylim(0.385, 0.5)
+    ax.set_xlabel("y [m]")
+    ax.set_ylabel("x [m]")
+    ax.set_title("Experiment 1: tool-point trajectories (top view), there and back")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "trajectories.png", dpi=120)
+    plt.close(fig)
+
+    # Error against the baseline over time.
+    base = arrays["1"]["p_follower"]
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    for case in ("2", "3", "4"):
+        a = arrays[case]
+        error = np.linalg.norm(a["p_follower"] - base, axis=1)
+        ax.plot(a["t"], error * 1e3, color=COLORS[case],
+                label=f"{_label(case)} (mean {np.mean(error) * 1e3:.1f} mm)")  # fmt: skip
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("distance to case 1 [mm]")
+    ax.set_title("Experiment 1: time-aligned error against the no-payload baseline")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "error.png", dpi=120)
+    plt.close(fig)
+
+    # Distance to the obstacle over time.
+    fig, ax = plt.subplots(figsize=(9.5, 3.8))
+    for case, a in arrays.items():
+        ax.plot(a["t"], surface_distance(a["p_follower"], ball) * 1e3, color=COLORS[case],
+                lw=1.3, label=f"case {case} tool point")  # fmt: skip
+    for case in ("3", "4"):
+        a = arrays[case]
+        ax.plot(a["t"], surface_distance(a["p_proxy"], ball) * 1e3, "--", color=COLORS[case],
+                lw=0.9, label=f"case {case} proxy")  # fmt: skip
+    ax.axhline((ball.boundary_radius - float(ball.radius)) * 1e3, color="gray", ls=":",
+               label="safety boundary")  # fmt: skip
+    ax.set_ylim(20.0, 60.0)
+    ax.set_xlim(0.8, 4.4)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("distance to the ball's surface [mm]")
+    ax.set_title("Experiment 1: distance to the obstacle, while passing it")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "obstacle_distance.png", dpi=120)
+    plt.close(fig)
+
+    # Smoothness: tool-point acceleration of the two proxy cases.
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    for case in ("3", "4"):
+        a = arrays[case]
+        _, acceleration, jerk = derivatives(a["p_follower"], runs[case].scene.dt)
+        rms = np.sqrt(np.mean(np.sum(jerk**2, axis=1)))
+        ax.plot(a["t"], np.linalg.norm(acceleration, axis=1), color=COLORS[case], lw=1.0,
+                label=f"{_label(case)} (RMS jerk {rms:.0f} m/s^3)")  # fmt: skip
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("tool-point acceleration [m/s^2]")
+    ax.set_title("Experiment 1: smoothness of the follower, light vs heavy proxy")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "smoothness.png", dpi=120)
+    plt.close(fig)

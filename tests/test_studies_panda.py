@@ -1,0 +1,171 @@
+"""Simulations 2 and 3 and Experiment 1 on the Panda reproduce the paper's outcomes.
+
+Headless scripted runs (`run_scene`), judged from their metrics. Each outcome is checked on
+the shipped scene (through `reproduce`, which also writes the tables and plots) and on
+nearby layouts: the boxes moved by a centimetre, with the scene's safety parameters
+unchanged, so that no outcome rests on one tuned layout.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sandbox.scene import load_scene
+from sandbox.studies import run_study
+from sandbox.studies.boxes import METHODS, gripper_radius, run_methods, summarize
+from sandbox.studies.report import scene_path
+
+#: Nearby layouts run for 8.5 s instead of 10: the operator's line ends at 7 s and every
+#: method that gets through is at the goal by 7.5 s; a trapped CBF stays trapped.
+NEARBY_DURATION = "duration_s=8.5"
+
+
+def moved(scene_file: str, moves: dict[str, tuple[float, float]]) -> list[str]:
+    """`--set` overrides moving the named boxes by (dx, dy) [m] from their scene positions."""
+    scene = load_scene(scene_path(scene_file))
+    positions = {o.name: o.position for o in scene.objects}
+    overrides = []
+    for name, (dx, dy) in moves.items():
+        x, y, z = positions[name]
+        overrides.append(f"objects.{name}.position=[{x + dx:.4f}, {y + dy:.4f}, {z:.4f}]")
+    return overrides
+
+
+@pytest.fixture(scope="module")
+def sim2(tmp_path_factory):
+    out = tmp_path_factory.mktemp("studies")
+    return run_study("sim2", out), out / "sim2"
+
+
+@pytest.fixture(scope="module")
+def sim3(tmp_path_factory):
+    out = tmp_path_factory.mktemp("studies")
+    return run_study("sim3", out), out / "sim3"
+
+
+@pytest.fixture(scope="module")
+def exp1(tmp_path_factory):
+    out = tmp_path_factory.mktemp("studies")
+    return run_study("exp1", out), out / "exp1"
+
+
+def check_crowded(results: dict[str, dict]) -> None:
+    """Simulation 2's outcome: CBF trapped, APF through with a larger error, IA-ACBF best."""
+    ia, cbf, apf = results["ia-acbf"], results["cbf"], results["apf"]
+    assert not cbf["reached_goal"]  # trapped in the pocket between the overlapping spheres
+    assert cbf["final_distance_to_goal_m"] > 0.1
+    assert ia["reached_goal"] and apf["reached_goal"]
+    assert ia["max_path_error_m"] < apf["max_path_error_m"]
+    # against the reference in time, as the paper's CBF figure: the trapped CBF is worst
+    assert ia["max_tracking_error_m"] < apf["max_tracking_error_m"]
+    assert ia["max_tracking_error_m"] < cbf["max_tracking_error_m"]
+    for method in METHODS:  # no robot link ever touches a box
+        assert results[method]["collisions"] == 0, method
+        assert min(results[method]["min_clearance_m"].values()) > 1e-3, method
+    assert ia["max_delta_h_m"]["o1"] > 0.0  # it got through by shrinking the spheres
+
+
+def check_separated(results: dict[str, dict]) -> None:
+    """Simulation 3's outcome: everyone through, IA-ACBF with the smallest error."""
+    for method in METHODS:
+        assert results[method]["reached_goal"], method
+        assert results[method]["collisions"] == 0, method
+        assert min(results[method]["min_clearance_m"].values()) > 1e-3, method
+    ia = results["ia-acbf"]["max_path_error_m"]
+    assert ia < results["cbf"]["max_path_error_m"]
+    assert ia < results["apf"]["max_path_error_m"]
+
+
+def check_files(folder, names) -> None:
+    for name in ("results.json", "table.md", *names):
+        assert (folder / name).stat().st_size > 0, name
+
+
+def test_sim2_crowded_boxes_trap_the_cbf_and_ia_acbf_gets_through_best(sim2):
+    results, folder = sim2
+    check_crowded(results["methods"])
+    check_files(folder, ("path_3d.png", "path_xy.png", "error.png", "delta_h.png"))
+    written = json.loads((folder / "results.json").read_text())
+    assert written["methods"]["cbf"]["paper"] == {"max_error_m": 0.189, "reached_goal": False}
+
+
+@pytest.mark.parametrize(
+    "moves",
+    [
+        {"o1": (0.01, 0.0), "o2": (0.01, 0.0)},  # the line 1 cm nearer o1's centre
+        {"o1": (-0.01, 0.0), "o2": (-0.01, 0.0)},  # ... 1 cm further from it
+        {"o2": (-0.007, 0.007)},  # o2 1 cm across the diagonal, towards the line
+    ],
+    ids=["both boxes x+1cm", "both boxes x-1cm", "o2 1cm across the diagonal"],
+)
+def test_sim2_outcome_holds_for_nearby_layouts(moves):
+    overrides = [*moved("sim2_crowded.yaml", moves), NEARBY_DURATION]
+    runs = run_methods(scene_path("sim2_crowded.yaml"), overrides)
+    check_crowded({m: summarize(run) for m, run in runs.items()})
+
+
+def test_sim3_separated_boxes_everyone_through_ia_acbf_best(sim3):
+    results, folder = sim3
+    check_separated(results["methods"])
+    check_files(folder, ("path_3d.png", "path_xy.png", "error.png", "delta_h.png"))
+
+
+@pytest.mark.parametrize("dx", [-0.01, 0.01], ids=["both boxes x-1cm", "both boxes x+1cm"])
+def test_sim3_outcome_holds_for_nearby_layouts(dx):
+    overrides = [*moved("sim3_separated.yaml", {"o1": (dx, 0.0), "o2": (dx, 0.0)}),
+                 NEARBY_DURATION]  # fmt: skip
+    runs = run_methods(scene_path("sim3_separated.yaml"), overrides)
+    check_separated({m: summarize(run) for m, run in runs.items()})
+
+
+def test_reproduce_prints_the_papers_figures_beside_ours(sim2, sim3, exp1):
+    # run_study printed while the fixtures ran; table.md holds the same table
+    assert "(0.189)" in (sim2[1] / "table.md").read_text()
+    assert "(0.041)" in (sim3[1] / "table.md").read_text()
+    table = (exp1[1] / "table.md").read_text()
+    assert "(0.0386)" in table and "(0.0134)" in table and "(0.005)" in table
+
+
+def test_the_scenes_safety_spheres_keep_the_closed_gripper_off_the_boxes():
+    # the smallest sphere IA-ACBF may shrink a box's boundary to is r0 - delta_h_max
+    needed, _ = gripper_radius([0.08, 0.02, 0.06], clearance=0.002)
+    assert needed > 0.06  # the paper's r = 0.06 is too small for the Panda's gripper
+    for scene_file in ("sim2_crowded.yaml", "sim3_separated.yaml"):
+        for o in load_scene(scene_path(scene_file)).objects:
+            assert o.boundary_radius - o.adaptation["delta_h_max"] >= needed, (scene_file, o.name)
+
+
+def test_exp1_proxy_framework_is_robust_to_the_payload(exp1):
+    results, folder = exp1
+    cases = results["cases"]
+    # set 1: under the payload the proxy framework stays closer to the no-payload baseline
+    assert cases["3"]["mean_error_m"] < cases["2"]["mean_error_m"]
+    assert cases["1"]["mean_error_m"] == 0.0
+    for case in cases.values():
+        assert case["collisions"] == 0
+    check_files(folder, ("trajectories.png", "error.png", "obstacle_distance.png",
+                         "smoothness.png"))  # fmt: skip
+
+
+def test_exp1_heavier_proxy_is_smoother_and_strays_further_from_the_baseline(exp1):
+    cases = exp1[0]["cases"]
+    light, heavy = cases["3"], cases["4"]
+    assert heavy["rms_jerk_mps3"] < 0.9 * light["rms_jerk_mps3"]
+    assert heavy["rms_acceleration_mps2"] < light["rms_acceleration_mps2"]
+    assert heavy["mean_error_m"] > light["mean_error_m"]  # paper: 0.0238 vs 0.0134
+
+
+def test_exp1_heavier_proxy_is_held_at_the_boundary_like_the_light_one(exp1):
+    # The paper's heavier proxy came within 5 mm of the obstacle; SPEC's barrier is written
+    # with the proxy's own mass and kept exactly, so it stops both at the boundary
+    # (docs/studies.md, Experiment 1).
+    cases = exp1[0]["cases"]
+    boundary = 0.06 - 0.03  # boundary radius - ball radius [m]
+    for case in ("3", "4"):
+        assert cases[case]["proxy_obstacle_distance_m"] == pytest.approx(boundary, abs=1e-3)
+        assert cases[case]["proxy_boundary_margin_m"] > -1e-3
+    assert np.isclose(cases["3"]["proxy_obstacle_distance_m"],
+                      cases["4"]["proxy_obstacle_distance_m"], atol=1e-3)  # fmt: skip
