@@ -141,7 +141,7 @@ def _time_steps(
         active += 1
         if osqp is None:
             continue
-        rows = barrier_rows(p, v, centers, zeros, zeros, radii, mass=config.proxy_mass,
+        rows = barrier_rows(p, v, centers, zeros, zeros, radii, mass=config.model_mass,
                             alpha1=config.alpha1, alpha2=config.alpha2, dt=trace.dt)  # fmt: skip
         u_no = out.u_nominal.tolist()
         t0 = clock()

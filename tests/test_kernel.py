@@ -147,6 +147,9 @@ def test_c_and_python_agree_on_every_tick(n_boundaries, method):
             for layer in (py, c):
                 layer.update_config(config.replace(alpha1=15.0, fast_path=k % 2 == 0,
                                                    reference_acceleration=False))  # fmt: skip
+        if k == 2800:  # a barrier that assumes another mass than the proxy's
+            for layer in (py, c):
+                layer.update_config(layer.config.replace(proxy_mass=3.0, barrier_mass=1.0))
         out_py, out_c = py.step(p_ref, p_follower), c.step(p_ref, p_follower)
         assert_same_result(out_py, out_c, (k, method), public=k % 10 == 0)
         paths[out_py.solve_path] = paths.get(out_py.solve_path, 0) + 1

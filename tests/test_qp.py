@@ -105,7 +105,7 @@ def test_fast_path_equals_osqp_on_every_tick_of_the_benchmark_trace(n_boundaries
     for p_ref in trace.references:
         rows = barrier_rows(layer.position.tolist(), layer.velocity.tolist(),
                             layer.centers.tolist(), zeros, zeros, layer.radii.tolist(),
-                            mass=config.proxy_mass, alpha1=config.alpha1, alpha2=config.alpha2,
+                            mass=config.model_mass, alpha1=config.alpha1, alpha2=config.alpha2,
                             dt=trace.dt)  # fmt: skip
         out = layer.step(p_ref)
         assert out.qp_ok

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
 from sandbox.scene import load_scene
@@ -144,28 +143,30 @@ def test_exp1_proxy_framework_is_robust_to_the_payload(exp1):
     # set 1: under the payload the proxy framework stays closer to the no-payload baseline
     assert cases["3"]["mean_error_m"] < cases["2"]["mean_error_m"]
     assert cases["1"]["mean_error_m"] == 0.0
-    for case in cases.values():
-        assert case["collisions"] == 0
+    for name, case in cases.items():  # case 4 overruns its boundary (the paper's risk)
+        if name != "4":
+            assert case["collisions"] == 0
     check_files(folder, ("trajectories.png", "error.png", "obstacle_distance.png",
                          "smoothness.png"))  # fmt: skip
 
 
-def test_exp1_heavier_proxy_is_smoother_and_strays_further_from_the_baseline(exp1):
+def test_exp1_heavier_proxy_behind_the_1kg_barrier_comes_closer_to_the_obstacle(exp1):
+    """The paper's case 4: the barrier of case 3 (designed for 1 kg) filters a 5-kg proxy."""
     cases = exp1[0]["cases"]
     light, heavy = cases["3"], cases["4"]
-    assert heavy["rms_jerk_mps3"] < 0.9 * light["rms_jerk_mps3"]
-    assert heavy["rms_acceleration_mps2"] < light["rms_acceleration_mps2"]
+    assert heavy["proxy_obstacle_distance_m"] < light["proxy_obstacle_distance_m"] - 0.004
+    assert heavy["tool_obstacle_distance_m"] < light["tool_obstacle_distance_m"] - 0.004
+    assert heavy["proxy_boundary_margin_m"] < -0.003  # it overruns its boundary
     assert heavy["mean_error_m"] > light["mean_error_m"]  # paper: 0.0238 vs 0.0134
 
 
-def test_exp1_heavier_proxy_is_held_at_the_boundary_like_the_light_one(exp1):
-    # The paper's heavier proxy came within 5 mm of the obstacle; SPEC's barrier is written
-    # with the proxy's own mass and kept exactly, so it stops both at the boundary
-    # (docs/studies.md, Experiment 1).
+def test_exp1_heavier_proxy_behind_its_own_barrier_is_smoother_and_held(exp1):
     cases = exp1[0]["cases"]
+    light, heavy = cases["3"], cases["5"]
+    assert heavy["rms_jerk_mps3"] < 0.9 * light["rms_jerk_mps3"]
+    assert heavy["rms_acceleration_mps2"] < light["rms_acceleration_mps2"]
+    assert heavy["mean_error_m"] > light["mean_error_m"]
     boundary = 0.06 - 0.03  # boundary radius - ball radius [m]
-    for case in ("3", "4"):
-        assert cases[case]["proxy_obstacle_distance_m"] == pytest.approx(boundary, abs=1e-3)
-        assert cases[case]["proxy_boundary_margin_m"] > -1e-3
-    assert np.isclose(cases["3"]["proxy_obstacle_distance_m"],
-                      cases["4"]["proxy_obstacle_distance_m"], atol=1e-3)  # fmt: skip
+    for case in (light, heavy):
+        assert case["proxy_obstacle_distance_m"] == pytest.approx(boundary, abs=1e-3)
+        assert case["proxy_boundary_margin_m"] > -1e-3

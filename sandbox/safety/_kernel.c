@@ -79,7 +79,7 @@ typedef struct {
     Row *rows;          /* n, scratch of the QP */
     int configured;
     /* SafetyConfig */
-    double dt, proxy_mass, stiffness, damping, mff, alpha1, alpha2, filter_gain;
+    double dt, proxy_mass, barrier_mass, stiffness, damping, mff, alpha1, alpha2, filter_gain;
     int method, has_u_max, fast_path;
     double u_max, p_ref, h_ref, u_ref1, u_ref2, apf_gain, apf_influence;
     /* the proxy */
@@ -259,7 +259,7 @@ barrier_rows(KernelObject *k)
     const double dt = k->dt, alpha1 = k->alpha1;
     const double lam = 1.0 - k->alpha2 * dt;
     const double k_psi = 1.0 / ((1.0 + alpha1 * dt) * dt);
-    const double inv_dt = 1.0 / dt, inv_dt2 = 1.0 / (dt * dt), inv_m = 1.0 / k->proxy_mass;
+    const double inv_dt = 1.0 / dt, inv_dt2 = 1.0 / (dt * dt), inv_m = 1.0 / k->barrier_mass;
     for (Py_ssize_t i = 0; i < k->n; i++) {
         BoundaryState *bd = &k->bd[i];
         bd->delta_h_start = bd->delta_h;
@@ -590,7 +590,8 @@ Kernel_dealloc(KernelObject *self)
 }
 
 PyDoc_STRVAR(configure_doc,
-"configure(*, dt, proxy_mass, stiffness, damping, reference_acceleration, alpha1, alpha2,\n"
+"configure(*, dt, proxy_mass, barrier_mass, stiffness, damping, reference_acceleration,\n"
+"          alpha1, alpha2,"
 "          filter_gain, method, u_max, fast_path, p_ref, h_ref, u_ref1, u_ref2, apf_gain,\n"
 "          apf_influence)\n"
 "--\n\n"
@@ -601,17 +602,18 @@ static PyObject *
 Kernel_configure(KernelObject *self, PyObject *args, PyObject *kwds)
 {
     static char *kwlist[] = {
-        "dt", "proxy_mass", "stiffness", "damping", "reference_acceleration", "alpha1",
+        "dt", "proxy_mass", "barrier_mass", "stiffness", "damping", "reference_acceleration",
+        "alpha1",
         "alpha2", "filter_gain", "method", "u_max", "fast_path", "p_ref", "h_ref", "u_ref1",
         "u_ref2", "apf_gain", "apf_influence", NULL,
     };
-    double dt, mass, stiffness, damping, alpha1, alpha2, filter_gain;
+    double dt, mass, barrier_mass, stiffness, damping, alpha1, alpha2, filter_gain;
     double p_ref, h_ref, u_ref1, u_ref2, apf_gain, apf_influence, u_max = 0.0;
     int reference_acceleration, fast_path, method;
     const char *method_name;
     PyObject *u_max_obj;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "ddddpdddsOpdddddd:configure", kwlist, &dt,
-                                     &mass, &stiffness, &damping, &reference_acceleration,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "dddddpdddsOpdddddd:configure", kwlist,
+                                     &dt, &mass, &barrier_mass, &stiffness, &damping, &reference_acceleration,
                                      &alpha1, &alpha2, &filter_gain, &method_name, &u_max_obj,
                                      &fast_path, &p_ref, &h_ref, &u_ref1, &u_ref2, &apf_gain,
                                      &apf_influence))
@@ -634,12 +636,15 @@ Kernel_configure(KernelObject *self, PyObject *args, PyObject *kwds)
         if (u_max == -1.0 && PyErr_Occurred())
             return NULL;
     }
-    if (!(isfinite(dt) && dt > 0.0 && isfinite(mass) && mass > 0.0)) {
-        PyErr_SetString(PyExc_ValueError, "dt and proxy_mass must be positive numbers");
+    if (!(isfinite(dt) && dt > 0.0 && isfinite(mass) && mass > 0.0 && isfinite(barrier_mass) &&
+          barrier_mass > 0.0)) {
+        PyErr_SetString(PyExc_ValueError,
+                        "dt, proxy_mass and barrier_mass must be positive numbers");
         return NULL;
     }
     self->dt = dt;
     self->proxy_mass = mass;
+    self->barrier_mass = barrier_mass; /* the mass the barrier rows assume */
     self->stiffness = stiffness;
     self->damping = damping;
     self->mff = reference_acceleration ? mass : 0.0; /* the M_p a_r feed-forward of eq. (10) */

@@ -44,6 +44,11 @@ class SafetyConfig:
             the paper's "classical CBF" cases). The layer itself is the same; the control
             loop decides whose state it is given.
         proxy_mass: M_p = m_p I3 [kg]. Paper Tables I and II: 1.
+        barrier_mass: The mass the barrier rows assume [kg]; None: the proxy's own, which
+            keeps the boundaries exactly. A smaller value models a barrier designed for a
+            lighter proxy than the one it filters, as in the paper's Experiment 1, case 4:
+            the heavier proxy then brakes later than the barrier expects and comes closer
+            (the paper's remedy is to raise the barrier gains with the mass).
         stiffness: K_p of the nominal PD, eq. (10) [N/m]. Ours.
         damping: D_p of the nominal PD, eq. (10) [N s/m]. Ours: critical damping for 1 kg.
         reference_filter_hz: Cut-off of the first-order filter on the finite-difference
@@ -82,6 +87,7 @@ class SafetyConfig:
     method: Method = "ia-acbf"
     framework: Framework = "proxy"
     proxy_mass: float = 1.0
+    barrier_mass: float | None = None
     stiffness: float = 400.0
     damping: float = 40.0
     reference_filter_hz: float = 20.0
@@ -123,7 +129,14 @@ class SafetyConfig:
             _check_range(name, getattr(self, name), low=0.0)
         if self.u_max is not None:
             _check_range("u_max", self.u_max, low=0.0, low_open=True)
+        if self.barrier_mass is not None:
+            _check_range("barrier_mass", self.barrier_mass, low=0.0, low_open=True)
         check_adaptation(self.c1, self.c2, self.delta_h_min, self.delta_h_max)
+
+    @property
+    def model_mass(self) -> float:
+        """The mass the barrier rows use [kg]: `barrier_mass`, else `proxy_mass`."""
+        return self.proxy_mass if self.barrier_mass is None else self.barrier_mass
 
     def replace(self, **changes: object) -> SafetyConfig:
         """A copy with some fields changed (validated like a new one)."""

@@ -242,7 +242,8 @@ class SafetyLayer:
         self._filter_gain = 1.0 - math.exp(-2.0 * math.pi * config.reference_filter_hz * self.dt)
         if self._kernel is not None:
             self._kernel.configure(
-                dt=self.dt, proxy_mass=config.proxy_mass, stiffness=config.stiffness,
+                dt=self.dt, proxy_mass=config.proxy_mass,
+                barrier_mass=config.model_mass, stiffness=config.stiffness,
                 damping=config.damping, reference_acceleration=config.reference_acceleration,
                 alpha1=config.alpha1, alpha2=config.alpha2, filter_gain=self._filter_gain,
                 method=config.method, u_max=config.u_max, fast_path=config.fast_path,
@@ -399,7 +400,8 @@ class SafetyLayer:
         radii = [r0 - dh for r0, dh in zip(self._radii0, delta_h, strict=True)]
         rows = barrier_rows(
             self._p, self._v, self._centers, self._center_velocities,
-            self._center_accelerations, radii, mass=m, alpha1=cfg.alpha1, alpha2=cfg.alpha2,
+            self._center_accelerations, radii, mass=cfg.model_mass, alpha1=cfg.alpha1,
+            alpha2=cfg.alpha2,
             dt=dt,
         )  # fmt: skip
         qp_ok, path = True, "free"

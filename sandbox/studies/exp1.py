@@ -8,7 +8,9 @@ four cases, all with the fixed-boundary barrier:
 - case 1: classical CBF on the robot itself (`direct`), no payload: the baseline trajectory;
 - case 2: classical CBF on the robot itself, with the payload;
 - case 3: the hierarchical framework, proxy m_p = 1 kg, with the payload;
-- case 4: the hierarchical framework, a heavier proxy (m_p = 5 kg), with the payload.
+- case 4: the hierarchical framework, a heavier proxy (m_p = 5 kg) behind case 3's barrier,
+  which was designed for 1 kg (`safety.barrier_mass=1`), with the payload: the paper's case;
+- case 5 (ours): the heavier proxy behind a barrier written with its own mass.
 
 Measured, from the follower's tool point (`panda_grasptarget`) sampled every tick:
 
@@ -22,11 +24,12 @@ Measured, from the follower's tool point (`panda_grasptarget`) sampled every tic
   and the smallest clearance of any robot link (`min_clearance_m`, the run's metrics).
 
 The nominal gains (K_p = 400 N/m, D_p = 40 N s/m) are the same in every case, so the 5-kg
-proxy is a slower, less damped filter of the operator's motion than the 1-kg one. Its barrier,
-though, is written with its own mass (SPEC section 3: one row `n^T u / m_p >= ...`): kept
-exactly in discrete time, it stops a heavy proxy at the boundary as surely as a light one.
-`docs/studies.md` explains what this means for the paper's finding that the heavier proxy
-came closer to the obstacle.
+proxy is a slower, less damped filter of the operator's motion than the 1-kg one. The paper
+keeps the barrier of case 3 for case 4, and its heavier proxy comes closer to the obstacle:
+a barrier written for 1 kg asks for forces that brake 1 kg, and 5 kg brakes five times less
+(the paper's remedy: raise the barrier gains with the mass). SPEC's row `n^T u / m_p >= ...`
+with the proxy's own mass (case 5) stops the heavy proxy at the boundary as surely as the
+light one (docs/studies.md).
 """
 
 from __future__ import annotations
@@ -49,7 +52,9 @@ CASES: dict[str, tuple[str, str, str, list[str]]] = {
           ["safety.framework=direct", "follower.payload=null"]),
     "2": ("classical CBF", "payload", "-", ["safety.framework=direct"]),
     "3": ("proxy framework", "payload", "m_p = 1 kg", []),
-    "4": ("proxy framework", "payload", f"m_p = {HEAVY_PROXY_MASS:g} kg",
+    "4": ("proxy framework, 1-kg barrier", "payload", f"m_p = {HEAVY_PROXY_MASS:g} kg",
+          [f"safety.proxy_mass={HEAVY_PROXY_MASS}", "safety.barrier_mass=1"]),
+    "5": ("proxy framework, own-mass barrier", "payload", f"m_p = {HEAVY_PROXY_MASS:g} kg",
           [f"safety.proxy_mass={HEAVY_PROXY_MASS}"]),
 }  # fmt: skip
 PAPER: dict[str, dict[str, float]] = {
@@ -57,7 +62,7 @@ PAPER: dict[str, dict[str, float]] = {
     "3": {"mean_error_m": 0.0134, "obstacle_distance_m": 0.055},
     "4": {"mean_error_m": 0.0238, "obstacle_distance_m": 0.005},
 }
-COLORS = {"1": "black", "2": "tab:red", "3": "tab:blue", "4": "tab:orange"}
+COLORS = {"1": "black", "2": "tab:red", "3": "tab:blue", "4": "tab:orange", "5": "tab:green"}
 PLOTS = ("trajectories.png", "error.png", "obstacle_distance.png", "smoothness.png")
 
 
@@ -145,9 +150,11 @@ def reproduce(out: Path) -> dict:
         f"Set 2, heavier proxy: mean error {results['error_increase_heavy_proxy']:+.1%} "
         f"(paper: +77.6%), RMS jerk {-results['jerk_reduction_heavy_proxy']:+.1%} "
         "(paper: smoother).",
-        "Distance to the obstacle: the barrier holds both proxies exactly at their boundary "
-        "(0.03 m from the ball's surface); the paper's heavier proxy came within 0.005 m. "
-        "See docs/studies.md.",
+        f"Distance to the obstacle: the heavier proxy behind the 1-kg barrier comes within "
+        f"{c4['proxy_obstacle_distance_m']:.3f} m of the ball (paper: 0.005 m; the light one "
+        f"{c3['proxy_obstacle_distance_m']:.3f} m, paper 0.055 m); behind a barrier written with "
+        f"its own mass (case 5) it is held at the boundary, "
+        f"{cases['5']['proxy_obstacle_distance_m']:.3f} m. See docs/studies.md.",
     ]
     print("Experiment 1: unmodelled payload and proxy mass (paper Table II, Figs. 7-8)")
     print(text_table(header, rows))
@@ -186,7 +193,7 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     for case, a in arrays.items():
         p = a["p_follower"]
         ax.plot(p[:, 1], p[:, 0], color=COLORS[case], lw=1.4, label=_label(case))
-    for case in ("3", "4"):
+    for case in ("3", "4", "5"):
         q = arrays[case]["p_proxy"]
         ax.plot(q[:, 1], q[:, 0], "--", color=COLORS[case], lw=0.8,
                 label=f"case {case} proxy")  # fmt: skip
