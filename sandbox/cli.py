@@ -28,7 +28,7 @@ def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sandbox", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    run = sub.add_parser("run", help="one headless run of a scene with its scripted leader")
+    run = sub.add_parser("run", help="one headless run of a scene with its leader")
     run.add_argument("scene", help="scene file (YAML)")
     run.add_argument("--method", choices=("ia-acbf", "cbf", "apf", "none"))
     run.add_argument("--framework", choices=("proxy", "direct"))
@@ -37,6 +37,8 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="KEY=VALUE", help="override a scene key by its dotted path")  # fmt: skip
     run.add_argument("--out", default=None, help="folder for metrics.json and trace.npz "
                      "(default: out/<scene name>)")  # fmt: skip
+    run.add_argument("--record", metavar="FILE", default=None,
+                     help="record every tick to FILE (MCAP; replay it with leader.kind: replay)")  # fmt: skip
 
     reproduce = sub.add_parser("reproduce", help="run one of the paper's studies")
     reproduce.add_argument("study", choices=STUDIES)
@@ -48,6 +50,8 @@ def _parser() -> argparse.ArgumentParser:
     serve.add_argument("--host", default="127.0.0.1",
                        help="interface to bind (default 127.0.0.1: this machine only)")  # fmt: skip
     serve.add_argument("--port", type=int, default=8080)
+    serve.add_argument("--record", metavar="FILE", default=None,
+                       help="record every tick to FILE (MCAP), from the start to Ctrl-C")  # fmt: skip
 
     bench = sub.add_parser("bench", help="performance benchmarks (median, p99)")
     bench.add_argument("which", nargs="?", default="all",
@@ -85,9 +89,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         overrides.append(f"duration_s={args.duration}")
     scene = load_scene(args.scene, overrides)
     out = args.out if args.out is not None else f"out/{scene.name}"
-    result = run_scene(scene, out_dir=out, progress=_progress if sys.stderr.isatty() else None)
+    result = run_scene(scene, out_dir=out, progress=_progress if sys.stderr.isatty() else None,
+                       record=args.record)  # fmt: skip
     print(summary(result.metrics))
-    print(f"  wrote {out}/metrics.json and {out}/trace.npz")
+    print(f"  wrote {out}/metrics.json and {out}/trace.npz"
+          + (f", recorded {args.record}" if args.record else ""))  # fmt: skip
     return 0
 
 
@@ -140,7 +146,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from sandbox.paths import DEFAULT_SCENE, SCENES_DIR
     from sandbox.ui.app import serve
 
-    serve(args.scene or DEFAULT_SCENE, scenes_dir=SCENES_DIR, host=args.host, port=args.port)
+    serve(args.scene or DEFAULT_SCENE, scenes_dir=SCENES_DIR, host=args.host, port=args.port,
+          record=args.record)
     return 0
 
 

@@ -79,6 +79,8 @@ def compute_metrics(
     contact: dict[str, np.ndarray],
     wall_time_s: float,
     task_success: bool | None = None,
+    leader_faults: dict[str, int] | None = None,
+    late_ticks: int | None = None,
 ) -> dict:
     """The `metrics.json` of a run.
 
@@ -90,9 +92,14 @@ def compute_metrics(
         contact: Per object, (k,) whether the robot touched it in that tick.
         wall_time_s: Wall-clock duration of the run [s].
         task_success: The `sort_halves` judgement, if the scene has that task.
+        leader_faults: The leader device's fault counters (bad lines, gaps, disconnects).
+        late_ticks: Ticks that started over a period late, for runs paced to the wall.
 
     Returns:
-        The metrics as a JSON-ready dict, keys as in CONTRACT section 3.
+        The metrics as a JSON-ready dict, keys as in CONTRACT section 3, plus `solve_paths`,
+        `late_ticks` (None when not paced) and `leader`: its kind, `stale_ticks`,
+        `stale_episodes`, `rejected_references` (non-finite references replaced by the held
+        one) and the device's counters.
     """
     arrays = trace.arrays()
     p_f = arrays["p_follower"]
@@ -130,6 +137,14 @@ def compute_metrics(
                             for i, n in enumerate(names)},  # fmt: skip
         "solve_paths": {p: int(np.count_nonzero(arrays["solve_path"] == i))
                         for i, p in enumerate(SOLVE_PATHS)},  # fmt: skip
+        "leader": {
+            "kind": leader.kind,
+            "stale_ticks": int(np.count_nonzero(arrays["stale"])),
+            "stale_episodes": episodes(arrays["stale"]),
+            "rejected_references": int(np.count_nonzero(arrays["rejected"])),
+            **(leader_faults or {}),
+        },
         "timing": {"tick_us": _stats(arrays["tick_us"]), "safety_us": _stats(arrays["safety_us"])},
+        "late_ticks": late_ticks,
         "wall_time_s": float(wall_time_s),
     }

@@ -1,4 +1,10 @@
-"""Headless runs: a scene -> leader, safety layer and follower -> control loop -> metrics."""
+"""Headless runs: a scene -> leader, safety layer and follower -> control loop -> metrics.
+
+A run with a scripted or replay leader runs as fast as it can on the simulated clock. A run
+with a device leader (serial, haption) is paced to the wall clock at `rate_hz`: the device
+streams in real time, so `duration_s` of simulated time is `duration_s` of the device's
+stream, and the leader's latest sample is read every tick like in `serve`.
+"""
 
 from __future__ import annotations
 
@@ -14,9 +20,11 @@ import numpy as np
 from sandbox.errors import SandboxError, SceneError
 from sandbox.follower.base import Follower
 from sandbox.follower.point2d import Point2DFollower
+from sandbox.leader.base import Leader, close_leader, leader_faults
 from sandbox.leader.scripted import ScriptedLeader
 from sandbox.loop import ControlLoop, Trace
 from sandbox.metrics import compute_metrics, point_clearance
+from sandbox.pacing import Pacer
 from sandbox.safety import Boundary, SafetyLayer
 from sandbox.scene import Scene
 
@@ -24,6 +32,7 @@ if TYPE_CHECKING:
     from sandbox.world import World
 
 PANDA_SUBSTEPS = 2  # physics steps per control tick (1 kHz physics at 500 Hz control)
+DEVICE_KINDS = ("serial", "haption")  # leaders that stream in real time
 
 
 @dataclass
@@ -50,9 +59,16 @@ DEFAULT_START = (0.45, 0.0, 0.3)  # [m] tool point when a scene's leader gives n
 
 
 def start_point(scene: Scene) -> np.ndarray:
-    """(3,) where a run starts: the leader's first waypoint, else `DEFAULT_START` [m]."""
+    """(3,) where a run starts [m]: the leader's first waypoint, else where a replayed
+    recording started, else `DEFAULT_START`."""
     points = scene.leader.points
-    return np.array(points[0] if len(points) else DEFAULT_START, dtype=float)
+    if len(points):
+        return np.array(points[0], dtype=float)
+    if scene.leader.kind == "replay":
+        from sandbox.recording import read_recording
+
+        return read_recording(scene.leader.file).start
+    return np.array(DEFAULT_START, dtype=float)
 
 
 def scripted_leader(scene: Scene) -> ScriptedLeader:
@@ -64,6 +80,45 @@ def scripted_leader(scene: Scene) -> ScriptedLeader:
         )
     events = [(e.t, e.action == "close") for e in leader.gripper]
     return ScriptedLeader(leader.times, leader.points, events)
+
+
+def build_leader(scene: Scene, start: np.ndarray) -> Leader:
+    """The scene's leader, its device opened (release it with `close_leader`).
+
+    Args:
+        scene: The scene; its leader must not be the browser's gizmo.
+        start: (3,) the reference a device leader holds until its first sample [m].
+
+    Raises:
+        SandboxError: A gizmo leader; a device that cannot be opened (`DeviceError`); a
+            missing VirtuoseAPI library; an unreadable recording.
+    """
+    spec = scene.leader
+    if spec.kind == "scripted":
+        return scripted_leader(scene)
+    if spec.kind == "replay":
+        from sandbox.leader.replay import ReplayLeader
+
+        return ReplayLeader(spec.file)
+    device_map = {"start": start, "scale": spec.scale, "offset": spec.offset,
+                  "timeout_s": spec.timeout_s}  # fmt: skip
+    if spec.kind == "serial":
+        from sandbox.leader.serial import SerialLeader
+
+        device = SerialLeader(spec.port, baud=spec.baud, **device_map)
+    elif spec.kind == "haption":
+        from sandbox.leader.haption import HaptionLeader, library_path
+
+        device = HaptionLeader(library=library_path(spec.library), address=spec.address,
+                               time_step=scene.dt, gripper_button=spec.gripper_button,
+                               **device_map)  # fmt: skip
+    else:
+        raise SandboxError(
+            f"{scene.source}: leader.kind: a headless run needs a leader that runs without the "
+            f"browser (scripted, serial, haption or replay), got {spec.kind!r}"
+        )
+    device.start()
+    return device
 
 
 def check_reach(scene: Scene) -> None:
@@ -136,36 +191,52 @@ def run_scene(
     *,
     out_dir: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
+    record: str | Path | None = None,
 ) -> RunResult:
-    """Run a scene headless with its scripted leader, as fast as possible.
+    """Run a scene headless with its leader (scripted, replay, serial or haption).
+
+    Scripted and replay runs go as fast as possible; device runs are paced to the wall
+    clock (module docstring).
 
     Args:
         scene: The scene (overrides already applied).
         out_dir: If given, write `metrics.json` and `trace.npz` there.
         progress: Called as progress(done, total) after every tick.
+        record: If given, record every tick to this MCAP file (`sandbox.recording`).
 
     Returns:
         The trace and the metrics.
     """
-    leader = scripted_leader(scene)
-    start = leader.position(0.0)
-    safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
-    steps = int(round(scene.duration_s * scene.rate_hz))
-    follower, world = build_follower(scene)
-    judge = None
-    if world is not None:
-        names = tuple(o.name for o in scene.objects)
-        judge = _Contacts(world, follower.body_id, names, steps)
-    follower.reset(start)
-    loop = ControlLoop(safety=safety, follower=follower, leader=leader, dt=scene.dt,
-                       on_tick=judge)  # fmt: skip
-    wall0 = time.perf_counter()
+    start = start_point(scene)
+    leader = build_leader(scene, start)
+    recorder = world = None
     try:
-        trace = loop.run(steps, progress)
+        safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
+        steps = int(round(scene.duration_s * scene.rate_hz))
+        follower, world = build_follower(scene)
+        judge = None
+        if world is not None:
+            names = tuple(o.name for o in scene.objects)
+            judge = _Contacts(world, follower.body_id, names, steps)
+        follower.reset(start)
+        if record is not None:
+            from sandbox.recording import Recorder
+
+            recorder = Recorder(record, scene, start, safety.names)
+        loop = ControlLoop(safety=safety, follower=follower, leader=leader, dt=scene.dt,
+                           on_tick=judge, feedback_scale=scene.leader.feedback_scale,
+                           feedback_limit=scene.leader.feedback_limit,
+                           recorder=recorder)  # fmt: skip
+        pacer = Pacer(scene.dt) if scene.leader.kind in DEVICE_KINDS else None
+        wall0 = time.perf_counter()
+        trace = loop.run(steps, progress, pace=pacer.wait if pacer is not None else None)
+        wall = time.perf_counter() - wall0
     finally:
-        if judge is not None:
-            judge.world.close()
-    wall = time.perf_counter() - wall0
+        close_leader(leader)
+        if recorder is not None:
+            recorder.close()
+        if world is not None:
+            world.close()
     if judge is not None:
         clearance, contact = judge.clearance, judge.contact
     else:
@@ -173,7 +244,8 @@ def run_scene(
         clearance = {o.name: point_clearance(p_f, o, planar=True) for o in scene.objects}
         contact = {name: c < 0.0 for name, c in clearance.items()}
     metrics = compute_metrics(scene, trace, clearance=clearance, contact=contact,
-                              wall_time_s=wall)  # fmt: skip
+                              wall_time_s=wall, leader_faults=leader_faults(leader),
+                              late_ticks=pacer.late_ticks if pacer is not None else None)  # fmt: skip
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -208,6 +280,13 @@ def summary(metrics: dict) -> str:
     if margin is not None:
         dh = ", ".join(f"{k} {v * 1e3:.1f} mm" for k, v in metrics["max_delta_h_m"].items())
         lines.append(f"  min boundary margin {margin * 1e3:.2f} mm; max delta h: {dh}")
+    leader = metrics["leader"]
+    counters = {k: v for k, v in leader.items() if k != "kind" and v}
+    if counters:
+        lines.append(f"  leader {leader['kind']}: "
+                     + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in counters.items()))  # fmt: skip
+    if metrics["late_ticks"] is not None:
+        lines.append(f"  paced to the wall clock: {metrics['late_ticks']} late ticks")
     timing = metrics["timing"]
     lines.append(
         f"  tick {timing['tick_us']['median']:.0f} us median / {timing['tick_us']['p99']:.0f} "

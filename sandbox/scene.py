@@ -46,7 +46,7 @@ from sandbox.safety import config
 from sandbox.safety.config import SafetyConfig
 
 Robot = Literal["panda", "point2d"]
-LeaderKind = Literal["scripted", "gizmo", "serial", "replay"]
+LeaderKind = Literal["scripted", "gizmo", "serial", "haption", "replay"]
 
 
 @dataclass(frozen=True)
@@ -88,9 +88,14 @@ class LeaderSpec:
     gripper: tuple[GripperEvent, ...] = ()
     port: str | None = None  # serial
     baud: int = 115200  # serial
-    scale: float = 1.0  # serial: world = offset + scale * device
-    offset: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(3)))  # serial [m]
-    timeout_s: float = 0.1  # serial: no valid line for this long makes the leader stale
+    scale: float = 1.0  # serial, haption: world = offset + scale * device
+    offset: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(3)))  # devices [m]
+    timeout_s: float = 0.1  # devices: no valid sample for this long makes the leader stale
+    library: str | None = None  # haption: VirtuoseAPI shared library; None: $SANDBOX_VIRTUOSE_LIB
+    address: str = "127.0.0.1#53210"  # haption: virtOpen's controller address (ip#port)
+    gripper_button: int = 1  # haption: the device button that closes the gripper
+    feedback_scale: float = 1.0  # haptic force [N] per newton the safety layer takes away
+    feedback_limit: float = 5.0  # largest haptic force [N]
     file: str | None = None  # replay: path of the recording
 
 
@@ -178,8 +183,15 @@ _SCENE_KEYS = (
 _FOLLOWER_KEYS = ("payload", "mass_error", "disturbance")
 _PAYLOAD_KEYS = ("mass", "length")
 _DISTURBANCE_KEYS = ("amplitude", "omega")
-_SERIAL_KEYS = ("port", "baud", "scale", "offset", "timeout_s")
-_LEADER_KEYS = ("kind", "waypoints", "gripper", *_SERIAL_KEYS, "file")
+_SERIAL_KEYS = ("port", "baud")
+_DEVICE_KEYS = ("scale", "offset", "timeout_s")  # every device leader: serial, haption
+_DEVICE_KINDS = ("serial", "haption")
+_HAPTION_KEYS = ("library", "address", "gripper_button")
+_FEEDBACK_KEYS = ("feedback_scale", "feedback_limit")  # any kind: the browser draws it too
+_LEADER_KEYS = (
+    "kind", "waypoints", "gripper", *_SERIAL_KEYS, *_DEVICE_KEYS, *_HAPTION_KEYS, "file",
+    *_FEEDBACK_KEYS,
+)  # fmt: skip
 _WAYPOINT_KEYS = ("t", "p")
 _GRIPPER_KEYS = ("t", "action")
 _OBJECT_KEYS = (
@@ -743,11 +755,14 @@ class _Section:
             return _ABSENT
         return check(self.at.child(name), self.data[name], **options)
 
-    def only_for(self, name: str, field_: str, value: str, owner: str) -> None:
-        """Key `name` is allowed only when `field_` (e.g. robot) is `owner`; it is `value`."""
-        if name in self.data and value != owner:
+    def only_for(self, name: str, field_: str, value: str, owner: str | tuple[str, ...]) -> None:
+        """Key `name` is allowed only when `field_` (e.g. robot) is `owner` (or one of
+        several); it is `value`."""
+        owners = (owner,) if isinstance(owner, str) else owner
+        if name in self.data and value not in owners:
+            allowed = " or ".join(repr(o) for o in owners)
             self.at.child(name).fail(
-                f"not allowed for {field_} {value!r}; only for {field_} {owner!r}"
+                f"not allowed for {field_} {value!r}; only for {field_} {allowed}"
             )
 
     def require_for(self, name: str, field_: str, value: str) -> None:
@@ -822,6 +837,10 @@ def _leader(at: _At, value: object, *, robot: str) -> LeaderSpec:
     kind = leader.get("kind", _choice, default="scripted", allowed=LEADER_KINDS)
     for name in _SERIAL_KEYS:
         leader.only_for(name, "kind", kind, "serial")
+    for name in _DEVICE_KEYS:
+        leader.only_for(name, "kind", kind, _DEVICE_KINDS)
+    for name in _HAPTION_KEYS:
+        leader.only_for(name, "kind", kind, "haption")
     leader.only_for("file", "kind", kind, "replay")
     leader.only_for("gripper", "robot", robot, "panda")
     leader.only_for("gripper", "kind", kind, "scripted")
@@ -845,6 +864,11 @@ def _leader(at: _At, value: object, *, robot: str) -> LeaderSpec:
             scale=leader.get("scale", _number, **positive),
             offset=leader.get("offset", _point, robot=robot),
             timeout_s=leader.get("timeout_s", _number, unit="s", **positive),
+            library=leader.get("library", _string),
+            address=leader.get("address", _string),
+            gripper_button=leader.get("gripper_button", _integer, low=0),
+            feedback_scale=leader.get("feedback_scale", _number, low=0.0),
+            feedback_limit=leader.get("feedback_limit", _number, unit="N", **positive),
             file=leader.get("file", _string),
         )
     )

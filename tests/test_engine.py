@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from sandbox.mailbox import Mailbox
 from sandbox.paths import DEFAULT_SCENE
 from sandbox.scene import load_scene
 from sandbox.ui.engine import Engine
-from sandbox.ui.shared import Mailbox
 from sandbox.ui.snapshot import SnapshotLayout
 
 

@@ -238,6 +238,79 @@ def test_serial_leader_and_sort_task() -> None:
     assert (s.task.kind, s.task.axis, s.task.split, s.task.goal) == ("sort_halves", "x", 0.45, None)
 
 
+def test_haption_leader_and_feedback_keys() -> None:
+    s = scene_from_dict(
+        scene(
+            leader={
+                "kind": "haption", "library": "/opt/haption/libvirtuose.so",
+                "address": "192.168.100.53#53210", "gripper_button": 2, "scale": 2.0,
+                "offset": [0.4, 0, 0.2], "timeout_s": 0.05, "feedback_scale": 0.25,
+                "feedback_limit": 8,
+            }
+        ),
+        SOURCE,
+    )  # fmt: skip
+    leader = s.leader
+    assert (leader.kind, leader.library, leader.address, leader.gripper_button) == (
+        "haption", "/opt/haption/libvirtuose.so", "192.168.100.53#53210", 2,
+    )  # fmt: skip
+    assert (leader.scale, leader.timeout_s, leader.feedback_scale, leader.feedback_limit) == (
+        2.0, 0.05, 0.25, 8.0,
+    )  # fmt: skip
+    defaults = scene_from_dict(scene(leader={"kind": "haption"}), SOURCE).leader
+    assert (defaults.library, defaults.address, defaults.gripper_button) == (
+        None, "127.0.0.1#53210", 1,
+    )  # fmt: skip
+    assert (defaults.feedback_scale, defaults.feedback_limit) == (1.0, 5.0)
+
+
+@pytest.mark.parametrize(
+    "leader,message",
+    [
+        (
+            {**waypoints(0), "speed": 1},
+            "leader.speed: unknown key; allowed: kind, waypoints, gripper, port, baud, scale, "
+            "offset, timeout_s, library, address, gripper_button, file, feedback_scale, "
+            "feedback_limit",
+        ),
+        (
+            {**waypoints(0), "scale": 2},
+            "leader.scale: not allowed for kind 'scripted'; only for kind 'serial' or 'haption'",
+        ),
+        (
+            {"kind": "replay", "file": "r.mcap", "timeout_s": 0.2},
+            "leader.timeout_s: not allowed for kind 'replay'; only for kind 'serial' or 'haption'",
+        ),
+        (
+            {"kind": "haption", "port": "COM3"},
+            "leader.port: not allowed for kind 'haption'; only for kind 'serial'",
+        ),
+        (
+            {"kind": "serial", "port": "COM3", "library": "libvirtuose.so"},
+            "leader.library: not allowed for kind 'serial'; only for kind 'haption'",
+        ),
+        (
+            {"kind": "haption", "address": ""},
+            "leader.address: must be a non-empty string, got '' (a string)",
+        ),
+        (
+            {"kind": "haption", "gripper_button": -1},
+            "leader.gripper_button: must be an integer >= 0, got -1",
+        ),
+        (
+            {**waypoints(0), "feedback_scale": -1},
+            "leader.feedback_scale: must be a number >= 0, got -1",
+        ),
+        (
+            {"kind": "gizmo", "feedback_limit": 0},
+            "leader.feedback_limit: must be a number > 0 [N], got 0",
+        ),
+    ],
+)
+def test_bad_device_leader_message(leader: dict[str, Any], message: str) -> None:
+    assert error_of(scene(leader=leader)) == f"{SOURCE}: {message}"
+
+
 def test_gizmo_leader_may_give_a_start_waypoint() -> None:
     s = scene_from_dict(scene(leader={"kind": "gizmo", **waypoints(0.0)}), SOURCE)
     assert s.leader.kind == "gizmo" and s.leader.points.shape == (1, 3)
@@ -356,7 +429,7 @@ BAD = [
     ({"version": 1, "name": "t"}, "leader: required key missing"),
     (
         scene(leader={"kind": "joystick"}),
-        "leader.kind: 'joystick' is not allowed; allowed: scripted, gizmo, serial, replay",
+        "leader.kind: 'joystick' is not allowed; allowed: scripted, gizmo, serial, haption, replay",
     ),
     (scene(leader={}), "leader.waypoints: required key missing for kind 'scripted'"),
     (

@@ -1,4 +1,17 @@
-"""The one interface every leader source implements."""
+"""The one interface every leader source implements.
+
+A leader is sampled by the control loop once per tick and must answer at once (sample and
+hold, SPEC section 1). Sources that talk to hardware (`serial`, `haption`) do their I/O on a
+thread of their own and keep the latest valid value (`sandbox.leader.device`); the loop only
+ever reads that value.
+
+Optional capabilities, each looked up once by the loop:
+
+- `send_force(force)`: the device renders haptic feedback [N]; called at most once a tick,
+  it only stores the value for the device's I/O thread.
+- `faults()`: the source's fault counters (bad lines, sequence gaps, disconnects, ...).
+- `close()`: release the device (stop the I/O thread, close the port).
+"""
 
 from __future__ import annotations
 
@@ -17,11 +30,15 @@ class LeaderSample:
         gripper_closed: Gripper command.
         stale: True when the source has not produced a fresh sample for too long; the
             reference is then held.
+        t: When the source produced this value, on the clock of the `sample(t)` call [s]
+            (earlier than that call for a device sample that arrived before the tick);
+            None when the source cannot tell (e.g. no sample yet).
     """
 
     position: np.ndarray
     gripper_closed: bool = False
     stale: bool = False
+    t: float | None = None
 
 
 class Leader(Protocol):
@@ -31,5 +48,18 @@ class Leader(Protocol):
     """
 
     def sample(self, t: float) -> LeaderSample:
-        """The latest reference at simulated time t [s]."""
+        """The latest reference at loop time t [s]."""
         ...
+
+
+def close_leader(leader: Leader) -> None:
+    """Release a leader's device, if it has one (a no-op for scripted and gizmo leaders)."""
+    close = getattr(leader, "close", None)
+    if close is not None:
+        close()
+
+
+def leader_faults(leader: Leader) -> dict[str, int]:
+    """A leader's fault counters by name (empty for sources that cannot fail)."""
+    faults = getattr(leader, "faults", None)
+    return dict(faults()) if faults is not None else {}

@@ -61,4 +61,4 @@ class ScriptedLeader:
         return closed
 
     def sample(self, t: float) -> LeaderSample:
-        return LeaderSample(position=self.position(t), gripper_closed=self.gripper_closed(t))
+        return LeaderSample(position=self.position(t), gripper_closed=self.gripper_closed(t), t=t)

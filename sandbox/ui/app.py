@@ -9,7 +9,9 @@ browser tab only slows this process, never the loop.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
+import queue
 import signal
 import time
 from pathlib import Path
@@ -18,11 +20,11 @@ import numpy as np
 import viser
 
 from sandbox.errors import SandboxError
+from sandbox.mailbox import Mailbox
 from sandbox.runner import check_reach, start_point
 from sandbox.scene import Scene, load_scene
-from sandbox.ui.engine import run_engine
+from sandbox.ui.engine import gizmo_drives, run_engine
 from sandbox.ui.panel import Panel
-from sandbox.ui.shared import Mailbox
 from sandbox.ui.snapshot import SnapshotLayout
 from sandbox.ui.view import SceneView
 
@@ -39,9 +41,11 @@ class SandboxApp:
         scenes_dir: The folder the scene picker lists (only its *.yaml files).
         host: Interface to bind; 127.0.0.1 unless the user asks for another.
         port: TCP port.
+        record: Record the first scene's ticks to this MCAP file (`sandbox.recording`).
     """
 
-    def __init__(self, scene_path: Path, scenes_dir: Path, *, host: str, port: int) -> None:
+    def __init__(self, scene_path: Path, scenes_dir: Path, *, host: str, port: int,
+                 record: str | None = None) -> None:  # fmt: skip
         self.scenes = {p.name: p for p in sorted(scenes_dir.glob("*.yaml"))}
         self.scene_path = scene_path
         self.scene = self._load(scene_path)
@@ -50,10 +54,11 @@ class SandboxApp:
         self.snapshot_box = Mailbox(SNAPSHOT_CAPACITY, ctx)
         self.commands = ctx.Queue()
         self.stop_event = ctx.Event()
+        self.errors = ctx.Queue()  # a SandboxError of the loop process (a device that fails)
         self.process = ctx.Process(
             target=run_engine, name="sandbox-loop", daemon=True,
             args=(str(scene_path), self.gizmo_box, self.snapshot_box, self.commands,
-                  self.stop_event),
+                  self.stop_event, self.errors, record),
         )  # fmt: skip
         self.process.start()
         self.server = viser.ViserServer(host=host, port=port, label="IA-ACBF sandbox")
@@ -86,6 +91,7 @@ class SandboxApp:
             scenes=list(self.scenes) or [current], current_scene=current or next(iter(self.scenes), ""),
             send=self.commands.put, on_gripper=self._set_gripper, on_home=self._gizmo_home,
             on_scene=self._switch_scene,
+            leader="gizmo" if gizmo_drives(scene) else scene.leader.kind,
         )  # fmt: skip
         self._send_gizmo()
 
@@ -139,6 +145,9 @@ class SandboxApp:
                             self.panel.refresh(snap)
                             next_plot = now + 1.0 / PLOT_HZ
                 time.sleep(1.0 / VIEW_HZ)
+            if not self._closed:  # the loop process ended by itself: say why, if it can
+                with contextlib.suppress(queue.Empty):
+                    raise SandboxError(self.errors.get(timeout=1.0))
         finally:
             self.close()
 
@@ -156,9 +165,13 @@ class SandboxApp:
 
 
 def serve(scene_path: str | Path, *, scenes_dir: Path, host: str = "127.0.0.1",
-          port: int = 8080) -> None:  # fmt: skip
-    """Open the sandbox page on http://host:port and run until Ctrl-C."""
-    app = SandboxApp(Path(scene_path), scenes_dir, host=host, port=port)
+          port: int = 8080, record: str | None = None) -> None:  # fmt: skip
+    """Open the sandbox page on http://host:port and run until Ctrl-C.
+
+    Raises:
+        SandboxError: The scene is invalid, or its device fails to open in the loop process.
+    """
+    app = SandboxApp(Path(scene_path), scenes_dir, host=host, port=port, record=record)
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops as cleanly as Ctrl-C
     try:
         print(f"sandbox: {app.scene.name} on http://{host}:{port} (Ctrl-C stops)", flush=True)

@@ -1,8 +1,11 @@
 """The loop process of `serve`: the scene's control loop paced to the wall clock at 500 Hz.
 
-It never waits for the viewer. The gizmo pose and gripper arrive in a `Mailbox` (latest
-value wins); settings and commands arrive on a queue drained every few ticks without
-blocking; a `Snapshot` goes out in another mailbox at the viewer's rate.
+It never waits for the viewer. The leader is the browser's gizmo, unless the scene names a
+device (serial, haption) or a recording to replay: then that source drives the loop and the
+gizmo is hidden. The gizmo pose and gripper arrive in a `Mailbox` (latest value wins);
+settings and commands arrive on a queue drained every few ticks without blocking; a
+`Snapshot` goes out in another mailbox at the viewer's rate. `serve --record FILE` records
+the first scene from its start until Ctrl-C, or until it is reset or another scene is opened.
 """
 
 from __future__ import annotations
@@ -11,25 +14,32 @@ import contextlib
 import dataclasses
 import os
 import queue
-import time
 from collections import deque
 from typing import Any
 
 import numpy as np
 
 from sandbox.errors import SandboxError
-from sandbox.leader.base import LeaderSample
+from sandbox.leader.base import Leader, LeaderSample, close_leader, leader_faults
 from sandbox.loop import ControlLoop
-from sandbox.runner import boundaries_of, build_follower, start_point
+from sandbox.mailbox import Mailbox
+from sandbox.pacing import Pacer
+from sandbox.runner import boundaries_of, build_follower, build_leader, start_point
 from sandbox.safety import SafetyLayer
 from sandbox.scene import Scene, load_scene
-from sandbox.ui.shared import Mailbox
 from sandbox.ui.snapshot import N_LINKS, PER_BOUNDARY, Snapshot, SnapshotLayout
 
 SNAPSHOT_HZ = 30.0
 COMMAND_EVERY = 10  # ticks between two looks at the command queue (20 ms at 500 Hz)
 LOOP_NICENESS = -10  # the loop process's priority, if the OS allows raising it
 STATS_WINDOW = 500  # ticks behind the status medians (1 s at 500 Hz)
+BAD_LINES = ("bad_checksum", "bad_format", "non_finite")  # device counters shown as "bad"
+
+
+def gizmo_drives(scene: Scene) -> bool:
+    """Whether `serve` drives the scene with the gizmo (the scene names no device or
+    recording: its scripted or gizmo leader is replaced by the gizmo)."""
+    return scene.leader.kind in ("scripted", "gizmo")
 
 
 class GizmoLeader:
@@ -44,37 +54,69 @@ class GizmoLeader:
         self.position = np.array(start, dtype=float)
         self.gripper_closed = False
 
+        self.t_sample: float | None = None  # loop time the last drag arrived [s]
+
     def sample(self, t: float) -> LeaderSample:
         values = self.mailbox.read()
         if values is not None and len(values) == 4 and np.all(np.isfinite(values)):
             self.position = values[:3]
             self.gripper_closed = bool(values[3] > 0.5)
-        return LeaderSample(position=self.position, gripper_closed=self.gripper_closed)
+            self.t_sample = t
+        return LeaderSample(position=self.position, gripper_closed=self.gripper_closed,
+                            t=self.t_sample)  # fmt: skip
 
 
 class Engine:
-    """One scene's loop, its pacing and its snapshots (runs inside the loop process)."""
+    """One scene's loop, its pacing and its snapshots (runs inside the loop process).
 
-    def __init__(self, scene: Scene, gizmo: Mailbox, snapshots: Mailbox, generation: int) -> None:
+    Args:
+        scene: The scene.
+        gizmo: Mailbox of [x, y, z, gripper] from the viewer (unused when a device drives).
+        snapshots: Mailbox for the snapshots.
+        generation: Scene generation, published in every snapshot.
+        record: If given, record every tick to this MCAP file until `close`.
+
+    Raises:
+        SandboxError: The scene's device cannot be opened, or the recording written.
+    """
+
+    def __init__(self, scene: Scene, gizmo: Mailbox, snapshots: Mailbox, generation: int,
+                 record: str | None = None) -> None:  # fmt: skip
         self.scene = scene
         self.snapshots = snapshots
         self.generation = generation
         start = start_point(scene)
         self.layout = SnapshotLayout(len(scene.objects), len(boundaries_of(scene)))
         self.safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
-        self.follower, self.world = build_follower(scene)
-        self.follower.reset(start)
-        self.leader = GizmoLeader(gizmo, start)
+        self.leader: Leader = GizmoLeader(gizmo, start) if gizmo_drives(scene) else \
+            build_leader(scene, start)  # fmt: skip
+        self.recorder, self.world = None, None
+        try:
+            self.follower, self.world = build_follower(scene)
+            self.follower.reset(start)
+            if record is not None:
+                from sandbox.recording import Recorder
+
+                self.recorder = Recorder(record, scene, start, self.safety.names)
+        except BaseException:  # a bad recording path, or Ctrl-C while building
+            self.close()
+            raise
         self.loop = ControlLoop(safety=self.safety, follower=self.follower, leader=self.leader,
-                                dt=scene.dt)  # fmt: skip
+                                dt=scene.dt, feedback_scale=scene.leader.feedback_scale,
+                                feedback_limit=scene.leader.feedback_limit,
+                                recorder=self.recorder)  # fmt: skip
+        self.pacer = Pacer(scene.dt)
         self.paused = False
         self.rejected = ""  # the last setting refused, for the status panel
-        self.late_ticks = 0
         self.tick_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.safety_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.tick_starts: deque[float] = deque(maxlen=STATS_WINDOW)
 
     def close(self) -> None:
+        """Release the device, finish the recording, close the world."""
+        close_leader(self.leader)
+        if self.recorder is not None:
+            self.recorder.close()
         if self.world is not None:
             self.world.close()
 
@@ -104,22 +146,28 @@ class Engine:
         starts = self.tick_starts
         rate = (len(starts) - 1) / (starts[-1] - starts[0]) if len(starts) > 1 and \
             starts[-1] > starts[0] else 0.0  # fmt: skip
+        loop, faults = self.loop, leader_faults(self.leader)
         status = {
-            "generation": self.generation, "t": self.loop.k * scene.dt, "loop_hz": rate,
-            "late_ticks": self.late_ticks, "ticks": self.loop.k,
+            "generation": self.generation, "t": loop.k * scene.dt, "loop_hz": rate,
+            "late_ticks": self.pacer.late_ticks, "ticks": loop.k,
             "tick_us": float(np.median(self.tick_times)) if self.tick_times else 0.0,
             "tick_p99_us": float(np.percentile(self.tick_times, 99)) if self.tick_times else 0.0,
             "safety_us": float(np.median(self.safety_times)) if self.safety_times else 0.0,
-            "qp_failures": safety.qp_failures, "stale": 0.0, "paused": float(self.paused),
-            "gripper_closed": float(self.leader.gripper_closed),
+            "qp_failures": safety.qp_failures, "stale": float(loop.stale),
+            "stale_ticks": loop.stale_ticks, "rejected": loop.rejected_references,
+            "bad_lines": sum(faults.get(name, 0) for name in BAD_LINES),
+            "seq_gaps": faults.get("seq_gaps", 0), "disconnects": faults.get("disconnects", 0),
+            "reconnects": faults.get("reconnects", 0), "paused": float(self.paused),
+            "gripper_closed": float(loop.gripper_closed),
             "e1": float(out.events.e1) if out else 0.0, "e3": float(out.events.e3) if out else 0.0,
             "e4": float(out.events.e4) if out else 0.0, "rho": out.events.rho if out else 1.0,
         }  # fmt: skip
         zeros = np.zeros(3)
         vectors = {
-            "p_reference": self.leader.position, "p_proxy": safety.position,
+            "p_reference": loop.p_reference, "p_proxy": safety.position,
             "p_tool": self.follower.tool_point(),
             "u_nominal": out.u_nominal if out else zeros, "u_safe": out.u_safe if out else zeros,
+            "f_feedback": np.array(loop.force_feedback),
         }  # fmt: skip
         boundaries = np.zeros((n, len(PER_BOUNDARY)))
         if n:
@@ -157,7 +205,7 @@ class Engine:
 
 
 def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: Any,
-               stop: Any) -> None:  # fmt: skip
+               stop: Any, errors: Any, record: str | None = None) -> None:  # fmt: skip
     """Entry point of the loop process: run the scene until `stop` is set.
 
     Args:
@@ -167,48 +215,41 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
         commands: Queue of (kind, value) from the viewer: ("config", {field: value}),
             ("pause", bool), ("reset", None), ("load", path).
         stop: Event that ends the process.
+        errors: Queue that gets the message of a `SandboxError` (e.g. a device that does
+            not open) before the process ends.
+        record: Record the first scene to this MCAP file.
     """
     _raise_priority()
     generation = 1
-    engine = Engine(load_scene(scene_path), gizmo, snapshots, generation)
-    period = engine.scene.dt
-    publish_every = max(1, int(round(1.0 / (SNAPSHOT_HZ * period))))
-    deadline = time.perf_counter()
-    k = 0
+    engine = None
     try:
+        engine = Engine(load_scene(scene_path), gizmo, snapshots, generation, record)
+        publish_every = max(1, int(round(1.0 / (SNAPSHOT_HZ * engine.scene.dt))))
+        k = 0
         while not stop.is_set():
             if k % COMMAND_EVERY == 0:
                 for kind, value in _drain(commands):
                     if kind in ("reset", "load"):
                         engine.close()
+                        engine = None
                         generation += 1
-                        path = value if kind == "load" else scene_path
-                        scene_path = path
-                        engine = Engine(load_scene(path), gizmo, snapshots, generation)
-                        period = engine.scene.dt
-                        deadline = time.perf_counter()
+                        scene_path = value if kind == "load" else scene_path
+                        engine = Engine(load_scene(scene_path), gizmo, snapshots, generation)
                     else:
                         engine.apply((kind, value))
-            now = time.perf_counter()
-            if deadline - now > 2e-4:
-                time.sleep(deadline - now - 1e-4)
-            while time.perf_counter() < deadline:  # the last 100 us: yield, then check
-                time.sleep(0)
-            start = time.perf_counter()
-            if start - deadline > period:
-                engine.late_ticks += 1
-                if start - deadline > 0.1:  # a long stall (suspend): do not try to catch up
-                    deadline = start
+            start = engine.pacer.wait()
             if not engine.paused:
                 engine.tick(start)
             if k % publish_every == 0:
                 engine.publish()
-            deadline += period
             k += 1
     except KeyboardInterrupt:  # Ctrl-C reaches the whole process group; the parent stops us
         pass
+    except SandboxError as e:
+        errors.put(str(e))
     finally:
-        engine.close()
+        if engine is not None:
+            engine.close()
 
 
 def _raise_priority() -> None:

@@ -52,16 +52,18 @@ class Panel:
         on_gripper: Called with the gripper command (True = closed).
         on_home: Called when the user asks to put the gizmo back on the tool point.
         on_scene: Called with a display name from the scene picker.
+        leader: What drives the scene: `gizmo`, or the scene's device or `replay`.
     """
 
     def __init__(
         self, server: viser.ViserServer, *, names: tuple[str, ...], config: SafetyConfig,
         scenes: list[str], current_scene: str, send: Callable[[tuple[str, Any]], None],
         on_gripper: Callable[[bool], None], on_home: Callable[[], None],
-        on_scene: Callable[[str], None],
+        on_scene: Callable[[str], None], leader: str = "gizmo",
     ) -> None:  # fmt: skip
         gui = server.gui
         self.names = names
+        self.leader = leader
         self.send = send
         self.config = config
         self.notice = ""  # one line of news for the status text (a refused setting, ...)
@@ -170,12 +172,25 @@ class Panel:
         flags = []
         if s["paused"]:
             flags.append("**paused**")
-        if s["stale"]:
-            flags.append("**leader stale**")
         self.status.content = "  \n".join([
             f"loop **{s['loop_hz']:.0f} Hz**, late ticks {int(s['late_ticks'])}, "
             f"tick {s['tick_us']:.0f} us, safety step {s['safety_us']:.0f} us",
             f"solver fallbacks {int(s['qp_failures'])}, t = {s['t']:.1f} s "
             f"{' '.join(flags)}",
+            leader_status(s, self.leader),
             *([f"**{self.notice}**"] if self.notice else []),
         ])  # fmt: skip
+
+
+#: (status field, label) of the leader's fault counters, shown when not zero.
+LEADER_COUNTERS = (("stale_ticks", "stale ticks"), ("rejected", "rejected references"),
+                   ("bad_lines", "bad lines"), ("seq_gaps", "sequence gaps"),
+                   ("disconnects", "disconnects"), ("reconnects", "reconnects"))  # fmt: skip
+
+
+def leader_status(status: dict[str, float], leader: str) -> str:
+    """The status panel's leader line, e.g. `leader serial **stale**: bad lines 3, ...`."""
+    stale = " **stale**" if status["stale"] else ""
+    counts = [f"{label} {int(status[field])}" for field, label in LEADER_COUNTERS
+              if status[field]]  # fmt: skip
+    return f"leader {leader}{stale}" + (": " + ", ".join(counts) if counts else "")

@@ -18,6 +18,12 @@ STATUS_FIELDS = (
     "safety_us",  # median safety-step time over the last second [us]
     "qp_failures",  # solver fallbacks since (re)load
     "stale",  # 1 while the leader is stale
+    "stale_ticks",  # ticks the leader was stale, since (re)load
+    "rejected",  # non-finite references rejected (the held one used instead)
+    "bad_lines",  # device samples dropped: bad checksum, bad format, not finite
+    "seq_gaps",  # gaps in the device's sequence numbers
+    "disconnects",  # device disconnects
+    "reconnects",  # device reconnects
     "paused",  # 1 while paused
     "gripper_closed",
     "e1",
@@ -25,7 +31,7 @@ STATUS_FIELDS = (
     "e4",
     "rho",
 )
-VECTORS = ("p_reference", "p_proxy", "p_tool", "u_nominal", "u_safe")
+VECTORS = ("p_reference", "p_proxy", "p_tool", "u_nominal", "u_safe", "f_feedback")
 PER_BOUNDARY = ("cx", "cy", "cz", "radius", "confidence", "delta_h", "interaction", "e2", "h_tilde")
 
 

@@ -2,7 +2,9 @@
 
 The viewer never runs physics: every pose comes from the loop's snapshots. The Panda is drawn
 from pybullet_data's own visual meshes, one frame per link posed from the snapshot, so the
-page shows exactly the robot the loop simulates.
+page shows exactly the robot the loop simulates. An orange arrow at the tool shows the haptic
+feedback force (what the safety layer takes from the operator, `sandbox.leader.feedback`);
+the gizmo is hidden when a device or a recording drives the scene.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import trimesh
 import viser
 
 from sandbox.scene import Scene
+from sandbox.ui.engine import gizmo_drives
 from sandbox.ui.snapshot import Snapshot
 
 PANDA_URDF = Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
@@ -28,6 +31,9 @@ BOUNDARY_COLORS = {
     "recovering": (235, 110, 40),  # Delta h coming back down to its initial radius
 }
 BOUNDARY_OPACITY = 0.22
+FEEDBACK_COLOR = (245, 130, 20)
+FEEDBACK_M_PER_N = 0.02  # arrow length per newton of feedback force [m/N]: 5 N is 10 cm
+FEEDBACK_MIN_N = 0.05  # smaller forces are not drawn [N]
 
 
 def _wxyz(xyzw: np.ndarray) -> tuple[float, float, float, float]:
@@ -118,7 +124,11 @@ class SceneView:
                                   thickness=0.003)  # fmt: skip
         self.gizmo = api.add_transform_controls(
             "/gizmo", scale=0.15, disable_rotations=True, position=tuple(gizmo_start),
-            depth_test=False,
+            depth_test=False, visible=gizmo_drives(scene),
+        )  # fmt: skip
+        self.feedback = api.add_arrows(
+            "/feedback", np.zeros((1, 2, 3)), FEEDBACK_COLOR, shaft_radius=0.002,
+            head_radius=0.005, head_length=0.012, visible=False,
         )  # fmt: skip
 
     def update(self, snap: Snapshot) -> None:
@@ -145,6 +155,16 @@ class SceneView:
             self.proxy.position = tuple(snap.vectors["p_proxy"])
             self.tool.position = tuple(snap.vectors["p_tool"])
             self.reference.position = tuple(snap.vectors["p_reference"])
+            self._draw_feedback(snap.vectors["p_tool"], snap.vectors["f_feedback"])
+
+    def _draw_feedback(self, p_tool: np.ndarray, force: np.ndarray) -> None:
+        """The feedback force as an arrow from the tool point, FEEDBACK_M_PER_N long per N."""
+        shown = bool(np.linalg.norm(force) >= FEEDBACK_MIN_N)
+        if shown:
+            self.feedback.points = np.array([[p_tool, p_tool + FEEDBACK_M_PER_N * force]],
+                                            dtype=np.float32)  # fmt: skip
+        if shown != self.feedback.visible:
+            self.feedback.visible = shown
 
     @staticmethod
     def boundary_state(interaction: bool, delta_h: float, previous: float) -> str:

@@ -1,0 +1,203 @@
+"""Recordings of runs: every tick's leader sample and loop state in an MCAP file.
+
+MCAP (https://mcap.dev) is the open container format of Foxglove and ROS 2 (`ros2 bag`
+reads and writes it); its messages here are JSON with a JSON Schema each, so Foxglove opens
+a recording as it is (plot `/loop.p_proxy[0]`, ...), `mcap cat --json` prints it, and the
+`mcap` Python package reads it without this project.
+
+Topics, one message of each per tick, log time = recording start + tick time:
+
+- `/leader` (`sandbox.LeaderSample`): what the leader gave the loop this tick: `t` (tick
+  time [s]), `sample_t` (when the source produced it [s] or null), `position` (world [m];
+  a non-finite value is written as null), `gripper_closed`, `stale`.
+- `/loop` (`sandbox.LoopState`): `t`, `p_reference` (the reference used, held while stale),
+  `p_proxy`, `v_proxy`, `p_follower`, `u_nominal`, `u_safe`, `f_feedback`, per boundary
+  `h_tilde`, `delta_h`, `confidence`, `interaction` (in the order of the metadata's
+  `boundaries`), `gripper_closed`, `stale`, `rejected`, `qp_ok`, `solve_path`.
+
+Metadata `sandbox.recording`: `format_version`, `scene`, `scene_file`, `robot`, `rate_hz`,
+`start` (the run's start point, JSON) and `boundaries` (JSON list of names).
+
+`leader.kind: replay` plays the `/leader` topic back through the same loop (`ReplayLeader`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from sandbox.errors import SandboxError
+from sandbox.leader.base import LeaderSample
+
+if TYPE_CHECKING:
+    from sandbox.loop import ControlLoop
+    from sandbox.safety import StepResult
+    from sandbox.scene import Scene
+
+FORMAT_VERSION = "1"
+METADATA = "sandbox.recording"
+LEADER_TOPIC, LOOP_TOPIC = "/leader", "/loop"
+
+_VEC3 = {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3}
+_PER_BOUNDARY = {"type": "array", "items": {"type": "number"}}
+LEADER_SCHEMA = {
+    "title": "sandbox.LeaderSample", "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "tick time [s]"},
+        "sample_t": {"type": ["number", "null"], "description": "when the source produced it [s]"},
+        "position": {**_VEC3, "description": "world reference [m]; null: not finite"},
+        "gripper_closed": {"type": "boolean"}, "stale": {"type": "boolean"},
+    },
+}  # fmt: skip
+LOOP_SCHEMA = {
+    "title": "sandbox.LoopState", "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "tick time [s]"},
+        **{name: {**_VEC3, "description": f"{name} [{unit}]"} for name, unit in (
+            ("p_reference", "m"), ("p_proxy", "m"), ("v_proxy", "m/s"), ("p_follower", "m"),
+            ("u_nominal", "N"), ("u_safe", "N"), ("f_feedback", "N"))},
+        **{name: _PER_BOUNDARY for name in ("h_tilde", "delta_h", "confidence")},
+        "interaction": {"type": "array", "items": {"type": "boolean"}},
+        "gripper_closed": {"type": "boolean"}, "stale": {"type": "boolean"},
+        "rejected": {"type": "boolean"}, "qp_ok": {"type": "boolean"},
+        "solve_path": {"type": "string"},
+    },
+}  # fmt: skip
+
+
+class RecordingError(SandboxError):
+    """A recording that cannot be written or read."""
+
+
+def _vec(values) -> list[float | None]:
+    return [v if math.isfinite(v) else None for v in map(float, values)]
+
+
+class Recorder:
+    """Writes one run to an MCAP file; give it to `ControlLoop(recorder=...)`.
+
+    Args:
+        path: The file to write (replaced if it exists).
+        scene: The scene that runs.
+        start: (3,) the run's start point [m].
+        boundaries: Boundary names, in the safety layer's order.
+
+    Raises:
+        RecordingError: The file cannot be created.
+    """
+
+    def __init__(self, path: str | Path, scene: Scene, start: np.ndarray,
+                 boundaries: tuple[str, ...]) -> None:  # fmt: skip
+        self.path = Path(path)
+        try:
+            self._file = self.path.open("wb")
+        except OSError as e:
+            raise RecordingError(f"--record {path}: cannot write it ({e.strerror or e})") from e
+        self._writer = writer = Writer(self._file)
+        writer.start(profile="", library="ia-acbf-sandbox")
+        writer.add_metadata(METADATA, {
+            "format_version": FORMAT_VERSION, "scene": scene.name, "scene_file": scene.source,
+            "robot": scene.robot, "rate_hz": repr(scene.rate_hz),
+            "start": json.dumps([float(v) for v in start]), "boundaries": json.dumps(boundaries),
+        })  # fmt: skip
+        channels = []
+        for topic, schema in ((LEADER_TOPIC, LEADER_SCHEMA), (LOOP_TOPIC, LOOP_SCHEMA)):
+            schema_id = writer.register_schema(schema["title"], "jsonschema",
+                                               json.dumps(schema).encode())  # fmt: skip
+            channels.append(writer.register_channel(topic, "json", schema_id))
+        self._leader_channel, self._loop_channel = channels
+        self._start_ns = time.time_ns()
+        self._sequence = 0
+        self._closed = False
+
+    def record(self, loop: ControlLoop, t: float, sample: LeaderSample, out: StepResult) -> None:
+        """Write tick `t` [s]: the leader's sample and the loop's state after the tick."""
+        log_time, now = self._start_ns + round(t * 1e9), time.time_ns()
+        leader = {
+            "t": t, "sample_t": sample.t, "position": _vec(sample.position),
+            "gripper_closed": bool(sample.gripper_closed), "stale": bool(sample.stale),
+        }  # fmt: skip
+        state = {
+            "t": t, "p_reference": _vec(loop.p_reference), "p_proxy": _vec(out.position),
+            "v_proxy": _vec(out.velocity), "p_follower": _vec(loop.p_follower),
+            "u_nominal": _vec(out.u_nominal), "u_safe": _vec(out.u_safe),
+            "f_feedback": _vec(loop.force_feedback), "h_tilde": _vec(out.h_tilde),
+            "delta_h": _vec(out.delta_h), "confidence": _vec(out.confidence),
+            "interaction": [bool(i) for i in out.interaction],
+            "gripper_closed": loop.gripper_closed, "stale": loop.stale,
+            "rejected": loop.rejected, "qp_ok": bool(out.qp_ok), "solve_path": out.solve_path,
+        }  # fmt: skip
+        for channel, message in ((self._leader_channel, leader), (self._loop_channel, state)):
+            self._writer.add_message(channel, log_time, json.dumps(message).encode(), now,
+                                     self._sequence)  # fmt: skip
+        self._sequence += 1
+
+    def close(self) -> None:
+        """Write the summary and close the file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.finish()
+        self._file.close()
+
+
+@dataclass(frozen=True)
+class Recording:
+    """A recording read back. Arrays have one row per recorded tick."""
+
+    metadata: dict[str, str]
+    t: np.ndarray  # (k,) tick times [s]
+    sample_t: np.ndarray  # (k,) [s], nan where unknown
+    position: np.ndarray  # (k, 3) leader positions [m], nan where not finite
+    gripper_closed: np.ndarray  # (k,) bool
+    stale: np.ndarray  # (k,) bool
+    p_follower: np.ndarray  # (k, 3) [m]
+    p_proxy: np.ndarray  # (k, 3) [m]
+
+    @property
+    def start(self) -> np.ndarray:
+        """(3,) where the recorded run started [m]."""
+        return np.array(json.loads(self.metadata["start"]), dtype=float)
+
+
+def _nan(values: list[float | None]) -> list[float]:
+    return [math.nan if v is None else v for v in values]
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Read a recording written by `Recorder`.
+
+    Raises:
+        RecordingError: Not a readable MCAP file of this sandbox, or it has no ticks.
+    """
+    leader, loop = [], []
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            metadata = next((dict(m.metadata) for m in reader.iter_metadata()
+                             if m.name == METADATA), None)  # fmt: skip
+            for _, channel, message in reader.iter_messages(topics=[LEADER_TOPIC, LOOP_TOPIC]):
+                (leader if channel.topic == LEADER_TOPIC else loop).append(json.loads(message.data))
+    except (OSError, ValueError, KeyError, McapError) as e:
+        raise RecordingError(f"{path}: not a readable MCAP recording ({e})") from e
+    if metadata is None or not leader or len(leader) != len(loop):
+        raise RecordingError(f"{path}: not a sandbox recording (no {METADATA} metadata or ticks)")
+    return Recording(
+        metadata=metadata,
+        t=np.array([m["t"] for m in leader]),
+        sample_t=np.array([math.nan if m["sample_t"] is None else m["sample_t"] for m in leader]),
+        position=np.array([_nan(m["position"]) for m in leader]).reshape(-1, 3),
+        gripper_closed=np.array([m["gripper_closed"] for m in leader], dtype=bool),
+        stale=np.array([m["stale"] for m in leader], dtype=bool),
+        p_follower=np.array([_nan(m["p_follower"]) for m in loop]).reshape(-1, 3),
+        p_proxy=np.array([_nan(m["p_proxy"]) for m in loop]).reshape(-1, 3),
+    )

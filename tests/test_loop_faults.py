@@ -1,0 +1,111 @@
+"""The loop under leader faults: stale samples hold, non-finite references are rejected and
+counted; the feedback force; pacing to the wall clock."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from sandbox.follower.point2d import Point2DFollower
+from sandbox.leader.base import LeaderSample
+from sandbox.leader.feedback import feedback_force
+from sandbox.loop import ControlLoop
+from sandbox.metrics import compute_metrics
+from sandbox.pacing import Pacer
+from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
+from sandbox.scene import scene_from_dict
+
+DT = 0.002
+
+
+class FaultyLeader:
+    """Moves along +x at 0.1 m/s; gives NaN, inf or a wrong shape at some ticks and is stale
+    (while still reporting a moving position) between 0.4 s and 0.8 s."""
+
+    BAD = {100: [math.nan, 0.0, 0.0], 101: [0.0, math.inf, 0.0], 150: [0.1, 0.0]}
+
+    def sample(self, t: float) -> LeaderSample:
+        k = round(t / DT)
+        position = np.array(self.BAD.get(k, [0.1 * t, 0.0, 0.0]), dtype=float)
+        return LeaderSample(position=position, gripper_closed=t > 0.5, stale=0.4 <= t < 0.8,
+                            t=t)  # fmt: skip
+
+
+def loop_of(leader, boundaries: tuple[Boundary, ...] = (), **options) -> ControlLoop:
+    safety = SafetyLayer(SafetyConfig(method="cbf"), list(boundaries), np.zeros(3), dt=DT)
+    follower = Point2DFollower(dt=DT)
+    follower.reset(np.zeros(3))
+    return ControlLoop(safety=safety, follower=follower, leader=leader, dt=DT, **options)
+
+
+def test_bad_references_are_rejected_and_counted_and_stale_ones_held():
+    loop = loop_of(FaultyLeader())
+    trace = loop.run(600)
+    a = trace.arrays()
+    assert loop.rejected_references == 3
+    assert np.flatnonzero(a["rejected"]).tolist() == [100, 101, 150]
+    assert np.all(np.isfinite(a["p_proxy"])) and a["qp_ok"].all()
+    np.testing.assert_array_equal(a["p_reference"][100], a["p_reference"][99])  # held
+    np.testing.assert_array_equal(a["p_reference"][150], a["p_reference"][149])
+    stale = np.flatnonzero(a["stale"])
+    assert (stale[0], stale[-1], loop.stale_ticks) == (200, 399, 200)
+    held = a["p_reference"][200:400]
+    assert np.all(held == a["p_reference"][199])
+    assert not a["gripper_closed"][200:400].any()  # the gripper command is held too
+    assert a["gripper_closed"][400:].all()
+    assert np.linalg.norm(a["v_proxy"][399]) < 0.002  # came to rest on the held reference
+    assert np.linalg.norm(a["p_proxy"][399] - held[0]) < 0.001
+    scene = scene_from_dict({"version": 1, "name": "f", "robot": "point2d",
+                             "leader": {"kind": "gizmo"}}, "inline")  # fmt: skip
+    metrics = compute_metrics(scene, trace, clearance={}, contact={}, wall_time_s=0.0,
+                              leader_faults={"bad_checksum": 2})  # fmt: skip
+    assert metrics["leader"] == {"kind": "gizmo", "stale_ticks": 200, "stale_episodes": 1,
+                                 "rejected_references": 3, "bad_checksum": 2}  # fmt: skip
+
+
+class ForceSink:
+    """A still leader inside a boundary that takes the forces it is given."""
+
+    def __init__(self) -> None:
+        self.forces: list[tuple[float, float, float]] = []
+
+    def sample(self, t: float) -> LeaderSample:
+        return LeaderSample(position=np.array([0.1, 0.0, 0.0]), t=t)
+
+    def send_force(self, force) -> None:
+        self.forces.append(force)
+
+
+def test_the_feedback_force_is_sent_once_per_tick_and_pushes_out_of_the_boundary():
+    sink = ForceSink()
+    wall = Boundary(name="b", center=np.array([0.1, 0.0, 0.0]), radius=0.05)
+    loop = loop_of(sink, (wall,), feedback_scale=0.5, feedback_limit=3.0)
+    trace = loop.run(500)
+    assert len(sink.forces) == 500
+    np.testing.assert_array_equal(trace.f_feedback, sink.forces)
+    fx = np.array(sink.forces)[:, 0]
+    assert fx.min() == pytest.approx(-3.0)  # saturated while the filter holds the proxy back
+    assert np.all(fx <= 1e-12)  # always back toward the operator, never into the boundary
+
+
+def test_feedback_force_definition():
+    assert feedback_force([1.0, 2.0, 0.0], [1.0, 2.0, 0.0], scale=1.0, limit=5.0) == (0, 0, 0)
+    assert feedback_force([4.0, 0.0, 0.0], [1.0, 0.0, 0.0], scale=0.5, limit=5.0) == (-1.5, 0, 0)
+    fx, fy, fz = feedback_force([0.0, 0.0, 0.0], [30.0, 40.0, 0.0], scale=1.0, limit=5.0)
+    assert (fx, fy, fz) == pytest.approx((3.0, 4.0, 0.0))  # norm-saturated, direction kept
+    assert feedback_force([math.nan, 0, 0], [0, 0, 0], scale=1.0, limit=5.0) == (0, 0, 0)
+
+
+def test_pacer_keeps_the_period_and_counts_a_stall():
+    pacer = Pacer(0.002)
+    starts = [pacer.wait() for _ in range(100)]
+    assert 0.196 < starts[-1] - starts[0] < 0.215
+    time.sleep(0.02)  # a 20 ms stall: ten ticks late, caught up
+    late = [pacer.wait() for _ in range(20)]
+    assert pacer.late_ticks >= 1 and late[-1] - starts[0] < 0.26
+    time.sleep(0.3)  # a long stall: the schedule restarts instead of bursting
+    a, b = pacer.wait(), pacer.wait()
+    assert b - a > 0.0015

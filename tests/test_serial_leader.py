@@ -1,0 +1,161 @@
+"""The serial leader (CONTRACT section 5): its line parser, and a headless run that follows a
+device process on a real pseudo-terminal through garbage, a silence and a replug."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import serial_device
+from serial_device import EXPECTED, RATE_HZ
+
+from sandbox.errors import SandboxError
+from sandbox.leader.serial import LineError, SerialLeader, feedback_line, parse_line
+from sandbox.runner import run_scene
+from sandbox.scene import scene_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+OFFSET = np.array([0.1, -0.05, 0.0])
+END = OFFSET + np.array(serial_device.B)
+DURATION_S = 5.5
+
+
+def test_checksum_worked_example() -> None:
+    # docs/devices.md works this line out by hand: XOR of "LDR,7,0.1,0.2,0.3,1" is 0x5E.
+    assert parse_line(b"$LDR,7,0.1,0.2,0.3,1*5E\r\n").seq == 7
+    assert feedback_line(7, (0.5, -1.0, 0.0)) == b"$FBK,7,0.5000,-1.0000,0.0000*4F\r\n"
+
+
+@pytest.mark.parametrize(
+    "line,kind",
+    [
+        (b"$LDR,7,0.1,0.2,0.3,1*5F", "bad_checksum"),
+        (b"$LDR,7,0.1,0.2*42", "bad_format"),  # valid checksum, 4 fields
+        (b"$LDR,7,0.1,0.2", "bad_format"),  # truncated: no checksum
+        (b"$LDR,7,0.1,0.2,0.3,1*1", "bad_format"),
+        (b"$LDR,7,x,0.2,0.3,1*09", "bad_format"),
+        (b"$LDR,7,0.1,0.2,0.3,2*5D", "bad_format"),  # grip not 0/1
+        (b"$LDR,4294967296,0.1,0.2,0.3,1*67", "bad_format"),  # seq beyond 32 bits
+        (b"$LDR,7,nan,0.2,0.3,1*10", "non_finite"),
+        (b"$LDR,7,0.1,-inf,0.3,1*3E", "non_finite"),
+    ],
+)
+def test_bad_lines_are_sorted_by_fault(line: bytes, kind: str) -> None:
+    with pytest.raises(LineError) as info:
+        parse_line(line)
+    assert info.value.kind == kind
+
+
+def test_a_port_that_cannot_be_opened_is_a_user_error(tmp_path) -> None:
+    leader = SerialLeader(str(tmp_path / "ttyUSB9"), start=(0, 0, 0))
+    with pytest.raises(SandboxError) as info:
+        leader.start()
+    assert str(info.value) == (
+        f"serial port {tmp_path / 'ttyUSB9'}: cannot open it ([Errno 2] could not open port "
+        f"{tmp_path / 'ttyUSB9'}: [Errno 2] No such file or directory: "
+        f"'{tmp_path / 'ttyUSB9'}'); check that the device is plugged in and leader.port "
+        "names it (ls /dev/serial/by-id/ on Linux)"
+    )
+
+
+def xor(payload: bytes) -> int:
+    value = 0
+    for byte in payload:
+        value ^= byte
+    return value
+
+
+def stale_episodes(stale: np.ndarray) -> list[tuple[int, int]]:
+    """[first, last] tick of every run of stale ticks."""
+    edges = np.flatnonzero(np.diff(np.r_[0, stale.astype(int), 0]))
+    return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+@pytest.fixture(scope="module")
+def device_run(tmp_path_factory):
+    """A paced headless run following tests/serial_device.py on a pty; (result, FBK bytes)."""
+    folder = tmp_path_factory.mktemp("serial")
+    link, fbk = folder / "ttyLEADER", folder / "fbk.bin"
+    device = subprocess.Popen([sys.executable, str(ROOT / "tests" / "serial_device.py"),
+                               str(link), str(fbk)], stdout=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert device.stdout.readline() == "ready\n"
+        scene = scene_from_dict({
+            "version": 1, "name": "serial", "robot": "point2d", "duration_s": DURATION_S,
+            "safety": {"method": "cbf"},
+            "leader": {"kind": "serial", "port": str(link), "offset": OFFSET.tolist(),
+                       "waypoints": [{"t": 0, "p": OFFSET.tolist()}], "timeout_s": 0.1},
+            # the path passes 3 cm from its centre: the proxy slides around it
+            "objects": [{"name": "bump", "shape": "sphere", "radius": 0.04,
+                         "position": [0.233, 0.075, 0.0], "boundary_radius": 0.05}],
+        }, "inline")  # fmt: skip
+        result = run_scene(scene)
+        assert device.wait(timeout=30) == 0
+    finally:
+        if device.poll() is None:
+            device.kill()
+    return result, fbk.read_bytes()
+
+
+def test_the_follower_follows_the_device_to_the_path_end(device_run) -> None:
+    result, _ = device_run
+    p_f = result.trace.arrays()["p_follower"]
+    assert np.linalg.norm(p_f[-1] - END) < 0.003
+    assert result.metrics["min_clearance_m"]["bump"] > 0.0  # went around, not through
+
+
+def test_the_loop_keeps_its_rate(device_run) -> None:
+    metrics = device_run[0].metrics
+    assert metrics["steps"] == round(DURATION_S * RATE_HZ)
+    assert abs(metrics["wall_time_s"] - DURATION_S) < 0.05 * DURATION_S
+    assert metrics["late_ticks"] < 0.02 * metrics["steps"]
+    assert metrics["timing"]["tick_us"]["p99"] < 1000.0  # sampling the device never waits
+
+
+def test_every_fault_is_counted(device_run) -> None:
+    leader = device_run[0].metrics["leader"]
+    assert {name: leader[name] for name in EXPECTED} == EXPECTED
+    assert (leader["disconnects"], leader["reconnects"]) == (2, 1)  # replug, then unplug
+    assert leader["rejected_references"] == 0  # the leader never passed a bad value on
+    good_lines = round(sum(d for phase, d in serial_device.SCHEDULE if phase in ("hold", "move"))
+                       * RATE_HZ) - len(serial_device.FAULTS)  # fmt: skip
+    assert leader["samples"] == good_lines
+    # before the first line, the silence, the replug, after the unplug
+    assert leader["stale_episodes"] == 4
+
+
+def test_the_proxy_holds_still_while_stale(device_run) -> None:
+    result, _ = device_run
+    a = result.trace.arrays()
+    episodes = stale_episodes(a["stale"])
+    silence = episodes[1]
+    assert 0.3 * RATE_HZ < silence[1] - silence[0] + 1 < 0.55 * RATE_HZ  # 0.5 s - timeout
+    for first, last in episodes:
+        held = a["p_reference"][first : last + 1]
+        assert np.all(held == held[0])  # the reference is held exactly
+    first, last = silence
+    assert np.linalg.norm(a["p_reference"][first] - a["p_reference"][first - 1]) < 0.002
+    assert np.linalg.norm(a["v_proxy"][last]) < 0.005  # came to rest
+    still = a["p_proxy"][last - 50 : last + 1]  # its last 0.1 s
+    assert np.max(np.linalg.norm(still - still[-1], axis=1)) < 0.0005
+
+
+def test_feedback_lines_come_back_checksummed_once_per_tick(device_run) -> None:
+    result, fbk = device_run
+    lines = [line for line in fbk.split(b"\r\n") if line]
+    forces, seqs = [], []
+    for line in lines:
+        payload, _, cs = line[1:].partition(b"*")
+        assert line.startswith(b"$FBK,") and int(cs, 16) == xor(payload)
+        fields = payload.split(b",")
+        seqs.append(int(fields[1]))
+        forces.append([float(f) for f in fields[2:5]])
+    assert len(lines) <= result.metrics["steps"]
+    assert len(lines) > 0.9 * result.metrics["leader"]["feedback_sent"]
+    assert np.all(np.diff(seqs) >= 0) and seqs[-1] > 1800  # the latest $LDR seq, echoed
+    norms = np.linalg.norm(forces, axis=1)
+    assert norms.max() > 0.5  # pushed back around the bump
+    assert norms.max() <= 5.0 + 1e-4  # the default feedback_limit
