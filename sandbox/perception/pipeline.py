@@ -1,0 +1,283 @@
+"""Camera -> detection -> tracking, in the caller's process or in a process of its own.
+
+`Perception.step(poses)` renders the scene as a `PoseSnapshot` shows it, detects the balls and
+updates the tracker: one synchronous call of ~30 ms without the robot in the camera's world,
+~57 ms with it (capture 24 / 51 ms, detection 5 ms, tracking 0.2 ms on the development
+machine). It is deterministic: a headless run calls it every `1 / camera.rate_hz` of simulated
+time, and its clock does not notice the cost.
+
+`PerceptionProcess` runs the same `Perception` in a spawned process for a loop paced to the
+wall clock (`serve`): PyBullet holds the GIL while it renders, so a thread would stall the
+500 Hz tick for the whole capture. The loop `submit`s a snapshot (~30 us to read, a few us to
+write) at the camera's rate and picks up the newest result with `latest()`; both sides
+exchange only the latest value through shared memory (`sandbox.mailbox.Mailbox`) and never
+wait for each other. A result describes the world at its snapshot's time `t`, ~60 ms (one
+capture and detection) before it arrives; `Perceived.centers_at(t_now)` extrapolates over
+that latency. A process serves one run: its tracker skips snapshots older than the last.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sandbox.mailbox import Mailbox
+from sandbox.perception.camera import CameraRig, PoseSnapshot, snapshot_size
+from sandbox.perception.detect import BallDetector
+from sandbox.perception.tracking import STATUSES, BallTracker, TrackerConfig, TrackStatus
+from sandbox.scene import CameraSpec, ObjectSpec, Scene
+
+_HEADER = 5  # t, detections, capture_s, detect_s, track_s
+
+
+@dataclass(frozen=True, eq=False)
+class Perceived:
+    """What one frame told about the boundaries.
+
+    Attributes:
+        t: Time of the world state the frame showed [s].
+        names: Boundary names, the order of the arrays.
+        centers: (n, 3) estimated centres [m].
+        velocities: (n, 3) estimated velocities [m/s].
+        status: Each track's status.
+        detections: Balls detected in the frame.
+        capture_s, detect_s, track_s: Wall-clock cost of the frame's three stages [s].
+    """
+
+    t: float
+    names: tuple[str, ...]
+    centers: np.ndarray
+    velocities: np.ndarray
+    status: tuple[TrackStatus, ...]
+    detections: int
+    capture_s: float
+    detect_s: float
+    track_s: float
+
+    def centers_at(self, t: float) -> np.ndarray:
+        """The centres extrapolated with their velocities to time `t` [s], (n, 3) [m]."""
+        return self.centers + self.velocities * (float(t) - self.t)
+
+    def to_vector(self) -> np.ndarray:
+        """Flat float64 vector for shared memory (`names` travel separately)."""
+        codes = [float(STATUSES.index(s)) for s in self.status]
+        header = [self.t, self.detections, self.capture_s, self.detect_s, self.track_s]
+        return np.concatenate([header, self.centers.ravel(), self.velocities.ravel(), codes])
+
+    @classmethod
+    def from_vector(cls, vector: np.ndarray, names: tuple[str, ...]) -> Perceived:
+        """The inverse of `to_vector`."""
+        n = len(names)
+        body = vector[_HEADER:]
+        return cls(
+            t=float(vector[0]),
+            names=names,
+            centers=body[: 3 * n].reshape(n, 3).copy(),
+            velocities=body[3 * n : 6 * n].reshape(n, 3).copy(),
+            status=tuple(STATUSES[int(code)] for code in body[6 * n : 7 * n]),
+            detections=int(vector[1]),
+            capture_s=float(vector[2]),
+            detect_s=float(vector[3]),
+            track_s=float(vector[4]),
+        )
+
+
+class Perception:
+    """The synchronous pipeline: a `CameraRig`, a `BallDetector` and a `BallTracker`.
+
+    Args:
+        objects: The scene's objects.
+        camera: The scene's camera.
+        robot: Mirror the Panda in the camera's world.
+        t0: Time of the objects' scene positions [s].
+        tracker: Tracker parameters; None: `TrackerConfig()`.
+    """
+
+    def __init__(
+        self,
+        objects: Sequence[ObjectSpec],
+        camera: CameraSpec,
+        *,
+        robot: bool = True,
+        t0: float = 0.0,
+        tracker: TrackerConfig | None = None,
+    ) -> None:
+        self.detector = BallDetector.from_objects(objects)
+        self.tracker = BallTracker(objects, t0=t0, config=tracker)
+        self.rig = CameraRig(objects, camera, robot=robot)
+
+    @classmethod
+    def from_scene(cls, scene: Scene, **options: Any) -> Perception:
+        """The pipeline of a scene's objects and `perception.camera`; options as above."""
+        return cls(scene.objects, scene.perception.camera, **options)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Boundary names, the order of the results."""
+        return self.tracker.names
+
+    def step(self, poses: PoseSnapshot) -> Perceived:
+        """Render the snapshot, detect the balls and update the tracks.
+
+        Args:
+            poses: The world's state (`read_poses(world, robot_body_id, t=t)`), not older than
+                the last one.
+
+        Returns:
+            The tracker's estimate at `poses.t`, with the stages' costs.
+        """
+        t0 = time.perf_counter()
+        frame = self.rig.capture_poses(poses)
+        t1 = time.perf_counter()
+        detections = self.detector.detect(frame)
+        t2 = time.perf_counter()
+        self.tracker.update(detections, poses.t)
+        t3 = time.perf_counter()
+        return Perceived(
+            t=poses.t,
+            names=self.tracker.names,
+            centers=self.tracker.centers(),
+            velocities=self.tracker.velocities(),
+            status=tuple(self.tracker.track(name).status for name in self.tracker.names),
+            detections=len(detections),
+            capture_s=t1 - t0,
+            detect_s=t2 - t1,
+            track_s=t3 - t2,
+        )
+
+    def close(self) -> None:
+        """Release the camera's PyBullet client."""
+        self.rig.close()
+
+    def __enter__(self) -> Perception:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class PerceptionProcess:
+    """`Perception` in a spawned process, fed and read without waiting.
+
+    Args:
+        objects: The scene's objects.
+        camera: The scene's camera.
+        robot: Mirror the Panda in the camera's world.
+        t0: Time of the objects' scene positions [s].
+        tracker: Tracker parameters; None: `TrackerConfig()`.
+    """
+
+    def __init__(
+        self,
+        objects: Sequence[ObjectSpec],
+        camera: CameraSpec,
+        *,
+        robot: bool = True,
+        t0: float = 0.0,
+        tracker: TrackerConfig | None = None,
+    ) -> None:
+        objects = tuple(objects)
+        self._names = BallTracker(objects).names
+        n = len(self._names)
+        context = mp.get_context("spawn")  # no forked PyBullet state in the child
+        self._poses = Mailbox(snapshot_size(len(objects)), context)
+        self._results = Mailbox(_HEADER + 7 * n, context)
+        self._stop = context.Event()
+        self._process = context.Process(
+            target=_serve,
+            args=(objects, camera, robot, t0, tracker, self._poses, self._results, self._stop),
+            name="sandbox-perception",
+            daemon=True,
+        )
+        self._process.start()
+
+    @classmethod
+    def from_scene(cls, scene: Scene, **options: Any) -> PerceptionProcess:
+        """The process of a scene's objects and `perception.camera`; options as above."""
+        return cls(scene.objects, scene.perception.camera, **options)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Boundary names, the order of the results."""
+        return self._names
+
+    def submit(self, poses: PoseSnapshot) -> None:
+        """Hand the process the newest world state; an unrendered older one is dropped.
+
+        Raises:
+            RuntimeError: When the process has died.
+        """
+        self._check_alive()
+        self._poses.write(poses.to_vector())
+
+    def latest(self, *, timeout: float = 0.0) -> Perceived | None:
+        """The newest result not yet returned, or None.
+
+        Args:
+            timeout: Wait up to this long for one [s]; 0: never wait (the loop's case).
+
+        Raises:
+            RuntimeError: When the process has died.
+        """
+        deadline = time.monotonic() + timeout
+        while True:
+            vector = self._results.read()
+            if vector is not None:
+                return Perceived.from_vector(vector, self._names)
+            self._check_alive()
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(0.002)
+
+    def is_alive(self) -> bool:
+        """Whether the process runs."""
+        return self._process.is_alive()
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop the process (waiting up to `timeout` [s], then terminating it)."""
+        self._stop.set()
+        self._process.join(timeout)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join()
+
+    def __enter__(self) -> PerceptionProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _check_alive(self) -> None:
+        if not self._process.is_alive() and not self._stop.is_set():
+            raise RuntimeError(
+                f"the perception process exited with code {self._process.exitcode}"
+                " (its traceback is on stderr)"
+            )
+
+
+def _serve(
+    objects: tuple[ObjectSpec, ...],
+    camera: CameraSpec,
+    robot: bool,
+    t0: float,
+    tracker: TrackerConfig | None,
+    poses: Mailbox,
+    results: Mailbox,
+    stop: Any,
+) -> None:
+    """The child process: render every new snapshot until `stop` is set."""
+    with Perception(objects, camera, robot=robot, t0=t0, tracker=tracker) as perception:
+        while not stop.is_set():
+            vector = poses.read()
+            if vector is None:
+                time.sleep(0.001)
+                continue
+            snapshot = PoseSnapshot.from_vector(vector)
+            if snapshot.t < perception.tracker.t:
+                continue  # the loop restarted its clock or sent an old state: skip it
+            results.write(perception.step(snapshot).to_vector())
