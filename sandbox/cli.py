@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from sandbox.errors import SandboxError
 
 STUDIES = ("sim1", "sim2", "sim3", "exp1", "exp2", "all")
-AVAILABLE_STUDIES = ("sim1", "sim2", "sim3", "exp1")
+AVAILABLE_STUDIES = ("sim1", "sim2", "sim3", "exp1", "exp2")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -53,6 +53,7 @@ class Trace:
     confidence: np.ndarray
     delta_h: np.ndarray
     interaction: np.ndarray
+    enabled: np.ndarray  # (k, n) whether each boundary constrained the proxy
     e1: np.ndarray
     e2: np.ndarray
     e3: np.ndarray
@@ -75,7 +76,8 @@ class Trace:
             names=names, t=np.zeros(steps), p_reference=np.zeros(vec), p_proxy=np.zeros(vec),
             v_proxy=np.zeros(vec), p_follower=np.zeros(vec), u_nominal=np.zeros(vec),
             u_safe=np.zeros(vec), h_tilde=np.zeros(per), confidence=np.zeros(per),
-            delta_h=np.zeros(per), interaction=np.zeros(per, bool), e1=np.zeros(steps, bool),
+            delta_h=np.zeros(per), interaction=np.zeros(per, bool),
+            enabled=np.ones(per, bool), e1=np.zeros(steps, bool),
             e2=np.zeros(per, bool), e3=np.zeros(steps, bool), e4=np.zeros(steps, bool),
             qp_ok=np.ones(steps, bool), solve_path=np.zeros(steps, np.int8),
             gripper_closed=np.zeros(steps, bool), stale=np.zeros(steps, bool),
@@ -231,6 +233,7 @@ class ControlLoop:
             trace.confidence[k] = out.confidence
             trace.delta_h[k] = out.delta_h
             trace.interaction[k] = out.interaction
+            trace.enabled[k] = self.safety.enabled
             trace.e2[k] = out.events.e2
         trace.e1[k], trace.e3[k], trace.e4[k] = out.events.e1, out.events.e3, out.events.e4
         trace.qp_ok[k] = out.qp_ok

@@ -105,7 +105,9 @@ def compute_metrics(
     p_f = arrays["p_follower"]
     leader = scene.leader
     path_error = distance_to_polyline(p_f, leader.points) if len(leader.points) else np.zeros(0)
-    h = arrays["h_tilde"]
+    h = np.where(arrays["enabled"], arrays["h_tilde"], np.inf)  # a boundary off is no limit
+    if h.size and not np.isfinite(h).any():
+        h = h[:0]
     names = trace.names
     reached = None
     if scene.task is not None and scene.task.kind == "reach_goal" and len(p_f):
@@ -126,7 +128,7 @@ def compute_metrics(
         "min_clearance_m": {name: float(np.nanmin(c)) if np.any(~np.isnan(c)) else None
                             for name, c in clearance.items()},  # fmt: skip
         "collisions": int(sum(episodes(contact[name]) for name in obstacles if name in contact)),
-        "min_boundary_margin_m": float(np.min(h)) if h.size else None,
+        "min_boundary_margin_m": float(np.min(h[np.isfinite(h)])) if h.size else None,
         "boundary_violations": int(np.count_nonzero(np.any(h < -VIOLATION_TOLERANCE, axis=1)))
         if h.size
         else 0,

@@ -20,6 +20,7 @@ import numpy as np
 from sandbox.errors import SandboxError, SceneError
 from sandbox.follower.base import Follower
 from sandbox.follower.point2d import Point2DFollower
+from sandbox.handling import CameraCenters, ObjectHandling
 from sandbox.leader.base import Leader, close_leader, leader_faults
 from sandbox.leader.scripted import ScriptedLeader
 from sandbox.loop import ControlLoop, Trace
@@ -143,21 +144,77 @@ def check_reach(scene: Scene) -> None:
 
 
 class _Contacts:
-    """Per-tick clearance and contact of the Panda with every object (true geometry)."""
+    """Per-tick clearance and contact of the Panda with every object (true geometry).
+
+    An object held in the gripper (`handling.held`) is left out of the clearances while held
+    (nan), and its own contacts count as the robot's: a held ball touching an obstacle is a
+    collision (CONTRACT section 3).
+    """
 
     MAX_DISTANCE = 0.1  # [m] clearances beyond this are recorded as this (a lower bound)
 
-    def __init__(self, world, body_id: int, names: tuple[str, ...], steps: int) -> None:
+    def __init__(self, world, body_id: int, names: tuple[str, ...], steps: int,
+                 handling: ObjectHandling | None = None) -> None:  # fmt: skip
         self.world, self.body_id, self.names = world, body_id, names
+        self.handling = handling
         self.clearance = {name: np.full(steps, np.nan) for name in names}
         self.contact = {name: np.zeros(steps, dtype=bool) for name in names}
 
     def __call__(self, k: int) -> None:
-        clearances = self.world.clearances(self.body_id, self.names, self.MAX_DISTANCE)
-        touching = self.world.contacts(self.body_id, self.names)
-        for name in self.names:
+        held = self.handling.held if self.handling is not None else None
+        names = self.names if held is None else tuple(n for n in self.names if n != held)
+        clearances = self.world.clearances(self.body_id, names, self.MAX_DISTANCE)
+        touching = self.world.contacts(self.body_id, names)
+        if held is not None:
+            touching |= self.world.object_contacts(held, names)
+        for name in names:
             self.clearance[name][k] = clearances[name]
             self.contact[name][k] = name in touching
+
+
+#: A movable object whose centre ends outside the table is dropped: beyond this distance
+#: past the objects' start area (their bounding box in x-y) or below the ground [m].
+TABLE_MARGIN = 0.25
+
+
+def judge_sort_halves(scene: Scene, positions: dict[str, np.ndarray]) -> bool:
+    """The `sort_halves` task (CONTRACT section 1): at the end, the movable objects on each
+    side of the split share one colour and none was dropped off the table.
+
+    "Off the table": a centre below z = 0 (fell through or off the ground plane) or more
+    than `TABLE_MARGIN` in x or y outside the box spanned by the objects' start positions.
+
+    Args:
+        scene: The scene; its task is `sort_halves`.
+        positions: Final centre of every movable object, (3,) [m].
+
+    Returns:
+        Whether the task succeeded.
+    """
+    task = scene.task
+    assert task is not None and task.kind == "sort_halves"
+    axis = "xy".index(task.axis)
+    movable = [o for o in scene.objects if o.movable]
+    if not movable:
+        return True
+    start = np.array([o.position for o in movable])  # (m, 3)
+    low, high = start[:, :2].min(axis=0) - TABLE_MARGIN, start[:, :2].max(axis=0) + TABLE_MARGIN
+    sides: dict[bool, set[tuple]] = {False: set(), True: set()}
+    for o in movable:
+        p = np.asarray(positions[o.name], dtype=float)
+        if p[2] < 0.0 or np.any(p[:2] < low) or np.any(p[:2] > high):
+            return False
+        sides[bool(p[axis] > task.split)].add(tuple(np.round(o.color, 6)))
+    return all(len(colours) <= 1 for colours in sides.values())
+
+
+def _camera_centers(scene: Scene, world: World, robot_body_id: int) -> CameraCenters:
+    """Boundary centres from a synchronous camera pipeline at the camera's rate."""
+    from sandbox.perception import Perception
+
+    every = round(scene.rate_hz / scene.perception.camera.rate_hz)
+    return CameraCenters(Perception.from_scene(scene), world, robot_body_id, dt=scene.dt,
+                         every=every)  # fmt: skip
 
 
 def build_follower(scene: Scene) -> tuple[Follower, World | None]:
@@ -209,32 +266,47 @@ def run_scene(
     """
     start = start_point(scene)
     leader = build_leader(scene, start)
-    recorder = world = None
+    recorder = world = camera = None
     try:
         safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
         steps = int(round(scene.duration_s * scene.rate_hz))
         follower, world = build_follower(scene)
-        judge = None
+        judge = handling = on_tick = None
         if world is not None:
             names = tuple(o.name for o in scene.objects)
-            judge = _Contacts(world, follower.body_id, names, steps)
+            if scene.perception.source == "camera" and safety.names:
+                camera = _camera_centers(scene, world, follower.body_id)
+            handling = ObjectHandling(scene, world, follower, safety, centers_source=camera)
+            judge = _Contacts(world, follower.body_id, names, steps, handling)
+
+            def on_tick(k: int) -> None:
+                handling(k)
+                judge(k)
+
         follower.reset(start)
         if record is not None:
             from sandbox.recording import Recorder
 
             recorder = Recorder(record, scene, start, safety.names)
         loop = ControlLoop(safety=safety, follower=follower, leader=leader, dt=scene.dt,
-                           on_tick=judge, feedback_scale=scene.leader.feedback_scale,
+                           on_tick=on_tick, feedback_scale=scene.leader.feedback_scale,
                            feedback_limit=scene.leader.feedback_limit,
                            recorder=recorder)  # fmt: skip
         pacer = Pacer(scene.dt) if scene.leader.kind in DEVICE_KINDS else None
         wall0 = time.perf_counter()
         trace = loop.run(steps, progress, pace=pacer.wait if pacer is not None else None)
         wall = time.perf_counter() - wall0
+        final_positions = None
+        if world is not None:
+            movable = [o.name for o in scene.objects if o.movable]
+            final_positions = dict(zip(movable, map(np.array, world.object_positions(movable)),
+                                       strict=True))  # fmt: skip
     finally:
         close_leader(leader)
         if recorder is not None:
             recorder.close()
+        if camera is not None:
+            camera.close()
         if world is not None:
             world.close()
     if judge is not None:
@@ -243,8 +315,13 @@ def run_scene(
         p_f = trace.arrays()["p_follower"]
         clearance = {o.name: point_clearance(p_f, o, planar=True) for o in scene.objects}
         contact = {name: c < 0.0 for name, c in clearance.items()}
+    task_success = None
+    if scene.task is not None and scene.task.kind == "sort_halves":
+        if final_positions is None:  # point2d: nothing moves
+            final_positions = {o.name: o.position for o in scene.objects if o.movable}
+        task_success = judge_sort_halves(scene, final_positions)
     metrics = compute_metrics(scene, trace, clearance=clearance, contact=contact,
-                              wall_time_s=wall, leader_faults=leader_faults(leader),
+                              wall_time_s=wall, task_success=task_success, leader_faults=leader_faults(leader),
                               late_ticks=pacer.late_ticks if pacer is not None else None)  # fmt: skip
     if out_dir is not None:
         out = Path(out_dir)

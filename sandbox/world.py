@@ -38,6 +38,10 @@ ROBOT_COLLISION_MARGIN = 1e-3
 SPHERE_ROLLING_FRICTION = 0.002
 SPHERE_SPINNING_FRICTION = 0.002
 
+#: Largest force the grasp constraint of `attach` exerts [N]: holds a ball of a few hundred
+#: grams against gravity and the arm's accelerations, yet gives way to a crash.
+GRASP_MAX_FORCE = 50.0
+
 
 class World:
     """A PyBullet world holding the ground plane and the scene's objects.
@@ -117,6 +121,67 @@ class World:
             self.body_of(name), physicsClientId=self._cid
         )
         return np.array(position)
+
+    def object_positions(self, names: Sequence[str]) -> list[tuple[float, float, float]]:
+        """Centres of objects [m], one direct PyBullet call each (~2.5 us)."""
+        cid, bodies = self._cid, self._bodies
+        get = pybullet.getBasePositionAndOrientation
+        return [get(bodies[n], physicsClientId=cid)[0] for n in names]
+
+    def object_velocities(self, names: Sequence[str]) -> list[tuple[float, float, float]]:
+        """Linear velocities of objects [m/s], one direct PyBullet call each (~2.5 us)."""
+        cid, bodies = self._cid, self._bodies
+        return [pybullet.getBaseVelocity(bodies[n], physicsClientId=cid)[0] for n in names]
+
+    def attach(self, name: str, robot_body_id: int, link: int) -> int:
+        """Hold object `name` rigidly to a robot link where it is now (a fixed constraint).
+
+        Args:
+            name: The object.
+            robot_body_id: Body id of the robot.
+            link: Index of the link that holds it.
+
+        Returns:
+            The constraint's id, for `detach`.
+        """
+        client, body = self._client, self.body_of(name)
+        link_state = client.getLinkState(robot_body_id, link, computeForwardKinematics=1)
+        p_link, q_link = link_state[0], link_state[1]  # the link's inertial frame, in world
+        p_obj, q_obj = client.getBasePositionAndOrientation(body)
+        p_inv, q_inv = client.invertTransform(p_link, q_link)
+        p_link_obj, q_link_obj = client.multiplyTransforms(p_inv, q_inv, p_obj, q_obj)
+        constraint = client.createConstraint(
+            robot_body_id, link, body, -1, pybullet.JOINT_FIXED, [0.0, 0.0, 0.0],
+            parentFramePosition=p_link_obj, childFramePosition=[0.0, 0.0, 0.0],
+            parentFrameOrientation=q_link_obj, childFrameOrientation=[0.0, 0.0, 0.0, 1.0],
+        )  # fmt: skip
+        client.changeConstraint(constraint, maxForce=GRASP_MAX_FORCE)
+        return constraint
+
+    def detach(self, constraint: int) -> None:
+        """Remove a constraint made by `attach`: the object is free where it is."""
+        self._client.removeConstraint(constraint)
+
+    def link_contacts(self, robot_body_id: int, link: int) -> set[str]:
+        """Objects touching one link of the robot after the last step (distance <= 0)."""
+        touched = set()
+        for point in pybullet.getContactPoints(bodyA=robot_body_id, linkIndexA=link,
+                                               physicsClientId=self._cid):  # fmt: skip
+            name = self._names_of.get(point[2])
+            if name is not None and point[8] <= 0.0:
+                touched.add(name)
+        return touched
+
+    def object_contacts(self, name: str, others: Iterable[str]) -> set[str]:
+        """Which of `others` object `name` touches after the last step (distance <= 0)."""
+        wanted = set(others)
+        touched = set()
+        for point in pybullet.getContactPoints(bodyA=self._bodies[name],
+                                               physicsClientId=self._cid):  # fmt: skip
+            other = self._names_of.get(point[2])
+            if other in wanted and point[8] <= 0.0:
+                touched.add(other)
+        return touched
 
     def contacts(self, robot_body_id: int, names: Iterable[str] | None = None) -> set[str]:
         """Objects in contact with any link of the robot after the last step.

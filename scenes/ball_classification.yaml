@@ -4,15 +4,20 @@
 # ball has the same conservative initial safety sphere r0 = 0.05 m: the safety layer is
 # never told which ball the operator means to pick (roles are for judging the run only).
 #
+# The scripted operator (written by sandbox/studies/exp2.py::operator_script for this
+# layout; a test checks they agree) does what the paper's operator does (Fig. 10): above
+# red1, descend into it and hold (its boundary shrinks), close, lift, carry it low over
+# pink1 (crossing pink1's boundary for under 0.5 s, so it never shrinks) into y > 0, put it
+# down, open; then pink2 over red2 into y < 0. `python -m sandbox reproduce exp2` runs it
+# with IA-ACBF and with classical CBF at r0 = 0.05 m and 0.02 m.
+#
 # `python -m sandbox serve` opens this scene by default with the gizmo as the leader.
-# The scripted operator of the headless study is still to come; for now the scripted
-# leader only holds the start pose above the table.
 version: 1
 name: ball-classification
-description: Sort two red and two pink balls into one colour per half (paper Experiment 2).
+description: Sort two red and two pink balls into one colour per half.
 robot: panda
 rate_hz: 500
-duration_s: 30.0
+duration_s: 20.2
 
 safety:
   method: ia-acbf
@@ -22,15 +27,43 @@ leader:
   kind: scripted
   waypoints:
     - {t: 0.0, p: [0.45, 0.0, 0.25]}
+    - {t: 1.218, p: [0.42, -0.15, 0.15]}
+    - {t: 1.818, p: [0.42, -0.15, 0.025]}
+    - {t: 4.418, p: [0.42, -0.15, 0.025]}
+    - {t: 5.018, p: [0.42, -0.15, 0.025]}
+    - {t: 5.818, p: [0.42, -0.15, 0.15]}
+    - {t: 6.369, p: [0.42, -0.14, 0.068]}
+    - {t: 7.036, p: [0.42, 0.06, 0.068]}
+    - {t: 7.582, p: [0.42, 0.06, 0.027]}
+    - {t: 7.982, p: [0.42, 0.06, 0.027]}
+    - {t: 8.482, p: [0.42, 0.06, 0.027]}
+    - {t: 9.302, p: [0.42, 0.06, 0.15]}
+    - {t: 10.495, p: [0.58, 0.14, 0.15]}
+    - {t: 11.095, p: [0.58, 0.14, 0.022]}
+    - {t: 13.695, p: [0.58, 0.14, 0.022]}
+    - {t: 14.295, p: [0.58, 0.14, 0.022]}
+    - {t: 15.095, p: [0.58, 0.14, 0.15]}
+    - {t: 15.632, p: [0.58, 0.13, 0.07]}
+    - {t: 16.299, p: [0.58, -0.07, 0.07]}
+    - {t: 16.912, p: [0.58, -0.07, 0.024]}
+    - {t: 17.312, p: [0.58, -0.07, 0.024]}
+    - {t: 17.812, p: [0.58, -0.07, 0.024]}
+    - {t: 18.652, p: [0.58, -0.07, 0.15]}
+    - {t: 19.652, p: [0.58, -0.07, 0.15]}
+  gripper:
+    - {t: 4.418, action: close}
+    - {t: 7.982, action: open}
+    - {t: 13.695, action: close}
+    - {t: 17.312, action: open}
 
 objects:
-  - {name: red1, shape: sphere, radius: 0.025, position: [0.45, -0.12, 0.025], color: red,
+  - {name: red1, shape: sphere, radius: 0.025, position: [0.42, -0.15, 0.025], color: red,
      role: object, boundary_radius: 0.05, mass: 0.05}
-  - {name: pink1, shape: sphere, radius: 0.028, position: [0.56, -0.07, 0.028], color: hotpink,
+  - {name: pink1, shape: sphere, radius: 0.028, position: [0.42, -0.05, 0.028], color: hotpink,
      role: obstacle, boundary_radius: 0.05, mass: 0.05}
-  - {name: pink2, shape: sphere, radius: 0.022, position: [0.43, 0.10, 0.022], color: hotpink,
+  - {name: pink2, shape: sphere, radius: 0.022, position: [0.58, 0.14, 0.022], color: hotpink,
      role: object, boundary_radius: 0.05, mass: 0.05}
-  - {name: red2, shape: sphere, radius: 0.03, position: [0.57, 0.14, 0.03], color: red,
+  - {name: red2, shape: sphere, radius: 0.03, position: [0.58, 0.04, 0.03], color: red,
      role: obstacle, boundary_radius: 0.05, mass: 0.05}
 
 task: {kind: sort_halves, axis: y, split: 0.0}

@@ -73,3 +73,23 @@ def test_holding_the_gizmo_inside_a_sphere_shrinks_it_and_the_page_shows_it():
     assert SceneView.boundary_state(False, 0.004, 0.004) == "shrunk"
     assert SceneView.boundary_state(False, 0.003, 0.004) == "recovering"
     assert SceneView.boundary_state(False, 0.0, 0.0) == "idle"
+
+
+def test_with_the_camera_the_boundaries_follow_the_perception_process():
+    import time
+
+    scene = load_scene(DEFAULT_SCENE, ["perception.source=camera"])
+    gizmo, snapshots = Mailbox(4), Mailbox(4096)
+    engine = Engine(scene, gizmo, snapshots, generation=1)
+    try:
+        assert engine.camera is not None and not engine.camera.synchronous
+        deadline = time.monotonic() + 30.0
+        while engine.camera.frames < 3 and time.monotonic() < deadline:
+            engine.tick(0.0)
+            time.sleep(0.002)  # roughly the paced rate: the process renders meanwhile
+        assert engine.camera.frames >= 3
+        truth = np.array([o.position for o in scene.objects])
+        assert np.allclose(engine.safety.centers, truth, atol=0.005)
+    finally:
+        engine.close()
+    assert not engine.camera.perception.is_alive()

@@ -27,3 +27,14 @@ def test_invalid_settings_are_refused_with_the_reason_and_valid_ones_sent():
         assert panel.notice == "" and panel.config.method == "apf"
     finally:
         server.stop()
+
+
+def test_a_scene_without_boundaries_gets_a_note_instead_of_empty_plots():
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        panel = Panel(server, names=(), config=SafetyConfig(), scenes=["a.yaml"],
+                      current_scene="a.yaml", send=lambda c: None, on_gripper=lambda c: None,
+                      on_home=lambda: None, on_scene=lambda name: None)  # fmt: skip
+        assert set(panel.plots) == {"events"}
+    finally:
+        server.stop()

@@ -187,6 +187,7 @@ class SafetyLayer:
         self._center_velocities = [(0.0, 0.0, 0.0)] * n
         self._center_accelerations = [(0.0, 0.0, 0.0)] * n
         self._enabled = [True] * n
+        self._margins = [0.0] * n  # radius growth of each boundary [m], set_boundary_margin
         if _kernel is not None and kernel != "python":
             self._kernel = _kernel.Kernel(self._radii0)  # owns the per-tick state
             self._kernel.set_centers(self._centers, self._center_velocities,
@@ -234,6 +235,8 @@ class SafetyLayer:
                                  values["delta_h_max"][i])  # fmt: skip
             except ConfigError as e:
                 raise ConfigError(f"boundary {boundary.name!r}: {e}") from e
+            values["delta_h_min"][i] -= self._margins[i]  # a margin is a shift of Delta h
+            values["delta_h_max"][i] -= self._margins[i]
         self.params = AdaptationParams(**{k: tuple(v) for k, v in values.items()})
         solver_keys = ("u_max", "qp_eps", "fast_path")
         if previous is None or any(getattr(previous, k) != getattr(config, k) for k in solver_keys):
@@ -253,11 +256,9 @@ class SafetyLayer:
             )  # fmt: skip
             self._kernel.set_params(*self.params)
         if config.method != "ia-acbf":
-            intention = self.intention
-            intention.delta_h[:] = [0.0] * len(self.boundaries)
-            if self._kernel is not None:  # `intention` was the kernel's copy: write it back
-                self._kernel.set_intention(intention.growing, intention.c0, intention.t,
-                                           intention.confidence, intention.delta_h)  # fmt: skip
+            intention = self._internal_intention()
+            intention.delta_h[:] = [0.0 - m for m in self._margins]  # never -0.0
+            self._write_intention(intention)
 
     # -- state -----------------------------------------------------------------------------
 
@@ -268,8 +269,19 @@ class SafetyLayer:
 
     @property
     def intention(self) -> IntentionState:
-        """Confidence and Delta h of every boundary. With the C kernel a copy of its state:
-        changing it does not change the layer."""
+        """Confidence and Delta h of every boundary. With the C kernel, or while a boundary
+        has a margin (`set_boundary_margin`), a copy: changing it does not change the layer."""
+        state = self._internal_intention()
+        if not any(self._margins):
+            return state
+        shown = IntentionState(len(self.boundaries))
+        shown.growing, shown.c0, shown.t = list(state.growing), list(state.c0), list(state.t)
+        shown.confidence = list(state.confidence)
+        shown.delta_h = [d + m for d, m in zip(state.delta_h, self._margins, strict=True)]
+        return shown
+
+    def _internal_intention(self) -> IntentionState:
+        """The intention state as the tick sees it: Delta h shifted by minus the margins."""
         if self._kernel is None:
             return self._intention
         state = IntentionState(len(self.boundaries))
@@ -277,6 +289,11 @@ class SafetyLayer:
         state.growing, state.c0, state.t = list(growing), list(c0), list(t)
         state.confidence, state.delta_h = list(confidence), list(delta_h)
         return state
+
+    def _write_intention(self, state: IntentionState) -> None:
+        if self._kernel is not None:  # `state` is a copy of the kernel's: write it back
+            self._kernel.set_intention(state.growing, state.c0, state.t, state.confidence,
+                                       state.delta_h)  # fmt: skip
 
     def reset(self, position: np.ndarray | Sequence[float]) -> None:
         """Put the proxy at rest at `position` and forget the reference history."""
@@ -315,8 +332,13 @@ class SafetyLayer:
 
     @property
     def radii(self) -> np.ndarray:
-        """(n,) current boundary radii r0 - Delta h [m]."""
-        return np.array(self._radii0) - np.array(self.intention.delta_h)
+        """(n,) current boundary radii r0 + margin - Delta h [m]."""
+        return np.array(self._radii0) - np.array(self._internal_intention().delta_h)
+
+    @property
+    def margins(self) -> np.ndarray:
+        """(n,) radius growth of every boundary (`set_boundary_margin`) [m]."""
+        return np.array(self._margins)
 
     @property
     def enabled(self) -> np.ndarray:
@@ -350,14 +372,45 @@ class SafetyLayer:
 
     def set_boundary_enabled(self, name: str, enabled: bool) -> None:
         """Switch a boundary's row on or off (off: it no longer constrains the proxy)."""
+        self._enabled[self._index(name)] = bool(enabled)
+        if self._kernel is not None:
+            self._kernel.set_enabled(self._enabled)
+
+    def set_boundary_margin(self, name: str, margin: float) -> None:
+        """Grow a boundary's radius by `margin` on top of r0 (e.g. the radius of a held ball).
+
+        The radius becomes r0 + margin - Delta h; the adaptation keeps its state and bounds
+        relative to r0, and `delta_h` is still reported relative to r0. Implemented as a shift
+        of the boundary's Delta h and of its saturations [Delta h_min, Delta h_max] by
+        -margin, which both the Python tick and the C kernel already evaluate, so the two
+        stay bitwise equal without a kernel change.
+
+        Args:
+            name: The boundary.
+            margin: Radius growth, >= 0 [m].
+
+        Raises:
+            ConfigError: No such boundary, or a negative or non-finite margin.
+        """
+        if not (math.isfinite(margin) and margin >= 0.0):
+            raise ConfigError(f"margin must be a finite number >= 0 m, got {margin!r}")
+        i = self._index(name)
+        change = float(margin) - self._margins[i]
+        if change == 0.0:
+            return
+        state = self._internal_intention()
+        state.delta_h[i] -= change
+        self._write_intention(state)
+        self._margins[i] = float(margin)
+        self._apply_config(self._config, previous=self._config)
+
+    def _index(self, name: str) -> int:
         try:
-            self._enabled[self.names.index(name)] = bool(enabled)
+            return self.names.index(name)
         except ValueError:
             raise ConfigError(
                 f"no boundary named {name!r}; boundaries: {', '.join(self.names)}"
             ) from None
-        if self._kernel is not None:
-            self._kernel.set_enabled(self._enabled)
 
     # -- the tick --------------------------------------------------------------------------
 
@@ -382,6 +435,9 @@ class SafetyLayer:
                                                 force_osqp=True)  # fmt: skip
                 raw = self._kernel.finish(*u_p, path, qp_ok)
             self.ticks += 1
+            if any(self._margins):  # report Delta h relative to r0
+                raw = (*raw[:6], tuple(d + m for d, m in zip(raw[6], self._margins,
+                                                             strict=True)), *raw[7:])  # fmt: skip
             return StepResult._from_raw(raw)
         cfg, dt, m = self._config, self.dt, self._config.proxy_mass
         rx, ry, rz = p_reference.tolist() if isinstance(p_reference, np.ndarray) else p_reference
@@ -448,7 +504,8 @@ class SafetyLayer:
             velocity=self._v,
             h_tilde=tuple(h_new),
             confidence=tuple(self._intention.confidence),
-            delta_h=new_delta_h,
+            delta_h=new_delta_h if not any(self._margins) else
+            tuple(d + m for d, m in zip(new_delta_h, self._margins, strict=True)),
             interaction=interaction,
             events=events,
             qp_ok=qp_ok,

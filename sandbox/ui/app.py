@@ -55,8 +55,10 @@ class SandboxApp:
         self.commands = ctx.Queue()
         self.stop_event = ctx.Event()
         self.errors = ctx.Queue()  # a SandboxError of the loop process (a device that fails)
+        # Not a daemon: the loop process starts the perception process of a scene with
+        # `perception.source: camera`, and daemons may not have children. `close` stops it.
         self.process = ctx.Process(
-            target=run_engine, name="sandbox-loop", daemon=True,
+            target=run_engine, name="sandbox-loop", daemon=False,
             args=(str(scene_path), self.gizmo_box, self.snapshot_box, self.commands,
                   self.stop_event, self.errors, record),
         )  # fmt: skip

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from sandbox.errors import SandboxError
+from sandbox.handling import CameraCenters, ObjectHandling
 from sandbox.leader.base import Leader, LeaderSample, close_leader, leader_faults
 from sandbox.loop import ControlLoop
 from sandbox.mailbox import Mailbox
@@ -101,8 +102,14 @@ class Engine:
         except BaseException:  # a bad recording path, or Ctrl-C while building
             self.close()
             raise
+        self.handling = self.camera = None
+        if self.world is not None:  # grasp assist, boundaries following the balls
+            if scene.perception.source == "camera" and self.safety.names:
+                self.camera = _camera_process(scene, self.world, self.follower.body_id)
+            self.handling = ObjectHandling(scene, self.world, self.follower, self.safety,
+                                           centers_source=self.camera)  # fmt: skip
         self.loop = ControlLoop(safety=self.safety, follower=self.follower, leader=self.leader,
-                                dt=scene.dt, feedback_scale=scene.leader.feedback_scale,
+                                dt=scene.dt, on_tick=self.handling, feedback_scale=scene.leader.feedback_scale,
                                 feedback_limit=scene.leader.feedback_limit,
                                 recorder=self.recorder)  # fmt: skip
         self.pacer = Pacer(scene.dt)
@@ -117,6 +124,8 @@ class Engine:
         close_leader(self.leader)
         if self.recorder is not None:
             self.recorder.close()
+        if getattr(self, "camera", None) is not None:
+            self.camera.close()
         if self.world is not None:
             self.world.close()
 
@@ -202,6 +211,16 @@ class Engine:
                 self.world.body_of(o.name), physicsClientId=cid)  # fmt: skip
             objects[i, :3], objects[i, 3:] = position, orientation
         return links, objects
+
+
+def _camera_process(scene: Scene, world, robot_body_id: int) -> CameraCenters:
+    """Boundary centres from the camera pipeline in a process of its own (`PerceptionProcess`):
+    PyBullet holds the GIL while it renders, which would stall the paced tick."""
+    from sandbox.perception import PerceptionProcess
+
+    every = round(scene.rate_hz / scene.perception.camera.rate_hz)
+    return CameraCenters(PerceptionProcess.from_scene(scene), world, robot_body_id, dt=scene.dt,
+                         every=every)  # fmt: skip
 
 
 def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: Any,

@@ -121,16 +121,21 @@ class Panel:
             for i, name in enumerate(self.names)
         )
         scales = {"x": uplot.Scale(time=False)}
-        plots = {
-            "confidence": self._keep(gui.add_uplot(
-                data=(x,) + (x,) * n, series=series, title="confidence c_t",
-                scales={**scales, "y": uplot.Scale(range=(0.0, 1.0))}, aspect=2.2,
-            )),
-            "delta_h": self._keep(gui.add_uplot(
-                data=(x,) + (x,) * n, series=series, title="delta h [mm]", scales=scales,
-                aspect=2.2,
-            )),
-        }  # fmt: skip
+        plots: dict[str, Any] = {}
+        if n == 0:  # uPlot needs a series per plot: say so instead of plotting nothing
+            self._keep(gui.add_markdown("_No safety boundaries in this scene: no confidence "
+                                        "or delta h to plot._"))  # fmt: skip
+        else:
+            plots = {
+                "confidence": self._keep(gui.add_uplot(
+                    data=(x,) + (x,) * n, series=series, title="confidence c_t",
+                    scales={**scales, "y": uplot.Scale(range=(0.0, 1.0))}, aspect=2.2,
+                )),
+                "delta_h": self._keep(gui.add_uplot(
+                    data=(x,) + (x,) * n, series=series, title="delta h [mm]", scales=scales,
+                    aspect=2.2,
+                )),
+            }  # fmt: skip
         event_series = (uplot.Series(label="t [s]"),) + tuple(
             uplot.Series(label=label, stroke=PLOT_COLORS[i], width=2)
             for i, label in enumerate(("E1 sync", "E2 near (any)", "E3 input", "E4 blocked"))
@@ -162,11 +167,12 @@ class Panel:
         if not self.history:
             return
         t = np.array([h[0] for h in self.history])
-        confidence = np.array([h[1] for h in self.history]).reshape(len(t), -1)
-        delta_h = np.array([h[2] for h in self.history]).reshape(len(t), -1) * 1e3
+        confidence = np.array([h[1] for h in self.history]).reshape(len(t), len(self.names))
+        delta_h = np.array([h[2] for h in self.history]).reshape(len(t), len(self.names)) * 1e3
         events = np.array([h[3] for h in self.history])
-        self.plots["confidence"].data = (t, *confidence.T)
-        self.plots["delta_h"].data = (t, *delta_h.T)
+        if "confidence" in self.plots:
+            self.plots["confidence"].data = (t, *confidence.T)
+            self.plots["delta_h"].data = (t, *delta_h.T)
         self.plots["events"].data = (t, *(events.T * 0.8 + np.arange(4)[:, None]))
         s = snap.status
         flags = []

@@ -1,0 +1,199 @@
+"""Objects in the loop: grasp assist, boundaries that follow the objects, held-object rules.
+
+Called after every tick (`ControlLoop(on_tick=...)`, and `serve`'s engine), it keeps the
+safety layer's boundaries in step with the PyBullet world:
+
+- **Grasp assist.** When the gripper is closed and both fingers touch a movable object, the
+  object is held by a fixed constraint to the hand where it is (`World.attach`); opening the
+  gripper removes it and the object is free where it is. Friction alone would hold a ball
+  too, but not reliably in a 1 kHz simulation with position-controlled fingers; the
+  constraint makes a grasp the operator's decision (close around it) rather than a matter of
+  contact parameters.
+- **Moving boundaries.** Every tick the boundary centres are set to the objects' true
+  centres and velocities (`SafetyLayer.set_boundary_centers`), or, with `perception.source:
+  camera`, to what the perception pipeline last reported (`centers_source`).
+- **A held object is not an obstacle to the hand that holds it.** Its boundary is switched
+  off while held (`set_boundary_enabled`). After release it comes back only once the proxy
+  is outside it (h~ >= 0), so re-enabling never pushes the proxy: no jolt.
+- **A held object may no more hit an obstacle than the gripper may.** While an object is
+  held, every other boundary grows by the object's extent from the tool point: its radius
+  plus the distance of its centre from the tool point at the grasp (`set_boundary_margin`).
+  The proxy then keeps the object's surface as far from the obstacles as it keeps the tool
+  point without it. The margin is set at once on grasp (a boundary the proxy is then inside
+  pushes it out at once: grasp away from other balls) and removed at once on release.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from sandbox.safety import SafetyLayer
+from sandbox.scene import Scene
+from sandbox.world import World
+
+MOVE_TOLERANCE = 1e-5  # [m] a ball that moved less keeps its boundary where it was
+HAND_LINK = 8  # panda_hand: holds a grasped object
+FINGER_LINKS = (9, 10)  # panda_leftfinger, panda_rightfinger
+
+#: A source of boundary centres other than the world's truth: called with the tick index,
+#: returns (centres (n, 3), velocities (n, 3)) in boundary order, or None to keep the last.
+CentersSource = Callable[[int], "tuple[np.ndarray, np.ndarray] | None"]
+
+
+class ObjectHandling:
+    """Grasp assist and boundary bookkeeping for a Panda scene (module docstring).
+
+    Args:
+        scene: The scene (objects and their boundaries).
+        world: Its PyBullet world.
+        follower: The Panda (`body_id`, `gripper_closed`).
+        safety: The safety layer whose boundaries are the scene's `boundary_radius` objects.
+        centers_source: Where boundary centres come from; None: the world's truth.
+    """
+
+    def __init__(self, scene: Scene, world: World, follower, safety: SafetyLayer, *,
+                 centers_source: CentersSource | None = None) -> None:  # fmt: skip
+        self.world, self.follower, self.safety = world, follower, safety
+        self.body_id = follower.body_id
+        self.boundary_names = safety.names
+        self.movable = frozenset(o.name for o in scene.objects if o.movable)
+        self.radius = {o.name: float(o.radius) if o.shape == "sphere" else 0.0
+                       for o in scene.objects}  # fmt: skip
+        self.centers_source = centers_source
+        self.held: str | None = None
+        self._constraint: int | None = None
+        self._returning: set[str] = set()  # released, boundary off until the proxy is out
+        self.grasps = 0  # objects grasped over the run
+        self._last_centers: list | None = None  # as last given to the safety layer
+        self._force_update = True
+
+    def __call__(self, k: int) -> None:
+        closed = self.follower.gripper_closed
+        if self.held is not None and not closed:
+            self._release()
+        elif self.held is None and closed:
+            self._try_grasp()
+        self._update_centers(k)
+        if self._returning:
+            self._reenable()
+
+    def _try_grasp(self) -> None:
+        world, body = self.world, self.body_id
+        left = world.link_contacts(body, FINGER_LINKS[0]) & self.movable
+        if not left:
+            return
+        both = left & world.link_contacts(body, FINGER_LINKS[1])
+        if not both:
+            return
+        name = min(both)  # two objects between the fingers: either, deterministically
+        self._constraint = world.attach(name, body, HAND_LINK)
+        self.held = name
+        self.grasps += 1
+        self._returning.discard(name)
+        safety = self.safety
+        if name in self.boundary_names:
+            safety.set_boundary_enabled(name, False)
+        # The held ball reaches this far from the tool point (= the proxy, synchronised).
+        centre = np.array(self.world.object_positions((name,))[0])
+        extent = self.radius[name] + float(np.linalg.norm(centre - self.follower.tool_point()))
+        for other in self.boundary_names:
+            if other != name:
+                safety.set_boundary_margin(other, extent)
+
+    def _release(self) -> None:
+        assert self._constraint is not None and self.held is not None
+        self.world.detach(self._constraint)
+        name, self.held, self._constraint = self.held, None, None
+        for other in self.boundary_names:
+            self.safety.set_boundary_margin(other, 0.0)
+        if name in self.boundary_names:
+            self._returning.add(name)
+        self._force_update = True  # the held ball's boundary is up to date when it returns
+
+    def _update_centers(self, k: int) -> None:
+        names = self.boundary_names
+        if not names:
+            return
+        if self.centers_source is not None:
+            perceived = self.centers_source(k)
+            if perceived is not None:
+                self.safety.set_boundary_centers(*perceived)
+            return
+        # The truth: re-set the boundaries only when a ball other than the held one (whose
+        # boundary is off) moved by more than MOVE_TOLERANCE, ~10 us a tick when all rest.
+        centers = self.world.object_positions(names)
+        last, held, tol = self._last_centers, self.held, MOVE_TOLERANCE
+        if last is not None and not self._force_update and all(
+            name == held or (abs(a[0] - b[0]) <= tol and abs(a[1] - b[1]) <= tol
+                             and abs(a[2] - b[2]) <= tol)
+            for name, a, b in zip(names, centers, last, strict=True)
+        ):  # fmt: skip
+            return
+        velocities = self.world.object_velocities(names)
+        self.safety.set_boundary_centers(centers, velocities)
+        self._last_centers, self._force_update = centers, False
+
+    def _reenable(self) -> None:
+        safety = self.safety
+        p = safety.position
+        centers, radii = safety.centers, safety.radii
+        for name in tuple(self._returning):
+            i = self.boundary_names.index(name)
+            if np.linalg.norm(p - centers[i]) >= radii[i]:
+                safety.set_boundary_enabled(name, True)
+                self._returning.discard(name)
+
+
+class CameraCenters:
+    """Boundary centres from the camera pipeline (`perception.source: camera`), off the tick.
+
+    A frame is taken every `every` ticks (the camera's rate); between frames the last
+    estimate is extrapolated with its velocities. Two ways to run the pipeline:
+
+    - `perception` is a `Perception`: each frame is one synchronous `step` (headless runs,
+      whose clock is simulated, so the ~57 ms a frame costs does not show in the run);
+    - `perception` is a `PerceptionProcess` (`serve`): the snapshot is `submit`ted and the
+      newest result picked up with `latest()` whenever it is ready, never waiting; until the
+      first result arrives the boundaries stay at the scene's positions.
+
+    Args:
+        perception: The pipeline; its `names` must be the safety layer's boundary order.
+        world: The simulation's world.
+        robot_body_id: The Panda's body id (mirrored in the camera's world).
+        dt: Control period [s].
+        every: Ticks between frames, >= 1.
+    """
+
+    def __init__(self, perception, world: World, robot_body_id: int, *, dt: float,
+                 every: int) -> None:  # fmt: skip
+        from sandbox.perception import read_poses
+
+        self._read_poses = read_poses
+        self.perception, self.world, self.robot_body_id = perception, world, robot_body_id
+        self.dt, self.every = dt, max(int(every), 1)
+        self.synchronous = hasattr(perception, "step")
+        self.last = None  # the newest `Perceived`
+        self.frames = 0
+
+    def __call__(self, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        t = (k + 1) * self.dt  # on_tick(k) runs after tick k's physics step
+        if k % self.every == 0:
+            poses = self._read_poses(self.world, self.robot_body_id, t=t)
+            if self.synchronous:
+                self.last = self.perception.step(poses)
+                self.frames += 1
+            else:
+                self.perception.submit(poses)
+        if not self.synchronous and k % max(self.every // 4, 1) == 0:
+            newest = self.perception.latest()
+            if newest is not None and (self.last is None or newest.t > self.last.t):
+                self.last = newest
+                self.frames += 1
+        if self.last is None:
+            return None
+        return self.last.centers_at(t), self.last.velocities
+
+    def close(self) -> None:
+        self.perception.close()

@@ -1,0 +1,284 @@
+"""Experiment 2: the ball classification task (paper Sec. VI-B, Figs. 9-12).
+
+Two red and two pink balls (r in [0.02, 0.03] m) lie on the table, each half of the
+workspace (split at y = 0) holding one of each; the task (`sort_halves`) is done when each
+half holds balls of one colour. Every ball has the same conservative safety sphere
+r0 = 0.05 m, and the safety layer is never told which ball the operator means to pick.
+
+The scripted operator (`operator_script`, written out in `scenes/ball_classification.yaml`)
+does what the paper's operator does (Fig. 10), twice: go above a ball, descend into it and
+hold the gripper against it (under IA-ACBF its boundary shrinks after about a second), close,
+lift, carry it across the split low over a ball of the other colour (the leader crosses that
+ball's boundary for under half a second, so it never shrinks: the proxy goes over it), put it
+down beyond, open, lift.
+
+Three runs with the same script:
+
+- `ia-acbf` (r0 = 0.05 m): both balls picked and placed, no obstacle contact; the object
+  balls' Delta h grows, the obstacles' stays 0;
+- `cbf`, r0 = 0.05 m: the fixed sphere keeps the fingers above the ball, nothing is picked,
+  the task fails (Fig. 12a);
+- `cbf`, r0 = 0.02 m (every ball): the balls can be picked, but the small spheres let the
+  carried ball hit the ball it is carried over (Fig. 12b).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sandbox.runner import RunResult, run_scene
+from sandbox.scene import load_scene
+from sandbox.studies.report import markdown_table, scene_path, text_table, write_results
+
+#: Tool-point heights and timing of the scripted operator.
+TRAVEL_Z = 0.15  # [m] height of the moves between balls
+PASS_ABOVE = 0.04  # [m] the carry passes this far above the centre of the ball it crosses
+LEAD_IN = 0.09  # [m] the carry starts its low pass this far before that ball (horizontally)
+PLACE_BEYOND = 0.11  # [m] the ball is put down this far beyond the crossed ball
+TRAVEL_SPEED = 0.15  # [m/s] moves between balls
+PASS_SPEED = 0.3  # [m/s] the low pass over a ball
+DESCEND_S = 0.6  # [s] from travel height into the ball
+HOLD_S = 2.6  # [s] holding against the ball before closing (IA-ACBF shrinks it meanwhile)
+CLOSE_S = 0.6  # [s] the fingers closing
+LIFT_S = 0.8  # [s]
+SETTLE_S = 0.4  # [s] after putting down, before opening
+OPEN_S = 0.5  # [s] the fingers opening
+START = (0.45, 0.0, 0.25)  # [m] the tool point at t = 0
+
+
+@dataclass(frozen=True)
+class Ball:
+    """One ball of a layout: name, colour, centre on the table (x, y) [m], radius [m]."""
+
+    name: str
+    color: str
+    x: float
+    y: float
+    radius: float
+
+
+@dataclass(frozen=True)
+class Move:
+    """Carry ball `ball` over ball `over` and put it down beyond it."""
+
+    ball: str
+    over: str
+
+
+def _go(points: list, t: float, p: Sequence[float], speed: float) -> float:
+    """Append a waypoint reached at `speed` from the last one; returns its time."""
+    t += max(float(np.linalg.norm(np.subtract(p, points[-1]["p"]))) / speed, 0.05)
+    points.append({"t": round(t, 3), "p": [round(float(x), 4) for x in p]})
+    return t
+
+
+def _hold(points: list, t: float, duration: float) -> float:
+    return _go(points, t, points[-1]["p"], 1.0) if duration <= 0 else _add(points, t + duration)
+
+
+def _add(points: list, t: float) -> float:
+    points.append({"t": round(t, 3), "p": list(points[-1]["p"])})
+    return t
+
+
+def place_point(ball: Ball, over: Ball) -> np.ndarray:
+    """(2,) where a move puts `ball` down: `PLACE_BEYOND` past `over`, on the line from
+    `ball` through `over` [m]."""
+    a, b = np.array([ball.x, ball.y]), np.array([over.x, over.y])
+    direction = (b - a) / np.linalg.norm(b - a)
+    return b + PLACE_BEYOND * direction
+
+
+def operator_script(balls: Sequence[Ball], moves: Sequence[Move]) -> tuple[list, list, float]:
+    """The scripted operator for a layout: leader waypoints, gripper events, duration.
+
+    Args:
+        balls: The layout.
+        moves: The pick-and-place moves, in order.
+
+    Returns:
+        (waypoints [{t, p}], gripper [{t, action}], duration [s]) as in a scene file.
+    """
+    by_name = {b.name: b for b in balls}
+    points: list = [{"t": 0.0, "p": list(START)}]
+    gripper: list = []
+    t = 0.0
+    for move in moves:
+        ball, over = by_name[move.ball], by_name[move.over]
+        t = _go(points, t, (ball.x, ball.y, TRAVEL_Z), TRAVEL_SPEED)
+        t = _go(points, t, (ball.x, ball.y, ball.radius), (TRAVEL_Z - ball.radius) / DESCEND_S)
+        t = _add(points, t + HOLD_S)
+        gripper.append({"t": round(t, 3), "action": "close"})
+        t = _add(points, t + CLOSE_S)
+        t = _go(points, t, (ball.x, ball.y, TRAVEL_Z), (TRAVEL_Z - ball.radius) / LIFT_S)
+        a, b = np.array([ball.x, ball.y]), np.array([over.x, over.y])
+        direction = (b - a) / np.linalg.norm(b - a)
+        z_pass = over.radius + PASS_ABOVE
+        lead_in = b - LEAD_IN * direction
+        t = _go(points, t, (*lead_in, z_pass), TRAVEL_SPEED)
+        target = place_point(ball, over)
+        t = _go(points, t, (*target, z_pass), PASS_SPEED)
+        t = _go(points, t, (*target, ball.radius + 0.002), TRAVEL_SPEED / 2)
+        t = _add(points, t + SETTLE_S)
+        gripper.append({"t": round(t, 3), "action": "open"})
+        t = _add(points, t + OPEN_S)
+        t = _go(points, t, (*target, TRAVEL_Z), TRAVEL_SPEED)
+    t = _add(points, t + 1.0)
+    return points, gripper, round(t + 0.5, 1)
+
+
+#: The shipped layout (scenes/ball_classification.yaml): each half starts with one red and
+#: one pink ball; red1 goes over pink1 into y > 0, then pink2 over red2 into y < 0.
+LAYOUT = (
+    Ball("red1", "red", 0.42, -0.15, 0.025),
+    Ball("pink1", "hotpink", 0.42, -0.05, 0.028),
+    Ball("pink2", "hotpink", 0.58, 0.14, 0.022),
+    Ball("red2", "red", 0.58, 0.04, 0.03),
+)
+MOVES = (Move("red1", "pink1"), Move("pink2", "red2"))
+
+
+def scene_dict(balls: Sequence[Ball] = LAYOUT, moves: Sequence[Move] = MOVES, *,
+               r0: float = 0.05, method: str = "ia-acbf") -> dict:  # fmt: skip
+    """A ball-classification scene (a dict for `scene_from_dict`) for a layout and its
+    moves, with the scripted operator of `operator_script`. The moved balls are the
+    `object`s, the balls they are carried over the `obstacle`s (judging only)."""
+    waypoints, gripper, duration = operator_script(balls, moves)
+    moved = {m.ball for m in moves}
+    return {
+        "version": 1, "name": "ball-classification",
+        "description": "Sort two red and two pink balls into one colour per half.",
+        "robot": "panda", "rate_hz": 500, "duration_s": duration,
+        "safety": {"method": method, "framework": "proxy"},
+        "leader": {"kind": "scripted", "waypoints": waypoints, "gripper": gripper},
+        "objects": [
+            {"name": b.name, "shape": "sphere", "radius": b.radius,
+             "position": [b.x, b.y, b.radius], "color": b.color,
+             "role": "object" if b.name in moved else "obstacle", "boundary_radius": r0,
+             "mass": 0.05}
+            for b in balls
+        ],
+        "task": {"kind": "sort_halves", "axis": "y", "split": 0.0},
+    }  # fmt: skip
+
+
+SCENE = "ball_classification.yaml"
+SMALL_R0 = 0.02  # [m] the manually shrunk fixed boundary of Fig. 12(b)
+
+#: run -> (label, --set overrides of the shipped scene, the paper's outcome)
+CASES: dict[str, tuple[str, list[str], str]] = {
+    "ia-acbf": ("IA-ACBF, r0 = 0.05 m", [],
+                "picks both objects, avoids both obstacles; objects' boundaries shrink"),
+    "cbf-0.05": ("classical CBF, r0 = 0.05 m", ["safety.method=cbf"],
+                 "cannot pick the object (task fails)"),
+    "cbf-0.02": ("classical CBF, r0 = 0.02 m", ["safety.method=cbf"]
+                 + [f"objects.{b.name}.boundary_radius={SMALL_R0}" for b in LAYOUT],
+                 "picks, but hits an obstacle"),
+}  # fmt: skip
+PLOTS = ("path_3d.png", "detail.png", "confidence_delta_h.png")
+
+
+def run_cases(overrides: Sequence[str] = ()) -> dict[str, RunResult]:
+    """The three runs on the shipped scene, each with `overrides` added."""
+    return {case: run_scene(load_scene(scene_path(SCENE), [*sets, *overrides]))
+            for case, (_, sets, _) in CASES.items()}  # fmt: skip
+
+
+def summarize(result: RunResult) -> dict:
+    """Outcome of one run: success, obstacle contacts, Delta h per ball."""
+    m = result.metrics
+    roles = {o.name: o.role for o in result.scene.objects}
+    return {
+        "task_success": m["task_success"],
+        "collisions": m["collisions"],
+        "max_delta_h_m": m["max_delta_h_m"],
+        "roles": roles,
+        "min_clearance_m": m["min_clearance_m"],
+        "boundary_violations": m["boundary_violations"],
+        "qp_failures": m["qp_failures"],
+    }
+
+
+def reproduce(out: Path) -> dict:
+    """Run the three cases, print the table beside the paper's, write results and plots."""
+    results = run_cases()
+    summary = {case: summarize(r) for case, r in results.items()}
+    header = ("method", "task success", "obstacle contacts", "max delta h, objects [mm]",
+              "max delta h, obstacles [mm]", "paper")  # fmt: skip
+    rows = []
+    for case, (label, _, paper) in CASES.items():
+        s = summary[case]
+        dh = s["max_delta_h_m"]
+        objects = ", ".join(f"{n} {dh[n] * 1e3:.1f}" for n, r in s["roles"].items()
+                            if r == "object")  # fmt: skip
+        obstacles = ", ".join(f"{n} {dh[n] * 1e3:.1f}" for n, r in s["roles"].items()
+                              if r == "obstacle")  # fmt: skip
+        rows.append((label, "yes" if s["task_success"] else "no", s["collisions"], objects,
+                     obstacles, paper))  # fmt: skip
+    print("Experiment 2: ball classification (paper Sec. VI-B, Figs. 9-12)")
+    print(text_table(header, rows))
+    write_results(out, summary, markdown_table(header, rows))
+    plot(results, out)
+    return summary
+
+
+def plot(results: dict[str, RunResult], out: Path) -> None:
+    """Fig. 11-like plots: 3-D paths, detail around each ball, c_t and Delta h per ball."""
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    scene = results["ia-acbf"].scene
+    arrays = {case: r.trace.arrays() for case, r in results.items()}
+    colors = {"ia-acbf": "tab:blue", "cbf-0.05": "tab:orange", "cbf-0.02": "tab:green"}
+
+    fig = plt.figure(figsize=(8, 6))
+    ax = fig.add_subplot(projection="3d")
+    a = arrays["ia-acbf"]
+    ax.plot(*a["p_reference"].T, color="gray", lw=1, label="leader")
+    ax.plot(*a["p_follower"].T, color="tab:blue", lw=1.5, label="follower (IA-ACBF)")
+    u, v = np.mgrid[0 : 2 * np.pi : 24j, 0 : np.pi : 12j]
+    for o in scene.objects:
+        c, r = o.position, float(o.radius)
+        ax.plot_surface(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
+                        c[2] + r * np.cos(v), color=o.color, alpha=0.8)  # fmt: skip
+    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title="Experiment 2: 3-D path")
+    ax.legend()
+    fig.savefig(out / PLOTS[0], dpi=120)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, len(scene.objects), figsize=(4 * len(scene.objects), 4))
+    for ax, o in zip(np.atleast_1d(axes), scene.objects, strict=True):
+        c = o.position
+        for case, a in arrays.items():  # side view: horizontal distance vs height
+            horizontal = np.linalg.norm(a["p_follower"][:, :2] - c[:2], axis=1)
+            near = horizontal < 0.12
+            ax.plot(np.where(near, horizontal, np.nan), a["p_follower"][:, 2], color=colors[case],
+                    lw=1, label=CASES[case][0])  # fmt: skip
+        ax.add_patch(plt.Circle((0.0, c[2]), float(o.radius), color=o.color, alpha=0.6))
+        ax.add_patch(plt.Circle((0.0, c[2]), float(o.boundary_radius), fill=False, ls="--",
+                                color=o.color))  # fmt: skip
+        ax.set(xlim=(0, 0.12), ylim=(0, 0.16), aspect="equal", title=f"{o.name} ({o.role})",
+               xlabel="horizontal distance to centre [m]", ylabel="tool z [m]")  # fmt: skip
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / PLOTS[1], dpi=120)
+    plt.close(fig)
+
+    a = arrays["ia-acbf"]
+    names = results["ia-acbf"].trace.names
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    for i, name in enumerate(names):
+        color = next(o.color for o in scene.objects if o.name == name)
+        role = next(o.role for o in scene.objects if o.name == name)
+        ls = "-" if role == "object" else "--"
+        ax1.plot(a["t"], a["confidence"][:, i], color=color, ls=ls, label=f"{name} ({role})")
+        ax2.plot(a["t"], a["delta_h"][:, i] * 1e3, color=color, ls=ls)
+    ax1.set(ylabel="confidence c_t", title="IA-ACBF: confidence and boundary adaptation")
+    ax2.set(ylabel="delta h [mm]", xlabel="t [s]")
+    ax1.legend(fontsize=8)
+    fig.savefig(out / PLOTS[2], dpi=120)
+    plt.close(fig)
