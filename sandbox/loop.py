@@ -18,6 +18,7 @@ counted and replaced by the held one. Every tick the loop computes the haptic fe
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
@@ -93,6 +94,10 @@ class Trace:
     def save(self, path: str | Path) -> None:
         """Write the trace as a compressed numpy archive (`numpy.load` reads it)."""
         np.savez_compressed(path, names=np.array(self.names), **self.arrays())
+
+
+def _finite_number(value: object) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value)
 
 
 class ControlLoop:
@@ -191,7 +196,8 @@ class ControlLoop:
             self.stale_ticks += 1
             return self.p_reference
         p_r = sample.position
-        if np.shape(p_r) != (3,) or not np.isfinite(p_r).all():
+        values = p_r.tolist() if isinstance(p_r, np.ndarray) else p_r  # floats: ~10x cheaper
+        if len(values) != 3 or not all(map(_finite_number, values)):
             self.rejected = True
             self.rejected_references += 1
             return self.p_reference
