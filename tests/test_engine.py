@@ -93,3 +93,35 @@ def test_with_the_camera_the_boundaries_follow_the_perception_process():
     finally:
         engine.close()
     assert not engine.camera.perception.is_alive()
+
+
+def test_the_ball_task_can_be_done_by_hand_through_the_gizmo():
+    """The serve engine, fed as the page feeds it (the gizmo pose and gripper at ~30 Hz,
+    held in between), sorts the balls along the shipped scene's operator script."""
+    from sandbox.leader.scripted import ScriptedLeader
+    from sandbox.runner import judge_sort_halves
+
+    scene = load_scene(DEFAULT_SCENE)
+    hand = ScriptedLeader(scene.leader.times, scene.leader.points,
+                          [(e.t, e.action == "close") for e in scene.leader.gripper])  # fmt: skip
+    gizmo, snapshots = Mailbox(4), Mailbox(4096)
+    engine = Engine(scene, gizmo, snapshots, generation=1)
+    try:
+        steps = int(round(scene.duration_s * scene.rate_hz))
+        for k in range(steps):
+            if k % 17 == 0:  # the page's rate
+                t = k * scene.dt
+                gizmo.write(np.array([*hand.position(t), float(hand.gripper_closed(t))]))
+            engine.tick(0.0)
+        from sandbox._pybullet import pybullet
+
+        positions = {
+            o.name: np.array(pybullet.getBasePositionAndOrientation(
+                engine.world.body_of(o.name), physicsClientId=engine.world.client_id)[0])
+            for o in scene.objects if o.movable
+        }  # fmt: skip
+        grasps = engine.handling.grasps
+    finally:
+        engine.close()
+    assert grasps == 2
+    assert judge_sort_halves(scene, positions)
