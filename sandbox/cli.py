@@ -13,8 +13,7 @@ from collections.abc import Sequence
 
 from sandbox.errors import SandboxError
 
-STUDIES = ("sim1", "sim2", "sim3", "exp1", "exp2", "all")
-AVAILABLE_STUDIES = ("sim1", "sim2", "sim3", "exp1", "exp2")
+STUDIES = ("sim1", "sim2", "sim3", "exp1", "exp2")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -41,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="record every tick to FILE (MCAP; replay it with leader.kind: replay)")  # fmt: skip
 
     reproduce = sub.add_parser("reproduce", help="run one of the paper's studies")
-    reproduce.add_argument("study", choices=STUDIES)
+    reproduce.add_argument("study", choices=(*STUDIES, "all"))
     reproduce.add_argument("--out", default="results", help="folder for the results")
 
     serve = sub.add_parser("serve", help="the browser sandbox")
@@ -100,13 +99,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from sandbox.studies import run_study
 
-    studies = AVAILABLE_STUDIES if args.study == "all" else (args.study,)
-    for study in studies:
-        if study not in AVAILABLE_STUDIES:
-            raise SandboxError(
-                f"reproduce: study {study!r} is not available yet; available: "
-                f"{', '.join(AVAILABLE_STUDIES)}"
-            )
+    for study in STUDIES if args.study == "all" else (args.study,):
         run_study(study, args.out)
     return 0
 

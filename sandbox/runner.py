@@ -73,12 +73,8 @@ def start_point(scene: Scene) -> np.ndarray:
 
 
 def scripted_leader(scene: Scene) -> ScriptedLeader:
+    """The scene's scripted leader: its waypoints and gripper events."""
     leader = scene.leader
-    if leader.kind != "scripted":
-        raise SandboxError(
-            f"{scene.source}: leader.kind: a headless run needs a scripted leader, "
-            f"got {leader.kind!r}"
-        )
     events = [(e.t, e.action == "close") for e in leader.gripper]
     return ScriptedLeader(leader.times, leader.points, events)
 

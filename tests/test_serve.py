@@ -143,3 +143,26 @@ def test_ctrl_c_stops_both_processes_and_frees_the_port():
         s.bind(("127.0.0.1", port))
     assert "sandbox-loop" not in subprocess.run(["ps", "-eo", "comm"], capture_output=True,
                                                 text=True).stdout  # fmt: skip
+
+
+def test_the_view_keeps_drawing_after_a_reset():
+    import threading
+
+    from sandbox.paths import DEFAULT_SCENE, SCENES_DIR
+    from sandbox.ui.app import SandboxApp
+
+    app = SandboxApp(DEFAULT_SCENE, SCENES_DIR, host="127.0.0.1", port=free_port())
+    viewer = threading.Thread(target=app.serve_forever, daemon=True)
+    viewer.start()
+    try:
+        deadline = time.monotonic() + 60
+        while app.views_drawn < 5 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        app.commands.put(("reset", None))  # what the panel's "reset scene" sends
+        time.sleep(1.0)
+        drawn = app.views_drawn
+        time.sleep(2.0)
+        assert app.views_drawn > drawn + 20  # still drawing at ~30 Hz
+        assert app.last_snapshot.status["t"] < 4.0  # the reset scene's clock started again
+    finally:
+        app.close()

@@ -62,8 +62,6 @@ class SandboxApp:
             args=(str(scene_path), self.gizmo_box, self.snapshot_box, self.commands,
                   self.stop_event, self.errors, record),
         )  # fmt: skip
-        self.process.start()
-        self.server = viser.ViserServer(host=host, port=port, label="IA-ACBF sandbox")
         self.generation = 1
         self.gripper_closed = False
         self.view: SceneView | None = None
@@ -71,7 +69,14 @@ class SandboxApp:
         self.last_snapshot = None
         self.views_drawn = 0
         self._closed = False
-        self._build()
+        self.server: viser.ViserServer | None = None
+        self.process.start()
+        try:
+            self.server = viser.ViserServer(host=host, port=port, label="IA-ACBF sandbox")
+            self._build()
+        except BaseException:  # never leave the loop process running behind a failed start
+            self.close()
+            raise
 
     @staticmethod
     def _load(path: Path) -> Scene:
@@ -150,6 +155,7 @@ class SandboxApp:
             if not self._closed:  # the loop process ended by itself: say why, if it can
                 with contextlib.suppress(queue.Empty):
                     raise SandboxError(self.errors.get(timeout=1.0))
+                raise RuntimeError(f"the loop process exited (code {self.process.exitcode})")
         finally:
             self.close()
 
@@ -163,7 +169,8 @@ class SandboxApp:
         if self.process.is_alive():
             self.process.terminate()
             self.process.join(timeout=2.0)
-        self.server.stop()
+        if self.server is not None:
+            self.server.stop()
 
 
 def serve(scene_path: str | Path, *, scenes_dir: Path, host: str = "127.0.0.1",
@@ -176,6 +183,7 @@ def serve(scene_path: str | Path, *, scenes_dir: Path, host: str = "127.0.0.1",
     app = SandboxApp(Path(scene_path), scenes_dir, host=host, port=port, record=record)
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops as cleanly as Ctrl-C
     try:
+        port = app.server.get_port()  # viser moves on to the next port if this one is taken
         print(f"sandbox: {app.scene.name} on http://{host}:{port} (Ctrl-C stops)", flush=True)
         app.serve_forever()
     except KeyboardInterrupt:

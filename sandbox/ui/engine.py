@@ -14,6 +14,7 @@ import contextlib
 import dataclasses
 import os
 import queue
+import sys
 from collections import deque
 from typing import Any
 
@@ -99,22 +100,21 @@ class Engine:
                 from sandbox.recording import Recorder
 
                 self.recorder = Recorder(record, scene, start, self.safety.names)
+            self.handling = self.camera = None
+            if self.world is not None:  # grasp assist, boundaries following the balls
+                if scene.perception.source == "camera" and self.safety.names:
+                    self.camera = _camera_process(scene, self.world, self.follower.body_id)
+                self.handling = ObjectHandling(scene, self.world, self.follower, self.safety,
+                                               centers_source=self.camera)  # fmt: skip
         except BaseException:  # a bad recording path, or Ctrl-C while building
             self.close()
             raise
-        self.handling = self.camera = None
-        if self.world is not None:  # grasp assist, boundaries following the balls
-            if scene.perception.source == "camera" and self.safety.names:
-                self.camera = _camera_process(scene, self.world, self.follower.body_id)
-            self.handling = ObjectHandling(scene, self.world, self.follower, self.safety,
-                                           centers_source=self.camera)  # fmt: skip
         self.loop = ControlLoop(safety=self.safety, follower=self.follower, leader=self.leader,
                                 dt=scene.dt, on_tick=self.handling, feedback_scale=scene.leader.feedback_scale,
                                 feedback_limit=scene.leader.feedback_limit,
                                 recorder=self.recorder)  # fmt: skip
         self.pacer = Pacer(scene.dt)
         self.paused = False
-        self.rejected = ""  # the last setting refused, for the status panel
         self.tick_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.safety_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.tick_starts: deque[float] = deque(maxlen=STATS_WINDOW)
@@ -137,8 +137,8 @@ class Engine:
             if changes:
                 try:
                     self.safety.update_config(dataclasses.replace(self.safety.config, **changes))
-                except SandboxError as e:  # e.g. c1 dragged above c2: keep the last valid one
-                    self.rejected = str(e)
+                except SandboxError as e:  # the panel checks most; keep the last valid one
+                    print(f"sandbox: setting not applied: {e}", file=sys.stderr, flush=True)
         elif kind == "pause":
             self.paused = bool(value)
 
@@ -251,8 +251,9 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
                     if kind in ("reset", "load"):
                         engine.close()
                         engine = None
-                        generation += 1
-                        scene_path = value if kind == "load" else scene_path
+                        if kind == "load":  # a new layout; a reset keeps the viewer's
+                            generation += 1
+                            scene_path = value
                         engine = Engine(load_scene(scene_path), gizmo, snapshots, generation)
                     else:
                         engine.apply((kind, value))
