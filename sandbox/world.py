@@ -67,6 +67,7 @@ class World:
         self._dt_physics = float(dt_physics)
         self._client = connect()
         self._cid = self._client._client
+        self.steps = 0  # physics steps taken (lets readers cache per physics state)
         self._client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self._client.setGravity(0.0, 0.0, GRAVITY)
         self._client.setTimeStep(self._dt_physics)
@@ -114,6 +115,7 @@ class World:
     def step(self) -> None:
         """Advance the physics by one time step `dt_physics`."""
         pybullet.stepSimulation(physicsClientId=self._cid)
+        self.steps += 1
 
     def object_position(self, name: str) -> np.ndarray:
         """Centre of object `name` in world coordinates, (3,) [m]."""

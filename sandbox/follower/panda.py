@@ -169,6 +169,7 @@ class PandaFollower:
             raise ConfigError(f"payload mass and length must be > 0, got {payload}")
         self._world = world
         self._cid = world.client_id
+        self._tool_cache: tuple[int, tuple | None] = (-1, None)  # (world.steps, link state)
         self._rate = float(rate_hz)
         self._substeps = substeps
         self._gains = PandaGains() if gains is None else gains
@@ -364,21 +365,22 @@ class PandaFollower:
 
     def tool_point(self) -> np.ndarray:
         """Tool-point position p_f, (3,) [m]."""
-        state = pybullet.getLinkState(
-            self._body, TOOL_LINK, computeForwardKinematics=1, physicsClientId=self._cid
-        )
-        return np.array(state[4])
+        return np.array(self._tool_state()[4])
 
     def tool_velocity(self) -> np.ndarray:
         """Tool-point linear velocity, (3,) [m/s]."""
-        state = pybullet.getLinkState(
-            self._body,
-            TOOL_LINK,
-            computeLinkVelocity=1,
-            computeForwardKinematics=1,
-            physicsClientId=self._cid,
-        )
-        return np.array(state[6])
+        return np.array(self._tool_state()[6])
+
+    def _tool_state(self) -> tuple:
+        """The tool link's state: forward kinematics once per physics step, not per read."""
+        steps, state = self._tool_cache
+        if steps != self._world.steps or state is None:
+            state = pybullet.getLinkState(
+                self._body, TOOL_LINK, computeLinkVelocity=1, computeForwardKinematics=1,
+                physicsClientId=self._cid,
+            )  # fmt: skip
+            self._tool_cache = (self._world.steps, state)
+        return state
 
     def joint_positions(self) -> np.ndarray:
         """Joint positions, 7 arm joints [rad] then 2 fingers [m], (9,)."""
@@ -394,6 +396,7 @@ class PandaFollower:
         self._qd_target = [0.0] * len(ARM_JOINTS)
         self._jacobian_prev = None
         self._held_torque = None
+        self._tool_cache = (-1, None)
         if self._payload_body is not None:
             below = self.tool_point() - [0.0, 0.0, self._payload.length]
             client.resetBasePositionAndOrientation(self._payload_body, below, [0, 0, 0, 1])

@@ -212,7 +212,7 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     # Error against the baseline over time.
     base = arrays["1"]["p_follower"]
     fig, ax = plt.subplots(figsize=(8, 3.8))
-    for case in ("2", "3", "4"):
+    for case in ("2", "3", "4", "5"):
         a = arrays[case]
         error = np.linalg.norm(a["p_follower"] - base, axis=1)
         ax.plot(a["t"], error * 1e3, color=COLORS[case],
@@ -231,7 +231,7 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     for case, a in arrays.items():
         ax.plot(a["t"], surface_distance(a["p_follower"], ball) * 1e3, color=COLORS[case],
                 lw=1.3, label=f"case {case} tool point")  # fmt: skip
-    for case in ("3", "4"):
+    for case in ("3", "4", "5"):
         a = arrays[case]
         ax.plot(a["t"], surface_distance(a["p_proxy"], ball) * 1e3, "--", color=COLORS[case],
                 lw=0.9, label=f"case {case} proxy")  # fmt: skip
@@ -248,9 +248,9 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     fig.savefig(out / "obstacle_distance.png", dpi=120)
     plt.close(fig)
 
-    # Smoothness: tool-point acceleration of the two proxy cases.
+    # Smoothness: tool-point acceleration of the three proxy cases.
     fig, ax = plt.subplots(figsize=(8, 3.8))
-    for case in ("3", "4"):
+    for case in ("3", "4", "5"):
         a = arrays[case]
         _, acceleration, jerk = derivatives(a["p_follower"], runs[case].scene.dt)
         rms = np.sqrt(np.mean(np.sum(jerk**2, axis=1)))
