@@ -1,7 +1,9 @@
-"""Build of the optional C kernel of the safety layer; the metadata is in pyproject.toml.
+"""Build of the optional C extensions; the metadata is in pyproject.toml.
 
-`sandbox.safety._kernel` is optional: without a compiler the install goes on and the safety
-layer runs its pure-Python path (sandbox/safety/layer.py).
+Both are optional: without a compiler the install goes on and the pure-Python code they
+transcribe runs instead.
+- `sandbox.safety._kernel`: the safety layer's tick (sandbox/safety/layer.py).
+- `sandbox.follower._kernel`: the follower's kinematics and joint PD (sandbox/follower/kernel.py).
 """
 
 from setuptools import Extension, setup
@@ -13,6 +15,12 @@ setup(
             ["sandbox/safety/_kernel.c"],
             optional=True,
             extra_compile_args=["-O2"],
-        )
+        ),
+        Extension(
+            "sandbox.follower._kernel",
+            ["sandbox/follower/_kernel.c"],
+            optional=True,
+            extra_compile_args=["-O2"],
+        ),
     ]
 )

@@ -182,9 +182,9 @@ def format_safety(results: list[dict]) -> str:
 def bench_tick(*, steps: int = 3000, block: int = 100) -> dict:
     """Time one full Panda tick with 4 boundaries against the PyBullet floor, interleaved.
 
-    A full tick is leader sample, safety step, inverse kinematics, joint PD torques and two
-    physics substeps (`ControlLoop.tick` without recording). The floor is what PyBullet
-    alone costs per tick: per substep one joint-state read, one torque write and one
+    A full tick is leader sample, safety step, inverse kinematics, joint PD torque and the
+    physics step (`ControlLoop.tick` without recording). The floor is what PyBullet alone
+    costs per tick: per physics step one joint-state read, one torque write and one
     `stepSimulation`. Blocks of `block` ticks of each alternate, so both see the same load.
     """
     from sandbox._pybullet import pybullet
@@ -226,6 +226,7 @@ def bench_tick(*, steps: int = 3000, block: int = 100) -> dict:
     full_stats, floor_stats = _stats(full), _stats(floor)
     return {
         "boundaries": 4,
+        "physics_steps": PANDA_SUBSTEPS,
         "tick_us": full_stats,
         "pybullet_floor_us": floor_stats,
         "ratio_median": full_stats["median"] / floor_stats["median"],
@@ -236,7 +237,8 @@ def bench_tick(*, steps: int = 3000, block: int = 100) -> dict:
 def format_tick(result: dict) -> str:
     t, f = result["tick_us"], result["pybullet_floor_us"]
     return "\n".join([
-        "full Panda tick (leader, safety with 4 boundaries, IK, torque, 2 physics substeps) [us]",
+        f"full Panda tick (leader, safety with 4 boundaries, IK, torque, {result['physics_steps']}"
+        " physics step per tick) [us]",
         f"  tick            median {t['median']:7.1f}   p99 {t['p99']:7.1f}",
         f"  PyBullet floor  median {f['median']:7.1f}   p99 {f['p99']:7.1f}",
         f"  ratio tick / floor (medians) {result['ratio_median']:.2f}; "

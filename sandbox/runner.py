@@ -32,7 +32,7 @@ from sandbox.scene import Scene
 if TYPE_CHECKING:
     from sandbox.world import World
 
-PANDA_SUBSTEPS = 2  # physics steps per control tick (1 kHz physics at 500 Hz control)
+PANDA_SUBSTEPS = 1  # physics steps per control tick (the physics at the 500 Hz control rate)
 DEVICE_KINDS = ("serial", "haption")  # leaders that stream in real time
 
 

@@ -40,7 +40,7 @@ def track_circle(follower: PandaFollower, omega: float, duration: float) -> np.n
 
 @pytest.fixture
 def follower():
-    with World((), dt_physics=0.001) as world:
+    with World((), dt_physics=0.002) as world:
         yield PandaFollower(world)
 
 
@@ -83,7 +83,7 @@ def test_tool_velocity_is_the_tool_points_rate_of_change(follower):
 
 
 def test_yaw_turns_the_fingers_about_the_vertical():
-    with World((), dt_physics=0.001) as world:
+    with World((), dt_physics=0.002) as world:
         follower = PandaFollower(world, yaw=math.pi / 2)
         follower.reset([0.45, 0.0, 0.25])
         orientation = world.client.getLinkState(follower.body_id, 11)[5]
@@ -110,7 +110,7 @@ def test_gripper_opens_and_closes(follower):
 def test_an_unmodelled_payload_perturbs_fast_tracking():
     mean_errors = []
     for payload in (None, Payload(mass=0.5, length=0.12)):
-        with World((), dt_physics=0.001) as world:
+        with World((), dt_physics=0.002) as world:
             follower = PandaFollower(world, payload=payload)
             errors = track_circle(follower, omega=3.0, duration=2.0)  # 0.3 m/s
             mean_errors.append(errors[round(0.5 / follower.dt) :].mean())

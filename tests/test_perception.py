@@ -149,7 +149,7 @@ def test_camera_arguments_are_checked():
 
 def test_the_mirror_copies_the_objects_and_the_panda():
     scene = load_scene(DEFAULT_SCENE)
-    with World(scene.objects, dt_physics=0.001) as world:
+    with World(scene.objects, dt_physics=0.002) as world:
         follower = PandaFollower(world)
         follower.reset([0.5, -0.1, 0.12])
         place(world, "red1", [0.3, 0.2, 0.1])
@@ -196,7 +196,7 @@ def test_colour_classes_come_from_the_scene_balls():
 @pytest.mark.parametrize("robot", [False, True], ids=["arm-absent", "arm-at-start-pose"])
 def test_shipped_scene_balls_within_5_mm_in_centre_and_3_mm_in_radius(robot):
     scene = load_scene(DEFAULT_SCENE)
-    with World(scene.objects, dt_physics=0.001) as world:
+    with World(scene.objects, dt_physics=0.002) as world:
         robot_id = None
         if robot:  # the Panda at the scene's start, its hand in the image above the balls
             follower = PandaFollower(world)
@@ -274,7 +274,7 @@ def run_frames(scene, paths, frames, *, occlusion=None, config=None):
     """
     history = []
     with (
-        World(scene.objects, dt_physics=0.001) as world,
+        World(scene.objects, dt_physics=0.002) as world,
         Perception(scene.objects, scene.perception.camera, robot=False, tracker=config) as perception,
     ):  # fmt: skip
         for k in range(1, frames + 1):
@@ -412,7 +412,7 @@ def test_the_gated_assignment_matches_the_most_tracks_at_least_cost():
 def test_the_perception_process_tracks_what_it_is_sent():
     scene = inline_scene(ball("a", "red", 0.45, 0.0), ball("b", "hotpink", 0.5, 0.1))
     with (
-        World(scene.objects, dt_physics=0.001) as world,
+        World(scene.objects, dt_physics=0.002) as world,
         PerceptionProcess.from_scene(scene, robot=False) as process,
     ):
         assert process.latest() is None

@@ -13,7 +13,7 @@ from sandbox.follower.panda import PandaFollower
 from sandbox.scene import ObjectSpec
 from sandbox.world import World
 
-DT = 0.001
+DT = 0.002  # the physics step of every Panda run (500 Hz)
 
 
 def sphere(name: str, position, radius: float = 0.02, **kw) -> ObjectSpec:

@@ -7,26 +7,28 @@ turns it about world z (0: the fingers open along world y).
 Joint-space tracking, eq. (11) with SPEC's sign fix:
 
 - Once per control period (`command`), `q_p` by inverse kinematics of the target with the
-  fixed orientation: PyBullet's damped least squares, warm started from the previous `q_p`
-  with a small damping, so that 2 iterations land within ~1e-7 m of a target that moved a
-  few millimetres. Each correction is the minimum-norm joint motion, so the elbow stays near
-  the posture `reset` chose (a null-space IK towards `HOME`); over 300 s of random motion
-  the redundant joints stayed within 0.35 rad of it.
+  fixed orientation: one damped-least-squares step on the URDF's chain
+  (`sandbox.follower.kernel.Chain`), warm started from the previous `q_p`, clipped to the
+  joint limits. On a target moving at 0.3 m/s it lands within 0.7 um of it. Each correction
+  is the minimum-norm joint motion, so the elbow stays near the posture `reset` chose (a
+  null-space IK towards `HOME`, PyBullet's).
 - `qdot_p` is the finite difference of successive `q_p` over the control period: exact for
   the IK's own trajectory, consistent with the orientation hold, and free (the Jacobian
   pseudo-inverse of the target velocity costs ~40 us more per period here).
-- At every physics substep (`step`), `tau = K_f (q_p - q_f) + D_f (qdot_p - qdot_f) +
-  C(q_f, qdot_f) qdot_f + g(q_f)` on the period's `q_p`, `qdot_p`, with Coriolis and
-  gravity from `calculateInverseDynamics` at zero acceleration, clipped to the URDF's effort
-  limits. (PyBullet clears TORQUE_CONTROL forces after every `stepSimulation`, so a torque
-  is sent before each substep.) Holding one torque over the two 1 kHz substeps is unstable
-  with DESIGN.md's gains: joints 1 and 3 then oscillate by 0.09 rad whenever joint 2 is
-  near 0 (their axes align, e.g. at [0.55, 0, 0.25]); recomputed at 1 kHz, the same gains
-  track a 0.1 m/s circle to 0.3 mm.
+- At every physics step (`step`; one per control period in every run, `substeps`), the
+  joint PD with Coriolis and gravity (`calculateInverseDynamics` at zero acceleration) on
+  the period's `q_p`, `qdot_p`, discretized so that it is stable at the step
+  (`sandbox.follower.kernel.stable_pd`: evaluated explicitly, DESIGN.md's gains make joints
+  1 and 3 oscillate at 500 Hz), clipped to the URDF's effort limits. PyBullet clears
+  TORQUE_CONTROL forces after every `stepSimulation`, so a torque is sent before each step.
 
 `command_acceleration` is the `direct` framework (SPEC section 6): operational-space control
 of the tool point through the nominal model, its torque held over the period. Any payload
 is unknown to both controllers: they use the plain Panda model, so it acts as a disturbance.
+
+The tool point and its velocity are the chain's forward kinematics of the joint state, read
+once per physics step (PyBullet's `getLinkState` gives the same to 3e-7 m, at several times
+the cost).
 
 `reachable` tells whether a tool point can be reached with the downward orientation.
 
@@ -42,12 +44,14 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pybullet_data
 
 from sandbox._pybullet import BulletClient, connect, pybullet
 from sandbox.errors import ConfigError
+from sandbox.follower import kernel
 from sandbox.scene import Payload
 from sandbox.world import World
 
@@ -73,8 +77,15 @@ SHOULDER = np.array([0.0, 0.0, 0.333])  # joint 2's axis above the base [m]
 REACH_RADIUS = 0.855  # farthest tool point from the shoulder [m]
 MIN_RADIUS_XY = 0.15  # nearest tool point to the base's vertical axis [m]
 
-#: Damping of the warm-started IK, per joint; PyBullet's default (0.1) converges slowly.
+#: Damping of the IK of `reset`, per joint; PyBullet's default (0.1) converges slowly.
 _TRACKING_DAMPING = [1e-3] * len(JOINTS)
+#: lambda of the tracking IK step [-]: small beside the Jacobian's singular values (> 0.05
+#: in the workspace), so the step lands on the target.
+_IK_STEP_DAMPING = 1e-3
+#: The joint PD re-reads the mass matrix every this many physics steps (10 ms at 500 Hz).
+#: It only weights the PD torque and its step-stable discretization; at the joints' speed
+#: limits (2.2-2.6 rad/s) the arm turns by at most 0.026 rad between two reads.
+MASS_REFRESH_STEPS = 5
 _RESET_ITERATIONS = 200
 _ZEROS = [0.0] * len(JOINTS)
 
@@ -147,11 +158,11 @@ class PandaFollower:
         world: World,
         *,
         rate_hz: float = 500.0,
-        substeps: int = 2,
+        substeps: int = 1,
         payload: Payload | None = None,
         yaw: float = 0.0,
         gains: PandaGains | None = None,
-        ik_iterations: int = 2,
+        ik_iterations: int = 1,
     ) -> None:
         if not rate_hz > 0.0:
             raise ConfigError(f"rate_hz must be > 0 Hz, got {rate_hz}")
@@ -169,21 +180,22 @@ class PandaFollower:
             raise ConfigError(f"payload mass and length must be > 0, got {payload}")
         self._world = world
         self._cid = world.client_id
-        self._tool_cache: tuple[int, tuple | None] = (-1, None)  # (world.steps, link state)
+        # (world.steps, (q, qd) of the 9 joints, tool (position, velocity)): read once a step
+        self._state_cache: tuple[int, tuple | None, tuple | None] = (-1, None, None)
+        self._mass: tuple[int, tuple | None] = (-MASS_REFRESH_STEPS, None)
         self._rate = float(rate_hz)
         self._substeps = substeps
         self._gains = PandaGains() if gains is None else gains
         self._ik_iterations = ik_iterations
         self._orientation = downward_orientation(yaw)
-        self._rotation = np.array(pybullet.getMatrixFromQuaternion(self._orientation)).reshape(3, 3)
+        self._rotation_rows = tuple(pybullet.getMatrixFromQuaternion(self._orientation))
+        self._rotation = np.array(self._rotation_rows).reshape(3, 3)
         client = world.client
         self._body = _load_panda(client)
         self._lower, self._upper, self._effort = (
             limit.tolist() for limit in _arm_limits(client, self._body)
         )
-        # With `currentPositions`, calculateInverseKinematics takes the target in the base's
-        # inertial frame (measured: 5 cm off in z otherwise); the base is not rotated.
-        self._base_com = client.getBasePositionAndOrientation(self._body)[0]
+        self._chain = kernel.load_chain(_urdf_path(), "panda_grasptarget")  # base at the origin
         # The base stands on the ground: that permanent contact costs ~70 us per physics step.
         client.setCollisionFilterPair(self._body, world.ground_id, -1, -1, 0)
         client.setJointMotorControlArray(
@@ -265,24 +277,12 @@ class PandaFollower:
             v_target: Target velocity (3,) [m/s], taken for the `Follower` protocol and not
                 used: qdot_p is the finite difference of successive q_p (module docstring).
         """
-        solution = pybullet.calculateInverseKinematics(
-            self._body,
-            TOOL_LINK,
-            np.subtract(p_target, self._base_com).tolist(),
-            self._orientation,
-            currentPositions=[*self._q_target, FINGER_OPEN, FINGER_OPEN],
-            jointDamping=_TRACKING_DAMPING,
-            maxNumIterations=self._ik_iterations,
-            residualThreshold=1e-9,
-            physicsClientId=self._cid,
-        )
-        q_target = [
-            q if low <= q <= high else low if q < low else high
-            for q, low, high in zip(solution, self._lower, self._upper, strict=False)
-        ]
-        self._qd_target = [
-            (q - q_prev) * self._rate for q, q_prev in zip(q_target, self._q_target, strict=True)
-        ]
+        q_prev = q_target = self._q_target
+        for _ in range(self._ik_iterations):
+            q_target = self._chain.ik_step(q_target, p_target, self._rotation_rows,
+                                           _IK_STEP_DAMPING, self._lower, self._upper)  # fmt: skip
+        rate = self._rate
+        self._qd_target = [(q - p) * rate for q, p in zip(q_target, q_prev, strict=True)]
         self._q_target = q_target
         self._held_torque = None
         self._jacobian_prev = None
@@ -306,15 +306,9 @@ class PandaFollower:
         q, qd = np.array(q_all[:7]), np.array(qd_all[:7])
         self._q_target, self._qd_target = q_all[:7], qd_all[:7]
         mass = np.array(pybullet.calculateMassMatrix(body, q_all, physicsClientId=cid))[:7, :7]
-        linear, angular = pybullet.calculateJacobian(
-            body, TOOL_LINK, [0.0, 0.0, 0.0], q_all, qd_all, _ZEROS, physicsClientId=cid
-        )
-        jacobian = np.array(linear + angular)[:, :7]  # (6, 7)
+        jacobian = np.array(self._chain.jacobian(q_all))  # (6, 7)
         bias = pybullet.calculateInverseDynamics(body, q_all, qd_all, _ZEROS, physicsClientId=cid)
-        orientation = pybullet.getLinkState(
-            body, TOOL_LINK, computeForwardKinematics=1, physicsClientId=cid
-        )[5]
-        rotation = np.array(pybullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        rotation = np.array(self._chain.fk(q_all)[1]).reshape(3, 3)
         # Orientation error, a rotation vector for small errors [rad], (3,).
         e_orientation = 0.5 * np.cross(rotation.T, self._rotation.T).sum(axis=0)
         omega = jacobian[3:] @ qd  # [rad/s]
@@ -365,21 +359,24 @@ class PandaFollower:
 
     def tool_point(self) -> np.ndarray:
         """Tool-point position p_f, (3,) [m]."""
-        return np.array(self._tool_state()[4])
+        return np.array(self._state()[2][0])
 
     def tool_velocity(self) -> np.ndarray:
         """Tool-point linear velocity, (3,) [m/s]."""
-        return np.array(self._tool_state()[6])
+        return np.array(self._state()[2][1])
 
-    def _tool_state(self) -> tuple:
-        """The tool link's state: forward kinematics once per physics step, not per read."""
-        steps, state = self._tool_cache
-        if steps != self._world.steps or state is None:
-            state = pybullet.getLinkState(
-                self._body, TOOL_LINK, computeLinkVelocity=1, computeForwardKinematics=1,
-                physicsClientId=self._cid,
-            )  # fmt: skip
-            self._tool_cache = (self._world.steps, state)
+    def _state(self) -> tuple:
+        """(steps, (q, qd), (tool position, velocity)) of the current physics step.
+
+        The joints are read and the tool's kinematics computed once per physics step, not
+        per call.
+        """
+        state = self._state_cache
+        if state[0] != self._world.steps or state[1] is None:
+            states = pybullet.getJointStates(self._body, JOINTS, physicsClientId=self._cid)
+            joints = [s[0] for s in states], [s[1] for s in states]
+            state = (self._world.steps, joints, self._chain.tool_state(*joints))
+            self._state_cache = state
         return state
 
     def joint_positions(self) -> np.ndarray:
@@ -396,38 +393,35 @@ class PandaFollower:
         self._qd_target = [0.0] * len(ARM_JOINTS)
         self._jacobian_prev = None
         self._held_torque = None
-        self._tool_cache = (-1, None)
+        self._state_cache = (-1, None, None)
+        self._mass = (-MASS_REFRESH_STEPS, None)  # (world.steps when read, M)
         if self._payload_body is not None:
             below = self.tool_point() - [0.0, 0.0, self._payload.length]
             client.resetBasePositionAndOrientation(self._payload_body, below, [0, 0, 0, 1])
             client.resetBaseVelocity(self._payload_body, [0.0] * 3, [0.0] * 3)
 
     def _joint_pd(self) -> list[float]:
-        """Eq. (11) with SPEC's sign, plus Coriolis and gravity, clipped: tau, 7 [N m]."""
+        """Eq. (11) with SPEC's sign, plus Coriolis and gravity, step-stable, clipped.
+
+        `sandbox.follower.kernel.stable_pd` gives the discretization; M and h are the plain
+        Panda's. h is computed at every step, M every `MASS_REFRESH_STEPS`.
+        Returns tau, 7 [N m].
+        """
+        cid, body = self._cid, self._body
         q_all, qd_all = self._joint_states()
-        bias = pybullet.calculateInverseDynamics(
-            self._body, q_all, qd_all, _ZEROS, physicsClientId=self._cid
-        )
-        tau = []
-        for kp, kd, q_p, q, qd_p, qd, g, limit in zip(
-            self._gains.joint_kp,
-            self._gains.joint_kd,
-            self._q_target,
-            q_all,  # the fingers' entries are past the 7 arm joints, left out
-            self._qd_target,
-            qd_all,
-            bias,
-            self._effort,
-            strict=False,
-        ):
-            torque = kp * (q_p - q) + kd * (qd_p - qd) + g
-            tau.append(limit if torque > limit else -limit if torque < -limit else torque)
-        return tau
+        bias = pybullet.calculateInverseDynamics(body, q_all, qd_all, _ZEROS, physicsClientId=cid)
+        mass_step, mass = self._mass
+        if self._world.steps - mass_step >= MASS_REFRESH_STEPS:
+            mass = pybullet.calculateMassMatrix(body, q_all, physicsClientId=cid)
+            self._mass = (self._world.steps, mass)
+        gains = self._gains
+        return kernel.stable_pd(mass, gains.joint_kp, gains.joint_kd, self._q_target, q_all,
+                               self._qd_target, qd_all, bias, self._effort,
+                               self._world.dt_physics)  # fmt: skip
 
     def _joint_states(self) -> tuple[list[float], list[float]]:
         """Positions and velocities of the 9 movable joints, as lists for PyBullet."""
-        states = pybullet.getJointStates(self._body, JOINTS, physicsClientId=self._cid)
-        return [s[0] for s in states], [s[1] for s in states]
+        return self._state()[1]
 
     def _attach_payload(self, payload: Payload) -> int:
         client = self._world.client
@@ -492,7 +486,12 @@ def _kinematic_model() -> tuple[BulletClient, int, np.ndarray, np.ndarray]:
     return client, body, lower, upper
 
 
+def _urdf_path() -> str:
+    return str(Path(pybullet_data.getDataPath()) / PANDA_URDF)
+
+
 def _load_panda(client: BulletClient) -> int:
+    """The Panda, its base frame at the world's origin (where `Chain` puts it)."""
     client.setAdditionalSearchPath(pybullet_data.getDataPath())
     return client.loadURDF(PANDA_URDF, [0.0, 0.0, 0.0], useFixedBase=True)
 

@@ -41,7 +41,7 @@ class ScriptedLeader:
         return np.array(self.position_tuple(t))
 
     def position_tuple(self, t: float) -> tuple[float, float, float]:
-        """The reference at time t as plain floats (the control loop's fast path) [m]."""
+        """The reference at time t as plain floats [m]."""
         times, points = self._t, self._p
         if t <= times[0]:
             return points[0]
@@ -61,4 +61,5 @@ class ScriptedLeader:
         return closed
 
     def sample(self, t: float) -> LeaderSample:
-        return LeaderSample(position=self.position(t), gripper_closed=self.gripper_closed(t), t=t)
+        closed = self.gripper_closed(t) if self._gripper else False
+        return LeaderSample(position=np.array(self.position_tuple(t)), gripper_closed=closed, t=t)

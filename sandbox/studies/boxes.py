@@ -223,7 +223,7 @@ def gripper_radius(
 
     box = ObjectSpec(name="box", shape="box", position=np.array([0.0, 0.0, -1.0]),
                      size=np.asarray(size, dtype=float))  # fmt: skip
-    with World([box], dt_physics=0.001) as world:
+    with World([box], dt_physics=0.002) as world:
         follower = PandaFollower(world, yaw=yaw)
         follower.set_gripper(closed)
         follower.reset([0.42, 0.0, 0.2])

@@ -1,0 +1,509 @@
+/*
+ * sandbox.follower._kernel: the follower's per-tick arithmetic in C.
+ *
+ * A transcription of sandbox/follower/kernel.py (the reference, and the fallback when this
+ * module is not built): cholesky_solve, py_stable_pd and PyChain, on plain doubles with the
+ * same order of operations, so that both give the same floats
+ * (tests/test_follower_kernel.py). stable_pd runs at every physics step and the chain at
+ * every control period; in Python they cost ~45 and ~150 us per call here, in C ~2.
+ */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <math.h>
+#include <string.h>
+
+/* Python rounds every operation to double: no fused multiply-add may merge two of ours. */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#elif defined(__GNUC__)
+#pragma GCC optimize("fp-contract=off")
+#endif
+
+#define MAX_JOINTS 16
+#define MAX_ROWS 16 /* of a system solved by cholesky_solve */
+
+/* Read the first n numbers of a sequence into out; -1 with an exception on failure. */
+static int
+read_doubles(PyObject *obj, Py_ssize_t n, double *out, const char *name)
+{
+    PyObject *seq = PySequence_Fast(obj, name);
+    if (seq == NULL)
+        return -1;
+    if (PySequence_Fast_GET_SIZE(seq) < n) {
+        PyErr_Format(PyExc_ValueError, "%s needs at least %zd values, got %zd", name, n,
+                     PySequence_Fast_GET_SIZE(seq));
+        Py_DECREF(seq);
+        return -1;
+    }
+    PyObject **items = PySequence_Fast_ITEMS(seq);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        out[i] = PyFloat_AsDouble(items[i]);
+        if (out[i] == -1.0 && PyErr_Occurred()) {
+            Py_DECREF(seq);
+            return -1;
+        }
+    }
+    Py_DECREF(seq);
+    return 0;
+}
+
+/* n floats as a new tuple (as_list 0) or list (as_list 1). */
+static PyObject *
+floats_of(const double *values, Py_ssize_t n, int as_list)
+{
+    PyObject *out = as_list ? PyList_New(n) : PyTuple_New(n);
+    if (out == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *item = PyFloat_FromDouble(values[i]);
+        if (item == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        if (as_list)
+            PyList_SET_ITEM(out, i, item);
+        else
+            PyTuple_SET_ITEM(out, i, item);
+    }
+    return out;
+}
+
+/* x = a^-1 b for a symmetric positive definite a (its lower triangle is read): cholesky_solve. */
+static void
+cholesky_solve(Py_ssize_t n, double a[][MAX_ROWS], const double *b, double *x)
+{
+    double chol[MAX_ROWS][MAX_ROWS], y[MAX_ROWS];
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (Py_ssize_t j = 0; j <= i; j++) {
+            double s = a[i][j];
+            for (Py_ssize_t k = 0; k < j; k++)
+                s -= chol[i][k] * chol[j][k];
+            chol[i][j] = i == j ? sqrt(s) : s / chol[j][j];
+        }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double s = b[i];
+        for (Py_ssize_t k = 0; k < i; k++)
+            s -= chol[i][k] * y[k];
+        y[i] = s / chol[i][i];
+    }
+    for (Py_ssize_t i = n - 1; i >= 0; i--) {
+        double s = y[i];
+        for (Py_ssize_t k = i + 1; k < n; k++)
+            s -= chol[k][i] * x[k];
+        x[i] = s / chol[i][i];
+    }
+}
+
+PyDoc_STRVAR(stable_pd_doc,
+"stable_pd(mass, kp, kd, q_target, q, qd_target, qd, bias, limit, dt)\n"
+"--\n\n"
+"Joint torques of the step-stable PD, clipped to limit: see\n"
+"sandbox.follower.kernel.py_stable_pd, which this transcribes.");
+
+static PyObject *
+stable_pd(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
+{
+    static const char *names[8] = {"kp", "kd", "q_target", "q", "qd_target", "qd", "bias",
+                                   "limit"};
+    double vec[8][MAX_JOINTS], mass[MAX_JOINTS][MAX_JOINTS], a[MAX_ROWS][MAX_ROWS];
+    double pd[MAX_JOINTS], x[MAX_JOINTS];
+    if (nargs != 10) {
+        PyErr_Format(PyExc_TypeError, "stable_pd takes 10 arguments, got %zd", nargs);
+        return NULL;
+    }
+    Py_ssize_t n = PySequence_Size(args[1]);
+    if (n < 0)
+        return NULL;
+    if (n > MAX_JOINTS) {
+        PyErr_Format(PyExc_ValueError, "stable_pd takes at most %d joints, got %zd",
+                     MAX_JOINTS, n);
+        return NULL;
+    }
+    double dt = PyFloat_AsDouble(args[9]);
+    if (dt == -1.0 && PyErr_Occurred())
+        return NULL;
+    for (int v = 0; v < 8; v++)
+        if (read_doubles(args[v + 1], n, vec[v], names[v]) < 0)
+            return NULL;
+    PyObject *rows = PySequence_Fast(args[0], "mass");
+    if (rows == NULL)
+        return NULL;
+    if (PySequence_Fast_GET_SIZE(rows) < n) {
+        PyErr_Format(PyExc_ValueError, "mass needs at least %zd rows", n);
+        Py_DECREF(rows);
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (read_doubles(PySequence_Fast_GET_ITEM(rows, i), n, mass[i], "mass row") < 0) {
+            Py_DECREF(rows);
+            return NULL;
+        }
+    Py_DECREF(rows);
+
+    const double *kp = vec[0], *kd = vec[1], *q_target = vec[2], *q = vec[3];
+    const double *qd_target = vec[4], *qd = vec[5], *bias = vec[6], *limit = vec[7];
+    for (Py_ssize_t i = 0; i < n; i++)
+        pd[i] = kp[i] * (q_target[i] - q[i] - dt * qd[i]) + kd[i] * (qd_target[i] - qd[i]);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        for (Py_ssize_t j = 0; j < n; j++)
+            a[i][j] = mass[i][j];
+        a[i][i] += dt * kd[i] + dt * dt * kp[i];
+    }
+    cholesky_solve(n, a, pd, x);
+    double tau[MAX_JOINTS];
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double s = bias[i];
+        for (Py_ssize_t k = 0; k < n; k++)
+            s += mass[i][k] * x[k];
+        tau[i] = s > limit[i] ? limit[i] : s < -limit[i] ? -limit[i] : s;
+    }
+    return floats_of(tau, n, 1);
+}
+
+/* ---- Chain: PyChain's kinematics ---------------------------------------------------- */
+
+typedef struct {
+    PyObject_HEAD
+    Py_ssize_t n;
+    double r_fixed[MAX_JOINTS][9], t_fixed[MAX_JOINTS][3], axis[MAX_JOINTS][3];
+    double tool_r[9], tool_t[3];
+} ChainObject;
+
+/* A tick's frames: the tool's position and rotation, every joint's origin and axis. */
+typedef struct {
+    double position[3], rotation[9], origin[MAX_JOINTS][3], z[MAX_JOINTS][3];
+} Frames;
+
+static void
+mat_mul(const double *a, const double *b, double *out)
+{
+    double r[9];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            r[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j];
+    memcpy(out, r, sizeof r);
+}
+
+static void
+mat_vec(const double *a, const double *v, double *out)
+{
+    double r[3];
+    for (int i = 0; i < 3; i++)
+        r[i] = a[3 * i] * v[0] + a[3 * i + 1] * v[1] + a[3 * i + 2] * v[2];
+    memcpy(out, r, sizeof r);
+}
+
+static void
+cross(const double *a, const double *b, double *out)
+{
+    double r[3] = {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                   a[0] * b[1] - a[1] * b[0]};
+    memcpy(out, r, sizeof r);
+}
+
+static void
+axis_rotation(const double *axis, double angle, double *out)
+{
+    double x = axis[0], y = axis[1], z = axis[2];
+    double c = cos(angle), s = sin(angle);
+    double t = 1.0 - c;
+    double r[9] = {t * x * x + c, t * x * y - s * z, t * x * z + s * y,
+                   t * x * y + s * z, t * y * y + c, t * y * z - s * x,
+                   t * x * z - s * y, t * y * z + s * x, t * z * z + c};
+    memcpy(out, r, sizeof r);
+}
+
+static void
+chain_frames(const ChainObject *self, const double *q, Frames *f)
+{
+    double rotation[9] = {1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0}, t[3], turn[9];
+    double position[3] = {0.0, 0.0, 0.0};
+    for (Py_ssize_t i = 0; i < self->n; i++) {
+        mat_vec(rotation, self->t_fixed[i], t);
+        for (int k = 0; k < 3; k++)
+            position[k] = position[k] + t[k];
+        mat_mul(rotation, self->r_fixed[i], rotation);
+        memcpy(f->origin[i], position, sizeof position);
+        mat_vec(rotation, self->axis[i], f->z[i]);
+        axis_rotation(self->axis[i], q[i], turn);
+        mat_mul(rotation, turn, rotation);
+    }
+    mat_vec(rotation, self->tool_t, t);
+    for (int k = 0; k < 3; k++)
+        f->position[k] = position[k] + t[k];
+    mat_mul(rotation, self->tool_r, f->rotation);
+}
+
+/* Row i: linear (0-2) then angular (3-5) part of the geometric Jacobian, n columns. */
+static void
+chain_jacobian(const ChainObject *self, const Frames *f, double jac[6][MAX_JOINTS])
+{
+    for (Py_ssize_t i = 0; i < self->n; i++) {
+        double r[3], linear[3];
+        for (int k = 0; k < 3; k++)
+            r[k] = f->position[k] - f->origin[i][k];
+        cross(f->z[i], r, linear);
+        for (int row = 0; row < 3; row++) {
+            jac[row][i] = linear[row];
+            jac[row + 3][i] = f->z[i][row];
+        }
+    }
+}
+
+static int
+Chain_init(ChainObject *self, PyObject *args, PyObject *kwds)
+{
+    static char *keywords[] = {"joints", "tool", NULL};
+    PyObject *joints, *tool;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OO", keywords, &joints, &tool))
+        return -1;
+    PyObject *seq = PySequence_Fast(joints, "joints must be a sequence");
+    if (seq == NULL)
+        return -1;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    if (n > MAX_JOINTS) {
+        PyErr_Format(PyExc_ValueError, "a Chain has at most %d joints, got %zd", MAX_JOINTS, n);
+        Py_DECREF(seq);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *joint = PySequence_Fast(PySequence_Fast_GET_ITEM(seq, i),
+                                          "a joint is (rotation, translation, axis)");
+        if (joint == NULL || PySequence_Fast_GET_SIZE(joint) != 3
+            || read_doubles(PySequence_Fast_GET_ITEM(joint, 0), 9, self->r_fixed[i],
+                            "rotation") < 0
+            || read_doubles(PySequence_Fast_GET_ITEM(joint, 1), 3, self->t_fixed[i],
+                            "translation") < 0
+            || read_doubles(PySequence_Fast_GET_ITEM(joint, 2), 3, self->axis[i], "axis") < 0) {
+            if (joint != NULL && !PyErr_Occurred())
+                PyErr_SetString(PyExc_ValueError, "a joint is (rotation, translation, axis)");
+            Py_XDECREF(joint);
+            Py_DECREF(seq);
+            return -1;
+        }
+        Py_DECREF(joint);
+    }
+    Py_DECREF(seq);
+    PyObject *parts = PySequence_Fast(tool, "tool must be (rotation, translation)");
+    if (parts == NULL)
+        return -1;
+    if (PySequence_Fast_GET_SIZE(parts) != 2
+        || read_doubles(PySequence_Fast_GET_ITEM(parts, 0), 9, self->tool_r, "rotation") < 0
+        || read_doubles(PySequence_Fast_GET_ITEM(parts, 1), 3, self->tool_t, "translation") < 0) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "tool must be (rotation, translation)");
+        Py_DECREF(parts);
+        return -1;
+    }
+    Py_DECREF(parts);
+    self->n = n;
+    return 0;
+}
+
+static int
+read_angles(const ChainObject *self, PyObject *obj, double *out, const char *name)
+{
+    return read_doubles(obj, self->n, out, name);
+}
+
+PyDoc_STRVAR(fk_doc, "fk(q)\n--\n\nTool position [m] and rotation (row-major 3x3) at q.");
+
+static PyObject *
+Chain_fk(ChainObject *self, PyObject *q_obj)
+{
+    double q[MAX_JOINTS];
+    Frames f;
+    if (read_angles(self, q_obj, q, "q") < 0)
+        return NULL;
+    chain_frames(self, q, &f);
+    PyObject *p = floats_of(f.position, 3, 0), *r = p == NULL ? NULL : floats_of(f.rotation, 9, 0);
+    if (r == NULL) {
+        Py_XDECREF(p);
+        return NULL;
+    }
+    return Py_BuildValue("(NN)", p, r);
+}
+
+PyDoc_STRVAR(jacobian_doc, "jacobian(q)\n--\n\nGeometric Jacobian of the tool point, 6 rows of n.");
+
+static PyObject *
+Chain_jacobian(ChainObject *self, PyObject *q_obj)
+{
+    double q[MAX_JOINTS], jac[6][MAX_JOINTS];
+    Frames f;
+    if (read_angles(self, q_obj, q, "q") < 0)
+        return NULL;
+    chain_frames(self, q, &f);
+    chain_jacobian(self, &f, jac);
+    PyObject *out = PyList_New(6);
+    if (out == NULL)
+        return NULL;
+    for (int row = 0; row < 6; row++) {
+        PyObject *item = floats_of(jac[row], self->n, 1);
+        if (item == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, row, item);
+    }
+    return out;
+}
+
+PyDoc_STRVAR(tool_state_doc,
+"tool_state(q, qd)\n--\n\nTool position [m] and linear velocity J_v qd [m/s].");
+
+static PyObject *
+Chain_tool_state(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    double q[MAX_JOINTS], qd[MAX_JOINTS], velocity[3] = {0.0, 0.0, 0.0};
+    Frames f;
+    if (nargs != 2) {
+        PyErr_Format(PyExc_TypeError, "tool_state takes 2 arguments, got %zd", nargs);
+        return NULL;
+    }
+    if (read_angles(self, args[0], q, "q") < 0 || read_angles(self, args[1], qd, "qd") < 0)
+        return NULL;
+    chain_frames(self, q, &f);
+    for (Py_ssize_t i = 0; i < self->n; i++) {
+        double r[3], linear[3];
+        for (int k = 0; k < 3; k++)
+            r[k] = f.position[k] - f.origin[i][k];
+        cross(f.z[i], r, linear);
+        for (int row = 0; row < 3; row++)
+            velocity[row] += linear[row] * qd[i];
+    }
+    PyObject *p = floats_of(f.position, 3, 0), *v = p == NULL ? NULL : floats_of(velocity, 3, 0);
+    if (v == NULL) {
+        Py_XDECREF(p);
+        return NULL;
+    }
+    return Py_BuildValue("(NN)", p, v);
+}
+
+PyDoc_STRVAR(ik_step_doc,
+"ik_step(q, target, rotation, damping, lower, upper)\n--\n\n"
+"One damped-least-squares step from q towards the tool pose: the n new joint angles,\n"
+"clipped to [lower, upper].");
+
+static PyObject *
+Chain_ik_step(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    double q[MAX_JOINTS], target[3], rotation[9], jac[6][MAX_JOINTS], a[MAX_ROWS][MAX_ROWS];
+    double error[6], y[6], out[MAX_JOINTS], lower[MAX_JOINTS], upper[MAX_JOINTS];
+    Frames f;
+    if (nargs != 6) {
+        PyErr_Format(PyExc_TypeError, "ik_step takes 6 arguments, got %zd", nargs);
+        return NULL;
+    }
+    if (read_angles(self, args[0], q, "q") < 0 || read_doubles(args[1], 3, target, "target") < 0
+        || read_doubles(args[2], 9, rotation, "rotation") < 0
+        || read_angles(self, args[4], lower, "lower") < 0
+        || read_angles(self, args[5], upper, "upper") < 0)
+        return NULL;
+    double damping = PyFloat_AsDouble(args[3]);
+    if (damping == -1.0 && PyErr_Occurred())
+        return NULL;
+    chain_frames(self, q, &f);
+    chain_jacobian(self, &f, jac);
+    for (int k = 0; k < 3; k++) {
+        error[k] = target[k] - f.position[k];
+        error[3 + k] = 0.0;
+    }
+    for (int k = 0; k < 3; k++) {
+        double current[3] = {f.rotation[k], f.rotation[3 + k], f.rotation[6 + k]};
+        double wanted[3] = {rotation[k], rotation[3 + k], rotation[6 + k]}, c[3];
+        cross(current, wanted, c);
+        for (int row = 0; row < 3; row++)
+            error[3 + row] += 0.5 * c[row];
+    }
+    for (int i = 0; i < 6; i++) {
+        for (int j = 0; j <= i; j++) {
+            double s = 0.0;
+            for (Py_ssize_t k = 0; k < self->n; k++)
+                s += jac[i][k] * jac[j][k];
+            a[i][j] = s;
+        }
+        a[i][i] += damping * damping;
+    }
+    cholesky_solve(6, a, error, y);
+    for (Py_ssize_t k = 0; k < self->n; k++) {
+        double s = q[k];
+        for (int i = 0; i < 6; i++)
+            s += jac[i][k] * y[i];
+        out[k] = s < lower[k] ? lower[k] : s > upper[k] ? upper[k] : s;
+    }
+    return floats_of(out, self->n, 1);
+}
+
+static PyObject *
+Chain_get_n(ChainObject *self, void *Py_UNUSED(closure))
+{
+    return PyLong_FromSsize_t(self->n);
+}
+
+static PyMethodDef Chain_methods[] = {
+    {"fk", (PyCFunction)Chain_fk, METH_O, fk_doc},
+    {"jacobian", (PyCFunction)Chain_jacobian, METH_O, jacobian_doc},
+    {"tool_state", (PyCFunction)(void (*)(void))Chain_tool_state, METH_FASTCALL,
+     tool_state_doc},
+    {"ik_step", (PyCFunction)(void (*)(void))Chain_ik_step, METH_FASTCALL, ik_step_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyGetSetDef Chain_getset[] = {
+    {"n", (getter)Chain_get_n, NULL, "Number of revolute joints.", NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+static PyTypeObject ChainType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "sandbox.follower._kernel.Chain",
+    .tp_doc = "Chain(joints, tool)\n--\n\nKinematics of a serial chain: see "
+              "sandbox.follower.kernel.PyChain, which this transcribes.",
+    .tp_basicsize = sizeof(ChainObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Chain_init,
+    .tp_methods = Chain_methods,
+    .tp_getset = Chain_getset,
+};
+
+static PyMethodDef methods[] = {
+    {"stable_pd", (PyCFunction)(void (*)(void))stable_pd, METH_FASTCALL, stable_pd_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static int
+module_exec(PyObject *mod)
+{
+    if (PyType_Ready(&ChainType) < 0)
+        return -1;
+    Py_INCREF(&ChainType);
+    if (PyModule_AddObject(mod, "Chain", (PyObject *)&ChainType) < 0) {
+        Py_DECREF(&ChainType);
+        return -1;
+    }
+    return 0;
+}
+
+static PyModuleDef_Slot module_slots[] = {
+    {Py_mod_exec, module_exec},
+    {0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT,
+    .m_name = "sandbox.follower._kernel",
+    .m_doc = "The follower's per-tick arithmetic in C (sandbox.follower.kernel).",
+    .m_size = 0,
+    .m_methods = methods,
+    .m_slots = module_slots,
+};
+
+PyMODINIT_FUNC
+PyInit__kernel(void)
+{
+    return PyModuleDef_Init(&module);
+}

@@ -1,0 +1,339 @@
+"""The follower's per-tick arithmetic on plain floats: arm kinematics and the joint PD.
+
+Two pieces, each written here in pure Python as the reference, and transcribed operation for
+operation in the optional C extension `sandbox.follower._kernel` (`_kernel.c`), which gives
+the same floats (tests/test_follower_kernel.py) at a fraction of the cost. `Chain` and
+`stable_pd` are the C versions when the extension is built (`KERNEL_AVAILABLE`); the
+pure-Python ones stay importable as `PyChain` and `py_stable_pd`.
+
+**Kinematics** (`Chain`): a serial chain of revolute joints from the base frame to a tool
+frame, read from the URDF (`load_chain`). Forward kinematics, the tool's velocity `J qdot`,
+and one damped-least-squares IK step towards a tool pose:
+`q' = q + J^T (J J^T + lambda^2 I)^-1 [p* - p; e_o]`, with `e_o = 1/2 sum_k R_k x R*_k`
+(columns of the current and the target rotation), the rotation vector of the error for
+small errors. The follower calls it once per control period, warm started from the previous
+target, where the target has moved by a few millimetres: the step lands within ~10 um of it.
+Replacing PyBullet's `getLinkState` and `calculateInverseKinematics` this way removed ~40 us
+of the ~135 us of a tick here (measured in the tick; isolated, they cost 6 and 11 us).
+
+**Joint PD** (`stable_pd`): eq. (11), `tau = K_f (q_p - q_f) + D_f (qdot_p - qdot_f) +
+h(q_f, qdot_f)` (SPEC section 7; `h`: gravity and Coriolis), evaluated on the state at the
+start of a physics step, as an explicit controller does, is unstable on the Panda at
+500 Hz with DESIGN.md's gains: when joint 2 is near 0, joints 1 and 3 turn about nearly the
+same axis, and the mode where they counter-rotate moves link 2 alone, whose inertia is
+small. Its damping per step, D dt / M, then reaches 2.4-3.1 (more than 2: each step
+overshoots), and the two joints oscillate by 0.01-0.03 rad (measured at [0.4, -0.15, 0.2]
+and [0.55, 0, 0.25]). `stable_pd` is the same PD evaluated on the state at the *end* of the
+step, as the simulator's semi-implicit Euler step reaches it (`qdot' = qdot + dt M^-1
+(tau - h)`, `q' = q + dt qdot'`). Solving for `tau`:
+
+    tau = h + M A^-1 (K_f (q_p - q_f - dt qdot_f) + D_f (qdot_p - qdot_f)),
+    A = M + dt D_f + dt^2 K_f,
+
+stable for any gains and step, and eq. (11) as dt -> 0 (`M A^-1 -> I`). M and h are the
+plain Panda's model, so an unmodelled payload stays a disturbance. The torque is clipped to
+the effort limits afterwards.
+
+Both solve a small symmetric positive definite system by Cholesky (`cholesky_solve`).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["KERNEL_AVAILABLE", "Chain", "PyChain", "cholesky_solve", "load_chain",
+           "py_stable_pd", "stable_pd"]  # fmt: skip
+
+Vec3 = tuple[float, float, float]
+Mat3 = tuple[float, float, float, float, float, float, float, float, float]  # row-major
+
+
+def cholesky_solve(a: Sequence[Sequence[float]], b: Sequence[float]) -> list[float]:
+    """x = a^-1 b for a symmetric positive definite `a` (its lower triangle is read)."""
+    n = len(b)
+    chol = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1):
+            s = a[i][j]
+            for k in range(j):
+                s -= chol[i][k] * chol[j][k]
+            chol[i][j] = math.sqrt(s) if i == j else s / chol[j][j]
+    y = [0.0] * n
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= chol[i][k] * y[k]
+        y[i] = s / chol[i][i]
+    x = [0.0] * n
+    for i in reversed(range(n)):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= chol[k][i] * x[k]
+        x[i] = s / chol[i][i]
+    return x
+
+
+def py_stable_pd(
+    mass: Sequence[Sequence[float]],
+    kp: Sequence[float],
+    kd: Sequence[float],
+    q_target: Sequence[float],
+    q: Sequence[float],
+    qd_target: Sequence[float],
+    qd: Sequence[float],
+    bias: Sequence[float],
+    limit: Sequence[float],
+    dt: float,
+) -> list[float]:
+    """Joint torques of the step-stable PD (module docstring), clipped to `limit`.
+
+    Args:
+        mass: Joint-space mass matrix M(q), at least n x n (PyBullet's includes the
+            fingers: its top-left n x n block is used).
+        kp, kd: K_f and D_f, one per joint, n values [N m/rad], [N m s/rad].
+        q_target, qd_target: q_p and qdot_p, at least n values [rad], [rad/s].
+        q, qd: Measured joint positions and velocities, at least n values.
+        bias: h(q, qdot), gravity and Coriolis torques, at least n values [N m].
+        limit: Effort limits, n values [N m].
+        dt: Physics step [s].
+
+    Returns:
+        tau, n values [N m].
+    """
+    n = len(kp)
+    pd = [
+        kp[i] * (q_target[i] - q[i] - dt * qd[i]) + kd[i] * (qd_target[i] - qd[i])
+        for i in range(n)
+    ]
+    a = [list(mass[i][:n]) for i in range(n)]
+    for i in range(n):
+        a[i][i] += dt * kd[i] + dt * dt * kp[i]
+    x = cholesky_solve(a, pd)
+    tau = []
+    for i in range(n):
+        s = bias[i]
+        for k in range(n):
+            s += mass[i][k] * x[k]
+        tau.append(limit[i] if s > limit[i] else -limit[i] if s < -limit[i] else s)
+    return tau
+
+
+def _mat_mul(a: Sequence[float], b: Sequence[float]) -> Mat3:
+    """Product of two row-major 3x3 matrices."""
+    return tuple(
+        a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j]
+        for i in range(3)
+        for j in range(3)
+    )  # type: ignore[return-value]
+
+
+def _mat_vec(a: Sequence[float], v: Sequence[float]) -> Vec3:
+    return (a[0] * v[0] + a[1] * v[1] + a[2] * v[2],
+            a[3] * v[0] + a[4] * v[1] + a[5] * v[2],
+            a[6] * v[0] + a[7] * v[1] + a[8] * v[2])  # fmt: skip
+
+
+def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _axis_rotation(axis: Vec3, angle: float) -> Mat3:
+    """Rotation by `angle` [rad] about the unit `axis` (Rodrigues), row-major."""
+    x, y, z = axis
+    c, s = math.cos(angle), math.sin(angle)
+    t = 1.0 - c
+    return (t * x * x + c, t * x * y - s * z, t * x * z + s * y,
+            t * x * y + s * z, t * y * y + c, t * y * z - s * x,
+            t * x * z - s * y, t * y * z + s * x, t * z * z + c)  # fmt: skip
+
+
+class PyChain:
+    """Kinematics of a serial chain of revolute joints (module docstring); pure Python.
+
+    Args:
+        joints: Per revolute joint, in order from the base: the fixed transform from the
+            previous joint's child frame (the base frame for the first) to this joint's
+            frame, as (rotation, translation), and the joint's unit axis in its frame.
+            Rotations are row-major 3x3 (9 floats), translations and axes 3 floats.
+        tool: The fixed transform from the last joint's child frame to the tool frame.
+    """
+
+    def __init__(
+        self, joints: Sequence[tuple[Sequence[float], Sequence[float], Sequence[float]]],
+        tool: tuple[Sequence[float], Sequence[float]],
+    ) -> None:  # fmt: skip
+        self.joints = [(tuple(map(float, r)), tuple(map(float, t)), tuple(map(float, a)))
+                       for r, t, a in joints]  # fmt: skip
+        self.tool = (tuple(map(float, tool[0])), tuple(map(float, tool[1])))
+        self.n = len(self.joints)
+
+    def _frames(self, q: Sequence[float]) -> tuple[Vec3, Mat3, list[Vec3], list[Vec3]]:
+        """Tool position, rotation, and every joint's origin and axis in the base frame."""
+        rotation: Mat3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+        position: Vec3 = (0.0, 0.0, 0.0)
+        origins, axes = [], []
+        for (r_fixed, t_fixed, axis), angle in zip(self.joints, q, strict=False):
+            tx, ty, tz = _mat_vec(rotation, t_fixed)
+            position = (position[0] + tx, position[1] + ty, position[2] + tz)
+            rotation = _mat_mul(rotation, r_fixed)
+            origins.append(position)
+            axes.append(_mat_vec(rotation, axis))
+            rotation = _mat_mul(rotation, _axis_rotation(axis, angle))
+        tx, ty, tz = _mat_vec(rotation, self.tool[1])
+        position = (position[0] + tx, position[1] + ty, position[2] + tz)
+        return position, _mat_mul(rotation, self.tool[0]), origins, axes
+
+    def fk(self, q: Sequence[float]) -> tuple[Vec3, Mat3]:
+        """Tool position [m] and rotation (row-major 3x3) at joint angles `q` [rad]."""
+        position, rotation, _, _ = self._frames(q)
+        return position, rotation
+
+    def jacobian(self, q: Sequence[float]) -> list[list[float]]:
+        """Geometric Jacobian of the tool point, 6 rows (linear, then angular) of n."""
+        position, _, origins, axes = self._frames(q)
+        return self._jacobian(position, origins, axes)
+
+    def _jacobian(self, position: Vec3, origins: list[Vec3], axes: list[Vec3]) -> list[list[float]]:
+        jac = [[0.0] * self.n for _ in range(6)]
+        for i, (origin, z) in enumerate(zip(origins, axes, strict=True)):
+            r = (position[0] - origin[0], position[1] - origin[1], position[2] - origin[2])
+            linear = _cross(z, r)
+            for row in range(3):
+                jac[row][i] = linear[row]
+                jac[row + 3][i] = z[row]
+        return jac
+
+    def tool_state(self, q: Sequence[float], qd: Sequence[float]) -> tuple[Vec3, Vec3]:
+        """Tool position [m] and linear velocity `J_v qdot` [m/s]."""
+        position, _, origins, axes = self._frames(q)
+        velocity = [0.0, 0.0, 0.0]
+        for i, (origin, z) in enumerate(zip(origins, axes, strict=True)):
+            r = (position[0] - origin[0], position[1] - origin[1], position[2] - origin[2])
+            linear = _cross(z, r)
+            for row in range(3):
+                velocity[row] += linear[row] * qd[i]
+        return position, (velocity[0], velocity[1], velocity[2])
+
+    def ik_step(
+        self, q: Sequence[float], target: Sequence[float], rotation: Sequence[float],
+        damping: float, lower: Sequence[float], upper: Sequence[float],
+    ) -> list[float]:  # fmt: skip
+        """One damped-least-squares step from `q` towards the tool pose (module docstring).
+
+        Args:
+            q: Joint angles, at least n [rad].
+            target: Tool position [m].
+            rotation: Tool rotation, row-major 3x3.
+            damping: lambda [-].
+            lower, upper: Joint limits, n each [rad]: the new angles are clipped to them.
+
+        Returns:
+            The n new joint angles [rad].
+        """
+        position, current, origins, axes = self._frames(q)
+        jac = self._jacobian(position, origins, axes)
+        error = [target[0] - position[0], target[1] - position[1], target[2] - position[2],
+                 0.0, 0.0, 0.0]  # fmt: skip
+        for k in range(3):
+            c = _cross((current[k], current[3 + k], current[6 + k]),
+                       (rotation[k], rotation[3 + k], rotation[6 + k]))  # fmt: skip
+            for row in range(3):
+                error[3 + row] += 0.5 * c[row]
+        n = self.n
+        a = [[0.0] * 6 for _ in range(6)]
+        for i in range(6):
+            for j in range(i + 1):
+                s = 0.0
+                for k in range(n):
+                    s += jac[i][k] * jac[j][k]
+                a[i][j] = s
+            a[i][i] += damping * damping
+        y = cholesky_solve(a, error)
+        out = []
+        for k in range(n):
+            s = q[k]
+            for i in range(6):
+                s += jac[i][k] * y[i]
+            out.append(lower[k] if s < lower[k] else upper[k] if s > upper[k] else s)
+        return out
+
+
+def _rpy_matrix(roll: float, pitch: float, yaw: float) -> Mat3:
+    """URDF's rpy: Rz(yaw) Ry(pitch) Rx(roll), row-major."""
+    rx = _axis_rotation((1.0, 0.0, 0.0), roll)
+    ry = _axis_rotation((0.0, 1.0, 0.0), pitch)
+    rz = _axis_rotation((0.0, 0.0, 1.0), yaw)
+    return _mat_mul(rz, _mat_mul(ry, rx))
+
+
+def _origin(joint: ET.Element) -> tuple[Mat3, Vec3]:
+    element = joint.find("origin")
+    xyz = [0.0] * 3 if element is None else [float(v) for v in element.get("xyz", "0 0 0").split()]
+    rpy = [0.0] * 3 if element is None else [float(v) for v in element.get("rpy", "0 0 0").split()]
+    return _rpy_matrix(*rpy), (xyz[0], xyz[1], xyz[2])
+
+
+def chain_parameters(
+    urdf: str | Path, tool_link: str
+) -> tuple[list[tuple[Mat3, Vec3, Vec3]], tuple[Mat3, Vec3]]:
+    """The (joints, tool) arguments of `Chain` for the path from the URDF's root to a link.
+
+    Fixed joints are folded into the neighbouring transforms.
+
+    Raises:
+        ValueError: When the link is not in the file, or the path has a joint other than
+            revolute and fixed.
+    """
+    robot = ET.parse(urdf).getroot()
+    by_child = {j.find("child").get("link"): j for j in robot.findall("joint")}
+    if tool_link not in by_child:
+        raise ValueError(f"{urdf}: no joint has the child link {tool_link!r}")
+    path = []
+    link = tool_link
+    while link in by_child:
+        joint = by_child[link]
+        path.append(joint)
+        link = joint.find("parent").get("link")
+    path.reverse()
+    identity: Mat3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    joints = []
+    pending_r, pending_t = identity, (0.0, 0.0, 0.0)  # fixed transform since the last joint
+    for joint in path:
+        r, t = _origin(joint)
+        tx, ty, tz = _mat_vec(pending_r, t)
+        pending_t = (pending_t[0] + tx, pending_t[1] + ty, pending_t[2] + tz)
+        pending_r = _mat_mul(pending_r, r)
+        kind = joint.get("type")
+        if kind == "fixed":
+            continue
+        if kind not in ("revolute", "continuous"):
+            raise ValueError(f"{urdf}: joint {joint.get('name')!r} is {kind}, not revolute")
+        axis_element = joint.find("axis")
+        axis = [1.0, 0.0, 0.0] if axis_element is None else [
+            float(v) for v in axis_element.get("xyz").split()]  # fmt: skip
+        norm = math.sqrt(sum(v * v for v in axis))
+        joints.append((pending_r, pending_t, (axis[0] / norm, axis[1] / norm, axis[2] / norm)))
+        pending_r, pending_t = identity, (0.0, 0.0, 0.0)
+    return joints, (pending_r, pending_t)
+
+
+try:
+    from sandbox.follower import _kernel
+except ImportError:  # the optional extension is not built (setup.py)
+    _kernel = None
+
+KERNEL_AVAILABLE = _kernel is not None
+
+#: The chain kinematics, in C when the extension is built (same methods as `PyChain`).
+Chain = PyChain if _kernel is None else _kernel.Chain
+#: `py_stable_pd`, in C when the extension is built.
+stable_pd = py_stable_pd if _kernel is None else _kernel.stable_pd
+
+
+def load_chain(urdf: str | Path, tool_link: str, *, python: bool = False) -> PyChain:
+    """The `Chain` (C when built, or `PyChain` when `python`) from a URDF's root to a link."""
+    joints, tool = chain_parameters(urdf, tool_link)
+    return (PyChain if python else Chain)(joints, tool)

@@ -1,0 +1,191 @@
+"""The follower's kernel (sandbox/follower/kernel.py): kinematics and the step-stable PD.
+
+Checked against their definitions (PyBullet's own kinematics of the same URDF, the implicit
+step the PD is solved for) and, for the C extension, against the pure-Python reference.
+"""
+
+from __future__ import annotations
+
+import importlib
+import itertools
+import math
+
+import numpy as np
+import pybullet_data
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sandbox._pybullet import connect
+from sandbox.follower import kernel
+from sandbox.follower.panda import HOME, PandaFollower, PandaGains
+from sandbox.world import World
+
+URDF = f"{pybullet_data.getDataPath()}/franka_panda/panda.urdf"
+TOOL = "panda_grasptarget"
+DOWN = (1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0)  # tool z down, fingers along y
+LOWER, UPPER = [-3.0] * 7, [3.0] * 7
+
+needs_kernel = pytest.mark.skipif(not kernel.KERNEL_AVAILABLE, reason="C kernel not built")
+
+
+@pytest.fixture(scope="module")
+def panda():
+    """A Panda alone in a DIRECT client, and its body id."""
+    client = connect()
+    client.setAdditionalSearchPath(pybullet_data.getDataPath())
+    body = client.loadURDF("franka_panda/panda.urdf", [0.0, 0.0, 0.0], useFixedBase=True)
+    yield client, body
+    client.disconnect()
+
+
+def random_joints(rng: np.random.Generator) -> tuple[list[float], list[float]]:
+    return rng.uniform(-2.5, 2.5, 7).tolist(), rng.uniform(-1.5, 1.5, 7).tolist()
+
+
+def test_the_extension_is_built():
+    """`pip install` compiles it here: fail loudly if the build silently stopped."""
+    module = importlib.import_module("sandbox.follower._kernel")
+    assert kernel.Chain is module.Chain and kernel.stable_pd is module.stable_pd
+
+
+def test_the_chain_is_pybullets_kinematics_of_the_urdf(panda):
+    client, body = panda
+    chain = kernel.load_chain(URDF, TOOL)
+    assert chain.n == 7
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        q, qd = random_joints(rng)
+        for joint in range(7):
+            client.resetJointState(body, joint, q[joint], qd[joint])
+        state = client.getLinkState(body, 11, computeLinkVelocity=1, computeForwardKinematics=1)
+        position, velocity = chain.tool_state(q, qd)
+        np.testing.assert_allclose(position, state[4], atol=1e-6)
+        np.testing.assert_allclose(velocity, state[6], atol=1e-9)
+        rotation = np.reshape(chain.fk(q)[1], (3, 3))
+        expected = np.reshape(client.getMatrixFromQuaternion(state[5]), (3, 3))
+        np.testing.assert_allclose(rotation, expected, atol=1e-6)
+        linear, angular = client.calculateJacobian(body, 11, [0.0] * 3, [*q, 0.0, 0.0],
+                                                   [0.0] * 9, [0.0] * 9)  # fmt: skip
+        jacobian = np.vstack([np.array(linear)[:, :7], np.array(angular)[:, :7]])
+        np.testing.assert_allclose(chain.jacobian(q), jacobian, atol=1e-9)
+
+
+def test_the_jacobian_is_the_derivative_of_the_forward_kinematics():
+    chain = kernel.load_chain(URDF, TOOL, python=True)
+    q = [0.3, -0.5, 0.2, -2.0, 0.1, 1.7, 0.6]
+    jacobian = np.array(chain.jacobian(q))
+    eps = 1e-6
+    for j in range(7):
+        plus, minus = list(q), list(q)
+        plus[j] += eps
+        minus[j] -= eps
+        dp = (np.subtract(chain.fk(plus)[0], chain.fk(minus)[0])) / (2 * eps)
+        np.testing.assert_allclose(jacobian[:3, j], dp, atol=1e-8)
+        # angular column: dR/dq R^T is the skew matrix of the joint's world axis
+        r_plus, r_minus = (np.reshape(chain.fk(x)[1], (3, 3)) for x in (plus, minus))
+        rotation = np.reshape(chain.fk(q)[1], (3, 3))
+        skew = (r_plus - r_minus) / (2 * eps) @ rotation.T
+        np.testing.assert_allclose([skew[2, 1], skew[0, 2], skew[1, 0]], jacobian[3:, j],
+                                   atol=1e-8)  # fmt: skip
+
+
+def test_an_ik_step_converges_quadratically_and_keeps_the_limits():
+    chain = kernel.load_chain(URDF, TOOL)
+    start = np.array([0.45, 0.0, 0.3])
+    q = HOME.tolist()
+    for _ in range(30):  # from HOME onto the start pose
+        q = chain.ik_step(q, start, DOWN, 1e-3, LOWER, UPPER)
+    np.testing.assert_allclose(chain.fk(q)[0], start, atol=1e-12)
+    errors = []
+    for offset in (1e-3, 2e-3, 4e-3):
+        target = start + [offset, -offset, offset]
+        position, rotation = chain.fk(chain.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER))
+        errors.append(math.dist(position, target))
+        np.testing.assert_allclose(rotation, DOWN, atol=1e-4)
+    assert errors[0] < 1e-5  # a 1.7-mm step lands within 10 um
+    for small, large in itertools.pairwise(errors):
+        assert 3.0 < large / small < 5.0  # the error of one step is quadratic in its size
+    upper = list(UPPER)
+    upper[3] = q[3]  # joint 4 may not unfold
+    new = chain.ik_step(q, start + [0.05, 0.0, 0.0], DOWN, 1e-3, LOWER, upper)
+    assert new[3] == q[3]
+
+
+@needs_kernel
+def test_the_c_chain_gives_the_python_chains_floats():
+    c, py = kernel.load_chain(URDF, TOOL), kernel.load_chain(URDF, TOOL, python=True)
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        q, qd = random_joints(rng)
+        target = rng.uniform([0.2, -0.4, 0.05], [0.7, 0.4, 0.6]).tolist()
+        assert c.fk(q) == py.fk(q)
+        assert c.jacobian(q) == py.jacobian(q)
+        assert c.tool_state(q, qd) == py.tool_state(q, qd)
+        assert (c.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER)
+                == py.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER))  # fmt: skip
+
+
+def spd_matrices(n: int):
+    """Symmetric positive definite n x n matrices, like a mass matrix (0.005-2 kg m^2)."""
+    entries = st.lists(st.floats(-0.5, 0.5), min_size=n * n, max_size=n * n)
+    diagonal = st.lists(st.floats(0.005, 2.0), min_size=n, max_size=n)
+    return st.tuples(entries, diagonal).map(
+        lambda ed: (np.reshape(ed[0], (n, n)) @ np.reshape(ed[0], (n, n)).T * 0.1
+                    + np.diag(ed[1])).tolist())  # fmt: skip
+
+
+GAINS = PandaGains()
+PD_INPUTS = st.tuples(
+    spd_matrices(7),
+    *(st.lists(st.floats(-1.0, 1.0), min_size=7, max_size=7) for _ in range(5)),
+    st.sampled_from([0.001, 0.002, 0.01]),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(PD_INPUTS)
+def test_the_pd_is_eq_11_on_the_state_the_step_reaches(inputs):
+    """tau - h = K (q_p - q') + D (qd_p - qd'), q' and qd' from the semi-implicit step."""
+    mass, q_p, q, qd_p, qd, bias, dt = inputs
+    kp, kd = GAINS.joint_kp, GAINS.joint_kd
+    tau = kernel.py_stable_pd(mass, kp, kd, q_p, q, qd_p, qd, bias, [1e9] * 7, dt)
+    m = np.array(mass)
+    qd_next = np.array(qd) + dt * np.linalg.solve(m, np.subtract(tau, bias))
+    q_next = np.array(q) + dt * qd_next
+    expected = np.multiply(kp, np.subtract(q_p, q_next)) + np.multiply(kd, qd_p - qd_next)
+    np.testing.assert_allclose(np.subtract(tau, bias), expected, rtol=1e-7, atol=1e-7)
+    if kernel.KERNEL_AVAILABLE:
+        limit = [20.0] * 7
+        assert (kernel.stable_pd(mass, kp, kd, q_p, q, qd_p, qd, bias, limit, dt)
+                == kernel.py_stable_pd(mass, kp, kd, q_p, q, qd_p, qd, bias, limit, dt))
+
+
+def test_the_pd_tends_to_the_explicit_one_as_the_step_shrinks():
+    mass = (np.eye(7) * 0.5 + 0.05).tolist()
+    kp, kd = GAINS.joint_kp, GAINS.joint_kd
+    q_p, q, qd_p, qd = [0.1] * 7, [0.0] * 7, [0.2] * 7, [0.05] * 7
+    explicit = np.multiply(kp, 0.1) + np.multiply(kd, 0.15)
+    errors = [np.abs(kernel.stable_pd(mass, kp, kd, q_p, q, qd_p, qd, [0.0] * 7, [1e9] * 7, dt)
+                     - explicit).max() for dt in (1e-3, 1e-4, 1e-5)]  # fmt: skip
+    assert errors[0] > 9 * errors[1] > 81 * errors[2] > 0  # O(dt)
+
+
+def test_the_explicit_pd_would_be_unstable_at_500_hz_where_the_panda_holds_still(panda):
+    """The reason for the step-stable form, and that it holds: at [0.4, -0.15, 0.2] the
+    damping of the joints-1-and-3 mode exceeds 2 per 2-ms step."""
+    with World((), dt_physics=0.002) as world:
+        follower = PandaFollower(world)
+        follower.reset([0.4, -0.15, 0.2])
+        client, body = world.client, follower.body_id
+        mass = np.array(client.calculateMassMatrix(body, follower.joint_positions().tolist()))
+        damping = np.diag(GAINS.joint_kd)
+        worst = max(np.linalg.eigvals(np.linalg.solve(mass[:7, :7], damping)).real) * 0.002
+        assert worst > 2.0
+        angles = []
+        for _ in range(1000):
+            follower.command([0.4, -0.15, 0.2])
+            follower.step()
+            angles.append(follower.joint_positions()[:7])
+        assert np.ptp(np.array(angles[500:]), axis=0).max() < 1e-4
+        assert math.dist(follower.tool_point(), [0.4, -0.15, 0.2]) < 1e-4
