@@ -158,6 +158,9 @@ def test_exp1_heavier_proxy_behind_the_1kg_barrier_comes_closer_to_the_obstacle(
     assert heavy["tool_obstacle_distance_m"] < light["tool_obstacle_distance_m"] - 0.004
     assert heavy["proxy_boundary_margin_m"] < -0.003  # it overruns its boundary
     assert heavy["mean_error_m"] > light["mean_error_m"]  # paper: 0.0238 vs 0.0134
+    # near the obstacle the heavier proxy's own path is the smoother one (paper Fig. 8b)
+    assert (heavy["proxy_near_obstacle_rms_jerk_mps3"]
+            < 0.8 * light["proxy_near_obstacle_rms_jerk_mps3"])  # fmt: skip
 
 
 def test_exp1_heavier_proxy_behind_its_own_barrier_is_smoother_and_held(exp1):

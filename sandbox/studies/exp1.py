@@ -18,7 +18,9 @@ Measured, from the follower's tool point (`panda_grasptarget`) sampled every tic
   (as Simulation 1 does);
 - smoothness: `rms_jerk_mps3` (and `rms_acceleration_mps2`), the root mean square over the
   run of the tool point's jerk (acceleration), by central finite differences at the 2-ms tick.
-  Smoother = smaller RMS jerk;
+  Smoother = smaller RMS jerk. `near_obstacle_rms_jerk_mps3` is the same over the samples
+  within `NEAR_OBSTACLE_M` of the ball's centre (the paper's local view, Fig. 8b), and
+  `proxy_near_obstacle_rms_jerk_mps3` that of the proxy's path (proxy cases);
 - distance to the obstacle: the smallest distance of the tool point to the ball's surface
   (`tool_obstacle_distance_m`), of the proxy to it (`proxy_obstacle_distance_m`, proxy cases),
   and the smallest clearance of any robot link (`min_clearance_m`, the run's metrics).
@@ -45,6 +47,9 @@ from sandbox.studies.report import markdown_table, scene_path, text_table, write
 
 SCENE = "exp1_payload.yaml"
 HEAVY_PROXY_MASS = 5.0  # [kg], case 4
+#: The obstacle region of the smoothness "near the obstacle": within this of the ball's
+#: centre [m] (the paper's local view, Fig. 8b).
+NEAR_OBSTACLE_M = 0.1
 
 #: case -> (method, uncertainty, proxy, --set overrides of the scene)
 CASES: dict[str, tuple[str, str, str, list[str]]] = {
@@ -95,6 +100,7 @@ def evaluate(runs: dict[str, RunResult]) -> dict:
         tool = arrays["p_follower"]
         _, acceleration, jerk = derivatives(tool, run.scene.dt)
         ball = _obstacle(run)
+        near = np.linalg.norm(tool - ball.position, axis=1) < NEAR_OBSTACLE_M
         entry = {
             "method": CASES[case][0],
             "uncertainty": CASES[case][1],
@@ -102,6 +108,7 @@ def evaluate(runs: dict[str, RunResult]) -> dict:
             "mean_error_m": float(np.mean(np.linalg.norm(tool - base, axis=1))),
             "rms_acceleration_mps2": float(np.sqrt(np.mean(np.sum(acceleration**2, axis=1)))),
             "rms_jerk_mps3": float(np.sqrt(np.mean(np.sum(jerk**2, axis=1)))),
+            "near_obstacle_rms_jerk_mps3": float(np.sqrt(np.mean(np.sum(jerk[near]**2, axis=1)))),
             "tool_obstacle_distance_m": float(np.min(surface_distance(tool, ball))),
             "min_clearance_m": run.metrics["min_clearance_m"][ball.name],
             "collisions": run.metrics["collisions"],
@@ -111,6 +118,10 @@ def evaluate(runs: dict[str, RunResult]) -> dict:
         if run.scene.safety.framework == "proxy":
             proxy = arrays["p_proxy"]
             entry["proxy_obstacle_distance_m"] = float(np.min(surface_distance(proxy, ball)))
+            proxy_jerk = derivatives(proxy, run.scene.dt)[2]
+            proxy_near = np.linalg.norm(proxy - ball.position, axis=1) < NEAR_OBSTACLE_M
+            entry["proxy_near_obstacle_rms_jerk_mps3"] = float(
+                np.sqrt(np.mean(np.sum(proxy_jerk[proxy_near] ** 2, axis=1))))
             entry["proxy_boundary_margin_m"] = run.metrics["min_boundary_margin_m"]
         cases[case] = entry
     return cases
@@ -149,7 +160,12 @@ def reproduce(out: Path) -> dict:
         f"{results['error_reduction_proxy_vs_cbf']:.1%} (paper: 65.3%).",
         f"Set 2, heavier proxy: mean error {results['error_increase_heavy_proxy']:+.1%} "
         f"(paper: +77.6%), RMS jerk {-results['jerk_reduction_heavy_proxy']:+.1%} "
-        "(paper: smoother).",
+        "(paper: smoother); near the obstacle (within "
+        f"{NEAR_OBSTACLE_M} m of the ball, the paper's Fig. 8b) the proxy's path RMS jerk "
+        f"{c4['proxy_near_obstacle_rms_jerk_mps3']:.1f} vs {c3['proxy_near_obstacle_rms_jerk_mps3']:.1f}"
+        f" m/s^3, the tool point's {c4['near_obstacle_rms_jerk_mps3']:.1f} vs "
+        f"{c3['near_obstacle_rms_jerk_mps3']:.1f} (case 4 touches the ball "
+        f"{c4['collisions']} time(s)).",
         f"Distance to the obstacle: the heavier proxy behind the 1-kg barrier comes within "
         f"{c4['proxy_obstacle_distance_m']:.3f} m of the ball (paper: 0.005 m; the light one "
         f"{c3['proxy_obstacle_distance_m']:.3f} m, paper 0.055 m); behind a barrier written with "
