@@ -13,12 +13,14 @@ setup(
         Extension(
             "sandbox.safety._kernel",
             ["sandbox/safety/_kernel.c"],
+            depends=["sandbox/_floats.h"],
             optional=True,
             extra_compile_args=["-O2"],
         ),
         Extension(
             "sandbox.follower._kernel",
             ["sandbox/follower/_kernel.c"],
+            depends=["sandbox/_floats.h"],
             optional=True,
             extra_compile_args=["-O2"],
         ),

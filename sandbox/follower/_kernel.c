@@ -14,6 +14,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "../_floats.h"
+
 /* Python rounds every operation to double: no fused multiply-add may merge two of ours. */
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
@@ -23,31 +25,6 @@
 
 #define MAX_JOINTS 16
 #define MAX_ROWS 16 /* of a system solved by cholesky_solve */
-
-/* Read the first n numbers of a sequence into out; -1 with an exception on failure. */
-static int
-read_doubles(PyObject *obj, Py_ssize_t n, double *out, const char *name)
-{
-    PyObject *seq = PySequence_Fast(obj, name);
-    if (seq == NULL)
-        return -1;
-    if (PySequence_Fast_GET_SIZE(seq) < n) {
-        PyErr_Format(PyExc_ValueError, "%s needs at least %zd values, got %zd", name, n,
-                     PySequence_Fast_GET_SIZE(seq));
-        Py_DECREF(seq);
-        return -1;
-    }
-    PyObject **items = PySequence_Fast_ITEMS(seq);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        out[i] = PyFloat_AsDouble(items[i]);
-        if (out[i] == -1.0 && PyErr_Occurred()) {
-            Py_DECREF(seq);
-            return -1;
-        }
-    }
-    Py_DECREF(seq);
-    return 0;
-}
 
 /* n floats as a new tuple (as_list 0) or list (as_list 1). */
 static PyObject *
@@ -125,7 +102,7 @@ stable_pd(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
     if (dt == -1.0 && PyErr_Occurred())
         return NULL;
     for (int v = 0; v < 8; v++)
-        if (read_doubles(args[v + 1], n, vec[v], names[v]) < 0)
+        if (read_leading_doubles(args[v + 1], n, vec[v], names[v]) < 0)
             return NULL;
     PyObject *rows = PySequence_Fast(args[0], "mass");
     if (rows == NULL)
@@ -136,7 +113,7 @@ stable_pd(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
         return NULL;
     }
     for (Py_ssize_t i = 0; i < n; i++)
-        if (read_doubles(PySequence_Fast_GET_ITEM(rows, i), n, mass[i], "mass row") < 0) {
+        if (read_leading_doubles(PySequence_Fast_GET_ITEM(rows, i), n, mass[i], "mass row") < 0) {
             Py_DECREF(rows);
             return NULL;
         }
@@ -272,11 +249,11 @@ Chain_init(ChainObject *self, PyObject *args, PyObject *kwds)
         PyObject *joint = PySequence_Fast(PySequence_Fast_GET_ITEM(seq, i),
                                           "a joint is (rotation, translation, axis)");
         if (joint == NULL || PySequence_Fast_GET_SIZE(joint) != 3
-            || read_doubles(PySequence_Fast_GET_ITEM(joint, 0), 9, self->r_fixed[i],
+            || read_leading_doubles(PySequence_Fast_GET_ITEM(joint, 0), 9, self->r_fixed[i],
                             "rotation") < 0
-            || read_doubles(PySequence_Fast_GET_ITEM(joint, 1), 3, self->t_fixed[i],
+            || read_leading_doubles(PySequence_Fast_GET_ITEM(joint, 1), 3, self->t_fixed[i],
                             "translation") < 0
-            || read_doubles(PySequence_Fast_GET_ITEM(joint, 2), 3, self->axis[i], "axis") < 0) {
+            || read_leading_doubles(PySequence_Fast_GET_ITEM(joint, 2), 3, self->axis[i], "axis") < 0) {
             if (joint != NULL && !PyErr_Occurred())
                 PyErr_SetString(PyExc_ValueError, "a joint is (rotation, translation, axis)");
             Py_XDECREF(joint);
@@ -290,8 +267,8 @@ Chain_init(ChainObject *self, PyObject *args, PyObject *kwds)
     if (parts == NULL)
         return -1;
     if (PySequence_Fast_GET_SIZE(parts) != 2
-        || read_doubles(PySequence_Fast_GET_ITEM(parts, 0), 9, self->tool_r, "rotation") < 0
-        || read_doubles(PySequence_Fast_GET_ITEM(parts, 1), 3, self->tool_t, "translation") < 0) {
+        || read_leading_doubles(PySequence_Fast_GET_ITEM(parts, 0), 9, self->tool_r, "rotation") < 0
+        || read_leading_doubles(PySequence_Fast_GET_ITEM(parts, 1), 3, self->tool_t, "translation") < 0) {
         if (!PyErr_Occurred())
             PyErr_SetString(PyExc_ValueError, "tool must be (rotation, translation)");
         Py_DECREF(parts);
@@ -305,7 +282,7 @@ Chain_init(ChainObject *self, PyObject *args, PyObject *kwds)
 static int
 read_angles(const ChainObject *self, PyObject *obj, double *out, const char *name)
 {
-    return read_doubles(obj, self->n, out, name);
+    return read_leading_doubles(obj, self->n, out, name);
 }
 
 PyDoc_STRVAR(fk_doc, "fk(q)\n--\n\nTool position [m] and rotation (row-major 3x3) at q.");
@@ -357,7 +334,7 @@ PyDoc_STRVAR(tool_state_doc,
 static PyObject *
 Chain_tool_state(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    double q[MAX_JOINTS], qd[MAX_JOINTS], velocity[3] = {0.0, 0.0, 0.0};
+    double q[MAX_JOINTS], qd[MAX_JOINTS], jac[6][MAX_JOINTS], velocity[3] = {0.0, 0.0, 0.0};
     Frames f;
     if (nargs != 2) {
         PyErr_Format(PyExc_TypeError, "tool_state takes 2 arguments, got %zd", nargs);
@@ -366,14 +343,10 @@ Chain_tool_state(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (read_angles(self, args[0], q, "q") < 0 || read_angles(self, args[1], qd, "qd") < 0)
         return NULL;
     chain_frames(self, q, &f);
-    for (Py_ssize_t i = 0; i < self->n; i++) {
-        double r[3], linear[3];
-        for (int k = 0; k < 3; k++)
-            r[k] = f.position[k] - f.origin[i][k];
-        cross(f.z[i], r, linear);
-        for (int row = 0; row < 3; row++)
-            velocity[row] += linear[row] * qd[i];
-    }
+    chain_jacobian(self, &f, jac);
+    for (int row = 0; row < 3; row++)
+        for (Py_ssize_t i = 0; i < self->n; i++)
+            velocity[row] += jac[row][i] * qd[i];
     PyObject *p = floats_of(f.position, 3, 0), *v = p == NULL ? NULL : floats_of(velocity, 3, 0);
     if (v == NULL) {
         Py_XDECREF(p);
@@ -397,8 +370,8 @@ Chain_ik_step(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
         PyErr_Format(PyExc_TypeError, "ik_step takes 6 arguments, got %zd", nargs);
         return NULL;
     }
-    if (read_angles(self, args[0], q, "q") < 0 || read_doubles(args[1], 3, target, "target") < 0
-        || read_doubles(args[2], 9, rotation, "rotation") < 0
+    if (read_angles(self, args[0], q, "q") < 0 || read_leading_doubles(args[1], 3, target, "target") < 0
+        || read_leading_doubles(args[2], 9, rotation, "rotation") < 0
         || read_angles(self, args[4], lower, "lower") < 0
         || read_angles(self, args[5], upper, "upper") < 0)
         return NULL;

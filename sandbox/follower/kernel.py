@@ -209,12 +209,11 @@ class PyChain:
     def tool_state(self, q: Sequence[float], qd: Sequence[float]) -> tuple[Vec3, Vec3]:
         """Tool position [m] and linear velocity `J_v qdot` [m/s]."""
         position, _, origins, axes = self._frames(q)
+        jac = self._jacobian(position, origins, axes)
         velocity = [0.0, 0.0, 0.0]
-        for i, (origin, z) in enumerate(zip(origins, axes, strict=True)):
-            r = (position[0] - origin[0], position[1] - origin[1], position[2] - origin[2])
-            linear = _cross(z, r)
-            for row in range(3):
-                velocity[row] += linear[row] * qd[i]
+        for row in range(3):
+            for i in range(self.n):
+                velocity[row] += jac[row][i] * qd[i]
         return position, (velocity[0], velocity[1], velocity[2])
 
     def ik_step(

@@ -78,7 +78,7 @@ REACH_RADIUS = 0.855  # farthest tool point from the shoulder [m]
 MIN_RADIUS_XY = 0.15  # nearest tool point to the base's vertical axis [m]
 
 #: Damping of the IK of `reset`, per joint; PyBullet's default (0.1) converges slowly.
-_TRACKING_DAMPING = [1e-3] * len(JOINTS)
+_RESET_DAMPING = [1e-3] * len(JOINTS)
 #: lambda of the tracking IK step [-]: small beside the Jacobian's singular values (> 0.05
 #: in the workspace), so the step lands on the target.
 _IK_STEP_DAMPING = 1e-3
@@ -372,7 +372,7 @@ class PandaFollower:
         per call.
         """
         state = self._state_cache
-        if state[0] != self._world.steps or state[1] is None:
+        if state[0] != self._world.steps:  # -1 after a reset
             states = pybullet.getJointStates(self._body, JOINTS, physicsClientId=self._cid)
             joints = [s[0] for s in states], [s[1] for s in states]
             state = (self._world.steps, joints, self._chain.tool_state(*joints))
@@ -541,7 +541,7 @@ def _solve_from_home(
         goal,
         orientation,
         currentPositions=list(q),
-        jointDamping=_TRACKING_DAMPING,
+        jointDamping=_RESET_DAMPING,
         maxNumIterations=_RESET_ITERATIONS,
         residualThreshold=1e-9,
     )

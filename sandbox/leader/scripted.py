@@ -61,5 +61,4 @@ class ScriptedLeader:
         return closed
 
     def sample(self, t: float) -> LeaderSample:
-        closed = self.gripper_closed(t) if self._gripper else False
-        return LeaderSample(position=np.array(self.position_tuple(t)), gripper_closed=closed, t=t)
+        return LeaderSample(position=self.position(t), gripper_closed=self.gripper_closed(t), t=t)

@@ -33,6 +33,8 @@
 #include <stddef.h>
 #include <string.h>
 
+#include "../_floats.h"
+
 /* Python rounds every operation to double: no fused multiply-add may merge two of ours. */
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
@@ -96,33 +98,6 @@ typedef struct {
 } KernelObject;
 
 /* -- reading arguments ------------------------------------------------------------------- */
-
-/* A sequence of exactly n numbers into out[0..n). */
-static int
-read_doubles(PyObject *obj, Py_ssize_t n, double *out, const char *what)
-{
-    PyObject *seq = PySequence_Fast(obj, "");
-    if (seq == NULL) {
-        PyErr_Format(PyExc_TypeError, "%s must be a sequence of %zd numbers", what, n);
-        return -1;
-    }
-    if (PySequence_Fast_GET_SIZE(seq) != n) {
-        PyErr_Format(PyExc_ValueError, "%s must have %zd numbers, got %zd", what, n,
-                     PySequence_Fast_GET_SIZE(seq));
-        Py_DECREF(seq);
-        return -1;
-    }
-    PyObject **items = PySequence_Fast_ITEMS(seq);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        out[i] = PyFloat_AsDouble(items[i]);
-        if (out[i] == -1.0 && PyErr_Occurred()) {
-            Py_DECREF(seq);
-            return -1;
-        }
-    }
-    Py_DECREF(seq);
-    return 0;
-}
 
 /* A 3-vector: a 1-D float64 buffer (a numpy array, without the numpy C API) or any sequence
  * of 3 numbers (tuple, list, an array of another dtype). */

@@ -91,6 +91,16 @@ def surface_distance(points: np.ndarray, obj: ObjectSpec) -> np.ndarray:
     return np.linalg.norm(points - obj.position, axis=1) - float(obj.radius)
 
 
+def _rms(vectors: np.ndarray) -> float:
+    """Root mean square of the norms of (k, 3) vectors."""
+    return float(np.sqrt(np.mean(np.sum(vectors**2, axis=1))))
+
+
+def _near(points: np.ndarray, obj: ObjectSpec) -> np.ndarray:
+    """Which of (k, 3) points lie within `NEAR_OBSTACLE_M` of the object's centre, (k,)."""
+    return np.linalg.norm(points - obj.position, axis=1) < NEAR_OBSTACLE_M
+
+
 def evaluate(runs: dict[str, RunResult]) -> dict:
     """The study's figures for every case (case 1 is the baseline)."""
     base = runs["1"].trace.arrays()["p_follower"]
@@ -100,15 +110,14 @@ def evaluate(runs: dict[str, RunResult]) -> dict:
         tool = arrays["p_follower"]
         _, acceleration, jerk = derivatives(tool, run.scene.dt)
         ball = _obstacle(run)
-        near = np.linalg.norm(tool - ball.position, axis=1) < NEAR_OBSTACLE_M
         entry = {
             "method": CASES[case][0],
             "uncertainty": CASES[case][1],
             "proxy": CASES[case][2],
             "mean_error_m": float(np.mean(np.linalg.norm(tool - base, axis=1))),
-            "rms_acceleration_mps2": float(np.sqrt(np.mean(np.sum(acceleration**2, axis=1)))),
-            "rms_jerk_mps3": float(np.sqrt(np.mean(np.sum(jerk**2, axis=1)))),
-            "near_obstacle_rms_jerk_mps3": float(np.sqrt(np.mean(np.sum(jerk[near]**2, axis=1)))),
+            "rms_acceleration_mps2": _rms(acceleration),
+            "rms_jerk_mps3": _rms(jerk),
+            "near_obstacle_rms_jerk_mps3": _rms(jerk[_near(tool, ball)]),
             "tool_obstacle_distance_m": float(np.min(surface_distance(tool, ball))),
             "min_clearance_m": run.metrics["min_clearance_m"][ball.name],
             "collisions": run.metrics["collisions"],
@@ -119,9 +128,7 @@ def evaluate(runs: dict[str, RunResult]) -> dict:
             proxy = arrays["p_proxy"]
             entry["proxy_obstacle_distance_m"] = float(np.min(surface_distance(proxy, ball)))
             proxy_jerk = derivatives(proxy, run.scene.dt)[2]
-            proxy_near = np.linalg.norm(proxy - ball.position, axis=1) < NEAR_OBSTACLE_M
-            entry["proxy_near_obstacle_rms_jerk_mps3"] = float(
-                np.sqrt(np.mean(np.sum(proxy_jerk[proxy_near] ** 2, axis=1))))
+            entry["proxy_near_obstacle_rms_jerk_mps3"] = _rms(proxy_jerk[_near(proxy, ball)])
             entry["proxy_boundary_margin_m"] = run.metrics["min_boundary_margin_m"]
         cases[case] = entry
     return cases
@@ -269,9 +276,8 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     for case in ("3", "4", "5"):
         a = arrays[case]
         _, acceleration, jerk = derivatives(a["p_follower"], runs[case].scene.dt)
-        rms = np.sqrt(np.mean(np.sum(jerk**2, axis=1)))
         ax.plot(a["t"], np.linalg.norm(acceleration, axis=1), color=COLORS[case], lw=1.0,
-                label=f"{_label(case)} (RMS jerk {rms:.0f} m/s^3)")  # fmt: skip
+                label=f"{_label(case)} (RMS jerk {_rms(jerk):.0f} m/s^3)")  # fmt: skip
     ax.set_xlabel("t [s]")
     ax.set_ylabel("tool-point acceleration [m/s^2]")
     ax.set_title("Experiment 1: smoothness of the follower, light vs heavy proxy")

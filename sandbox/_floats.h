@@ -1,0 +1,52 @@
+/*
+ * Reading Python numbers into C doubles, shared by the package's C extensions
+ * (sandbox/safety/_kernel.c, sandbox/follower/_kernel.c). Include after <Python.h>.
+ */
+#ifndef SANDBOX_FLOATS_H
+#define SANDBOX_FLOATS_H
+
+/* The first n numbers of a sequence into out[0..n): exactly n of them when exact, at least
+ * n otherwise. -1 with an exception set on failure. */
+static inline int
+read_n_doubles(PyObject *obj, Py_ssize_t n, double *out, const char *what, int exact)
+{
+    PyObject *seq = PySequence_Fast(obj, "");
+    if (seq == NULL) {
+        PyErr_Format(PyExc_TypeError, "%s must be a sequence of %zd numbers", what, n);
+        return -1;
+    }
+    Py_ssize_t size = PySequence_Fast_GET_SIZE(seq);
+    if (exact ? size != n : size < n) {
+        PyErr_Format(PyExc_ValueError, "%s must have %s%zd numbers, got %zd", what,
+                     exact ? "" : "at least ", n, size);
+        Py_DECREF(seq);
+        return -1;
+    }
+    PyObject **items = PySequence_Fast_ITEMS(seq);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        out[i] = PyFloat_AsDouble(items[i]);
+        if (out[i] == -1.0 && PyErr_Occurred()) {
+            Py_DECREF(seq);
+            return -1;
+        }
+    }
+    Py_DECREF(seq);
+    return 0;
+}
+
+/* A sequence of exactly n numbers into out[0..n). */
+static inline int
+read_doubles(PyObject *obj, Py_ssize_t n, double *out, const char *what)
+{
+    return read_n_doubles(obj, n, out, what, 1);
+}
+
+/* The first n numbers of a sequence of at least n into out[0..n) (e.g. the arm's joints of
+ * a list that has the fingers' after them). */
+static inline int
+read_leading_doubles(PyObject *obj, Py_ssize_t n, double *out, const char *what)
+{
+    return read_n_doubles(obj, n, out, what, 0);
+}
+
+#endif
