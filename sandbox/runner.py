@@ -9,6 +9,7 @@ stream, and the leader's latest sample is read every tick like in `serve`.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -128,8 +129,9 @@ def check_reach(scene: Scene) -> None:
         return
     from sandbox.follower.panda import reachable
 
+    yaw = math.radians(scene.follower.gripper_yaw_deg)
     for i, point in enumerate(scene.leader.points):
-        if not reachable(point):
+        if not reachable(point, yaw=yaw):
             shown = ", ".join(f"{x:g}" for x in point)
             raise SceneError(
                 scene.source, f"leader.waypoints[{i}].p",
@@ -226,7 +228,8 @@ def build_follower(scene: Scene) -> tuple[Follower, World | None]:
 
         world = World(scene.objects, dt_physics=scene.dt / PANDA_SUBSTEPS)
         follower = PandaFollower(world, rate_hz=scene.rate_hz, substeps=PANDA_SUBSTEPS,
-                                 payload=scene.follower.payload)  # fmt: skip
+                                 payload=scene.follower.payload,
+                                 yaw=math.radians(scene.follower.gripper_yaw_deg))  # fmt: skip
         return follower, world
     spec = scene.follower
     disturbance = spec.disturbance

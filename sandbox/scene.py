@@ -68,6 +68,7 @@ class Disturbance:
 @dataclass(frozen=True)
 class FollowerSpec:
     payload: Payload | None = None  # panda only
+    gripper_yaw_deg: float = 0.0  # panda only: turn of the downward gripper about world z [deg]
     mass_error: float = 0.0  # point2d only: delta m added to the nominal mass 1 [kg]
     disturbance: Disturbance | None = None  # point2d only
 
@@ -180,7 +181,7 @@ _SCENE_KEYS = (
     "version", "name", "description", "robot", "rate_hz", "duration_s",
     "safety", "follower", "leader", "objects", "perception", "task",
 )  # fmt: skip
-_FOLLOWER_KEYS = ("payload", "mass_error", "disturbance")
+_FOLLOWER_KEYS = ("payload", "gripper_yaw_deg", "mass_error", "disturbance")
 _PAYLOAD_KEYS = ("mass", "length")
 _DISTURBANCE_KEYS = ("amplitude", "omega")
 _SERIAL_KEYS = ("port", "baud")
@@ -804,11 +805,14 @@ def _safety(at: _At, value: object) -> SafetyConfig:
 def _follower(at: _At, value: object, *, robot: str) -> FollowerSpec:
     follower = _Section(at, value, _FOLLOWER_KEYS)
     follower.only_for("payload", "robot", robot, "panda")
+    follower.only_for("gripper_yaw_deg", "robot", robot, "panda")
     follower.only_for("mass_error", "robot", robot, "point2d")
     follower.only_for("disturbance", "robot", robot, "point2d")
     return FollowerSpec(
         **_present(
             payload=follower.section("payload", _payload),
+            gripper_yaw_deg=follower.get("gripper_yaw_deg", _number, unit="deg", low=-180.0,
+                                         high=180.0),  # fmt: skip
             mass_error=follower.get("mass_error", _number, unit="kg", low=-1.0, low_open=True),
             disturbance=follower.section("disturbance", _disturbance),
         )

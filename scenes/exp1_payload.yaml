@@ -9,7 +9,10 @@
 #   case 4: a heavier proxy under the payload         safety.proxy_mass=5
 # The fingers are closed for the run: open, the leading finger reaches 7 cm ahead of the
 # tool point and touches the ball under every method (the safety sphere is 3 cm larger than
-# the ball); closed, the gripper is 2.1 x 5.3 cm and clears it (docs/studies.md).
+# the ball). The gripper is turned 90 degrees (fingers closing along x, across the sweep):
+# the proxy cases meet the ball head-on along the sweep, and the closed fingers reach 1.5 cm
+# from the tool point across their closing axis, 3 cm along it. At yaw 0 the heavier
+# proxy's gripper (case 4, 2.1 cm from the ball) brushes it (docs/studies.md).
 version: 1
 name: exp1-payload
 description: Sweep past a ball obstacle with an unmodelled swinging payload (paper Experiment 1).
@@ -24,6 +27,7 @@ safety:
 
 follower:
   payload: {mass: 0.5, length: 0.12}
+  gripper_yaw_deg: 90
 
 leader:
   kind: scripted

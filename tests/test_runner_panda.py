@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from test_cli import sandbox, write
 
-from sandbox.runner import run_scene
+from sandbox.runner import build_follower, run_scene
 from sandbox.scene import scene_from_dict
 
 FREE = {
@@ -42,6 +42,17 @@ def test_direct_framework_drives_the_panda_itself():
     assert result.metrics["reached_goal"] is True
     # in the direct framework the layer's state is the robot's own tool point
     assert np.allclose(arrays["p_proxy"][:-1], arrays["p_follower"][1:], atol=2e-3)
+
+
+def test_scene_gripper_yaw_turns_the_robots_hand():
+    scene = scene_from_dict({**FREE, "follower": {"gripper_yaw_deg": 90}}, "inline")
+    follower, world = build_follower(scene)
+    with world:
+        follower.reset(scene.leader.points[0])
+        orientation = world.client.getLinkState(follower.body_id, 11)[5]
+        rotation = np.array(world.client.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        np.testing.assert_allclose(rotation[:, 1], [1.0, 0.0, 0.0], atol=1e-4)  # fingers along x
+    assert run_scene(scene).metrics["max_path_error_m"] < 0.005
 
 
 def test_unreachable_waypoints_are_refused_by_check_and_run(tmp_path):

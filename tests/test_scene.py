@@ -30,6 +30,7 @@ safety:
   fast_path: false
 follower:
   payload: {mass: 0.5, length: 0.12}
+  gripper_yaw_deg: 90
 leader:
   kind: scripted
   waypoints:
@@ -131,6 +132,7 @@ def test_full_scene_loads_every_key(tmp_path: Path) -> None:
     )
     assert s.follower.payload is not None
     assert (s.follower.payload.mass, s.follower.payload.length) == (0.5, 0.12)
+    assert s.follower.gripper_yaw_deg == 90.0
     assert s.follower.disturbance is None
 
     leader = s.leader
@@ -338,6 +340,7 @@ def test_defaults() -> None:
     assert (s.robot, s.rate_hz, s.duration_s, s.description) == ("panda", 500.0, 8.0, "")
     assert s.safety == SafetyConfig()
     assert s.leader.kind == "scripted" and s.leader.gripper == ()
+    assert s.follower.gripper_yaw_deg == 0.0
     assert (s.perception.source, s.perception.camera.width, s.task) == ("ground_truth", 320, None)
     ball, block = s.objects
     assert (ball.movable, block.movable) == (True, False)
@@ -409,6 +412,14 @@ BAD = [
     (
         scene(follower={"payload": {"mass": 0, "length": 0.1}}),
         "follower.payload.mass: must be a number > 0 [kg], got 0",
+    ),
+    (
+        scene(follower={"gripper_yaw_deg": 270}),
+        "follower.gripper_yaw_deg: must be a number in [-180, 180] [deg], got 270",
+    ),
+    (
+        scene(robot="point2d", follower={"gripper_yaw_deg": 0}),
+        "follower.gripper_yaw_deg: not allowed for robot 'point2d'; only for robot 'panda'",
     ),
     (
         scene(follower={"mass_error": 1.0}),

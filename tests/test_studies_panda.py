@@ -2,19 +2,22 @@
 
 Headless scripted runs (`run_scene`), judged from their metrics. Each outcome is checked on
 the shipped scene (through `reproduce`, which also writes the tables and plots) and on
-nearby layouts: the boxes moved by a centimetre, with the scene's safety parameters
-unchanged, so that no outcome rests on one tuned layout.
+nearby set-ups, with the scene's safety parameters unchanged, so that no outcome rests on
+one tuned case: the boxes moved by a centimetre (Simulations 2, 3), the gripper turned by
+15 degrees either way (Experiment 1).
 """
 
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
 from sandbox.scene import load_scene
 from sandbox.studies import run_study
 from sandbox.studies.boxes import METHODS, gripper_radius, run_methods, summarize
+from sandbox.studies.exp1 import evaluate, run_cases
 from sandbox.studies.report import scene_path
 
 #: Nearby layouts run for 8.5 s instead of 10: the operator's line ends at 7 s and every
@@ -132,35 +135,47 @@ def test_the_scenes_safety_spheres_keep_the_closed_gripper_off_the_boxes():
     # the smallest sphere IA-ACBF may shrink a box's boundary to is r0 - delta_h_max
     needed, _ = gripper_radius([0.08, 0.02, 0.06], clearance=0.002)
     assert needed > 0.06  # the paper's r = 0.06 is too small for the Panda's gripper
+    for yaw in (0.0, math.pi / 4, math.pi / 2):  # the paper's 8-cm boxes: the hand overhangs
+        assert gripper_radius([0.08, 0.02, 0.08], yaw=yaw, step_deg=5.0)[0] > 0.1, yaw
     for scene_file in ("sim2_crowded.yaml", "sim3_separated.yaml"):
         for o in load_scene(scene_path(scene_file)).objects:
             assert o.boundary_radius - o.adaptation["delta_h_max"] >= needed, (scene_file, o.name)
 
 
-def test_exp1_proxy_framework_is_robust_to_the_payload(exp1):
-    results, folder = exp1
-    cases = results["cases"]
+def check_payload(cases: dict[str, dict]) -> None:
+    """Experiment 1's outcome: the proxy framework is robust to the payload; the heavier
+    proxy behind the 1-kg barrier is smoother but comes closer to the obstacle."""
     # set 1: under the payload the proxy framework stays closer to the no-payload baseline
-    assert cases["3"]["mean_error_m"] < cases["2"]["mean_error_m"]
     assert cases["1"]["mean_error_m"] == 0.0
-    for name, case in cases.items():  # case 4 overruns its boundary (the paper's risk)
-        if name != "4":
-            assert case["collisions"] == 0
-    check_files(folder, ("trajectories.png", "error.png", "obstacle_distance.png",
-                         "smoothness.png"))  # fmt: skip
-
-
-def test_exp1_heavier_proxy_behind_the_1kg_barrier_comes_closer_to_the_obstacle(exp1):
-    """The paper's case 4: the barrier of case 3 (designed for 1 kg) filters a 5-kg proxy."""
-    cases = exp1[0]["cases"]
+    assert cases["3"]["mean_error_m"] < cases["2"]["mean_error_m"]
+    # ... and keeps the gripper further off the ball than the direct CBF does
+    assert cases["3"]["min_clearance_m"] > cases["2"]["min_clearance_m"] + 2e-3
+    for name in ("1", "3", "4", "5"):  # only the direct CBF under the payload may touch
+        assert cases[name]["collisions"] == 0, name
+    # set 2 (the paper's case 4: case 3's barrier, designed for 1 kg, filters a 5-kg proxy)
     light, heavy = cases["3"], cases["4"]
     assert heavy["proxy_obstacle_distance_m"] < light["proxy_obstacle_distance_m"] - 0.004
     assert heavy["tool_obstacle_distance_m"] < light["tool_obstacle_distance_m"] - 0.004
     assert heavy["proxy_boundary_margin_m"] < -0.003  # it overruns its boundary
     assert heavy["mean_error_m"] > light["mean_error_m"]  # paper: 0.0238 vs 0.0134
-    # near the obstacle the heavier proxy's own path is the smoother one (paper Fig. 8b)
+    # smoother: the robot's tool point over the run and near the obstacle (paper Fig. 8b),
+    # and the proxy's own path near the obstacle
+    assert heavy["rms_jerk_mps3"] < 0.8 * light["rms_jerk_mps3"]
+    assert heavy["near_obstacle_rms_jerk_mps3"] < 0.8 * light["near_obstacle_rms_jerk_mps3"]
     assert (heavy["proxy_near_obstacle_rms_jerk_mps3"]
             < 0.8 * light["proxy_near_obstacle_rms_jerk_mps3"])  # fmt: skip
+
+
+def test_exp1_proxy_framework_is_robust_and_the_heavier_proxy_smoother_but_closer(exp1):
+    results, folder = exp1
+    check_payload(results["cases"])
+    check_files(folder, ("trajectories.png", "error.png", "obstacle_distance.png",
+                         "smoothness.png"))  # fmt: skip
+
+
+@pytest.mark.parametrize("yaw", [75, 105])
+def test_exp1_outcome_holds_for_nearby_gripper_yaws(yaw):
+    check_payload(evaluate(run_cases([f"follower.gripper_yaw_deg={yaw}"])))
 
 
 def test_exp1_heavier_proxy_behind_its_own_barrier_is_smoother_and_held(exp1):

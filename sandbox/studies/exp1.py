@@ -23,7 +23,8 @@ Measured, from the follower's tool point (`panda_grasptarget`) sampled every tic
   `proxy_near_obstacle_rms_jerk_mps3` that of the proxy's path (proxy cases);
 - distance to the obstacle: the smallest distance of the tool point to the ball's surface
   (`tool_obstacle_distance_m`), of the proxy to it (`proxy_obstacle_distance_m`, proxy cases),
-  and the smallest clearance of any robot link (`min_clearance_m`, the run's metrics).
+  and the smallest clearance of any robot link (`min_clearance_m`, the run's metrics) with
+  the number of contacts (`collisions`).
 
 The nominal gains (K_p = 400 N/m, D_p = 40 N s/m) are the same in every case, so the 5-kg
 proxy is a slower, less damped filter of the operator's motion than the 1-kg one. The paper
@@ -149,7 +150,7 @@ def reproduce(out: Path) -> dict:
     }
     header = ["case", "method", "payload", "proxy", "mean err. vs 1 [m] (paper)",
               "RMS jerk [m/s^3]", "RMS acc. [m/s^2]", "tool / proxy to ball [m] (paper)",
-              "clearance [mm]"]  # fmt: skip
+              "clearance [mm]", "contacts"]  # fmt: skip
     rows = []
     for case, e in cases.items():
         paper = e["paper"] or {}
@@ -161,7 +162,7 @@ def reproduce(out: Path) -> dict:
             f" ({paper['obstacle_distance_m']:.3f})" if "obstacle_distance_m" in paper else "")  # fmt: skip
         rows.append([case, e["method"], e["uncertainty"], e["proxy"], err,
                      f"{e['rms_jerk_mps3']:.1f}", f"{e['rms_acceleration_mps2']:.2f}", dist,
-                     f"{e['min_clearance_m'] * 1e3:.1f}"])  # fmt: skip
+                     f"{e['min_clearance_m'] * 1e3:.1f}", str(e["collisions"])])  # fmt: skip
     notes = [
         f"Set 1, proxy framework vs classical CBF under the payload: mean error reduced by "
         f"{results['error_reduction_proxy_vs_cbf']:.1%} (paper: 65.3%).",
@@ -171,8 +172,7 @@ def reproduce(out: Path) -> dict:
         f"{NEAR_OBSTACLE_M} m of the ball, the paper's Fig. 8b) the proxy's path RMS jerk "
         f"{c4['proxy_near_obstacle_rms_jerk_mps3']:.1f} vs {c3['proxy_near_obstacle_rms_jerk_mps3']:.1f}"
         f" m/s^3, the tool point's {c4['near_obstacle_rms_jerk_mps3']:.1f} vs "
-        f"{c3['near_obstacle_rms_jerk_mps3']:.1f} (case 4 touches the ball "
-        f"{c4['collisions']} time(s)).",
+        f"{c3['near_obstacle_rms_jerk_mps3']:.1f}.",
         f"Distance to the obstacle: the heavier proxy behind the 1-kg barrier comes within "
         f"{c4['proxy_obstacle_distance_m']:.3f} m of the ball (paper: 0.005 m; the light one "
         f"{c3['proxy_obstacle_distance_m']:.3f} m, paper 0.055 m); behind a barrier written with "
