@@ -161,7 +161,7 @@ class ControlLoop:
         if self.direct:
             follower.command_acceleration(out.u_safe / self.safety.config.proxy_mass)
         else:
-            follower.command(out.position, out.velocity)
+            follower.command(*out.proxy_state())
         closed = self.gripper_closed if sample.stale else sample.gripper_closed
         if closed != self.gripper_closed and hasattr(follower, "set_gripper"):
             follower.set_gripper(closed)

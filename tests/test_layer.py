@@ -35,6 +35,18 @@ def test_contract_api():
     assert out.u_nominal == pytest.approx(400.0 * np.array([0.0, 0.15, 0.0]))
 
 
+@pytest.mark.parametrize("kernel", ["python", "c"])
+def test_proxy_state_is_the_position_and_velocity_as_floats(kernel):
+    layer = SafetyLayer(SafetyConfig(), [Boundary(name="b1", center=CENTER, radius=0.05)],
+                        np.array([0.4, -0.15, 0.2]), kernel=kernel)  # fmt: skip
+    for _ in range(3):
+        out = layer.step(np.array([0.4, 0.0, 0.2]))
+    position, velocity = out.proxy_state()
+    assert all(type(x) is float for x in (*position, *velocity))
+    assert np.array_equal(position, out.position) and np.array_equal(velocity, out.velocity)
+    assert velocity[1] > 0.0  # moving towards the reference
+
+
 def run(layer, reference, seconds):
     """Step with reference(t) for `seconds`; returns the per-tick results."""
     return [layer.step(reference(k * DT)) for k in range(int(round(seconds / DT)))]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
@@ -18,8 +19,9 @@ class Follower(Protocol):
         """Put the robot at rest with its tool point at `tool_point` (3,) [m]."""
         ...
 
-    def command(self, p_target: np.ndarray, v_target: np.ndarray) -> None:
-        """Track a tool-point target (the proxy framework): (3,) [m], (3,) [m/s]."""
+    def command(self, p_target: Sequence[float], v_target: Sequence[float]) -> None:
+        """Track a tool-point target (the proxy framework): (3,) [m], (3,) [m/s]; the loop
+        passes tuples of floats."""
         ...
 
     def command_acceleration(self, a_tool: np.ndarray) -> None:

@@ -9,6 +9,7 @@ error and the disturbance f_ext = amplitude sin(omega t) (on x and y) are the un
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -61,8 +62,9 @@ class Point2DFollower:
         self._force = np.zeros(3)
         self.t = 0.0
 
-    def command(self, p_target: np.ndarray, v_target: np.ndarray) -> None:
-        self._force = self.stiffness * (p_target - self._p) + self.damping * (v_target - self._v)
+    def command(self, p_target: Sequence[float], v_target: Sequence[float]) -> None:
+        self._force = (self.stiffness * (np.asarray(p_target) - self._p)
+                       + self.damping * (np.asarray(v_target) - self._v))  # fmt: skip
         self._force[2] = 0.0
 
     def command_acceleration(self, a_tool: np.ndarray) -> None:

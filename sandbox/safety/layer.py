@@ -130,6 +130,11 @@ class StepResult:
                      interaction, *events, qp_ok, solve_path)  # fmt: skip
         self.events = events
 
+    def proxy_state(self) -> tuple[Sequence[float], Sequence[float]]:
+        """`position` and `velocity`, (3,) each, as the step produced them (tuples of floats),
+        without building the arrays: the control loop's path to the follower."""
+        return self._raw[2], self._raw[3]
+
     @classmethod
     def _from_raw(cls, raw: tuple) -> StepResult:
         """The result of a kernel tick: `raw` in the order of the fields above."""
