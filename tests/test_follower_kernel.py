@@ -25,6 +25,7 @@ URDF = f"{pybullet_data.getDataPath()}/franka_panda/panda.urdf"
 TOOL = "panda_grasptarget"
 DOWN = (1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0)  # tool z down, fingers along y
 LOWER, UPPER = [-3.0] * 7, [3.0] * 7
+REST = HOME.tolist()
 
 needs_kernel = pytest.mark.skipif(not kernel.KERNEL_AVAILABLE, reason="C kernel not built")
 
@@ -95,12 +96,12 @@ def test_an_ik_step_converges_quadratically_and_keeps_the_limits():
     start = np.array([0.45, 0.0, 0.3])
     q = HOME.tolist()
     for _ in range(30):  # from HOME onto the start pose
-        q = chain.ik_step(q, start, DOWN, 1e-3, LOWER, UPPER)
+        q = chain.ik_step(q, start, DOWN, 1e-3, LOWER, UPPER, REST, 0.0)
     np.testing.assert_allclose(chain.fk(q)[0], start, atol=1e-12)
     errors = []
     for offset in (1e-3, 2e-3, 4e-3):
         target = start + [offset, -offset, offset]
-        position, rotation = chain.fk(chain.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER))
+        position, rotation = chain.fk(chain.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, REST, 0.0))
         errors.append(math.dist(position, target))
         np.testing.assert_allclose(rotation, DOWN, atol=1e-4)
     assert errors[0] < 1e-5  # a 1.7-mm step lands within 10 um
@@ -108,7 +109,7 @@ def test_an_ik_step_converges_quadratically_and_keeps_the_limits():
         assert 3.0 < large / small < 5.0  # the error of one step is quadratic in its size
     upper = list(UPPER)
     upper[3] = q[3]  # joint 4 may not unfold
-    new = chain.ik_step(q, start + [0.05, 0.0, 0.0], DOWN, 1e-3, LOWER, upper)
+    new = chain.ik_step(q, start + [0.05, 0.0, 0.0], DOWN, 1e-3, LOWER, upper, REST, 0.0)
     assert new[3] == q[3]
 
 
@@ -122,8 +123,53 @@ def test_the_c_chain_gives_the_python_chains_floats():
         assert c.fk(q) == py.fk(q)
         assert c.jacobian(q) == py.jacobian(q)
         assert c.tool_state(q, qd) == py.tool_state(q, qd)
-        assert (c.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER)
-                == py.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER))  # fmt: skip
+        rest, gain = rng.uniform(-2.5, 2.5, 7).tolist(), float(rng.uniform(0.0, 0.1))
+        assert (c.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, rest, gain)
+                == py.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, rest, gain))  # fmt: skip
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.floats(-0.6, 0.6), min_size=7, max_size=7), st.floats(1e-3, 0.05))
+def test_the_posture_pull_moves_the_arm_towards_rest_and_leaves_the_tool_alone(offset, gain):
+    """With the tool on its target, a step is pure self-motion: the tool pose stays (to second
+    order in the step) and the distance to the rest posture shrinks."""
+    chain = kernel.load_chain(URDF, TOOL, python=True)
+    q = (HOME + np.array(offset)).tolist()
+    position, rotation = chain.fk(q)
+    new = chain.ik_step(q, position, rotation, 1e-3, LOWER, UPPER, REST, gain)
+    step = float(np.linalg.norm(np.subtract(new, q)))
+    # of what the pull alone would move the tool, the damping (1e-3) lets < 0.1 % through
+    pull_motion = np.linalg.norm(np.array(chain.jacobian(q)) @ (gain * (HOME - q)))
+    moved, turned = chain.fk(new)
+    assert math.dist(moved, position) <= 1e-3 * pull_motion + step**2
+    assert np.max(np.abs(np.subtract(turned, rotation))) <= 1e-3 * pull_motion + step**2
+    before = np.linalg.norm(np.subtract(q, REST))
+    assert np.linalg.norm(np.subtract(new, REST)) <= before + 1e-12
+    # the step is the null-space projection of gain * (rest - q): no longer than it
+    assert step <= gain * before * (1.0 + 1e-9)
+
+
+def test_the_tracking_ik_keeps_the_posture_on_repeated_circles():
+    """Minimum-norm IK steps are not cyclic: without the pull the elbow wanders off (2 rad
+    in five loops); with it the arm comes back to the same posture every loop."""
+    with World((), dt_physics=0.002) as world:
+        follower = PandaFollower(world)
+        centre, period = np.array([0.45, 0.0, 0.3]), 4.0
+
+        def circle(t: float) -> tuple[float, float, float]:
+            a = 2.0 * math.pi * t / period
+            return tuple(centre + [0.15 * math.cos(a), 0.15 * math.sin(a), 0.08 * math.sin(2 * a)])
+
+        follower.reset(circle(0.0))
+        start = follower.joint_positions()[:7]
+        ends = []
+        for _ in range(6):
+            for k in range(int(period / follower.dt)):
+                follower.command(circle(k * follower.dt))
+                follower.step()
+            ends.append(follower.joint_positions()[:7])
+        assert np.max(np.abs(ends[-1] - start)) < 0.1
+        np.testing.assert_allclose(ends[-1], ends[-2], atol=1e-3)  # a settled cycle
 
 
 def spd_matrices(n: int):

@@ -85,7 +85,7 @@ stable_pd(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
     static const char *names[8] = {"kp", "kd", "q_target", "q", "qd_target", "qd", "bias",
                                    "limit"};
     double vec[8][MAX_JOINTS], mass[MAX_JOINTS][MAX_JOINTS], a[MAX_ROWS][MAX_ROWS];
-    double pd[MAX_JOINTS], x[MAX_JOINTS];
+    double pd[MAX_JOINTS] = {0.0}, x[MAX_JOINTS];
     if (nargs != 10) {
         PyErr_Format(PyExc_TypeError, "stable_pd takes 10 arguments, got %zd", nargs);
         return NULL;
@@ -356,30 +356,38 @@ Chain_tool_state(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
 }
 
 PyDoc_STRVAR(ik_step_doc,
-"ik_step(q, target, rotation, damping, lower, upper)\n--\n\n"
-"One damped-least-squares step from q towards the tool pose: the n new joint angles,\n"
-"clipped to [lower, upper].");
+"ik_step(q, target, rotation, damping, lower, upper, rest, posture_gain)\n--\n\n"
+"One damped-least-squares step from q towards the tool pose, with a pull towards the\n"
+"posture rest in the Jacobian's null space: the n new joint angles, clipped to\n"
+"[lower, upper].");
 
 static PyObject *
 Chain_ik_step(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     double q[MAX_JOINTS], target[3], rotation[9], jac[6][MAX_JOINTS], a[MAX_ROWS][MAX_ROWS];
     double error[6], y[6], out[MAX_JOINTS], lower[MAX_JOINTS], upper[MAX_JOINTS];
+    double rest[MAX_JOINTS], pull[MAX_JOINTS];
     Frames f;
-    if (nargs != 6) {
-        PyErr_Format(PyExc_TypeError, "ik_step takes 6 arguments, got %zd", nargs);
+    if (nargs != 8) {
+        PyErr_Format(PyExc_TypeError, "ik_step takes 8 arguments, got %zd", nargs);
         return NULL;
     }
     if (read_angles(self, args[0], q, "q") < 0 || read_leading_doubles(args[1], 3, target, "target") < 0
         || read_leading_doubles(args[2], 9, rotation, "rotation") < 0
         || read_angles(self, args[4], lower, "lower") < 0
-        || read_angles(self, args[5], upper, "upper") < 0)
+        || read_angles(self, args[5], upper, "upper") < 0
+        || read_angles(self, args[6], rest, "rest") < 0)
         return NULL;
     double damping = PyFloat_AsDouble(args[3]);
     if (damping == -1.0 && PyErr_Occurred())
         return NULL;
+    double posture_gain = PyFloat_AsDouble(args[7]);
+    if (posture_gain == -1.0 && PyErr_Occurred())
+        return NULL;
     chain_frames(self, q, &f);
     chain_jacobian(self, &f, jac);
+    for (Py_ssize_t k = 0; k < self->n; k++)
+        pull[k] = posture_gain * (rest[k] - q[k]);
     for (int k = 0; k < 3; k++) {
         error[k] = target[k] - f.position[k];
         error[3 + k] = 0.0;
@@ -392,6 +400,12 @@ Chain_ik_step(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
             error[3 + row] += 0.5 * c[row];
     }
     for (int i = 0; i < 6; i++) {
+        double s = 0.0;
+        for (Py_ssize_t k = 0; k < self->n; k++)
+            s += jac[i][k] * pull[k];
+        error[i] -= s;
+    }
+    for (int i = 0; i < 6; i++) {
         for (int j = 0; j <= i; j++) {
             double s = 0.0;
             for (Py_ssize_t k = 0; k < self->n; k++)
@@ -402,7 +416,7 @@ Chain_ik_step(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
     }
     cholesky_solve(6, a, error, y);
     for (Py_ssize_t k = 0; k < self->n; k++) {
-        double s = q[k];
+        double s = q[k] + pull[k];
         for (int i = 0; i < 6; i++)
             s += jac[i][k] * y[i];
         out[k] = s < lower[k] ? lower[k] : s > upper[k] ? upper[k] : s;

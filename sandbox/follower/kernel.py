@@ -219,8 +219,15 @@ class PyChain:
     def ik_step(
         self, q: Sequence[float], target: Sequence[float], rotation: Sequence[float],
         damping: float, lower: Sequence[float], upper: Sequence[float],
+        rest: Sequence[float], posture_gain: float,
     ) -> list[float]:  # fmt: skip
-        """One damped-least-squares step from `q` towards the tool pose (module docstring).
+        """One damped-least-squares step from `q` towards the tool pose, with a pull towards
+        the posture `rest` in the null space of the tool's Jacobian (module docstring).
+
+        `z = posture_gain (rest - q)`, `y = (J J^T + damping^2 I)^-1 (e - J z)`, and the new
+        angles are `q + z + J^T y`: the task error `e` (position, then half the summed
+        cross products of the rotation's columns) is corrected as without the pull, and of
+        the posture step only what leaves the tool pose alone remains.
 
         Args:
             q: Joint angles, at least n [rad].
@@ -228,12 +235,16 @@ class PyChain:
             rotation: Tool rotation, row-major 3x3.
             damping: lambda [-].
             lower, upper: Joint limits, n each [rad]: the new angles are clipped to them.
+            rest: The posture the redundancy is pulled towards, n [rad].
+            posture_gain: The share of `rest - q` asked for in one step [-] (0: none).
 
         Returns:
             The n new joint angles [rad].
         """
         position, current, origins, axes = self._frames(q)
         jac = self._jacobian(position, origins, axes)
+        n = self.n
+        pull = [posture_gain * (rest[k] - q[k]) for k in range(n)]
         error = [target[0] - position[0], target[1] - position[1], target[2] - position[2],
                  0.0, 0.0, 0.0]  # fmt: skip
         for k in range(3):
@@ -241,7 +252,11 @@ class PyChain:
                        (rotation[k], rotation[3 + k], rotation[6 + k]))  # fmt: skip
             for row in range(3):
                 error[3 + row] += 0.5 * c[row]
-        n = self.n
+        for i in range(6):
+            s = 0.0
+            for k in range(n):
+                s += jac[i][k] * pull[k]
+            error[i] -= s
         a = [[0.0] * 6 for _ in range(6)]
         for i in range(6):
             for j in range(i + 1):
@@ -253,7 +268,7 @@ class PyChain:
         y = cholesky_solve(a, error)
         out = []
         for k in range(n):
-            s = q[k]
+            s = q[k] + pull[k]
             for i in range(6):
                 s += jac[i][k] * y[i]
             out.append(lower[k] if s < lower[k] else upper[k] if s > upper[k] else s)

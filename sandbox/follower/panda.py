@@ -9,9 +9,11 @@ Joint-space tracking, eq. (11) with SPEC's sign fix:
 - Once per control period (`command`), `q_p` by inverse kinematics of the target with the
   fixed orientation: one damped-least-squares step on the URDF's chain
   (`sandbox.follower.kernel.Chain`), warm started from the previous `q_p`, clipped to the
-  joint limits. On a target moving at 0.3 m/s it lands within 0.7 um of it. Each correction
-  is the minimum-norm joint motion, so the elbow stays near the posture `reset` chose (a
-  null-space IK towards `HOME`, PyBullet's).
+  joint limits. On a target moving at 0.3 m/s it lands within 0.7 um of it. The step also
+  pulls the arm's redundancy towards `HOME`'s in the Jacobian's null space, with a 1-s time
+  constant (`IK_POSTURE_TIME_CONSTANT`): minimum-norm steps alone are not cyclic, and on
+  repeated 0.15-m circles the elbow wandered 2 rad in 20 s; with the pull the posture stays
+  within 0.05 rad of where `reset` put it (a null-space IK towards `HOME`, PyBullet's).
 - `qdot_p` is the finite difference of successive `q_p` over the control period: exact for
   the IK's own trajectory, consistent with the orientation hold, and free (the Jacobian
   pseudo-inverse of the target velocity costs ~40 us more per period here).
@@ -82,11 +84,19 @@ _RESET_DAMPING = [1e-3] * len(JOINTS)
 #: lambda of the tracking IK step [-]: small beside the Jacobian's singular values (> 0.05
 #: in the workspace), so the step lands on the target.
 _IK_STEP_DAMPING = 1e-3
+#: The tracking IK pulls the arm's redundancy (its self-motion, which leaves the tool pose
+#: alone) towards HOME's with this time constant [s]. Without the pull, minimum-norm steps
+#: let the elbow wander: 2 rad in five 0.15-m circles, until joint 2 nears its limit.
+IK_POSTURE_TIME_CONSTANT = 1.0
 #: The joint PD re-reads the mass matrix every this many physics steps (10 ms at 500 Hz).
 #: It only weights the PD torque and its step-stable discretization; at the joints' speed
 #: limits (2.2-2.6 rad/s) the arm turns by at most 0.026 rad between two reads.
 MASS_REFRESH_STEPS = 5
 _RESET_ITERATIONS = 200
+#: `reset` settles PyBullet's solution with this many tracking IK steps, each asking for this
+#: share of the way to HOME's posture: (1 - 0.2)^100 = 2e-10 of the offset is left.
+_RESET_SETTLE_STEPS = 100
+_RESET_POSTURE_GAIN = 0.2
 _ZEROS = [0.0] * len(JOINTS)
 
 
@@ -187,6 +197,8 @@ class PandaFollower:
         self._substeps = substeps
         self._gains = PandaGains() if gains is None else gains
         self._ik_iterations = ik_iterations
+        self._rest = HOME.tolist()
+        self._posture_gain = 1.0 / (rate_hz * ik_iterations * IK_POSTURE_TIME_CONSTANT)
         self._orientation = downward_orientation(yaw)
         self._rotation_rows = tuple(pybullet.getMatrixFromQuaternion(self._orientation))
         self._rotation = np.array(self._rotation_rows).reshape(3, 3)
@@ -246,8 +258,9 @@ class PandaFollower:
         """Put the robot at rest with its tool point at `tool_point`.
 
         The joints are set (not driven) to the IK solution from `HOME` with a null-space
-        pull towards it; the fingers to the current gripper command; the payload, if any,
-        hangs at rest below the tool point.
+        pull towards it (PyBullet's), settled by the tracking IK step with a strong pull to
+        the posture that step keeps (so the arm holds still there); the fingers to the
+        current gripper command; the payload, if any, hangs at rest below the tool point.
 
         Args:
             tool_point: (3,) [m].
@@ -258,8 +271,12 @@ class PandaFollower:
         """
         target = np.asarray(tool_point, dtype=float)
         q = _solve_from_home(self._world.client, self._body, target, self._orientation)
+        q = np.clip(q, self._lower, self._upper).tolist()
+        for _ in range(_RESET_SETTLE_STEPS):
+            q = self._chain.ik_step(q, target, self._rotation_rows, _IK_STEP_DAMPING,
+                                    self._lower, self._upper, self._rest, _RESET_POSTURE_GAIN)  # fmt: skip
         q_before = self.joint_positions()[: len(ARM_JOINTS)]
-        self._set_rest(np.clip(q, self._lower, self._upper).tolist())
+        self._set_rest(q)
         error = float(np.linalg.norm(self.tool_point() - target))
         if error > REACH_TOLERANCE:
             self._set_rest(q_before.tolist())
@@ -280,7 +297,8 @@ class PandaFollower:
         q_prev = q_target = self._q_target
         for _ in range(self._ik_iterations):
             q_target = self._chain.ik_step(q_target, p_target, self._rotation_rows,
-                                           _IK_STEP_DAMPING, self._lower, self._upper)  # fmt: skip
+                                           _IK_STEP_DAMPING, self._lower, self._upper,
+                                           self._rest, self._posture_gain)  # fmt: skip
         rate = self._rate
         self._qd_target = [(q - p) * rate for q, p in zip(q_target, q_prev, strict=True)]
         self._q_target = q_target
