@@ -18,7 +18,10 @@ from hypothesis import strategies as st
 
 from sandbox._pybullet import connect
 from sandbox.follower import kernel
-from sandbox.follower.panda import HOME, PandaFollower, PandaGains
+from sandbox.follower.panda import HOME, PandaFollower, PandaGains, elbow_stretch
+from sandbox.leader.scripted import ScriptedLeader
+from sandbox.loop import ControlLoop
+from sandbox.safety import SafetyConfig, SafetyLayer
 from sandbox.world import World
 
 URDF = f"{pybullet_data.getDataPath()}/franka_panda/panda.urdf"
@@ -26,6 +29,7 @@ TOOL = "panda_grasptarget"
 DOWN = (1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0)  # tool z down, fingers along y
 LOWER, UPPER = [-3.0] * 7, [3.0] * 7
 REST = HOME.tolist()
+FREE = [math.inf] * 7  # no step limit
 
 needs_kernel = pytest.mark.skipif(not kernel.KERNEL_AVAILABLE, reason="C kernel not built")
 
@@ -96,12 +100,13 @@ def test_an_ik_step_converges_quadratically_and_keeps_the_limits():
     start = np.array([0.45, 0.0, 0.3])
     q = HOME.tolist()
     for _ in range(30):  # from HOME onto the start pose
-        q = chain.ik_step(q, start, DOWN, 1e-3, LOWER, UPPER, REST, 0.0)
+        q = chain.ik_step(q, start, DOWN, 1e-3, LOWER, UPPER, REST, 0.0, FREE)
     np.testing.assert_allclose(chain.fk(q)[0], start, atol=1e-12)
     errors = []
     for offset in (1e-3, 2e-3, 4e-3):
         target = start + [offset, -offset, offset]
-        position, rotation = chain.fk(chain.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, REST, 0.0))
+        position, rotation = chain.fk(chain.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, REST, 0.0,
+                                                   FREE))  # fmt: skip
         errors.append(math.dist(position, target))
         np.testing.assert_allclose(rotation, DOWN, atol=1e-4)
     assert errors[0] < 1e-5  # a 1.7-mm step lands within 10 um
@@ -109,7 +114,7 @@ def test_an_ik_step_converges_quadratically_and_keeps_the_limits():
         assert 3.0 < large / small < 5.0  # the error of one step is quadratic in its size
     upper = list(UPPER)
     upper[3] = q[3]  # joint 4 may not unfold
-    new = chain.ik_step(q, start + [0.05, 0.0, 0.0], DOWN, 1e-3, LOWER, upper, REST, 0.0)
+    new = chain.ik_step(q, start + [0.05, 0.0, 0.0], DOWN, 1e-3, LOWER, upper, REST, 0.0, FREE)
     assert new[3] == q[3]
 
 
@@ -124,8 +129,9 @@ def test_the_c_chain_gives_the_python_chains_floats():
         assert c.jacobian(q) == py.jacobian(q)
         assert c.tool_state(q, qd) == py.tool_state(q, qd)
         rest, gain = rng.uniform(-2.5, 2.5, 7).tolist(), float(rng.uniform(0.0, 0.1))
-        assert (c.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, rest, gain)
-                == py.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, rest, gain))  # fmt: skip
+        limit = rng.uniform(0.001, 0.5, 7).tolist()  # binds on some draws, not on others
+        assert (c.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, rest, gain, limit)
+                == py.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, rest, gain, limit))  # fmt: skip
 
 
 @settings(max_examples=100, deadline=None)
@@ -136,7 +142,7 @@ def test_the_posture_pull_moves_the_arm_towards_rest_and_leaves_the_tool_alone(o
     chain = kernel.load_chain(URDF, TOOL, python=True)
     q = (HOME + np.array(offset)).tolist()
     position, rotation = chain.fk(q)
-    new = chain.ik_step(q, position, rotation, 1e-3, LOWER, UPPER, REST, gain)
+    new = chain.ik_step(q, position, rotation, 1e-3, LOWER, UPPER, REST, gain, FREE)
     step = float(np.linalg.norm(np.subtract(new, q)))
     # of what the pull alone would move the tool, the damping (1e-3) lets < 0.1 % through
     pull_motion = np.linalg.norm(np.array(chain.jacobian(q)) @ (gain * (HOME - q)))
@@ -147,6 +153,81 @@ def test_the_posture_pull_moves_the_arm_towards_rest_and_leaves_the_tool_alone(o
     assert np.linalg.norm(np.subtract(new, REST)) <= before + 1e-12
     # the step is the null-space projection of gain * (rest - q): no longer than it
     assert step <= gain * before * (1.0 + 1e-9)
+
+
+def test_a_far_target_is_approached_in_short_steps_that_never_raise_the_error():
+    """Levenberg-Marquardt damping and the step limit: towards a point 1.5 m out of reach,
+    every step is within the joints' limits, along the unlimited step, and lowers the
+    error, which settles at the closest the arm gets."""
+    chain = kernel.load_chain(URDF, TOOL)
+    start = np.array([0.45, 0.0, 0.3])
+    q = HOME.tolist()
+    for _ in range(30):
+        q = chain.ik_step(q, start, DOWN, 1e-3, LOWER, UPPER, REST, 0.0, FREE)
+    far, limit = [2.0, 0.0, 0.3], [0.005] * 7
+    free_step = np.subtract(chain.ik_step(q, far, DOWN, 1e-3, LOWER, UPPER, REST, 0.0, FREE), q)
+    step = np.subtract(chain.ik_step(q, far, DOWN, 1e-3, LOWER, UPPER, REST, 0.0, limit), q)
+    assert np.max(np.abs(step)) == pytest.approx(0.005, rel=1e-12)
+    np.testing.assert_allclose(step, free_step * 0.005 / np.max(np.abs(free_step)), rtol=1e-9,
+                               atol=1e-12)  # fmt: skip
+    def task_error(q: list[float]) -> float:
+        """|e| of the step: position, then half the cross products of the rotation's columns."""
+        position, rotation = chain.fk(q)
+        have, want = np.reshape(rotation, (3, 3)), np.reshape(DOWN, (3, 3))
+        turn = 0.5 * sum(np.cross(have[:, k], want[:, k]) for k in range(3))
+        return float(np.linalg.norm(np.r_[np.subtract(far, position), turn]))
+
+    errors = []
+    for _ in range(3000):
+        new = chain.ik_step(q, far, DOWN, 1e-3, LOWER, UPPER, REST, 0.0, limit)
+        assert np.max(np.abs(np.subtract(new, q))) <= 0.005 + 1e-15
+        q = new
+        errors.append(task_error(q))
+    # a descent direction: the error falls at every step, to second order in the step
+    assert all(b <= a + 1e-6 for a, b in itertools.pairwise(errors))
+    assert errors[-1] < errors[0] - 0.3
+    assert errors[-1] == pytest.approx(errors[-2], abs=1e-9)  # settled
+    assert math.dist(chain.fk(q)[0], far) < 2.0 - 0.45 - 0.3  # it reached out
+
+
+def test_the_elbow_stretch_is_the_joint4_angle_of_the_longest_arm():
+    chain = kernel.load_chain(URDF, TOOL, python=True)
+
+    def arm_length(q4: float) -> float:
+        origins, _ = chain.joint_axes([0.0, 0.0, 0.0, q4, 0.0, 0.0, 0.0])
+        return math.dist(origins[1], origins[5])  # joint 2 to joint 6
+
+    stretch = elbow_stretch()
+    assert -0.6 < stretch < -0.3  # bent: the elbow's offsets, not straight (0)
+    longest = arm_length(stretch)
+    for q4 in np.linspace(-3.0, 0.0, 301):
+        assert arm_length(q4) <= longest + 1e-12
+
+
+@pytest.mark.parametrize("far", [(1.2, 0.0, 0.3), (0.0, 0.9, 0.3), (0.3, 0.3, 1.2)],
+                         ids=["straight out", "to the side", "overhead"])  # fmt: skip
+def test_the_arm_comes_back_from_a_reference_out_of_reach(far):
+    """The operator drags the reference out of reach and back (through the loop and a
+    proxy without boundaries): the joints keep (near) their speed limits on the way, and
+    the arm is back on the reference, in its posture."""
+    home = (0.45, 0.0, 0.3)
+    with World((), dt_physics=0.002) as world:
+        follower = PandaFollower(world)
+        follower.reset(home)
+        start = follower.joint_positions()[:7]
+        speed_limits = [world.client.getJointInfo(follower.body_id, j)[11] for j in range(7)]
+        leader = ScriptedLeader([0.0, 1.0, 4.0, 7.0], [home, home, far, home])
+        proxy = SafetyLayer(SafetyConfig(method="none"), [], np.array(home), dt=follower.dt)
+        loop = ControlLoop(safety=proxy, follower=follower, leader=leader, dt=follower.dt)
+        previous, fastest = start, np.zeros(7)
+        for _ in range(int(10.0 / follower.dt)):  # back at 7 s; the posture settles in ~1 s
+            loop.tick()
+            q = follower.joint_positions()[:7]
+            fastest = np.maximum(fastest, np.abs(q - previous) / follower.dt)
+            previous = q
+        assert np.all(fastest < 1.15 * np.array(speed_limits)), fastest
+        assert math.dist(follower.tool_point(), home) < 1e-3
+        np.testing.assert_allclose(follower.joint_positions()[:7], start, atol=0.01)
 
 
 def test_the_tracking_ik_keeps_the_posture_on_repeated_circles():

@@ -356,27 +356,29 @@ Chain_tool_state(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
 }
 
 PyDoc_STRVAR(ik_step_doc,
-"ik_step(q, target, rotation, damping, lower, upper, rest, posture_gain)\n--\n\n"
+"ik_step(q, target, rotation, damping, lower, upper, rest, posture_gain, max_step)\n--\n\n"
 "One damped-least-squares step from q towards the tool pose, with a pull towards the\n"
-"posture rest in the Jacobian's null space: the n new joint angles, clipped to\n"
-"[lower, upper].");
+"posture rest in the Jacobian's null space and a damping that grows with the error,\n"
+"scaled so that no joint moves more than its max_step: the n new joint angles, clipped\n"
+"to [lower, upper].");
 
 static PyObject *
 Chain_ik_step(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     double q[MAX_JOINTS], target[3], rotation[9], jac[6][MAX_JOINTS], a[MAX_ROWS][MAX_ROWS];
     double error[6], y[6], out[MAX_JOINTS], lower[MAX_JOINTS], upper[MAX_JOINTS];
-    double rest[MAX_JOINTS], pull[MAX_JOINTS];
+    double rest[MAX_JOINTS], pull[MAX_JOINTS], max_step[MAX_JOINTS], step[MAX_JOINTS];
     Frames f;
-    if (nargs != 8) {
-        PyErr_Format(PyExc_TypeError, "ik_step takes 8 arguments, got %zd", nargs);
+    if (nargs != 9) {
+        PyErr_Format(PyExc_TypeError, "ik_step takes 9 arguments, got %zd", nargs);
         return NULL;
     }
     if (read_angles(self, args[0], q, "q") < 0 || read_leading_doubles(args[1], 3, target, "target") < 0
         || read_leading_doubles(args[2], 9, rotation, "rotation") < 0
         || read_angles(self, args[4], lower, "lower") < 0
         || read_angles(self, args[5], upper, "upper") < 0
-        || read_angles(self, args[6], rest, "rest") < 0)
+        || read_angles(self, args[6], rest, "rest") < 0
+        || read_angles(self, args[8], max_step, "max_step") < 0)
         return NULL;
     double damping = PyFloat_AsDouble(args[3]);
     if (damping == -1.0 && PyErr_Occurred())
@@ -399,6 +401,9 @@ Chain_ik_step(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
         for (int row = 0; row < 3; row++)
             error[3 + row] += 0.5 * c[row];
     }
+    double diagonal = damping * damping;
+    for (int i = 0; i < 6; i++)
+        diagonal += 0.5 * error[i] * error[i];
     for (int i = 0; i < 6; i++) {
         double s = 0.0;
         for (Py_ssize_t k = 0; k < self->n; k++)
@@ -412,13 +417,20 @@ Chain_ik_step(ChainObject *self, PyObject *const *args, Py_ssize_t nargs)
                 s += jac[i][k] * jac[j][k];
             a[i][j] = s;
         }
-        a[i][i] += damping * damping;
+        a[i][i] += diagonal;
     }
     cholesky_solve(6, a, error, y);
+    double scale = 1.0;
     for (Py_ssize_t k = 0; k < self->n; k++) {
-        double s = q[k] + pull[k];
+        double s = pull[k];
         for (int i = 0; i < 6; i++)
             s += jac[i][k] * y[i];
+        step[k] = s;
+        if (fabs(s) * scale > max_step[k])
+            scale = max_step[k] / fabs(s);
+    }
+    for (Py_ssize_t k = 0; k < self->n; k++) {
+        double s = q[k] + scale * step[k];
         out[k] = s < lower[k] ? lower[k] : s > upper[k] ? upper[k] : s;
     }
     return floats_of(out, self->n, 1);

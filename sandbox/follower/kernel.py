@@ -186,6 +186,11 @@ class PyChain:
         position = (position[0] + tx, position[1] + ty, position[2] + tz)
         return position, _mat_mul(rotation, self.tool[0]), origins, axes
 
+    def joint_axes(self, q: Sequence[float]) -> tuple[list[Vec3], list[Vec3]]:
+        """Every joint's origin [m] and unit axis in the base frame at joint angles `q`."""
+        _, _, origins, axes = self._frames(q)
+        return origins, axes
+
     def fk(self, q: Sequence[float]) -> tuple[Vec3, Mat3]:
         """Tool position [m] and rotation (row-major 3x3) at joint angles `q` [rad]."""
         position, rotation, _, _ = self._frames(q)
@@ -219,15 +224,20 @@ class PyChain:
     def ik_step(
         self, q: Sequence[float], target: Sequence[float], rotation: Sequence[float],
         damping: float, lower: Sequence[float], upper: Sequence[float],
-        rest: Sequence[float], posture_gain: float,
+        rest: Sequence[float], posture_gain: float, max_step: Sequence[float],
     ) -> list[float]:  # fmt: skip
         """One damped-least-squares step from `q` towards the tool pose, with a pull towards
         the posture `rest` in the null space of the tool's Jacobian (module docstring).
 
-        `z = posture_gain (rest - q)`, `y = (J J^T + damping^2 I)^-1 (e - J z)`, and the new
-        angles are `q + z + J^T y`: the task error `e` (position, then half the summed
-        cross products of the rotation's columns) is corrected as without the pull, and of
-        the posture step only what leaves the tool pose alone remains.
+        With the task error `e` (position, then half the summed cross products of the
+        rotation's columns) and `z = posture_gain (rest - q)`:
+        `y = (J J^T + (damping^2 + |e|^2 / 2) I)^-1 (e - J z)`, `dq = z + J^T y`. The task
+        error is corrected as without the pull, and of the posture step only what leaves the
+        tool pose alone remains. The damping grows with the error (Levenberg-Marquardt, as
+        Sugihara's): negligible while tracking (a 5-mm error adds 1.3e-5 to the diagonal),
+        it turns a far or unreachable target's step into a short one along `J^T e` instead
+        of a jump through a singularity. `dq` is then scaled down, all joints alike, so that
+        no joint moves more than its `max_step`, and the result is clipped to the limits.
 
         Args:
             q: Joint angles, at least n [rad].
@@ -237,6 +247,7 @@ class PyChain:
             lower, upper: Joint limits, n each [rad]: the new angles are clipped to them.
             rest: The posture the redundancy is pulled towards, n [rad].
             posture_gain: The share of `rest - q` asked for in one step [-] (0: none).
+            max_step: The largest move of each joint in one step, n [rad] (> 0).
 
         Returns:
             The n new joint angles [rad].
@@ -252,6 +263,9 @@ class PyChain:
                        (rotation[k], rotation[3 + k], rotation[6 + k]))  # fmt: skip
             for row in range(3):
                 error[3 + row] += 0.5 * c[row]
+        diagonal = damping * damping
+        for i in range(6):
+            diagonal += 0.5 * error[i] * error[i]
         for i in range(6):
             s = 0.0
             for k in range(n):
@@ -264,13 +278,20 @@ class PyChain:
                 for k in range(n):
                     s += jac[i][k] * jac[j][k]
                 a[i][j] = s
-            a[i][i] += damping * damping
+            a[i][i] += diagonal
         y = cholesky_solve(a, error)
-        out = []
+        step = []
+        scale = 1.0
         for k in range(n):
-            s = q[k] + pull[k]
+            s = pull[k]
             for i in range(6):
                 s += jac[i][k] * y[i]
+            step.append(s)
+            if abs(s) * scale > max_step[k]:
+                scale = max_step[k] / abs(s)
+        out = []
+        for k in range(n):
+            s = q[k] + scale * step[k]
             out.append(lower[k] if s < lower[k] else upper[k] if s > upper[k] else s)
         return out
 

@@ -8,12 +8,19 @@ Joint-space tracking, eq. (11) with SPEC's sign fix:
 
 - Once per control period (`command`), `q_p` by inverse kinematics of the target with the
   fixed orientation: one damped-least-squares step on the URDF's chain
-  (`sandbox.follower.kernel.Chain`), warm started from the previous `q_p`, clipped to the
-  joint limits. On a target moving at 0.3 m/s it lands within 0.7 um of it. The step also
-  pulls the arm's redundancy towards `HOME`'s in the Jacobian's null space, with a 1-s time
-  constant (`IK_POSTURE_TIME_CONSTANT`): minimum-norm steps alone are not cyclic, and on
-  repeated 0.15-m circles the elbow wandered 2 rad in 20 s; with the pull the posture stays
-  within 0.05 rad of where `reset` put it (a null-space IK towards `HOME`, PyBullet's).
+  (`sandbox.follower.kernel.Chain.ik_step`), warm started from the previous `q_p`. On a
+  target moving at 0.3 m/s it lands within 0.7 um of it. What keeps it well behaved where
+  the operator takes it (the gizmo goes anywhere):
+  - a pull of the arm's redundancy towards `HOME`'s in the Jacobian's null space, with a
+    1-s time constant (`IK_POSTURE_TIME_CONSTANT`): minimum-norm steps alone are not
+    cyclic, and on repeated 0.15-m circles the elbow wandered 2 rad in 20 s; with the pull
+    the posture stays within 0.05 rad of where `reset` put it;
+  - a damping that grows with the error (Levenberg-Marquardt) and a step scaled to the
+    joints' speed limits (URDF): a reference dragged out of reach had joint 7 spinning at
+    92 rad/s; now the arm reaches towards it at its speed limits and stops at the edge;
+  - Franka's joint ranges (the URDF's soft limits), with joint 4 kept at or below
+    `elbow_stretch()`, where the arm is longest: an elbow that straightened beyond it at
+    the edge of the reach could not bend back, and the arm stayed stuck 0.25 m out.
 - `qdot_p` is the finite difference of successive `q_p` over the control period: exact for
   the IK's own trajectory, consistent with the orientation hold, and free (the Jacobian
   pseudo-inverse of the target velocity costs ~40 us more per period here).
@@ -44,6 +51,7 @@ from __future__ import annotations
 
 import functools
 import math
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -97,6 +105,7 @@ _RESET_ITERATIONS = 200
 #: share of the way to HOME's posture: (1 - 0.2)^100 = 2e-10 of the offset is left.
 _RESET_SETTLE_STEPS = 100
 _RESET_POSTURE_GAIN = 0.2
+_NO_STEP_LIMIT = [math.inf] * len(ARM_JOINTS)
 _ZEROS = [0.0] * len(JOINTS)
 
 
@@ -204,9 +213,10 @@ class PandaFollower:
         self._rotation = np.array(self._rotation_rows).reshape(3, 3)
         client = world.client
         self._body = _load_panda(client)
-        self._lower, self._upper, self._effort = (
-            limit.tolist() for limit in _arm_limits(client, self._body)
-        )
+        _, _, self._effort, speed = (limit.tolist() for limit in _arm_limits(client, self._body))
+        self._lower, self._upper = (limit.tolist() for limit in tracking_limits())
+        # q_p moves no faster than the joints' speed limits: the IK step's largest move
+        self._max_step = [v / (rate_hz * ik_iterations) for v in speed]
         self._chain = kernel.load_chain(_urdf_path(), "panda_grasptarget")  # base at the origin
         # The base stands on the ground: that permanent contact costs ~70 us per physics step.
         client.setCollisionFilterPair(self._body, world.ground_id, -1, -1, 0)
@@ -270,11 +280,7 @@ class PandaFollower:
                 the robot then stays where it was.
         """
         target = np.asarray(tool_point, dtype=float)
-        q = _solve_from_home(self._world.client, self._body, target, self._orientation)
-        q = np.clip(q, self._lower, self._upper).tolist()
-        for _ in range(_RESET_SETTLE_STEPS):
-            q = self._chain.ik_step(q, target, self._rotation_rows, _IK_STEP_DAMPING,
-                                    self._lower, self._upper, self._rest, _RESET_POSTURE_GAIN)  # fmt: skip
+        q = _solve(self._world.client, self._body, self._chain, target, self._orientation)
         q_before = self.joint_positions()[: len(ARM_JOINTS)]
         self._set_rest(q)
         error = float(np.linalg.norm(self.tool_point() - target))
@@ -298,7 +304,8 @@ class PandaFollower:
         for _ in range(self._ik_iterations):
             q_target = self._chain.ik_step(q_target, p_target, self._rotation_rows,
                                            _IK_STEP_DAMPING, self._lower, self._upper,
-                                           self._rest, self._posture_gain)  # fmt: skip
+                                           self._rest, self._posture_gain,
+                                           self._max_step)  # fmt: skip
         rate = self._rate
         self._qd_target = [(q - p) * rate for q, p in zip(q_target, q_prev, strict=True)]
         self._q_target = q_target
@@ -487,21 +494,32 @@ def reachable(tool_point: Sequence[float], *, yaw: float = 0.0) -> bool:
         or target[2] < 0.0
     ):
         return False
-    client, body, lower, upper = _kinematic_model()
-    q = np.clip(_solve_from_home(client, body, target, downward_orientation(yaw)), lower, upper)
-    for joint, angle in zip(ARM_JOINTS, q, strict=True):
-        client.resetJointState(body, joint, angle)
-    reached = client.getLinkState(body, TOOL_LINK, computeForwardKinematics=1)[4]
-    return float(np.linalg.norm(np.subtract(reached, target))) <= REACH_TOLERANCE
+    client, body, chain = _kinematic_model()
+    q = _solve(client, body, chain, target, downward_orientation(yaw))
+    return math.dist(chain.fk(q)[0], target) <= REACH_TOLERANCE
 
 
 @functools.cache
-def _kinematic_model() -> tuple[BulletClient, int, np.ndarray, np.ndarray]:
-    """A Panda alone in its own DIRECT client, for `reachable`."""
+def _kinematic_model() -> tuple[BulletClient, int, kernel.Chain | kernel.PyChain]:
+    """A Panda alone in its own DIRECT client, and its chain, for `reachable`."""
     client = connect()
-    body = _load_panda(client)
-    lower, upper, _ = _arm_limits(client, body)
-    return client, body, lower, upper
+    return client, _load_panda(client), kernel.load_chain(_urdf_path(), "panda_grasptarget")
+
+
+@functools.cache
+def tracking_limits() -> tuple[np.ndarray, np.ndarray]:
+    """The joint ranges the IK keeps the arm in [rad], (7,) each: Franka's (the URDF's
+    `safety_controller` soft limits, inside the `limit` ones PyBullet reads), with joint 4
+    at most `elbow_stretch()`."""
+    robot = ET.parse(_urdf_path()).getroot()
+    by_name = {joint.get("name"): joint for joint in robot.findall("joint")}
+    soft = [by_name[f"panda_joint{i}"].find("safety_controller") for i in range(1, 8)]
+    lower = np.array([float(s.get("soft_lower_limit")) for s in soft])
+    upper = np.array([float(s.get("soft_upper_limit")) for s in soft])
+    upper[3] = min(upper[3], elbow_stretch())
+    lower.setflags(write=False)
+    upper.setflags(write=False)
+    return lower, upper
 
 
 def _urdf_path() -> str:
@@ -514,14 +532,61 @@ def _load_panda(client: BulletClient) -> int:
     return client.loadURDF(PANDA_URDF, [0.0, 0.0, 0.0], useFixedBase=True)
 
 
-def _arm_limits(client: BulletClient, body: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Lower and upper position limits [rad] and effort limits [N m] of the arm, (7,) each."""
+def _arm_limits(
+    client: BulletClient, body: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The arm's lower and upper position limits [rad], effort limits [N m] and speed limits
+    [rad/s], (7,) each, from the URDF."""
     infos = [client.getJointInfo(body, joint) for joint in ARM_JOINTS]
-    return (
-        np.array([info[8] for info in infos]),
-        np.array([info[9] for info in infos]),
-        np.array([info[10] for info in infos]),
-    )
+    return tuple(np.array([info[i] for info in infos]) for i in (8, 9, 10, 11))
+
+
+@functools.cache
+def elbow_stretch() -> float:
+    """Joint 4's angle at which the shoulder-to-wrist distance (joint 2's origin to joint
+    6's) is largest, -0.466 rad [rad].
+
+    The elbow's two 0.0825-m offsets make the arm longest with the elbow bent by this much,
+    not straight. At the edge of the reach both sides of it are a first-order tie, and an IK
+    that took the straight side (up to the limit, -0.07) can no more come back in: moving
+    the tool inwards would first need the arm to get longer. The tracking IK keeps joint 4
+    at or below this angle, which costs no reach.
+    """
+    chain = kernel.load_chain(_urdf_path(), "panda_grasptarget", python=True)
+    origins, axes = chain.joint_axes([0.0] * chain.n)
+    axis = np.array(axes[3])
+
+    def across(v: np.ndarray) -> np.ndarray:
+        return v - axis * (axis @ v)
+
+    shoulder = across(np.subtract(origins[3], origins[1]))  # joint 2 -> 4, then 4 -> 6
+    wrist = across(np.subtract(origins[5], origins[3]))
+    # joint 4 turns `wrist` about `axis`: the distance is largest when it lines up with
+    # `shoulder`, i.e. after turning by minus their signed angle
+    return -math.atan2(axis @ np.cross(shoulder, wrist), shoulder @ wrist)
+
+
+def _solve(
+    client: BulletClient,
+    body: int,
+    chain: kernel.Chain | kernel.PyChain,
+    target: np.ndarray,
+    orientation: tuple[float, float, float, float],
+) -> list[float]:
+    """Arm angles, 7 [rad], putting the tool point at `target` (3,) [m] with `orientation`.
+
+    PyBullet's null-space IK from `HOME` finds the pose (`_solve_from_home`); clipped to
+    `tracking_limits`, it is settled by the tracking IK step with a strong pull to the
+    posture that step keeps, so that an arm reset there holds still under tracking.
+    """
+    lower, upper = (limit.tolist() for limit in tracking_limits())
+    rotation = pybullet.getMatrixFromQuaternion(orientation)
+    q = np.clip(_solve_from_home(client, body, target, orientation), lower, upper).tolist()
+    goal, rest = target.tolist(), HOME.tolist()
+    for _ in range(_RESET_SETTLE_STEPS):
+        q = chain.ik_step(q, goal, rotation, _IK_STEP_DAMPING, lower, upper, rest,
+                          _RESET_POSTURE_GAIN, _NO_STEP_LIMIT)  # fmt: skip
+    return q
 
 
 def _solve_from_home(
@@ -536,7 +601,7 @@ def _solve_from_home(
     target (PyBullet's null-space term leaks into the task), so undamped iterations polish
     the solution. Both run from explicit seeds: the body's joint state is not used.
     """
-    lower, upper, _ = _arm_limits(client, body)
+    lower, upper, _, _ = _arm_limits(client, body)
     base_com = np.array(client.getBasePositionAndOrientation(body)[0])
     goal = (target - base_com).tolist()
     home = [*HOME, FINGER_OPEN, FINGER_OPEN]
