@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from mcap.reader import McapReader, make_reader
 from mcap.writer import Writer
 
 from sandbox.errors import SandboxError
@@ -166,7 +166,33 @@ class Recording:
     @property
     def start(self) -> np.ndarray:
         """(3,) where the recorded run started [m]."""
-        return np.array(json.loads(self.metadata["start"]), dtype=float)
+        return _start(self.metadata)
+
+
+def _start(metadata: dict[str, str]) -> np.ndarray:
+    return np.array(json.loads(metadata["start"]), dtype=float)
+
+
+def recording_start(path: str | Path) -> np.ndarray:
+    """(3,) where the recorded run started [m], from the file's metadata alone (its ticks
+    are not read: this is what a run needs before its `ReplayLeader` loads them).
+
+    Raises:
+        RecordingError: As `read_recording`.
+    """
+    try:
+        with open(path, "rb") as f:
+            metadata = _metadata(make_reader(f))
+    except (OSError, ValueError, KeyError, McapError) as e:
+        raise RecordingError(f"{path}: not a readable MCAP recording ({e})") from e
+    if metadata is None:
+        raise RecordingError(f"{path}: not a sandbox recording (no {METADATA} metadata or ticks)")
+    return _start(metadata)
+
+
+def _metadata(reader: McapReader) -> dict[str, str] | None:
+    """The sandbox's metadata record of an open MCAP reader, None without one."""
+    return next((dict(m.metadata) for m in reader.iter_metadata() if m.name == METADATA), None)
 
 
 def _nan(values: list[float | None]) -> list[float]:
@@ -183,8 +209,7 @@ def read_recording(path: str | Path) -> Recording:
     try:
         with open(path, "rb") as f:
             reader = make_reader(f)
-            metadata = next((dict(m.metadata) for m in reader.iter_metadata()
-                             if m.name == METADATA), None)  # fmt: skip
+            metadata = _metadata(reader)
             for _, channel, message in reader.iter_messages(topics=[LEADER_TOPIC, LOOP_TOPIC]):
                 (leader if channel.topic == LEADER_TOPIC else loop).append(json.loads(message.data))
     except (OSError, ValueError, KeyError, McapError) as e:

@@ -67,9 +67,9 @@ def start_point(scene: Scene) -> np.ndarray:
     if len(points):
         return np.array(points[0], dtype=float)
     if scene.leader.kind == "replay":
-        from sandbox.recording import read_recording
+        from sandbox.recording import recording_start
 
-        return read_recording(scene.leader.file).start
+        return recording_start(scene.leader.file)
     return np.array(DEFAULT_START, dtype=float)
 
 

@@ -12,7 +12,7 @@ import pytest
 from mcap.reader import make_reader
 
 from sandbox.errors import SandboxError
-from sandbox.recording import read_recording
+from sandbox.recording import read_recording, recording_start
 from sandbox.runner import run_scene
 from sandbox.scene import load_scene, scene_from_dict
 
@@ -80,6 +80,7 @@ def test_the_recording_is_plain_mcap_with_json_schemas(tmp_path):
     assert times == sorted(times) and times[-1] - times[0] == 198_000_000  # ns, tick times
     rec = read_recording(recording)
     np.testing.assert_array_equal(rec.start, PANDA["leader"]["waypoints"][0]["p"])
+    np.testing.assert_array_equal(recording_start(recording), rec.start)  # metadata alone
     assert json.loads(rec.metadata["boundaries"]) == ["ball"]
 
 
@@ -113,6 +114,7 @@ def test_cli_records_and_replays(tmp_path):
 def test_a_file_that_is_not_a_recording_is_a_user_error(tmp_path):
     junk = tmp_path / "run.mcap"
     junk.write_text("not mcap")
-    with pytest.raises(SandboxError) as info:
-        read_recording(junk)
-    assert str(info.value).startswith(f"{junk}: not a readable MCAP recording (")
+    for read in (read_recording, recording_start):
+        with pytest.raises(SandboxError) as info:
+            read(junk)
+        assert str(info.value).startswith(f"{junk}: not a readable MCAP recording (")
