@@ -13,6 +13,8 @@ and one damped-least-squares IK step towards a tool pose:
 (columns of the current and the target rotation), the rotation vector of the error for
 small errors. The follower calls it once per control period, warm started from the previous
 target, where the target has moved by a few millimetres: the step lands within ~10 um of it.
+`Chain.ik_step` adds what the follower needs to be safe anywhere: a posture pull in the
+null space, a damping that grows with the error, and a per-joint step limit.
 Replacing PyBullet's `getLinkState` and `calculateInverseKinematics` this way removed ~40 us
 of the ~135 us of a tick here (measured in the tick; isolated, they cost 6 and 11 us).
 

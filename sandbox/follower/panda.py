@@ -544,7 +544,7 @@ def _arm_limits(
 @functools.cache
 def elbow_stretch() -> float:
     """Joint 4's angle at which the shoulder-to-wrist distance (joint 2's origin to joint
-    6's) is largest, -0.466 rad [rad].
+    6's) is largest, -0.467 rad for the Panda [rad].
 
     The elbow's two 0.0825-m offsets make the arm longest with the elbow bent by this much,
     not straight. At the edge of the reach both sides of it are a first-order tie, and an IK
