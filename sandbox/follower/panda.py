@@ -34,6 +34,9 @@ Joint-space tracking, eq. (11) with SPEC's sign fix:
 `command_acceleration` is the `direct` framework (SPEC section 6): operational-space control
 of the tool point through the nominal model, its torque held over the period. Any payload
 is unknown to both controllers: they use the plain Panda model, so it acts as a disturbance.
+Near a singularity (a reference out of reach) its task-space inertia is capped
+(`_OSC_EIGENVALUE_FLOOR`), and a joint past its speed limit is braked; neither acts in the
+paper's studies.
 
 The tool point and its velocity are the chain's forward kinematics of the joint state, read
 once per physics step (PyBullet's `getLinkState` gives the same to 3e-7 m, at several times
@@ -106,6 +109,11 @@ _RESET_ITERATIONS = 200
 _RESET_SETTLE_STEPS = 100
 _RESET_POSTURE_GAIN = 0.2
 _NO_STEP_LIMIT = [math.inf] * len(ARM_JOINTS)
+#: The direct framework's task-space inertia inverts the eigenvalues of `J M^-1 J^T`
+#: (inverse effective masses [1/kg], inertias [1/(kg m^2)]) floored at this: at most 33 kg
+#: or kg m^2 near a singularity. Its smallest in Experiment 1 is 0.084; a reference dragged
+#: out of reach drives it to 0, where the plain inverse spun the joints at 76 rad/s.
+_OSC_EIGENVALUE_FLOOR = 0.03
 _ZEROS = [0.0] * len(JOINTS)
 
 
@@ -217,6 +225,7 @@ class PandaFollower:
         self._lower, self._upper = (limit.tolist() for limit in tracking_limits())
         # q_p moves no faster than the joints' speed limits: the IK step's largest move
         self._max_step = [v / (rate_hz * ik_iterations) for v in speed]
+        self._speed = np.array(speed)  # [rad/s]
         self._chain = kernel.load_chain(_urdf_path(), "panda_grasptarget")  # base at the origin
         # The base stands on the ground: that permanent contact costs ~70 us per physics step.
         client.setCollisionFilterPair(self._body, world.ground_id, -1, -1, 0)
@@ -345,11 +354,15 @@ class PandaFollower:
             a_task -= (jacobian - self._jacobian_prev) @ qd * self._rate
         self._jacobian_prev = jacobian
         mass_inv = np.linalg.inv(mass)
-        lam = np.linalg.inv(jacobian @ mass_inv @ jacobian.T)  # (6, 6)
+        # Lambda = (J M^-1 J^T)^-1 with the inverse's eigenvalues floored (module docstring)
+        w, v = np.linalg.eigh(jacobian @ mass_inv @ jacobian.T)
+        lam = (v / np.maximum(w, _OSC_EIGENVALUE_FLOOR)) @ v.T  # (6, 6)
         jacobian_bar = mass_inv @ jacobian.T @ lam  # (7, 6)
         posture = gains.posture_kp * (HOME - q) - gains.posture_kd * qd  # (7,) [N m]
         null_projector_t = np.eye(7) - jacobian.T @ jacobian_bar.T  # N^T (7, 7)
         tau = jacobian.T @ (lam @ a_task) + null_projector_t @ posture + bias[:7]
+        # a joint past its speed limit is braked by its D_f, on the speed above the limit
+        tau -= np.array(gains.joint_kd) * (qd - np.clip(qd, -self._speed, self._speed))
         effort = np.array(self._effort)
         self._held_torque = np.clip(tau, -effort, effort).tolist()
 
