@@ -130,7 +130,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
     scene = load_scene(args.scene, args.overrides)
     check_reach(scene)
-    print(f"{args.scene}: ok ({scene.name}: robot {scene.robot}, {len(scene.objects)} objects, "
+    n = len(scene.objects)
+    print(f"{args.scene}: ok ({scene.name}: robot {scene.robot}, {n} object{'' if n == 1 else 's'}, "
           f"leader {scene.leader.kind})")  # fmt: skip
     return 0
 
