@@ -51,6 +51,8 @@ def _parser() -> argparse.ArgumentParser:
     serve.add_argument("--port", type=int, default=8080)
     serve.add_argument("--record", metavar="FILE", default=None,
                        help="record every tick to FILE (MCAP), from the start to Ctrl-C")  # fmt: skip
+    serve.add_argument("--set", dest="overrides", action="append", default=[],
+                       metavar="KEY=VALUE", help="override a key of the scene by its dotted path")  # fmt: skip
 
     bench = sub.add_parser("bench", help="performance benchmarks (median, p99)")
     bench.add_argument("which", nargs="?", default="all",
@@ -141,7 +143,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from sandbox.ui.app import serve
 
     serve(args.scene or DEFAULT_SCENE, scenes_dir=SCENES_DIR, host=args.host, port=args.port,
-          record=args.record)
+          record=args.record, overrides=args.overrides)
     return 0
 
 

@@ -86,10 +86,11 @@ def test_missing_file_and_yaml_error(tmp_path):
 
 def test_bad_override_and_bad_usage(tmp_path):
     path = write(tmp_path, GOOD)
-    result = sandbox("run", str(path), "--set", "objects.o7.radius=1")
-    assert result.returncode == 2
-    assert result.stderr == ("error: --set: objects.o7.radius: no item 'o7' in objects; "
-                             "allowed: o1 or an index 0\n")  # fmt: skip
+    for command in ("run", "check", "serve"):  # serve refuses it before binding a port
+        result = sandbox(command, str(path), "--set", "objects.o7.radius=1")
+        assert result.returncode == 2, command
+        assert result.stderr == ("error: --set: objects.o7.radius: no item 'o7' in objects; "
+                                 "allowed: o1 or an index 0\n"), command  # fmt: skip
     result = sandbox("reproduce", "sim9")
     assert result.returncode == 2
     assert result.stderr.startswith("error: sandbox reproduce: argument study: invalid choice")

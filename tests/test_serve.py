@@ -39,10 +39,10 @@ def listening_addresses(port: int) -> set[str]:
 
 
 class Served:
-    def __init__(self, port: int) -> None:
+    def __init__(self, port: int, *args: str) -> None:
         self.port = port
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "sandbox", "serve", "--port", str(port)], cwd=ROOT,
+            [sys.executable, "-m", "sandbox", "serve", "--port", str(port), *args], cwd=ROOT,
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
         deadline = time.monotonic() + 120
@@ -71,13 +71,18 @@ def test_binds_to_loopback_only_by_default(served):
     assert listening_addresses(served.port) == {"127.0.0.1"}
 
 
+def tool_position(probe: ViewerProbe) -> np.ndarray:
+    """The tool point the page shows, (3,) [m], once the first update has arrived."""
+    deadline = time.monotonic() + 30
+    while "/tool" not in probe.positions and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return np.array(probe.positions["/tool"])
+
+
 def test_dragging_the_gizmo_moves_the_follower_toward_it(served):
     probe = ViewerProbe(f"ws://127.0.0.1:{served.port}")
     try:
-        deadline = time.monotonic() + 30
-        while "/tool" not in probe.positions and time.monotonic() < deadline:
-            time.sleep(0.1)
-        start = np.array(probe.positions["/tool"])
+        start = tool_position(probe)
         target = start + np.array([0.05, 0.08, -0.05])
         probe.drag_gizmo(tuple(target))
         time.sleep(3.0)
@@ -86,6 +91,20 @@ def test_dragging_the_gizmo_moves_the_follower_toward_it(served):
         probe.close()
     assert np.linalg.norm(target - start) > 0.1
     assert np.linalg.norm(end - target) < 0.01  # free space: the tool reaches the gizmo
+
+
+def test_set_overrides_reach_the_loop_process():
+    """`serve --set`: the loop process runs the overridden scene (here: where it starts)."""
+    start = (0.5, 0.12, 0.27)
+    waypoint = f"leader.waypoints=[{{t: 0.0, p: [{start[0]}, {start[1]}, {start[2]}]}}]"
+    server = Served(free_port(), "--set", waypoint)
+    probe = ViewerProbe(f"ws://127.0.0.1:{server.port}")
+    try:
+        tool = tool_position(probe)
+    finally:
+        probe.close()
+        server.stop()
+    np.testing.assert_allclose(tool, start, atol=2e-3)
 
 
 def drawn_fractions(png_path: Path) -> tuple[float, int, int]:

@@ -14,6 +14,7 @@ import multiprocessing as mp
 import queue
 import signal
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -42,12 +43,15 @@ class SandboxApp:
         host: Interface to bind; 127.0.0.1 unless the user asks for another.
         port: TCP port.
         record: Record the first scene's ticks to this MCAP file (`sandbox.recording`).
+        overrides: `--set` overrides (KEY=VALUE) of the first scene; they apply to it each
+            time it is opened, not to the other scenes of the picker.
     """
 
     def __init__(self, scene_path: Path, scenes_dir: Path, *, host: str, port: int,
-                 record: str | None = None) -> None:  # fmt: skip
+                 record: str | None = None, overrides: Sequence[str] = ()) -> None:  # fmt: skip
         self.scenes = {p.name: p for p in sorted(scenes_dir.glob("*.yaml"))}
         self.scene_path = scene_path
+        self._first, self._overrides = scene_path.resolve(), tuple(overrides)
         self.scene = self._load(scene_path)
         ctx = mp.get_context("spawn")  # no forked PyBullet or viser threads in the child
         self.gizmo_box = Mailbox(4, ctx)
@@ -60,7 +64,7 @@ class SandboxApp:
         self.process = ctx.Process(
             target=run_engine, name="sandbox-loop", daemon=False,
             args=(str(scene_path), self.gizmo_box, self.snapshot_box, self.commands,
-                  self.stop_event, self.errors, record),
+                  self.stop_event, self.errors, record, self._overrides),
         )  # fmt: skip
         self.generation = 1
         self.gripper_closed = False
@@ -78,9 +82,8 @@ class SandboxApp:
             self.close()
             raise
 
-    @staticmethod
-    def _load(path: Path) -> Scene:
-        scene = load_scene(path)
+    def _load(self, path: Path) -> Scene:
+        scene = load_scene(path, self._overrides if path.resolve() == self._first else ())
         check_reach(scene)
         return scene
 
@@ -174,13 +177,16 @@ class SandboxApp:
 
 
 def serve(scene_path: str | Path, *, scenes_dir: Path, host: str = "127.0.0.1",
-          port: int = 8080, record: str | None = None) -> None:  # fmt: skip
+          port: int = 8080, record: str | None = None,
+          overrides: Sequence[str] = ()) -> None:  # fmt: skip
     """Open the sandbox page on http://host:port and run until Ctrl-C.
 
     Raises:
-        SandboxError: The scene is invalid, or its device fails to open in the loop process.
+        SandboxError: The scene or an override is invalid, or its device fails to open in
+            the loop process.
     """
-    app = SandboxApp(Path(scene_path), scenes_dir, host=host, port=port, record=record)
+    app = SandboxApp(Path(scene_path), scenes_dir, host=host, port=port, record=record,
+                     overrides=overrides)
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops as cleanly as Ctrl-C
     try:
         port = app.server.get_port()  # viser moves on to the next port if this one is taken

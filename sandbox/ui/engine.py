@@ -16,6 +16,8 @@ import os
 import queue
 import sys
 from collections import deque
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -224,7 +226,8 @@ def _camera_process(scene: Scene, world, robot_body_id: int) -> CameraCenters:
 
 
 def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: Any,
-               stop: Any, errors: Any, record: str | None = None) -> None:  # fmt: skip
+               stop: Any, errors: Any, record: str | None = None,
+               overrides: Sequence[str] = ()) -> None:  # fmt: skip
     """Entry point of the loop process: run the scene until `stop` is set.
 
     Args:
@@ -237,12 +240,18 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
         errors: Queue that gets the message of a `SandboxError` (e.g. a device that does
             not open) before the process ends.
         record: Record the first scene to this MCAP file.
+        overrides: `--set` overrides of the first scene, applied whenever it is (re)loaded.
     """
     _raise_priority()
     generation = 1
     engine = None
+    first = Path(scene_path).resolve()
+
+    def load(path: str) -> Scene:
+        return load_scene(path, overrides if Path(path).resolve() == first else ())
+
     try:
-        engine = Engine(load_scene(scene_path), gizmo, snapshots, generation, record)
+        engine = Engine(load(scene_path), gizmo, snapshots, generation, record)
         publish_every = max(1, int(round(1.0 / (SNAPSHOT_HZ * engine.scene.dt))))
         k = 0
         while not stop.is_set():
@@ -254,7 +263,7 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
                         if kind == "load":  # a new layout; a reset keeps the viewer's
                             generation += 1
                             scene_path = value
-                        engine = Engine(load_scene(scene_path), gizmo, snapshots, generation)
+                        engine = Engine(load(scene_path), gizmo, snapshots, generation)
                     else:
                         engine.apply((kind, value))
             start = engine.pacer.wait()
