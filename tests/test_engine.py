@@ -8,6 +8,7 @@ from sandbox.mailbox import Mailbox
 from sandbox.paths import DEFAULT_SCENE
 from sandbox.scene import load_scene
 from sandbox.ui.engine import Engine
+from sandbox.ui.panel import perception_status
 from sandbox.ui.snapshot import SnapshotLayout
 
 
@@ -90,9 +91,31 @@ def test_with_the_camera_the_boundaries_follow_the_perception_process():
         assert engine.camera.frames >= 3
         truth = np.array([o.position for o in scene.objects])
         assert np.allclose(engine.safety.centers, truth, atol=0.005)
+        engine.publish()
+        status = engine.layout.decode(snapshots.read()).status
     finally:
         engine.close()
     assert not engine.camera.perception.is_alive()
+    # the panel says where the centres come from: the camera, at some rate, all balls seen
+    assert status["camera_hz"] >= 0.0 and status["tracked"] == len(scene.objects)
+    assert perception_status(status).startswith("perception camera ")
+    assert perception_status(status).endswith(f": {len(scene.objects)} tracked")
+
+
+def test_without_the_camera_the_panel_says_ground_truth():
+    scene = load_scene(DEFAULT_SCENE)
+    snapshots = Mailbox(4096)
+    engine = Engine(scene, Mailbox(4), snapshots, generation=1)
+    try:
+        engine.tick(0.0)
+        engine.publish()
+        status = engine.layout.decode(snapshots.read()).status
+    finally:
+        engine.close()
+    assert status["camera_hz"] == -1.0
+    assert perception_status(status) == "perception ground truth"
+    coasting = {**status, "camera_hz": 14.6, "tracked": 3.0, "coasting": 0.0, "lost": 1.0}
+    assert perception_status(coasting) == "perception camera 15 Hz: 3 tracked, 1 lost"
 
 
 def test_the_ball_task_can_be_done_by_hand_through_the_gizmo():

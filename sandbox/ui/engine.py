@@ -15,6 +15,7 @@ import dataclasses
 import os
 import queue
 import sys
+import time
 from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
@@ -120,6 +121,7 @@ class Engine:
         self.tick_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.safety_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.tick_starts: deque[float] = deque(maxlen=STATS_WINDOW)
+        self.camera_counts: deque[tuple[float, int]] = deque()  # (wall time, frames)
 
     def close(self) -> None:
         """Release the device, finish the recording, close the world."""
@@ -172,6 +174,7 @@ class Engine:
             "gripper_closed": float(loop.gripper_closed),
             "e1": float(out.events.e1) if out else 0.0, "e3": float(out.events.e3) if out else 0.0,
             "e4": float(out.events.e4) if out else 0.0, "rho": out.events.rho if out else 1.0,
+            **self._camera_status(),
         }  # fmt: skip
         zeros = np.zeros(3)
         vectors = {
@@ -193,6 +196,23 @@ class Engine:
         links, objects = self._poses()
         snapshot = Snapshot(status, vectors, links, objects, boundaries)
         self.snapshots.write(self.layout.encode(snapshot))
+
+    def _camera_status(self) -> dict[str, float]:
+        """The camera's frame rate over the last second and its newest frame's track counts."""
+        counts = dict.fromkeys(("tracked", "coasting", "lost"), 0.0)
+        if self.camera is None:
+            return {"camera_hz": -1.0, **counts}
+        now, window = time.monotonic(), self.camera_counts
+        window.append((now, self.camera.frames))
+        while now - window[0][0] > 1.0:
+            window.popleft()
+        span = now - window[0][0]
+        hz = (window[-1][1] - window[0][1]) / span if span > 0.0 else 0.0
+        if self.camera.last is not None:
+            for status in self.camera.last.status:
+                if status in counts:
+                    counts[status] += 1.0
+        return {"camera_hz": hz, **counts}
 
     def _poses(self) -> tuple[np.ndarray, np.ndarray]:
         links = np.zeros((N_LINKS, 7))

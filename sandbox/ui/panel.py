@@ -184,6 +184,7 @@ class Panel:
             f"solver fallbacks {int(s['qp_failures'])}, t = {s['t']:.1f} s "
             f"{' '.join(flags)}",
             leader_status(s, self.leader),
+            perception_status(s),
             *([f"**{self.notice}**"] if self.notice else []),
         ])  # fmt: skip
 
@@ -192,6 +193,15 @@ class Panel:
 LEADER_COUNTERS = (("stale_ticks", "stale ticks"), ("rejected", "rejected references"),
                    ("bad_lines", "bad lines"), ("seq_gaps", "sequence gaps"),
                    ("disconnects", "disconnects"), ("reconnects", "reconnects"))  # fmt: skip
+
+
+def perception_status(status: dict[str, float]) -> str:
+    """The status panel's perception line, e.g. `perception camera 15 Hz: 3 tracked, 1 lost`."""
+    if status["camera_hz"] < 0.0:
+        return "perception ground truth"
+    counts = [f"{int(status[k])} {k}" for k in ("tracked", "coasting", "lost") if status[k]]
+    return f"perception camera {status['camera_hz']:.0f} Hz" + (": " + ", ".join(counts)
+                                                                 if counts else "")  # fmt: skip
 
 
 def leader_status(status: dict[str, float], leader: str) -> str:

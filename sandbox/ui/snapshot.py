@@ -30,6 +30,10 @@ STATUS_FIELDS = (
     "e3",
     "e4",
     "rho",
+    "camera_hz",  # frames the boundary centres got from the camera over the last second; -1: no camera
+    "tracked",  # in the camera's newest frame: balls seen,
+    "coasting",  # ... unseen for a moment (extrapolated),
+    "lost",  # ... unseen for longer (held where last seen)
 )
 VECTORS = ("p_reference", "p_proxy", "p_tool", "u_nominal", "u_safe", "f_feedback")
 PER_BOUNDARY = ("cx", "cy", "cz", "radius", "confidence", "delta_h", "interaction", "e2", "h_tilde")
