@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import numpy as np
 import viser
 from test_serve import free_port
 
 from sandbox.safety import SafetyConfig
 from sandbox.ui.panel import Panel
+from sandbox.ui.snapshot import N_LINKS, PER_BOUNDARY, STATUS_FIELDS, VECTORS, Snapshot
 
 
 def test_invalid_settings_are_refused_with_the_reason_and_valid_ones_sent():
@@ -36,5 +38,25 @@ def test_a_scene_without_boundaries_gets_a_note_instead_of_empty_plots():
                       current_scene="a.yaml", send=lambda c: None, on_gripper=lambda c: None,
                       on_home=lambda: None, on_scene=lambda name: None)  # fmt: skip
         assert set(panel.plots) == {"events"}
+    finally:
+        server.stop()
+
+
+def test_the_status_says_how_far_the_tool_is_behind_the_proxy():
+    """Dragged out of reach, the proxy goes on and the arm stops at its edge: say so."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        panel = Panel(server, names=("b1",), config=SafetyConfig(), scenes=["a.yaml"],
+                      current_scene="a.yaml", send=lambda c: None, on_gripper=lambda c: None,
+                      on_home=lambda: None, on_scene=lambda name: None)  # fmt: skip
+        status = {**dict.fromkeys(STATUS_FIELDS, 0.0), "t": 1.0, "camera_hz": -1.0}
+        vectors = {name: np.zeros(3) for name in VECTORS}
+        vectors["p_proxy"], vectors["p_tool"] = np.array([1.2, 0.0, 0.3]), np.array([0.8, 0.0, 0.0])
+        snap = Snapshot(status, vectors, np.zeros((N_LINKS, 7)), np.zeros((0, 7)),
+                        np.zeros((1, len(PER_BOUNDARY))))  # fmt: skip
+        panel.record(snap)
+        panel.refresh(snap)
+        assert "tool 500 mm from the proxy" in panel.status.content
+        assert "perception ground truth" in panel.status.content
     finally:
         server.stop()

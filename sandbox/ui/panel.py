@@ -178,11 +178,13 @@ class Panel:
         flags = []
         if s["paused"]:
             flags.append("**paused**")
+        # the follower behind its target: a reference out of reach, or a payload
+        lag = float(np.linalg.norm(snap.vectors["p_proxy"] - snap.vectors["p_tool"]))
         self.status.content = "  \n".join([
             f"loop **{s['loop_hz']:.0f} Hz**, late ticks {int(s['late_ticks'])}, "
             f"tick {s['tick_us']:.0f} us, safety step {s['safety_us']:.0f} us",
-            f"solver fallbacks {int(s['qp_failures'])}, t = {s['t']:.1f} s "
-            f"{' '.join(flags)}",
+            f"solver fallbacks {int(s['qp_failures'])}, t = {s['t']:.1f} s, "
+            f"tool {lag * 1e3:.0f} mm from the proxy {' '.join(flags)}",
             leader_status(s, self.leader),
             perception_status(s),
             *([f"**{self.notice}**"] if self.notice else []),
