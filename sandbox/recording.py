@@ -210,12 +210,17 @@ def read_recording(path: str | Path) -> Recording:
         with open(path, "rb") as f:
             reader = make_reader(f)
             metadata = _metadata(reader)
-            for _, channel, message in reader.iter_messages(topics=[LEADER_TOPIC, LOOP_TOPIC]):
+            # in file order: the recorder writes the ticks in time order, and mcap's merge by
+            # log time costs a fifth of the read (4.9 s against 3.9 s for 2 minutes)
+            for _, channel, message in reader.iter_messages(topics=[LEADER_TOPIC, LOOP_TOPIC],
+                                                            log_time_order=False):
                 (leader if channel.topic == LEADER_TOPIC else loop).append(json.loads(message.data))
     except (OSError, ValueError, KeyError, McapError) as e:
         raise RecordingError(f"{path}: not a readable MCAP recording ({e})") from e
     if metadata is None or not leader or len(leader) != len(loop):
         raise RecordingError(f"{path}: not a sandbox recording (no {METADATA} metadata or ticks)")
+    leader.sort(key=lambda m: m["t"])  # a file another tool rewrote out of order (stable)
+    loop.sort(key=lambda m: m["t"])
     return Recording(
         metadata=metadata,
         t=np.array([m["t"] for m in leader]),
