@@ -1,5 +1,5 @@
 /*
- * Reading Python numbers into C doubles, shared by the package's C extensions
+ * Python numbers to C doubles and back, shared by the package's C extensions
  * (sandbox/safety/_kernel.c, sandbox/follower/_kernel.c). Include after <Python.h>.
  */
 #ifndef SANDBOX_FLOATS_H
@@ -47,6 +47,27 @@ static inline int
 read_leading_doubles(PyObject *obj, Py_ssize_t n, double *out, const char *what)
 {
     return read_n_doubles(obj, n, out, what, 0);
+}
+
+/* n doubles as a new tuple (as_list 0) or list (as_list 1) of floats; NULL on failure. */
+static inline PyObject *
+floats_of(const double *values, Py_ssize_t n, int as_list)
+{
+    PyObject *out = as_list ? PyList_New(n) : PyTuple_New(n);
+    if (out == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *item = PyFloat_FromDouble(values[i]);
+        if (item == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        if (as_list)
+            PyList_SET_ITEM(out, i, item);
+        else
+            PyTuple_SET_ITEM(out, i, item);
+    }
+    return out;
 }
 
 #endif

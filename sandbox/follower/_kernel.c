@@ -26,27 +26,6 @@
 #define MAX_JOINTS 16
 #define MAX_ROWS 16 /* of a system solved by cholesky_solve */
 
-/* n floats as a new tuple (as_list 0) or list (as_list 1). */
-static PyObject *
-floats_of(const double *values, Py_ssize_t n, int as_list)
-{
-    PyObject *out = as_list ? PyList_New(n) : PyTuple_New(n);
-    if (out == NULL)
-        return NULL;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        PyObject *item = PyFloat_FromDouble(values[i]);
-        if (item == NULL) {
-            Py_DECREF(out);
-            return NULL;
-        }
-        if (as_list)
-            PyList_SET_ITEM(out, i, item);
-        else
-            PyTuple_SET_ITEM(out, i, item);
-    }
-    return out;
-}
-
 /* x = a^-1 b for a symmetric positive definite a (its lower triangle is read): cholesky_solve. */
 static void
 cholesky_solve(Py_ssize_t n, double a[][MAX_ROWS], const double *b, double *x)

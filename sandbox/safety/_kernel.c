@@ -152,23 +152,6 @@ read_rows3(PyObject *obj, Py_ssize_t n, double (*out)[3], const char *what)
 
 /* -- building results -------------------------------------------------------------------- */
 
-static PyObject *
-tuple3(const double x[3])
-{
-    PyObject *out = PyTuple_New(3);
-    if (out == NULL)
-        return NULL;
-    for (int j = 0; j < 3; j++) {
-        PyObject *item = PyFloat_FromDouble(x[j]);
-        if (item == NULL) {
-            Py_DECREF(out);
-            return NULL;
-        }
-        PyTuple_SET_ITEM(out, j, item);
-    }
-    return out;
-}
-
 /* The double at `offset` in every BoundaryState, as a tuple of floats. */
 static PyObject *
 boundary_doubles(const KernelObject *k, size_t offset)
@@ -491,10 +474,10 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
         }                                                                                  \
         PyTuple_SET_ITEM(result, at++, item);                                              \
     } while (0)
-    PUT(tuple3(u_no));                       /* u_nominal */
-    PUT(tuple3(u_safe));                     /* u_safe */
-    PUT(tuple3(k->p));                       /* position */
-    PUT(tuple3(k->v));                       /* velocity */
+    PUT(floats_of(u_no, 3, 0));              /* u_nominal */
+    PUT(floats_of(u_safe, 3, 0));            /* u_safe */
+    PUT(floats_of(k->p, 3, 0));              /* position */
+    PUT(floats_of(k->v, 3, 0));              /* velocity */
     PUT(BOUNDARY_DOUBLES(k, h_new));         /* h_tilde */
     PUT(BOUNDARY_DOUBLES(k, confidence));    /* confidence */
     PUT(BOUNDARY_DOUBLES(k, delta_h));       /* delta_h */
@@ -944,14 +927,14 @@ Kernel_pending(KernelObject *self, PyObject *Py_UNUSED(ignored))
     PyObject *out = PyTuple_New(3), *item;
     if (out == NULL)
         return NULL;
-    if ((item = tuple3(self->u_nominal)) == NULL)
+    if ((item = floats_of(self->u_nominal, 3, 0)) == NULL)
         goto error;
     PyTuple_SET_ITEM(out, 0, item);
     if ((item = PyTuple_New(self->n)) == NULL)
         goto error;
     PyTuple_SET_ITEM(out, 1, item); /* A, filled below */
     for (Py_ssize_t i = 0; i < self->n; i++) {
-        PyObject *row = tuple3(self->bd[i].a);
+        PyObject *row = floats_of(self->bd[i].a, 3, 0);
         if (row == NULL)
             goto error;
         PyTuple_SET_ITEM(item, i, row);
@@ -1005,13 +988,13 @@ Kernel_finish(KernelObject *self, PyObject *const *args, Py_ssize_t nargs)
 static PyObject *
 Kernel_get_position(KernelObject *self, void *Py_UNUSED(closure))
 {
-    return tuple3(self->p);
+    return floats_of(self->p, 3, 0);
 }
 
 static PyObject *
 Kernel_get_velocity(KernelObject *self, void *Py_UNUSED(closure))
 {
-    return tuple3(self->v);
+    return floats_of(self->v, 3, 0);
 }
 
 static PyObject *
