@@ -40,6 +40,7 @@ from sandbox.scene import ObjectSpec, Scene, load_scene
 from sandbox.studies.report import (
     draw_objects_xy,
     markdown_table,
+    save_figure,
     scene_path,
     text_table,
     write_results,
@@ -298,9 +299,7 @@ def _plot_3d(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
     ax.set_zlabel("z [m]", labelpad=6, rotation=90)
     ax.set_title(f"{study.title}: 3-D paths of the tool point")
     ax.legend(fontsize=8, loc="upper left")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _plot_xy(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
@@ -332,9 +331,7 @@ def _plot_xy(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
                  fontsize=10)  # fmt: skip
     ax.legend(fontsize=7.5, loc="lower right", ncol=1, framealpha=0.9)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _plot_error(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
@@ -359,9 +356,7 @@ def _plot_error(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None
     bottom.grid(alpha=0.3)
     bottom.text(0.01, 0.95, "dotted: the paper's maximum error per method",
                 transform=bottom.transAxes, fontsize=8, va="top")  # fmt: skip
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _plot_delta_h(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
@@ -393,9 +388,7 @@ def _plot_delta_h(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> No
     bottom.set_xlabel("t [s]")
     bottom.legend(fontsize=8, loc="upper left")
     bottom.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _distance_to_goal(run: RunResult) -> float | None:

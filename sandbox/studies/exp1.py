@@ -44,7 +44,13 @@ import numpy as np
 
 from sandbox.runner import RunResult, run_scene
 from sandbox.scene import ObjectSpec, load_scene
-from sandbox.studies.report import markdown_table, scene_path, text_table, write_results
+from sandbox.studies.report import (
+    markdown_table,
+    save_figure,
+    scene_path,
+    text_table,
+    write_results,
+)
 
 SCENE = "exp1_payload.yaml"
 HEAVY_PROXY_MASS = 5.0  # [kg], case 4
@@ -228,9 +234,7 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     ax.set_title("Experiment 1: tool-point trajectories (top view), there and back")
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=2)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "trajectories.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "trajectories.png")
 
     # Error against the baseline over time.
     base = arrays["1"]["p_follower"]
@@ -245,9 +249,7 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     ax.set_title("Experiment 1: time-aligned error against the no-payload baseline")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "error.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "error.png")
 
     # Distance to the obstacle over time.
     fig, ax = plt.subplots(figsize=(9.5, 3.8))
@@ -267,9 +269,7 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     ax.set_title("Experiment 1: distance to the obstacle, while passing it")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "obstacle_distance.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "obstacle_distance.png")
 
     # Smoothness: tool-point acceleration of the three proxy cases.
     fig, ax = plt.subplots(figsize=(8, 3.8))
@@ -283,6 +283,4 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     ax.set_title("Experiment 1: smoothness of the follower, light vs heavy proxy")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "smoothness.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "smoothness.png")

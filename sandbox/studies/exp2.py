@@ -32,7 +32,13 @@ import numpy as np
 
 from sandbox.runner import RunResult, run_scene
 from sandbox.scene import load_scene
-from sandbox.studies.report import markdown_table, scene_path, text_table, write_results
+from sandbox.studies.report import (
+    markdown_table,
+    save_figure,
+    scene_path,
+    text_table,
+    write_results,
+)
 
 #: Tool-point heights and timing of the scripted operator.
 TRAVEL_Z = 0.15  # [m] height of the moves between balls
@@ -247,8 +253,7 @@ def plot(results: dict[str, RunResult], out: Path) -> None:
                         c[2] + r * np.cos(v), color=o.color, alpha=0.8)  # fmt: skip
     ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title="Experiment 2: 3-D path")
     ax.legend()
-    fig.savefig(out / PLOTS[0], dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / PLOTS[0])
 
     fig, axes = plt.subplots(1, len(scene.objects), figsize=(4 * len(scene.objects), 4))
     for ax, o in zip(np.atleast_1d(axes), scene.objects, strict=True):
@@ -264,9 +269,7 @@ def plot(results: dict[str, RunResult], out: Path) -> None:
         ax.set(xlim=(0, 0.12), ylim=(0, 0.16), aspect="equal", title=f"{o.name} ({o.role})",
                xlabel="horizontal distance to centre [m]", ylabel="tool z [m]")  # fmt: skip
     np.atleast_1d(axes)[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / PLOTS[1], dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / PLOTS[1])
 
     a = arrays["ia-acbf"]
     names = results["ia-acbf"].trace.names
@@ -280,5 +283,4 @@ def plot(results: dict[str, RunResult], out: Path) -> None:
     ax1.set(ylabel="confidence c_t", title="IA-ACBF: confidence and boundary adaptation")
     ax2.set(ylabel="delta h [mm]", xlabel="t [s]")
     ax1.legend(fontsize=8)
-    fig.savefig(out / PLOTS[2], dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / PLOTS[2])

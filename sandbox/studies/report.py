@@ -44,6 +44,13 @@ def write_results(out: Path, results: dict, table_md: str) -> None:
     (out / "table.md").write_text(table_md + "\n")
 
 
+def save_figure(fig: plt.Figure, path: Path) -> None:
+    """Lay out, write (PNG, 120 dpi) and close a study's figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def draw_objects_xy(ax: plt.Axes, scene: Scene, *, boundaries: bool = True) -> None:
     """Objects (and their initial safety boundaries, dashed) in the x-y plane."""
     for o in scene.objects:

@@ -25,6 +25,7 @@ from sandbox.scene import load_scene
 from sandbox.studies.report import (
     draw_objects_xy,
     markdown_table,
+    save_figure,
     scene_path,
     text_table,
     write_results,
@@ -123,9 +124,7 @@ def _plot(out: Path, runs: dict[str, RunResult]) -> None:
     ax.set_ylabel("y [m]")
     ax.set_title("Simulation 1: trajectories")
     ax.legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
-    fig.savefig(out / "trajectories.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "trajectories.png")
 
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for case, run in runs.items():
@@ -144,6 +143,4 @@ def _plot(out: Path, runs: dict[str, RunResult]) -> None:
     ax.set_ylabel("distance to nearest obstacle [m]")
     ax.set_title("Obstacle distance (below 0: penetration)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "obstacle_distance.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "obstacle_distance.png")
