@@ -142,12 +142,24 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from sandbox.paths import DEFAULT_SCENE, SCENES_DIR
     from sandbox.ui.app import serve
 
-    serve(args.scene or DEFAULT_SCENE, scenes_dir=SCENES_DIR, host=args.host, port=args.port,
-          record=args.record, overrides=args.overrides)
+    serve(
+        args.scene or DEFAULT_SCENE,
+        scenes_dir=SCENES_DIR,
+        host=args.host,
+        port=args.port,
+        record=args.record,
+        overrides=args.overrides,
+    )
     return 0
 
 
-COMMANDS = {"serve": _cmd_serve, "run": _cmd_run, "reproduce": _cmd_reproduce, "bench": _cmd_bench, "check": _cmd_check}
+COMMANDS = {
+    "serve": _cmd_serve,
+    "run": _cmd_run,
+    "reproduce": _cmd_reproduce,
+    "bench": _cmd_bench,
+    "check": _cmd_check,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -125,20 +125,25 @@ def compute_metrics(
         "task_success": task_success,
         "max_path_error_m": float(np.max(path_error, initial=0.0)),
         "mean_path_error_m": float(np.mean(path_error)) if len(path_error) else 0.0,
-        "min_clearance_m": {name: float(np.nanmin(c)) if np.any(~np.isnan(c)) else None
-                            for name, c in clearance.items()},  # fmt: skip
+        "min_clearance_m": {
+            name: float(np.nanmin(c)) if np.any(~np.isnan(c)) else None
+            for name, c in clearance.items()
+        },  # fmt: skip
         "collisions": int(sum(episodes(contact[name]) for name in obstacles if name in contact)),
         "min_boundary_margin_m": float(np.min(h[np.isfinite(h)])) if h.size else None,
         "boundary_violations": int(np.count_nonzero(np.any(h < -VIOLATION_TOLERANCE, axis=1)))
         if h.size
         else 0,
         "qp_failures": int(np.count_nonzero(~arrays["qp_ok"])),
-        "max_delta_h_m": {n: float(np.max(arrays["delta_h"][:, i], initial=0.0))
-                          for i, n in enumerate(names)},  # fmt: skip
-        "final_delta_h_m": {n: float(arrays["delta_h"][-1, i]) if trace.length else 0.0
-                            for i, n in enumerate(names)},  # fmt: skip
-        "solve_paths": {p: int(np.count_nonzero(arrays["solve_path"] == i))
-                        for i, p in enumerate(SOLVE_PATHS)},  # fmt: skip
+        "max_delta_h_m": {
+            n: float(np.max(arrays["delta_h"][:, i], initial=0.0)) for i, n in enumerate(names)
+        },  # fmt: skip
+        "final_delta_h_m": {
+            n: float(arrays["delta_h"][-1, i]) if trace.length else 0.0 for i, n in enumerate(names)
+        },  # fmt: skip
+        "solve_paths": {
+            p: int(np.count_nonzero(arrays["solve_path"] == i)) for i, p in enumerate(SOLVE_PATHS)
+        },  # fmt: skip
         "leader": {
             "kind": leader.kind,
             "stale_ticks": int(np.count_nonzero(arrays["stale"])),

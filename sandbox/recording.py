@@ -212,8 +212,9 @@ def read_recording(path: str | Path) -> Recording:
             metadata = _metadata(reader)
             # in file order: the recorder writes the ticks in time order, and mcap's merge by
             # log time costs a fifth of the read (4.9 s against 3.9 s for 2 minutes)
-            for _, channel, message in reader.iter_messages(topics=[LEADER_TOPIC, LOOP_TOPIC],
-                                                            log_time_order=False):
+            for _, channel, message in reader.iter_messages(
+                topics=[LEADER_TOPIC, LOOP_TOPIC], log_time_order=False
+            ):
                 (leader if channel.topic == LEADER_TOPIC else loop).append(json.loads(message.data))
     except (OSError, ValueError, KeyError, McapError) as e:
         raise RecordingError(f"{path}: not a readable MCAP recording ({e})") from e

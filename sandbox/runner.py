@@ -50,8 +50,9 @@ class RunResult:
 def boundaries_of(scene: Scene) -> list[Boundary]:
     """The safety boundaries of a scene: one per object that has a `boundary_radius`."""
     return [
-        Boundary(name=o.name, center=o.position, radius=o.boundary_radius,
-                 adaptation=dict(o.adaptation))  # fmt: skip
+        Boundary(
+            name=o.name, center=o.position, radius=o.boundary_radius, adaptation=dict(o.adaptation)
+        )  # fmt: skip
         for o in scene.objects
         if o.boundary_radius is not None
     ]
@@ -370,4 +371,3 @@ def summary(metrics: dict) -> str:
         f"{timing['safety_us']['p99']:.0f} us"
     )
     return "\n".join(lines)
-

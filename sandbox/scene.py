@@ -811,8 +811,9 @@ def _follower(at: _At, value: object, *, robot: str) -> FollowerSpec:
     return FollowerSpec(
         **_present(
             payload=follower.section("payload", _payload),
-            gripper_yaw_deg=follower.get("gripper_yaw_deg", _number, unit="deg", low=-180.0,
-                                         high=180.0),  # fmt: skip
+            gripper_yaw_deg=follower.get(
+                "gripper_yaw_deg", _number, unit="deg", low=-180.0, high=180.0
+            ),  # fmt: skip
             mass_error=follower.get("mass_error", _number, unit="kg", low=-1.0, low_open=True),
             disturbance=follower.section("disturbance", _disturbance),
         )

@@ -126,7 +126,11 @@ def test_fixed_boundaries_are_never_crossed(seed, n_boundaries, speed):
     while np.any(np.linalg.norm(centers - start, axis=1) < radii + 1e-3):
         start = rng.uniform(-0.3, 0.3, 3)
     layer = layer_with(
-        [Boundary(f"b{i}", c, float(r)) for i, (c, r) in enumerate(zip(centers, radii, strict=False))], start
+        [
+            Boundary(f"b{i}", c, float(r))
+            for i, (c, r) in enumerate(zip(centers, radii, strict=False))
+        ],
+        start,
     )
     # Straight dives at the centres of random boundaries, then random points, at `speed`.
     targets = [centers[rng.integers(n_boundaries)] if k % 2 == 0 else rng.uniform(-0.3, 0.3, 3)

@@ -50,17 +50,27 @@ def test_check_accepts_a_good_scene(tmp_path):
     "edit,message",
     [
         (("robot: point2d", "robot: ur5"), "robot: 'ur5' is not allowed; allowed: panda, point2d"),
-        (("duration_s: 1.0", "duration_s: 1.0\nspeed: 3"),
-         "speed: unknown key; allowed: version, name, description, robot, rate_hz, duration_s, "
-         "safety, follower, leader, objects, perception, task"),
-        (("radius: 0.05,", "radius: -0.05,"),
-         "objects[0].radius: must be a number > 0 [m], got -0.05"),
-        (("{t: 0.8,", "{t: 0.0,"),
-         "leader.waypoints[1].t: times must be strictly increasing, got 0.0 after 0.0"),
-        (("duration_s: 1.0", "duration_s: 1.0\nsafety: {proxy_mass: -1}"),
-         "safety.proxy_mass: must be > 0, got -1.0"),
-        (("shape: sphere", "shape: cube"),
-         "objects[0].shape: 'cube' is not allowed; allowed: box, sphere"),
+        (
+            ("duration_s: 1.0", "duration_s: 1.0\nspeed: 3"),
+            "speed: unknown key; allowed: version, name, description, robot, rate_hz, duration_s, "
+            "safety, follower, leader, objects, perception, task",
+        ),
+        (
+            ("radius: 0.05,", "radius: -0.05,"),
+            "objects[0].radius: must be a number > 0 [m], got -0.05",
+        ),
+        (
+            ("{t: 0.8,", "{t: 0.0,"),
+            "leader.waypoints[1].t: times must be strictly increasing, got 0.0 after 0.0",
+        ),
+        (
+            ("duration_s: 1.0", "duration_s: 1.0\nsafety: {proxy_mass: -1}"),
+            "safety.proxy_mass: must be > 0, got -1.0",
+        ),
+        (
+            ("shape: sphere", "shape: cube"),
+            "objects[0].shape: 'cube' is not allowed; allowed: box, sphere",
+        ),
     ],
 )
 def test_bad_scenes_exit_2_with_one_exact_message(tmp_path, edit, message):

@@ -108,6 +108,7 @@ def test_the_shipped_scene_is_the_helpers_script():
     assert np.array_equal(scene.leader.times, expected.leader.times)
     assert np.array_equal(scene.leader.points, expected.leader.points)
     assert scene.leader.gripper == expected.leader.gripper
+
     def spec(o):
         return o.name, o.position.tolist(), o.radius, o.color, o.role, o.boundary_radius, o.mass
 

@@ -170,6 +170,7 @@ def test_a_far_target_is_approached_in_short_steps_that_never_raise_the_error():
     assert np.max(np.abs(step)) == pytest.approx(0.005, rel=1e-12)
     np.testing.assert_allclose(step, free_step * 0.005 / np.max(np.abs(free_step)), rtol=1e-9,
                                atol=1e-12)  # fmt: skip
+
     def task_error(q: list[float]) -> float:
         """|e| of the step: position, then half the cross products of the rotation's columns."""
         position, rotation = chain.fk(q)
@@ -289,8 +290,9 @@ def test_the_pd_is_eq_11_on_the_state_the_step_reaches(inputs):
     np.testing.assert_allclose(np.subtract(tau, bias), expected, rtol=1e-7, atol=1e-7)
     if kernel.KERNEL_AVAILABLE:
         limit = [20.0] * 7
-        assert (kernel.stable_pd(mass, kp, kd, q_p, q, qd_p, qd, bias, limit, dt)
-                == kernel.py_stable_pd(mass, kp, kd, q_p, q, qd_p, qd, bias, limit, dt))
+        assert kernel.stable_pd(
+            mass, kp, kd, q_p, q, qd_p, qd, bias, limit, dt
+        ) == kernel.py_stable_pd(mass, kp, kd, q_p, q, qd_p, qd, bias, limit, dt)
 
 
 def test_the_pd_tends_to_the_explicit_one_as_the_step_shrinks():

@@ -14,10 +14,19 @@ FREE = {
     "robot": "panda",
     "duration_s": 2.5,
     "safety": {"method": "ia-acbf"},
-    "leader": {"waypoints": [{"t": 0.0, "p": [0.45, -0.1, 0.25]},
-                             {"t": 2.0, "p": [0.45, 0.1, 0.25]}]},  # fmt: skip
-    "objects": [{"name": "ball", "shape": "sphere", "radius": 0.03, "color": "red",
-                 "position": [0.6, 0.2, 0.03], "boundary_radius": 0.05}],  # fmt: skip
+    "leader": {
+        "waypoints": [{"t": 0.0, "p": [0.45, -0.1, 0.25]}, {"t": 2.0, "p": [0.45, 0.1, 0.25]}]
+    },  # fmt: skip
+    "objects": [
+        {
+            "name": "ball",
+            "shape": "sphere",
+            "radius": 0.03,
+            "color": "red",
+            "position": [0.6, 0.2, 0.03],
+            "boundary_radius": 0.05,
+        }
+    ],  # fmt: skip
     "task": {"kind": "reach_goal", "goal": [0.45, 0.1, 0.25], "tolerance": 0.01},
 }
 

@@ -107,8 +107,7 @@ def py_stable_pd(
     """
     n = len(kp)
     pd = [
-        kp[i] * (q_target[i] - q[i] - dt * qd[i]) + kd[i] * (qd_target[i] - qd[i])
-        for i in range(n)
+        kp[i] * (q_target[i] - q[i] - dt * qd[i]) + kd[i] * (qd_target[i] - qd[i]) for i in range(n)
     ]
     a = [list(mass[i][:n]) for i in range(n)]
     for i in range(n):

@@ -1,6 +1,6 @@
 """The safety layer: virtual proxy, barrier QP (OSQP) and IA-ACBF. Pure numpy + osqp.
 
-    from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
+from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
 """
 
 from sandbox.safety.barrier import Boundary, barrier_rows

@@ -170,6 +170,4 @@ def check_adaptation(c1: float, c2: float, dh_min: float, dh_max: float | None) 
     if dh_max is not None:
         _check_range("delta_h_max", dh_max)
         if dh_max < dh_min:
-            raise ConfigError(
-                f"delta_h_max must be >= delta_h_min, got {dh_max!r} < {dh_min!r}"
-            )
+            raise ConfigError(f"delta_h_max must be >= delta_h_min, got {dh_max!r} < {dh_min!r}")

@@ -509,8 +509,9 @@ class SafetyLayer:
             velocity=self._v,
             h_tilde=tuple(h_new),
             confidence=tuple(self._intention.confidence),
-            delta_h=new_delta_h if not any(self._margins) else
-            tuple(d + m for d, m in zip(new_delta_h, self._margins, strict=True)),
+            delta_h=new_delta_h
+            if not any(self._margins)
+            else tuple(d + m for d, m in zip(new_delta_h, self._margins, strict=True)),
             interaction=interaction,
             events=events,
             qp_ok=qp_ok,

@@ -185,8 +185,9 @@ def serve(scene_path: str | Path, *, scenes_dir: Path, host: str = "127.0.0.1",
         SandboxError: The scene or an override is invalid, or its device fails to open in
             the loop process.
     """
-    app = SandboxApp(Path(scene_path), scenes_dir, host=host, port=port, record=record,
-                     overrides=overrides)
+    app = SandboxApp(
+        Path(scene_path), scenes_dir, host=host, port=port, record=record, overrides=overrides
+    )
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops as cleanly as Ctrl-C
     try:
         port = app.server.get_port()  # viser moves on to the next port if this one is taken

@@ -327,4 +327,3 @@ def _drain(commands: Any) -> list[tuple[str, Any]]:
             return items
         except (EOFError, OSError):  # the viewer is gone
             return items
-
