@@ -16,6 +16,7 @@ import numpy as np
 from sandbox.safety import Boundary, SafetyConfig, SafetyLayer, barrier_rows
 from sandbox.safety.layer import KERNEL_AVAILABLE
 from sandbox.safety.qp import QPFailure, SafetyQP
+from sandbox.scene import Scene, scene_from_dict
 
 WORKSPACE_CENTER = np.array([0.45, 0.0, 0.3])
 LEG_S = 0.5  # [s] duration of one leg of the benchmark operator
@@ -29,11 +30,15 @@ class SafetyTrace:
         boundaries: The boundaries, placed on or near the reference path.
         references: (k, 3) reference per tick [m].
         dt: Tick [s].
+        times: (w,) times of the waypoints the references interpolate [s].
+        waypoints: (w, 3) the waypoints [m].
     """
 
     boundaries: tuple[Boundary, ...]
     references: np.ndarray
     dt: float
+    times: np.ndarray
+    waypoints: np.ndarray
 
 
 def safety_trace(n_boundaries: int, *, steps: int = 5000, seed: int = 7, dt: float = 0.002
@@ -64,8 +69,9 @@ def safety_trace(n_boundaries: int, *, steps: int = 5000, seed: int = 7, dt: flo
         waypoints += [target, target, free_point()]  # reach in, push for a leg, back out
     times = np.arange(len(waypoints)) * LEG_S
     t = np.arange(steps) * dt
-    references = np.stack([np.interp(t, times, np.array(waypoints)[:, j]) for j in range(3)], 1)
-    return SafetyTrace(boundaries, references, dt)
+    points = np.array(waypoints)
+    references = np.stack([np.interp(t, times, points[:, j]) for j in range(3)], 1)
+    return SafetyTrace(boundaries, references, dt, times, points)
 
 
 def _stats(samples_s: list[float]) -> dict[str, float]:
@@ -179,31 +185,53 @@ def format_safety(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+#: The benchmark's balls: static, so small that the gripper never touches one (the smallest
+#: boundary is 3 cm), so the physics costs what it costs in free space [m].
+BENCH_BALL_RADIUS = 0.005
+
+
+def bench_scene(trace: SafetyTrace) -> Scene:
+    """The Panda among the trace's boundaries, each around a small static ball, driven
+    along the trace's waypoints by a scripted leader."""
+    data = {
+        "version": 1,
+        "name": "bench-tick",
+        "robot": "panda",
+        "rate_hz": 1.0 / trace.dt,
+        "duration_s": len(trace.references) * trace.dt,
+        "leader": {
+            "kind": "scripted",
+            "waypoints": [{"t": float(t), "p": p.tolist()}
+                          for t, p in zip(trace.times, trace.waypoints, strict=True)],
+        },
+        "objects": [
+            {"name": b.name, "shape": "sphere", "radius": BENCH_BALL_RADIUS,
+             "position": b.center.tolist(), "movable": False, "role": "obstacle",
+             "boundary_radius": b.radius}
+            for b in trace.boundaries
+        ],
+    }  # fmt: skip
+    return scene_from_dict(data, "bench tick")
+
+
 def bench_tick(*, steps: int = 3000, block: int = 100) -> dict:
     """Time one full Panda tick with 4 boundaries against the PyBullet floor, interleaved.
 
-    A full tick is leader sample, safety step, inverse kinematics, joint PD torque and the
-    physics step (`ControlLoop.tick` without recording). The floor is what PyBullet alone
-    costs per tick: per physics step one joint-state read, one torque write and one
+    A full tick is what a run's tick is (`Session.loop.tick`, without the trace and the
+    judges): leader sample, safety step, inverse kinematics, joint PD torque, the physics
+    step and the object handling. The floor is what PyBullet alone costs per tick, in the
+    same world: per physics step one joint-state read, one torque write and one
     `stepSimulation`. Blocks of `block` ticks of each alternate, so both see the same load.
     """
     from sandbox._pybullet import pybullet
-    from sandbox.follower.panda import ARM_JOINTS, JOINTS, PandaFollower
-    from sandbox.leader.scripted import ScriptedLeader
-    from sandbox.loop import ControlLoop
-    from sandbox.runner import PANDA_SUBSTEPS
-    from sandbox.world import World
+    from sandbox.follower.panda import ARM_JOINTS, JOINTS
+    from sandbox.session import PANDA_SUBSTEPS, Session
 
     trace = safety_trace(4, steps=steps)
-    world = World((), dt_physics=trace.dt / PANDA_SUBSTEPS)
-    try:
-        follower = PandaFollower(world, rate_hz=1.0 / trace.dt, substeps=PANDA_SUBSTEPS)
-        follower.reset(trace.references[0])
-        times = np.arange(steps) * trace.dt
-        leader = ScriptedLeader(times, trace.references)
-        layer = SafetyLayer(SafetyConfig(), trace.boundaries, trace.references[0], dt=trace.dt)
-        loop = ControlLoop(safety=layer, follower=follower, leader=leader, dt=trace.dt)
-        body, cid = follower.body_id, world.client_id
+    with Session.from_scene(bench_scene(trace), judge=False) as session:
+        loop, robot, world = session.loop, session.follower.body, session.world
+        assert robot is not None and world is not None
+        body, cid = robot.body_id, world.client_id
         hold = [0.0] * len(ARM_JOINTS)
         full, floor = [], []
         clock = time.perf_counter
@@ -221,8 +249,6 @@ def bench_tick(*, steps: int = 3000, block: int = 100) -> dict:
                                                        forces=hold, physicsClientId=cid)  # fmt: skip
                     pybullet.stepSimulation(physicsClientId=cid)
                 floor.append(clock() - t0)
-    finally:
-        world.close()
     full_stats, floor_stats = _stats(full), _stats(floor)
     return {
         "boundaries": 4,

@@ -127,8 +127,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from sandbox.runner import check_reach
     from sandbox.scene import load_scene
+    from sandbox.session import check_reach
 
     scene = load_scene(args.scene, args.overrides)
     check_reach(scene)

@@ -1,7 +1,8 @@
 """Objects in the loop: grasp assist, boundaries that follow the objects, held-object rules.
 
-Called after every tick (`ControlLoop(on_tick=...)`, and `serve`'s engine), it keeps the
-safety layer's boundaries in step with the PyBullet world:
+A listener of the control loop (`ControlLoop(listeners=...)`, built by `sandbox.session`
+for headless runs and `serve` alike), called after every tick, it keeps the safety layer's
+boundaries in step with the PyBullet world:
 
 - **Grasp assist.** When the gripper is closed and both fingers touch a movable object, the
   object is held by a fixed constraint to the hand where it is (`World.attach`); opening the
@@ -29,13 +30,13 @@ from collections.abc import Callable
 
 import numpy as np
 
+from sandbox.follower.base import Follower, RobotBody
 from sandbox.safety import SafetyLayer
 from sandbox.scene import Scene
+from sandbox.tick import Tick
 from sandbox.world import World
 
 MOVE_TOLERANCE = 1e-5  # [m] a ball that moved less keeps its boundary where it was
-HAND_LINK = 8  # panda_hand: holds a grasped object
-FINGER_LINKS = (9, 10)  # panda_leftfinger, panda_rightfinger
 
 #: A source of boundary centres other than the world's truth: called with the tick index,
 #: returns (centres (n, 3), velocities (n, 3)) in boundary order, or None to keep the last.
@@ -48,20 +49,26 @@ class ObjectHandling:
     Args:
         scene: The scene (objects and their boundaries).
         world: Its PyBullet world.
-        follower: The Panda (`body_id`, `gripper_closed`).
+        follower: The robot; it must have a body in `world` (`Follower.body`).
         safety: The safety layer whose boundaries are the scene's `boundary_radius` objects.
         centers_source: Where boundary centres come from; None: the world's truth.
     """
 
-    def __init__(self, scene: Scene, world: World, follower, safety: SafetyLayer, *,
+    def __init__(self, scene: Scene, world: World, follower: Follower, safety: SafetyLayer, *,
                  centers_source: CentersSource | None = None) -> None:  # fmt: skip
+        if follower.body is None:
+            raise TypeError("object handling needs a robot with a body in the world")
         self.world, self.follower, self.safety = world, follower, safety
-        self.body_id = follower.body_id
+        self.robot: RobotBody = follower.body
+        self.body_id = self.robot.body_id
         self.boundary_names = safety.names
         self.movable = frozenset(o.name for o in scene.objects if o.movable)
         self.radius = {o.name: float(o.radius) if o.shape == "sphere" else 0.0
                        for o in scene.objects}  # fmt: skip
         self.centers_source = centers_source
+        # Static objects never move: with no movable one among the boundaries, the centres
+        # are set once, on the first tick.
+        self._static = not self.movable.intersection(self.boundary_names)
         self.held: str | None = None
         self._constraint: int | None = None
         self._returning: set[str] = set()  # released, boundary off until the proxy is out
@@ -69,26 +76,26 @@ class ObjectHandling:
         self._last_centers: list | None = None  # as last given to the safety layer
         self._force_update = True
 
-    def __call__(self, k: int) -> None:
+    def __call__(self, tick: Tick) -> None:
         closed = self.follower.gripper_closed
         if self.held is not None and not closed:
             self._release()
         elif self.held is None and closed:
             self._try_grasp()
-        self._update_centers(k)
+        self._update_centers(tick.k)
         if self._returning:
             self._reenable()
 
     def _try_grasp(self) -> None:
-        world, body = self.world, self.body_id
-        left = world.link_contacts(body, FINGER_LINKS[0]) & self.movable
+        world, body, (left_finger, right_finger) = self.world, self.body_id, self.robot.finger_links
+        left = world.link_contacts(body, left_finger) & self.movable
         if not left:
             return
-        both = left & world.link_contacts(body, FINGER_LINKS[1])
+        both = left & world.link_contacts(body, right_finger)
         if not both:
             return
         name = min(both)  # two objects between the fingers: either, deterministically
-        self._constraint = world.attach(name, body, HAND_LINK)
+        self._constraint = world.attach(name, body, self.robot.hand_link)
         self.held = name
         self.grasps += 1
         self._returning.discard(name)
@@ -123,6 +130,8 @@ class ObjectHandling:
             return
         # The truth: re-set the boundaries only when a ball other than the held one (whose
         # boundary is off) moved by more than MOVE_TOLERANCE, ~10 us a tick when all rest.
+        if self._static and not self._force_update:
+            return
         centers = self.world.object_positions(names)
         last, held, tol = self._last_centers, self.held, MOVE_TOLERANCE
         if last is not None and not self._force_update and all(
@@ -178,7 +187,7 @@ class CameraCenters:
         self.frames = 0
 
     def __call__(self, k: int) -> tuple[np.ndarray, np.ndarray] | None:
-        t = (k + 1) * self.dt  # on_tick(k) runs after tick k's physics step
+        t = (k + 1) * self.dt  # called after tick k's physics step
         if k % self.every == 0:
             poses = self._read_poses(self.world, self.robot_body_id, t=t)
             if self.synchronous:

@@ -10,10 +10,11 @@ Topics, one message of each per tick, log time = recording start + tick time:
 - `/leader` (`sandbox.LeaderSample`): what the leader gave the loop this tick: `t` (tick
   time [s]), `sample_t` (when the source produced it [s] or null), `position` (world [m];
   a non-finite value is written as null), `gripper_closed`, `stale`.
-- `/loop` (`sandbox.LoopState`): `t`, `p_reference` (the reference used, held while stale),
-  `p_proxy`, `v_proxy`, `p_follower`, `u_nominal`, `u_safe`, `f_feedback`, per boundary
-  `h_tilde`, `delta_h`, `confidence`, `interaction` (in the order of the metadata's
-  `boundaries`), `gripper_closed`, `stale`, `rejected`, `qp_ok`, `solve_path`.
+- `/loop` (`sandbox.LoopState`): the tick's recorded quantities (`sandbox.tick.QUANTITIES`
+  with `recorded`): `t`, `p_reference` (the reference used, held while stale), `p_proxy`,
+  `v_proxy`, `p_follower`, `u_nominal`, `u_safe`, per boundary `h_tilde`, `confidence`,
+  `delta_h`, `interaction` (in the order of the metadata's `boundaries`), `qp_ok`,
+  `solve_path`, `gripper_closed`, `stale`, `rejected`, `f_feedback`.
 
 Metadata `sandbox.recording`: `format_version`, `scene`, `scene_file`, `robot`, `rate_hz`,
 `start` (the run's start point, JSON) and `boundaries` (JSON list of names).
@@ -36,11 +37,9 @@ from mcap.reader import McapReader, make_reader
 from mcap.writer import Writer
 
 from sandbox.errors import SandboxError
-from sandbox.leader.base import LeaderSample
+from sandbox.tick import QUANTITIES, Tick, json_schema, json_value
 
 if TYPE_CHECKING:
-    from sandbox.loop import ControlLoop
-    from sandbox.safety import StepResult
     from sandbox.scene import Scene
 
 FORMAT_VERSION = "1"
@@ -48,7 +47,7 @@ METADATA = "sandbox.recording"
 LEADER_TOPIC, LOOP_TOPIC = "/leader", "/loop"
 
 _VEC3 = {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3}
-_PER_BOUNDARY = {"type": "array", "items": {"type": "number"}}
+_RECORDED = tuple(q for q in QUANTITIES if q.recorded)
 LEADER_SCHEMA = {
     "title": "sandbox.LeaderSample", "type": "object",
     "properties": {
@@ -59,19 +58,10 @@ LEADER_SCHEMA = {
     },
 }  # fmt: skip
 LOOP_SCHEMA = {
-    "title": "sandbox.LoopState", "type": "object",
-    "properties": {
-        "t": {"type": "number", "description": "tick time [s]"},
-        **{name: {**_VEC3, "description": f"{name} [{unit}]"} for name, unit in (
-            ("p_reference", "m"), ("p_proxy", "m"), ("v_proxy", "m/s"), ("p_follower", "m"),
-            ("u_nominal", "N"), ("u_safe", "N"), ("f_feedback", "N"))},
-        **{name: _PER_BOUNDARY for name in ("h_tilde", "delta_h", "confidence")},
-        "interaction": {"type": "array", "items": {"type": "boolean"}},
-        "gripper_closed": {"type": "boolean"}, "stale": {"type": "boolean"},
-        "rejected": {"type": "boolean"}, "qp_ok": {"type": "boolean"},
-        "solve_path": {"type": "string"},
-    },
-}  # fmt: skip
+    "title": "sandbox.LoopState",
+    "type": "object",
+    "properties": {q.name: json_schema(q) for q in _RECORDED},
+}
 
 
 class RecordingError(SandboxError):
@@ -83,7 +73,8 @@ def _vec(values) -> list[float | None]:
 
 
 class Recorder:
-    """Writes one run to an MCAP file; give it to `ControlLoop(recorder=...)`.
+    """Writes one run to an MCAP file: a listener of the control loop
+    (`ControlLoop(listeners=[recorder])`), closed when the run ends.
 
     Args:
         path: The file to write (replaced if it exists).
@@ -119,23 +110,15 @@ class Recorder:
         self._sequence = 0
         self._closed = False
 
-    def record(self, loop: ControlLoop, t: float, sample: LeaderSample, out: StepResult) -> None:
-        """Write tick `t` [s]: the leader's sample and the loop's state after the tick."""
+    def __call__(self, tick: Tick) -> None:
+        """Write one tick: the leader's sample and the loop's state after the tick."""
+        t, sample = tick.t, tick.sample
         log_time, now = self._start_ns + round(t * 1e9), time.time_ns()
         leader = {
             "t": t, "sample_t": sample.t, "position": _vec(sample.position),
             "gripper_closed": bool(sample.gripper_closed), "stale": bool(sample.stale),
         }  # fmt: skip
-        state = {
-            "t": t, "p_reference": _vec(loop.p_reference), "p_proxy": _vec(out.position),
-            "v_proxy": _vec(out.velocity), "p_follower": _vec(loop.p_follower),
-            "u_nominal": _vec(out.u_nominal), "u_safe": _vec(out.u_safe),
-            "f_feedback": _vec(loop.force_feedback), "h_tilde": _vec(out.h_tilde),
-            "delta_h": _vec(out.delta_h), "confidence": _vec(out.confidence),
-            "interaction": [bool(i) for i in out.interaction],
-            "gripper_closed": loop.gripper_closed, "stale": loop.stale,
-            "rejected": loop.rejected, "qp_ok": bool(out.qp_ok), "solve_path": out.solve_path,
-        }  # fmt: skip
+        state = {q.name: json_value(q, q.value(tick)) for q in _RECORDED}
         for channel, message in ((self._leader_channel, leader), (self._loop_channel, state)):
             self._writer.add_message(channel, log_time, json.dumps(message).encode(), now,
                                      self._sequence)  # fmt: skip

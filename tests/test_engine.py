@@ -121,8 +121,8 @@ def test_without_the_camera_the_panel_says_ground_truth():
 def test_the_ball_task_can_be_done_by_hand_through_the_gizmo():
     """The serve engine, fed as the page feeds it (the gizmo pose and gripper at ~30 Hz,
     held in between), sorts the balls along the shipped scene's operator script."""
+    from sandbox.judges import judge_sort_halves
     from sandbox.leader.scripted import ScriptedLeader
-    from sandbox.runner import judge_sort_halves
 
     scene = load_scene(DEFAULT_SCENE)
     hand = ScriptedLeader(scene.leader.times, scene.leader.points,

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sandbox.runner import judge_sort_halves, run_scene
+from sandbox.judges import judge_sort_halves
+from sandbox.runner import run_scene
 from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
 from sandbox.safety.layer import KERNEL_AVAILABLE
 from sandbox.scene import load_scene, scene_from_dict

@@ -20,8 +20,8 @@ from sandbox._pybullet import connect
 from sandbox.follower import kernel
 from sandbox.follower.panda import HOME, PandaFollower, PandaGains, elbow_stretch
 from sandbox.leader.scripted import ScriptedLeader
-from sandbox.loop import ControlLoop
-from sandbox.safety import SafetyConfig, SafetyLayer
+from sandbox.scene import scene_from_dict
+from sandbox.session import Session
 from sandbox.world import World
 
 URDF = f"{pybullet_data.getDataPath()}/franka_panda/panda.urdf"
@@ -214,15 +214,18 @@ def test_the_arm_comes_back_from_a_reference_out_of_reach(far, framework):
     on the reference, in its posture. Proxy: the tracking IK; direct: the operational-space
     control."""
     home = (0.45, 0.0, 0.3)
-    with World((), dt_physics=0.002) as world:
-        follower = PandaFollower(world)
-        follower.reset(home)
+    scene = scene_from_dict(
+        {"version": 1, "name": "out-and-back", "robot": "panda",
+         "safety": {"method": "none", "framework": framework},
+         "leader": {"kind": "scripted", "waypoints": [{"t": 0.0, "p": list(home)}]}},
+        "inline",
+    )  # fmt: skip
+    # the scene's leader holds home (a scene out of reach is refused); this one leaves it
+    leader = ScriptedLeader([0.0, 1.0, 4.0, 7.0], [home, home, far, home])
+    with Session.from_scene(scene, leader=lambda start: leader) as session:
+        follower, loop, world = session.follower, session.loop, session.world
         start = follower.joint_positions()[:7]
         speed_limits = [world.client.getJointInfo(follower.body_id, j)[11] for j in range(7)]
-        leader = ScriptedLeader([0.0, 1.0, 4.0, 7.0], [home, home, far, home])
-        config = SafetyConfig(method="none", framework=framework)
-        safety = SafetyLayer(config, [], np.array(home), dt=follower.dt)
-        loop = ControlLoop(safety=safety, follower=follower, leader=leader, dt=follower.dt)
         previous, fastest = start, np.zeros(7)
         for _ in range(int(10.0 / follower.dt)):  # back at 7 s; the posture settles in ~1 s
             loop.tick()

@@ -9,14 +9,14 @@ import time
 import numpy as np
 import pytest
 
-from sandbox.follower.point2d import Point2DFollower
 from sandbox.leader.base import LeaderSample
 from sandbox.leader.feedback import feedback_force
 from sandbox.loop import ControlLoop
 from sandbox.metrics import compute_metrics
 from sandbox.pacing import Pacer
-from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
+from sandbox.safety import Boundary
 from sandbox.scene import scene_from_dict
+from sandbox.session import Session
 
 DT = 0.002
 
@@ -34,11 +34,23 @@ class FaultyLeader:
                             t=t)  # fmt: skip
 
 
-def loop_of(leader, boundaries: tuple[Boundary, ...] = (), **options) -> ControlLoop:
-    safety = SafetyLayer(SafetyConfig(method="cbf"), list(boundaries), np.zeros(3), dt=DT)
-    follower = Point2DFollower(dt=DT)
-    follower.reset(np.zeros(3))
-    return ControlLoop(safety=safety, follower=follower, leader=leader, dt=DT, **options)
+def loop_of(leader, boundaries: tuple[Boundary, ...] = (), **leader_keys) -> ControlLoop:
+    """The loop of a point2d scene with `boundaries` around small balls (CBF), driven by
+    `leader` instead of the scene's."""
+    objects = [
+        {"name": b.name, "shape": "sphere", "radius": 0.01, "position": b.center.tolist(),
+         "boundary_radius": b.radius}
+        for b in boundaries
+    ]  # fmt: skip
+    scene = scene_from_dict(
+        {"version": 1, "name": "faults", "robot": "point2d", "safety": {"method": "cbf"},
+         "leader": {"kind": "scripted", "waypoints": [{"t": 0.0, "p": [0.0, 0.0, 0.0]}],
+                    **leader_keys},
+         "objects": objects},
+        "inline",
+    )  # fmt: skip
+    session = Session.from_scene(scene, leader=lambda start: leader)
+    return session.loop
 
 
 def test_bad_references_are_rejected_and_counted_and_stale_ones_held():

@@ -8,7 +8,7 @@ from test_serve import free_port
 
 from sandbox.safety import SafetyConfig
 from sandbox.ui.panel import Panel
-from sandbox.ui.snapshot import N_LINKS, PER_BOUNDARY, STATUS_FIELDS, VECTORS, Snapshot
+from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, STATUS_FIELDS, VECTORS, Snapshot
 
 
 def test_invalid_settings_are_refused_with_the_reason_and_valid_ones_sent():
@@ -52,7 +52,7 @@ def test_the_status_says_how_far_the_tool_is_behind_the_proxy():
         status = {**dict.fromkeys(STATUS_FIELDS, 0.0), "t": 1.0, "camera_hz": -1.0}
         vectors = {name: np.zeros(3) for name in VECTORS}
         vectors["p_proxy"], vectors["p_tool"] = np.array([1.2, 0.0, 0.3]), np.array([0.8, 0.0, 0.0])
-        snap = Snapshot(status, vectors, np.zeros((N_LINKS, 7)), np.zeros((0, 7)),
+        snap = Snapshot(status, vectors, np.zeros((LINKS, 7)), np.zeros((0, 7)),
                         np.zeros((1, len(PER_BOUNDARY))))  # fmt: skip
         panel.record(snap)
         panel.refresh(snap)

@@ -27,8 +27,8 @@ from sandbox.perception import (
     render,
 )
 from sandbox.perception.tracking import _gated_assignment
-from sandbox.runner import boundaries_of
 from sandbox.scene import load_scene, scene_from_dict
+from sandbox.session import boundaries_of
 from sandbox.world import World
 
 FRAME_DT = 1.0 / 15.0  # the camera's rate in the scene files [s]

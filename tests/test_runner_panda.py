@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 from test_cli import sandbox, write
 
-from sandbox.runner import build_follower, run_scene
+from sandbox.runner import run_scene
 from sandbox.scene import scene_from_dict
+from sandbox.session import build_follower
 
 FREE = {
     "version": 1,

@@ -1,11 +1,34 @@
-"""The interface of a follower robot, as the control loop drives it."""
+"""The interface of a follower robot, as the control loop and the object handling drive it."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+
+
+@dataclass(frozen=True)
+class RobotBody:
+    """A follower's body in a PyBullet world: what the object handling, the judges, the
+    camera's mirror of the world and the page need to know of the robot.
+
+    Attributes:
+        body_id: PyBullet body id, in the world's client.
+        urdf: The robot's URDF (a mirror client loads the same model).
+        joints: Movable joints in PyBullet's DoF order (what a mirror copies).
+        hand_link: The link a grasped object is fixed to.
+        finger_links: The two links that must both touch an object to grasp it.
+        links: Links drawn on the page: the base (-1) then links 0 .. links - 2.
+    """
+
+    body_id: int
+    urdf: str
+    joints: tuple[int, ...]
+    hand_link: int
+    finger_links: tuple[int, int]
+    links: int
 
 
 class Follower(Protocol):
@@ -14,6 +37,20 @@ class Follower(Protocol):
     Each tick the loop gives it one command, then calls `step` once to advance the
     simulation by one control period.
     """
+
+    @property
+    def body(self) -> RobotBody | None:
+        """Its body in the PyBullet world; None for a robot that has none (a point)."""
+        ...
+
+    @property
+    def gripper_closed(self) -> bool:
+        """The last gripper command (False for a robot without a gripper)."""
+        ...
+
+    def set_gripper(self, closed: bool) -> None:
+        """Close or open the gripper (a robot without one ignores it)."""
+        ...
 
     def reset(self, tool_point: np.ndarray) -> None:
         """Put the robot at rest with its tool point at `tool_point` (3,) [m]."""

@@ -65,6 +65,7 @@ import pybullet_data
 from sandbox._pybullet import BulletClient, connect, pybullet
 from sandbox.errors import ConfigError
 from sandbox.follower import kernel
+from sandbox.follower.base import RobotBody
 from sandbox.scene import Payload
 from sandbox.world import World
 
@@ -73,6 +74,9 @@ ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
 FINGER_JOINTS = (9, 10)
 JOINTS = ARM_JOINTS + FINGER_JOINTS  # every movable joint, in PyBullet's DoF order
 TOOL_LINK = 11  # panda_grasptarget
+HAND_LINK = 8  # panda_hand: holds a grasped object
+FINGER_LINKS = (9, 10)  # panda_leftfinger, panda_rightfinger
+LINKS = 13  # the base and its 12 PyBullet links, as the page draws them
 
 #: Rest posture [rad]: elbow up, hand down, fingers along world y. Seed and null-space
 #: target of the IK in `reset`, posture target of the operational-space control.
@@ -221,12 +225,15 @@ class PandaFollower:
         self._rotation = np.array(self._rotation_rows).reshape(3, 3)
         client = world.client
         self._body = _load_panda(client)
+        self._body_facts = RobotBody(body_id=self._body, urdf=PANDA_URDF, joints=JOINTS,
+                                     hand_link=HAND_LINK, finger_links=FINGER_LINKS,
+                                     links=LINKS)  # fmt: skip
         _, _, self._effort, speed = (limit.tolist() for limit in _arm_limits(client, self._body))
         self._lower, self._upper = (limit.tolist() for limit in tracking_limits())
         # q_p moves no faster than the joints' speed limits: the IK step's largest move
         self._max_step = [v / (rate_hz * ik_iterations) for v in speed]
         self._speed = np.array(speed)  # [rad/s]
-        self._chain = kernel.load_chain(_urdf_path(), "panda_grasptarget")  # base at the origin
+        self._chain = kernel.load_chain(urdf_path(), "panda_grasptarget")  # base at the origin
         # The base stands on the ground: that permanent contact costs ~70 us per physics step.
         client.setCollisionFilterPair(self._body, world.ground_id, -1, -1, 0)
         client.setJointMotorControlArray(
@@ -252,6 +259,11 @@ class PandaFollower:
     def body_id(self) -> int:
         """PyBullet body id of the robot."""
         return self._body
+
+    @property
+    def body(self) -> RobotBody:
+        """The robot's body in the world (`Follower.body`)."""
+        return self._body_facts
 
     @property
     def payload_body_id(self) -> int | None:
@@ -516,7 +528,7 @@ def reachable(tool_point: Sequence[float], *, yaw: float = 0.0) -> bool:
 def _kinematic_model() -> tuple[BulletClient, int, kernel.Chain | kernel.PyChain]:
     """A Panda alone in its own DIRECT client, and its chain, for `reachable`."""
     client = connect()
-    return client, _load_panda(client), kernel.load_chain(_urdf_path(), "panda_grasptarget")
+    return client, _load_panda(client), kernel.load_chain(urdf_path(), "panda_grasptarget")
 
 
 @functools.cache
@@ -524,7 +536,7 @@ def tracking_limits() -> tuple[np.ndarray, np.ndarray]:
     """The joint ranges the IK keeps the arm in [rad], (7,) each: Franka's (the URDF's
     `safety_controller` soft limits, inside the `limit` ones PyBullet reads), with joint 4
     at most `elbow_stretch()`."""
-    robot = ET.parse(_urdf_path()).getroot()
+    robot = ET.parse(urdf_path()).getroot()
     by_name = {joint.get("name"): joint for joint in robot.findall("joint")}
     soft = [by_name[f"panda_joint{i}"].find("safety_controller") for i in range(1, 8)]
     lower = np.array([float(s.get("soft_lower_limit")) for s in soft])
@@ -535,7 +547,7 @@ def tracking_limits() -> tuple[np.ndarray, np.ndarray]:
     return lower, upper
 
 
-def _urdf_path() -> str:
+def urdf_path() -> str:
     return str(Path(pybullet_data.getDataPath()) / PANDA_URDF)
 
 
@@ -565,7 +577,7 @@ def elbow_stretch() -> float:
     the tool inwards would first need the arm to get longer. The tracking IK keeps joint 4
     at or below this angle, which costs no reach.
     """
-    chain = kernel.load_chain(_urdf_path(), "panda_grasptarget", python=True)
+    chain = kernel.load_chain(urdf_path(), "panda_grasptarget", python=True)
     origins, axes = chain.joint_axes([0.0] * chain.n)
     axis = np.array(axes[3])
 

@@ -55,6 +55,12 @@ class Point2DFollower:
         self._force = np.zeros(3)
         self.reset(np.zeros(3))
 
+    body = None  # a point: no body in a world, nothing to grasp with
+    gripper_closed = False
+
+    def set_gripper(self, closed: bool) -> None:
+        """No gripper: ignored."""
+
     def reset(self, tool_point: np.ndarray) -> None:
         self._p = np.array(tool_point, dtype=float)
         self._p[2] = 0.0

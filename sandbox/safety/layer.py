@@ -130,6 +130,11 @@ class StepResult:
                      interaction, *events, qp_ok, solve_path)  # fmt: skip
         self.events = events
 
+    def raw(self, field: str) -> Any:
+        """A field as the step produced it: tuples of floats (bools) instead of arrays, the
+        events as their 5-tuple (e1, e2, e3, e4, rho). Cheap: nothing is built."""
+        return self._raw[_RAW_INDEX[field]]
+
     def proxy_state(self) -> tuple[Sequence[float], Sequence[float]]:
         """`position` and `velocity`, (3,) each, as the step produced them (tuples of floats),
         without building the arrays: the control loop's path to the follower."""
@@ -141,6 +146,11 @@ class StepResult:
         self = cls.__new__(cls)
         self._raw = raw
         return self
+
+
+_RAW_INDEX = {
+    name: field.index for name, field in vars(StepResult).items() if isinstance(field, _Field)
+}
 
 
 class SafetyLayer:
@@ -192,6 +202,7 @@ class SafetyLayer:
         self._center_velocities = [(0.0, 0.0, 0.0)] * n
         self._center_accelerations = [(0.0, 0.0, 0.0)] * n
         self._enabled = [True] * n
+        self._enabled_flags = (True,) * n
         self._margins = [0.0] * n  # radius growth of each boundary [m], set_boundary_margin
         if _kernel is not None and kernel != "python":
             self._kernel = _kernel.Kernel(self._radii0)  # owns the per-tick state
@@ -375,9 +386,15 @@ class SafetyLayer:
             self._kernel.set_centers(self._centers, self._center_velocities,
                                      self._center_accelerations)  # fmt: skip
 
+    @property
+    def enabled_flags(self) -> tuple[bool, ...]:
+        """`enabled` as a tuple of bools (nothing built: the control loop's per-tick read)."""
+        return self._enabled_flags
+
     def set_boundary_enabled(self, name: str, enabled: bool) -> None:
         """Switch a boundary's row on or off (off: it no longer constrains the proxy)."""
         self._enabled[self._index(name)] = bool(enabled)
+        self._enabled_flags = tuple(self._enabled)
         if self._kernel is not None:
             self._kernel.set_enabled(self._enabled)
 

@@ -35,8 +35,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from sandbox.runner import RunResult, run_scene
+from sandbox.runner import run_scene
 from sandbox.scene import ObjectSpec, Scene, load_scene
+from sandbox.session import RunResult
 from sandbox.studies.report import (
     draw_objects_xy,
     markdown_table,

@@ -30,8 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sandbox.runner import RunResult, run_scene
+from sandbox.runner import run_scene
 from sandbox.scene import load_scene
+from sandbox.session import RunResult
 from sandbox.studies.report import (
     markdown_table,
     save_figure,

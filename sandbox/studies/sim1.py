@@ -20,8 +20,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sandbox.metrics import episodes, point_clearance
-from sandbox.runner import RunResult, run_scene
+from sandbox.runner import run_scene
 from sandbox.scene import load_scene
+from sandbox.session import RunResult
 from sandbox.studies.report import (
     draw_objects_xy,
     markdown_table,

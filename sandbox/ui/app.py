@@ -22,8 +22,8 @@ import viser
 
 from sandbox.errors import SandboxError
 from sandbox.mailbox import Mailbox
-from sandbox.runner import check_reach, start_point
 from sandbox.scene import Scene, load_scene
+from sandbox.session import check_reach, start_point
 from sandbox.ui.engine import gizmo_drives, run_engine
 from sandbox.ui.panel import Panel
 from sandbox.ui.snapshot import SnapshotLayout

@@ -24,15 +24,11 @@ from typing import Any
 import numpy as np
 
 from sandbox.errors import SandboxError
-from sandbox.handling import CameraCenters, ObjectHandling
-from sandbox.leader.base import Leader, LeaderSample, close_leader, leader_faults
-from sandbox.loop import ControlLoop
+from sandbox.leader.base import LeaderSample, leader_faults
 from sandbox.mailbox import Mailbox
-from sandbox.pacing import Pacer
-from sandbox.runner import boundaries_of, build_follower, build_leader, start_point
-from sandbox.safety import SafetyLayer
 from sandbox.scene import Scene, load_scene
-from sandbox.ui.snapshot import N_LINKS, PER_BOUNDARY, Snapshot, SnapshotLayout
+from sandbox.session import Session
+from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, Snapshot, SnapshotLayout
 
 SNAPSHOT_HZ = 30.0
 COMMAND_EVERY = 10  # ticks between two looks at the command queue (20 ms at 500 Hz)
@@ -90,33 +86,17 @@ class Engine:
         self.scene = scene
         self.snapshots = snapshots
         self.generation = generation
-        start = start_point(scene)
-        self.layout = SnapshotLayout(len(scene.objects), len(boundaries_of(scene)))
-        self.safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
-        self.leader: Leader = GizmoLeader(gizmo, start) if gizmo_drives(scene) else \
-            build_leader(scene, start)  # fmt: skip
-        self.recorder, self.world = None, None
-        try:
-            self.follower, self.world = build_follower(scene)
-            self.follower.reset(start)
-            if record is not None:
-                from sandbox.recording import Recorder
-
-                self.recorder = Recorder(record, scene, start, self.safety.names)
-            self.handling = self.camera = None
-            if self.world is not None:  # grasp assist, boundaries following the balls
-                if scene.perception.source == "camera" and self.safety.names:
-                    self.camera = _camera_process(scene, self.world, self.follower.body_id)
-                self.handling = ObjectHandling(scene, self.world, self.follower, self.safety,
-                                               centers_source=self.camera)  # fmt: skip
-        except BaseException:  # a bad recording path, or Ctrl-C while building
-            self.close()
-            raise
-        self.loop = ControlLoop(safety=self.safety, follower=self.follower, leader=self.leader,
-                                dt=scene.dt, on_tick=self.handling, feedback_scale=scene.leader.feedback_scale,
-                                feedback_limit=scene.leader.feedback_limit,
-                                recorder=self.recorder)  # fmt: skip
-        self.pacer = Pacer(scene.dt)
+        self.session = Session.from_scene(
+            scene, clock="wall", perception="process", judge=False, record=record,
+            leader=(lambda start: GizmoLeader(gizmo, start)) if gizmo_drives(scene) else None,
+        )  # fmt: skip
+        session = self.session
+        self.safety, self.follower, self.leader = session.safety, session.follower, session.leader
+        self.world, self.camera, self.loop = session.world, session.camera, session.loop
+        self.handling = session.handling
+        assert session.pacer is not None
+        self.pacer = session.pacer
+        self.layout = SnapshotLayout(len(scene.objects), len(self.safety.names))
         self.paused = False
         self.tick_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.safety_times: deque[float] = deque(maxlen=STATS_WINDOW)
@@ -125,13 +105,7 @@ class Engine:
 
     def close(self) -> None:
         """Release the device, finish the recording, close the world."""
-        close_leader(self.leader)
-        if self.recorder is not None:
-            self.recorder.close()
-        if getattr(self, "camera", None) is not None:
-            self.camera.close()
-        if self.world is not None:
-            self.world.close()
+        self.session.close()
 
     def apply(self, command: tuple[str, Any]) -> None:
         """A command from the viewer (the queue's latest values, in order)."""
@@ -148,12 +122,13 @@ class Engine:
 
     def tick(self, start: float) -> None:
         self.tick_starts.append(start)
-        self.loop.tick()
-        self.tick_times.append(self.loop.last_tick_us)
-        self.safety_times.append(self.loop.last_safety_us)
+        tick = self.loop.tick()
+        self.tick_times.append(tick.tick_us)
+        self.safety_times.append(tick.safety_us)
 
     def publish(self) -> None:
-        out = self.loop.last
+        last = self.loop.last
+        out = last.step if last is not None else None
         scene, safety = self.scene, self.safety
         n = len(safety.names)
         starts = self.tick_starts
@@ -215,16 +190,17 @@ class Engine:
         return {"camera_hz": hz, **counts}
 
     def _poses(self) -> tuple[np.ndarray, np.ndarray]:
-        links = np.zeros((N_LINKS, 7))
+        links = np.zeros((LINKS, 7))
         links[:, 6] = 1.0
         objects = np.zeros((len(self.scene.objects), 7))
         objects[:, 6] = 1.0
-        if self.world is None:
+        robot = self.follower.body
+        if self.world is None or robot is None:
             return links, objects
         from sandbox._pybullet import pybullet
 
-        cid, body = self.world.client_id, self.follower.body_id
-        states = pybullet.getLinkStates(body, list(range(N_LINKS - 1)),
+        cid = self.world.client_id
+        states = pybullet.getLinkStates(robot.body_id, list(range(robot.links - 1)),
                                         computeForwardKinematics=1, physicsClientId=cid)  # fmt: skip
         for i, state in enumerate(states):
             links[i + 1, :3], links[i + 1, 3:] = state[4], state[5]
@@ -233,16 +209,6 @@ class Engine:
                 self.world.body_of(o.name), physicsClientId=cid)  # fmt: skip
             objects[i, :3], objects[i, 3:] = position, orientation
         return links, objects
-
-
-def _camera_process(scene: Scene, world, robot_body_id: int) -> CameraCenters:
-    """Boundary centres from the camera pipeline in a process of its own (`PerceptionProcess`):
-    PyBullet holds the GIL while it renders, which would stall the paced tick."""
-    from sandbox.perception import PerceptionProcess
-
-    every = round(scene.rate_hz / scene.perception.camera.rate_hz)
-    return CameraCenters(PerceptionProcess.from_scene(scene), world, robot_body_id, dt=scene.dt,
-                         every=every)  # fmt: skip
 
 
 def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: Any,

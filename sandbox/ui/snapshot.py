@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-N_LINKS = 13  # the Panda's base and its 12 PyBullet links (link 11 is the tool point)
+from sandbox.follower.panda import LINKS  # the poses drawn: the Panda's base and 12 links
+
 STATUS_FIELDS = (
     "generation",  # scene generation: bumped on every (re)load so stale layouts are ignored
     "t",  # simulated time [s]
@@ -41,7 +42,7 @@ PER_BOUNDARY = ("cx", "cy", "cz", "radius", "confidence", "delta_h", "interactio
 
 @dataclass
 class Snapshot:
-    """A decoded snapshot. Arrays: vectors (3,), links (N_LINKS, 7) and objects (m, 7) as
+    """A decoded snapshot. Arrays: vectors (3,), links (LINKS, 7) and objects (m, 7) as
     position + quaternion (x, y, z, w), boundaries (n, len(PER_BOUNDARY))."""
 
     status: dict[str, float]
@@ -60,7 +61,7 @@ class SnapshotLayout:
 
     def __init__(self, n_objects: int, n_boundaries: int) -> None:
         self.n_objects, self.n_boundaries = n_objects, n_boundaries
-        sizes = [len(STATUS_FIELDS), 3 * len(VECTORS), N_LINKS * 7, n_objects * 7,
+        sizes = [len(STATUS_FIELDS), 3 * len(VECTORS), LINKS * 7, n_objects * 7,
                  n_boundaries * len(PER_BOUNDARY)]  # fmt: skip
         self.offsets = np.cumsum([0, *sizes])
         self.size = int(self.offsets[-1])
@@ -82,7 +83,7 @@ class SnapshotLayout:
         return Snapshot(
             status=status,
             vectors={name: vec[i] for i, name in enumerate(VECTORS)},
-            links=values[o[2] : o[3]].reshape(N_LINKS, 7),
+            links=values[o[2] : o[3]].reshape(LINKS, 7),
             objects=values[o[3] : o[4]].reshape(self.n_objects, 7),
             boundaries=values[o[4] : o[5]].reshape(self.n_boundaries, len(PER_BOUNDARY)),
         )

@@ -13,15 +13,15 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
-import pybullet_data
 import trimesh
 import viser
 
+from sandbox.follower.panda import urdf_path
 from sandbox.scene import Scene
 from sandbox.ui.engine import gizmo_drives
 from sandbox.ui.snapshot import Snapshot
 
-PANDA_URDF = Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
+PANDA_URDF = Path(urdf_path())
 
 #: Boundary states and their colours (r, g, b) on the page.
 BOUNDARY_COLORS = {

@@ -1,0 +1,360 @@
+"""A scene built into everything its run needs: the one place runs are put together.
+
+`Session.from_scene(scene)` builds, in this order, the leader (a device opened), the safety
+layer with the scene's boundaries, the follower (and for the Panda its PyBullet world), the
+perception pipeline and object handling of a Panda scene, the judges, an optional recorder,
+and the `ControlLoop` that ties them together. Every entry point builds through it: `run`
+and the studies (`Session.run`, through `sandbox.runner.run_scene`), `serve`'s loop process
+(`sandbox.ui.engine.Engine`), `bench tick`, and the tests. A session is a context manager:
+leaving it releases the device, finishes the recording, stops the camera and disconnects
+PyBullet.
+
+The clock: scripted and replay runs go as fast as they can on the simulated clock; a run
+whose leader is a device (serial, haption) is paced to the wall clock at `rate_hz`, since the
+device streams in real time; `serve` is always paced.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from sandbox.errors import SandboxError, SceneError
+from sandbox.follower.base import Follower
+from sandbox.handling import CameraCenters, ObjectHandling
+from sandbox.judges import ContactJudge, judge_sort_halves
+from sandbox.leader.base import Leader, close_leader, leader_faults
+from sandbox.leader.scripted import ScriptedLeader
+from sandbox.loop import ControlLoop, Listener
+from sandbox.metrics import compute_metrics, point_clearance
+from sandbox.pacing import Pacer
+from sandbox.safety import Boundary, SafetyLayer
+from sandbox.scene import Scene
+from sandbox.tick import Trace
+
+if TYPE_CHECKING:
+    from sandbox.recording import Recorder
+    from sandbox.world import World
+
+PANDA_SUBSTEPS = 1  # physics steps per control tick (the physics at the 500 Hz control rate)
+DEVICE_KINDS = ("serial", "haption")  # leaders that stream in real time
+DEFAULT_START = (0.45, 0.0, 0.3)  # [m] tool point when a scene's leader gives no waypoint
+
+#: A session's clock: `auto` paces device leaders to the wall and runs the rest as fast as
+#: possible; `simulated` never waits; `wall` paces every tick.
+Clock = Literal["auto", "simulated", "wall"]
+
+
+@dataclass
+class RunResult:
+    """A finished headless run."""
+
+    scene: Scene
+    trace: Trace
+    metrics: dict
+    clearance: dict[str, np.ndarray]  # per object, (k,) robot-object distance per tick [m]
+
+
+def boundaries_of(scene: Scene) -> list[Boundary]:
+    """The safety boundaries of a scene: one per object that has a `boundary_radius`."""
+    return [
+        Boundary(
+            name=o.name, center=o.position, radius=o.boundary_radius, adaptation=dict(o.adaptation)
+        )  # fmt: skip
+        for o in scene.objects
+        if o.boundary_radius is not None
+    ]
+
+
+def start_point(scene: Scene) -> np.ndarray:
+    """(3,) where a run starts [m]: the leader's first waypoint, else where a replayed
+    recording started, else `DEFAULT_START`."""
+    points = scene.leader.points
+    if len(points):
+        return np.array(points[0], dtype=float)
+    if scene.leader.kind == "replay":
+        from sandbox.recording import recording_start
+
+        return recording_start(scene.leader.file)
+    return np.array(DEFAULT_START, dtype=float)
+
+
+def check_reach(scene: Scene) -> None:
+    """Refuse a Panda scene whose leader leaves the arm's reach (gripper pointing down).
+
+    Raises:
+        SceneError: Naming the first waypoint out of reach.
+    """
+    if scene.robot != "panda":
+        return
+    from sandbox.follower.panda import reachable
+
+    yaw = math.radians(scene.follower.gripper_yaw_deg)
+    for i, point in enumerate(scene.leader.points):
+        if not reachable(point, yaw=yaw):
+            shown = ", ".join(f"{x:g}" for x in point)
+            raise SceneError(
+                scene.source, f"leader.waypoints[{i}].p",
+                f"[{shown}] is out of the Panda's reach with the gripper pointing down; "
+                "reachable points lie within about 0.85 m of the shoulder (0, 0, 0.333) and "
+                "0.15 m or more from the base axis, above the ground",
+            )  # fmt: skip
+
+
+def build_leader(scene: Scene, start: np.ndarray) -> Leader:
+    """The scene's leader, its device opened (release it with `close_leader`).
+
+    Args:
+        scene: The scene; its leader must not be the browser's gizmo.
+        start: (3,) the reference a device leader holds until its first sample [m].
+
+    Raises:
+        SandboxError: A gizmo leader; a device that cannot be opened (`DeviceError`); a
+            missing VirtuoseAPI library; an unreadable recording.
+    """
+    spec = scene.leader
+    if spec.kind == "scripted":
+        events = [(e.t, e.action == "close") for e in spec.gripper]
+        return ScriptedLeader(spec.times, spec.points, events)
+    if spec.kind == "replay":
+        from sandbox.leader.replay import ReplayLeader
+
+        return ReplayLeader(spec.file)
+    device_map = {"start": start, "scale": spec.scale, "offset": spec.offset,
+                  "timeout_s": spec.timeout_s}  # fmt: skip
+    if spec.kind == "serial":
+        from sandbox.leader.serial import SerialLeader
+
+        device = SerialLeader(spec.port, baud=spec.baud, **device_map)
+    elif spec.kind == "haption":
+        from sandbox.leader.haption import HaptionLeader, library_path
+
+        device = HaptionLeader(library=library_path(spec.library), address=spec.address,
+                               time_step=scene.dt, gripper_button=spec.gripper_button,
+                               **device_map)  # fmt: skip
+    else:
+        raise SandboxError(
+            f"{scene.source}: leader.kind: a headless run needs a leader that runs without the "
+            f"browser (scripted, serial, haption or replay), got {spec.kind!r}"
+        )
+    device.start()
+    return device
+
+
+def build_follower(scene: Scene) -> tuple[Follower, World | None]:
+    """The scene's robot (and, for the Panda, the PyBullet world it lives in).
+
+    Raises:
+        SceneError: A Panda scene whose leader leaves the arm's reach.
+    """
+    if scene.robot == "panda":
+        check_reach(scene)
+        from sandbox.follower.panda import PandaFollower
+        from sandbox.world import World
+
+        world = World(scene.objects, dt_physics=scene.dt / PANDA_SUBSTEPS)
+        follower = PandaFollower(world, rate_hz=scene.rate_hz, substeps=PANDA_SUBSTEPS,
+                                 payload=scene.follower.payload,
+                                 yaw=math.radians(scene.follower.gripper_yaw_deg))  # fmt: skip
+        return follower, world
+    from sandbox.follower.point2d import Point2DFollower
+
+    spec = scene.follower
+    disturbance = spec.disturbance
+    follower_2d = Point2DFollower(
+        dt=scene.dt,
+        mass_error=spec.mass_error,
+        amplitude=disturbance.amplitude if disturbance else 0.0,
+        omega=disturbance.omega if disturbance else 1.0,
+    )
+    return follower_2d, None
+
+
+def _camera_centers(scene: Scene, world: World, follower: Follower,
+                    perception: Literal["inline", "process"]) -> CameraCenters:  # fmt: skip
+    """Boundary centres from the camera pipeline at the camera's rate: synchronous on the
+    tick (`inline`, a headless run's simulated clock hides its cost) or in a process of its
+    own (`process`: PyBullet holds the GIL while it renders, which would stall a paced
+    tick)."""
+    from sandbox.perception import Perception, PerceptionProcess
+
+    assert follower.body is not None
+    pipeline = (Perception if perception == "inline" else PerceptionProcess).from_scene(scene)
+    every = round(scene.rate_hz / scene.perception.camera.rate_hz)
+    return CameraCenters(pipeline, world, follower.body.body_id, dt=scene.dt, every=every)
+
+
+class Session:
+    """One scene, built: leader, safety layer, follower, world, handling, judges, loop.
+
+    Build it with `from_scene`; use it as a context manager (or call `close`).
+
+    Attributes:
+        scene: The scene.
+        start: (3,) where the run starts [m].
+        leader, safety, follower, world, loop: The parts (`world` None for point robots).
+        handling: Grasp assist and moving boundaries of a Panda scene, else None.
+        camera: The camera pipeline with `perception.source: camera`, else None.
+        judge: Per-tick contacts and clearances (a Panda scene with `judge`), else None.
+        recorder: The MCAP recorder with `record`, else None.
+        pacer: Paces ticks to the wall clock, None on the simulated clock.
+        steps: Ticks in the scene's `duration_s`.
+    """
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+        self.start = start_point(scene)
+        self.steps = int(round(scene.duration_s * scene.rate_hz))
+        self.world: World | None = None
+        self.handling: ObjectHandling | None = None
+        self.camera: CameraCenters | None = None
+        self.judge: ContactJudge | None = None
+        self.recorder: Recorder | None = None
+        self.pacer: Pacer | None = None
+        self._leader: Leader | None = None
+        self._closed = False
+
+    @classmethod
+    def from_scene(
+        cls,
+        scene: Scene,
+        *,
+        clock: Clock = "auto",
+        leader: Callable[[np.ndarray], Leader] | None = None,
+        perception: Literal["inline", "process"] = "inline",
+        judge: bool = True,
+        record: str | Path | None = None,
+    ) -> Session:
+        """Build everything a run of `scene` needs (module docstring).
+
+        Args:
+            scene: The scene, overrides applied.
+            clock: `auto` (device leaders paced to the wall clock), `simulated` or `wall`.
+            leader: Builds the leader from the start point instead of the scene's leader
+                (`serve`'s gizmo); None: the scene's.
+            perception: Where a camera pipeline runs: on the tick (`inline`) or in a
+                process of its own (`process`, for `serve`).
+            judge: Judge contacts and clearances every tick (Panda scenes; `serve` does
+                not).
+            record: Record every tick to this MCAP file.
+
+        Raises:
+            SandboxError: A device that cannot be opened, a recording that cannot be read or
+                written, a Panda scene out of reach (`SceneError`).
+        """
+        self = cls(scene)
+        try:
+            self._build(clock=clock, leader=leader, perception=perception, judge=judge,
+                        record=record)  # fmt: skip
+        except BaseException:  # a device that fails, a bad recording path, Ctrl-C
+            self.close()
+            raise
+        return self
+
+    def _build(self, *, clock: Clock, leader: Callable[[np.ndarray], Leader] | None,
+               perception: Literal["inline", "process"], judge: bool,
+               record: str | Path | None) -> None:  # fmt: skip
+        scene, start = self.scene, self.start
+        self._leader = leader(start) if leader is not None else build_leader(scene, start)
+        self.safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
+        self.follower, self.world = build_follower(scene)
+        listeners: list[Listener] = []
+        if self.world is not None:
+            if scene.perception.source == "camera" and self.safety.names:
+                self.camera = _camera_centers(scene, self.world, self.follower, perception)
+            self.handling = ObjectHandling(scene, self.world, self.follower, self.safety,
+                                           centers_source=self.camera)  # fmt: skip
+            listeners.append(self.handling)
+            if judge:
+                assert self.follower.body is not None
+                names = tuple(o.name for o in scene.objects)
+                self.judge = ContactJudge(self.world, self.follower.body.body_id, names,
+                                          self.steps, self.handling)  # fmt: skip
+                listeners.append(self.judge)
+        self.follower.reset(start)
+        if record is not None:
+            from sandbox.recording import Recorder
+
+            self.recorder = Recorder(record, scene, start, self.safety.names)
+            listeners.append(self.recorder)
+        self.loop = ControlLoop(safety=self.safety, follower=self.follower, leader=self._leader,
+                                dt=scene.dt, listeners=listeners,
+                                feedback_scale=scene.leader.feedback_scale,
+                                feedback_limit=scene.leader.feedback_limit)  # fmt: skip
+        paced = clock == "wall" or (clock == "auto" and scene.leader.kind in DEVICE_KINDS)
+        self.pacer = Pacer(scene.dt) if paced else None
+
+    @property
+    def leader(self) -> Leader:
+        assert self._leader is not None
+        return self._leader
+
+    def run(self, *, progress: Callable[[int, int], None] | None = None,
+            out_dir: str | Path | None = None) -> RunResult:  # fmt: skip
+        """Run the scene's `duration_s` and judge it.
+
+        Args:
+            progress: Called as progress(done, total) after every tick.
+            out_dir: If given, write `metrics.json` and `trace.npz` there.
+
+        Returns:
+            The trace and the metrics (CONTRACT section 3).
+        """
+        scene, world = self.scene, self.world
+        pace = self.pacer.wait if self.pacer is not None else None
+        wall0 = time.perf_counter()
+        trace = self.loop.run(self.steps, progress, pace=pace)
+        wall = time.perf_counter() - wall0
+        movable = [o.name for o in scene.objects if o.movable]
+        if world is not None:
+            final = dict(zip(movable, map(np.array, world.object_positions(movable)),
+                             strict=True))  # fmt: skip
+        else:  # point2d: nothing moves
+            final = {o.name: o.position for o in scene.objects if o.movable}
+        if self.judge is not None:
+            clearance, contact = self.judge.clearance, self.judge.contact
+        else:
+            p_f = trace.arrays()["p_follower"]
+            clearance = {o.name: point_clearance(p_f, o, planar=True) for o in scene.objects}
+            contact = {name: c < 0.0 for name, c in clearance.items()}
+        task_success = None
+        if scene.task is not None and scene.task.kind == "sort_halves":
+            task_success = judge_sort_halves(scene, final)
+        metrics = compute_metrics(scene, trace, clearance=clearance, contact=contact,
+                                  wall_time_s=wall, task_success=task_success,
+                                  leader_faults=leader_faults(self.leader),
+                                  late_ticks=self.pacer.late_ticks if self.pacer else None)  # fmt: skip
+        if out_dir is not None:
+            out = Path(out_dir)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+            trace.save(out / "trace.npz")
+        return RunResult(scene=scene, trace=trace, metrics=metrics, clearance=clearance)
+
+    def close(self) -> None:
+        """Release the device, finish the recording, stop the camera, close the world
+        (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._leader is not None:
+            close_leader(self._leader)
+        if self.recorder is not None:
+            self.recorder.close()
+        if self.camera is not None:
+            self.camera.close()
+        if self.world is not None:
+            self.world.close()
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
