@@ -64,7 +64,9 @@ def test_discrete_psi_is_the_finite_difference_of_h():
         h_now = np.linalg.norm(p - c) - r
         h_before = np.linalg.norm((p - dt * v) - (c - dt * cd)) - r
         assert rows.h_tilde[0] == pytest.approx(h_now, abs=1e-15)
-        assert rows.psi[0] == pytest.approx((h_now - h_before) / dt + ALPHA1 * h_now, rel=1e-9)
+        # h's rounding (~1e-16 m) over dt is ~1e-13 m/s: the floor where psi is near zero
+        expected = (h_now - h_before) / dt + ALPHA1 * h_now
+        assert rows.psi[0] == pytest.approx(expected, rel=1e-9, abs=1e-11)
 
 
 def spec_bound(p, v, c, cd, cdd, r):

@@ -30,6 +30,11 @@ DOWN = (1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0)  # tool z down, fingers a
 LOWER, UPPER = [-3.0] * 7, [3.0] * 7
 REST = HOME.tolist()
 FREE = [math.inf] * 7  # no step limit
+# The float rounding of a forward kinematics of ~1 m (positions [m], rotation entries) through
+# seven transforms, with margin: an absolute floor under tolerances that scale with a motion.
+FK_ROUNDING = 1e-14
+# The rounding of a joint angle of up to ~3 rad, summed over seven joints [rad].
+JOINT_ROUNDING = 1e-15
 
 needs_kernel = pytest.mark.skipif(not kernel.KERNEL_AVAILABLE, reason="C kernel not built")
 
@@ -144,15 +149,18 @@ def test_the_posture_pull_moves_the_arm_towards_rest_and_leaves_the_tool_alone(o
     position, rotation = chain.fk(q)
     new = chain.ik_step(q, position, rotation, 1e-3, LOWER, UPPER, REST, gain, FREE)
     step = float(np.linalg.norm(np.subtract(new, q)))
-    # of what the pull alone would move the tool, the damping (1e-3) lets < 0.1 % through
+    # of what the pull alone would move the tool, the damping (1e-3) lets < 0.1 % through;
+    # FK_ROUNDING floors it where the pull is so small that two FK evaluations' rounding is more
     pull_motion = np.linalg.norm(np.array(chain.jacobian(q)) @ (gain * (HOME - q)))
     moved, turned = chain.fk(new)
-    assert math.dist(moved, position) <= 1e-3 * pull_motion + step**2
-    assert np.max(np.abs(np.subtract(turned, rotation))) <= 1e-3 * pull_motion + step**2
+    bound = 1e-3 * pull_motion + step**2 + FK_ROUNDING
+    assert math.dist(moved, position) <= bound
+    assert np.max(np.abs(np.subtract(turned, rotation))) <= bound
     before = np.linalg.norm(np.subtract(q, REST))
     assert np.linalg.norm(np.subtract(new, REST)) <= before + 1e-12
-    # the step is the null-space projection of gain * (rest - q): no longer than it
-    assert step <= gain * before * (1.0 + 1e-9)
+    # the step is the null-space projection of gain * (rest - q): no longer than it, up to the
+    # rounding of `new` to the joint angles' own precision
+    assert step <= gain * before * (1.0 + 1e-9) + JOINT_ROUNDING
 
 
 def test_a_far_target_is_approached_in_short_steps_that_never_raise_the_error():

@@ -102,7 +102,7 @@ def test_depth_is_the_metric_z_depth_of_a_wall_facing_the_camera():
         [0.3, 0.0, 0.5], [1.0, 0.0, 0.5], width=64, height=48, fov_deg=60, near=0.01, far=0.5
     )
     assert np.isinf(render(client._client, camera_far).depth).all()  # beyond the far plane
-    np.testing.assert_allclose(camera.linearize_depth(np.array([0.0])), [camera.near])
+    np.testing.assert_allclose(camera.linearize_depth(np.array([0.0])), [camera.near], atol=1e-12)
     client.disconnect()
 
 
@@ -141,7 +141,7 @@ def test_camera_arguments_are_checked():
     with pytest.raises(ConfigError, match="target must differ from the camera position"):
         PinholeCamera.look_at([1, 0, 1], [1, 0, 1], width=32, height=24, fov_deg=60)
     down = PinholeCamera.look_at([0.5, 0, 1], [0.5, 0, 0], width=32, height=24, fov_deg=60)
-    np.testing.assert_allclose(down.T_world_camera[:3, 2], [0, 0, -1])  # straight down works
+    np.testing.assert_allclose(down.T_world_camera[:3, 2], [0, 0, -1], atol=1e-12)  # straight down
 
 
 # --- the mirror world -----------------------------------------------------------------------
@@ -159,7 +159,9 @@ def test_the_mirror_copies_the_objects_and_the_panda():
             rig.set_poses(snapshot)
             for spec in scene.objects:
                 np.testing.assert_allclose(
-                    rig.world.object_position(spec.name), world.object_position(spec.name)
+                    rig.world.object_position(spec.name),
+                    world.object_position(spec.name),
+                    atol=1e-12,
                 )
             links = range(12)
             ours = pybullet.getLinkStates(
@@ -350,14 +352,14 @@ def test_a_track_unseen_for_its_timeout_is_lost_then_taken_back_anywhere():
     tracker.update([detection("hotpink", [0.5, 0.0, R])], 0.7)
     lost = tracker.track("a")
     assert lost.status == "lost"
-    np.testing.assert_allclose(lost.velocity, 0.0)
+    np.testing.assert_allclose(lost.velocity, 0.0, atol=1e-12)
     tracker.update([detection("hotpink", [0.3, 0.2, R])], 0.8)  # another colour: not taken
     assert tracker.track("a").status == "lost"
     tracker.update([detection("red", [0.3, 0.2, R]), detection("hotpink", [0.5, 0.0, R])], 0.9)
     back = tracker.track("a")
     assert back.status == "tracked"
-    np.testing.assert_allclose(back.center, [0.3, 0.2, R])
-    np.testing.assert_allclose(back.velocity, 0.0)
+    np.testing.assert_allclose(back.center, [0.3, 0.2, R], atol=1e-12)
+    np.testing.assert_allclose(back.velocity, 0.0, atol=1e-12)
     with pytest.raises(ConfigError, match=r"frames must come in time order: t = 0.5 s after 0.9 s"):
         tracker.update([], 0.5)
 
@@ -374,14 +376,15 @@ def test_tracker_outputs_follow_the_boundary_order():
     tracker = BallTracker(scene.objects)
     assert tracker.names == tuple(b.name for b in boundaries_of(scene)) == ("wall", "p", "r")
     tracker.update([detection("red", [0.61, 0.0, R]), detection("red", [0.45, 0.11, R])], 0.1)
-    np.testing.assert_allclose(tracker.centers()[0], [0.4, 0.3, 0.05])
+    np.testing.assert_allclose(tracker.centers()[0], [0.4, 0.3, 0.05], atol=1e-12)
     assert tracker.track("wall").status == "fixed"
     assert tracker.track("loose").status == "tracked"
     assert tracker.track("p").status == "coasting"
     assert tracker.centers().shape == tracker.velocities().shape == (3, 3)
-    np.testing.assert_allclose(tracker.centers()[2], [0.45, 0.1 + 0.7 * 0.01, R])  # alpha = 0.7
+    alpha = 0.7
+    np.testing.assert_allclose(tracker.centers()[2], [0.45, 0.1 + alpha * 0.01, R], atol=1e-12)
     np.testing.assert_allclose(
-        tracker.centers(t=0.2) - tracker.centers(), 0.1 * tracker.velocities()
+        tracker.centers(t=0.2) - tracker.centers(), 0.1 * tracker.velocities(), atol=1e-12
     )
     with pytest.raises(ConfigError, match=r"alpha must be in \(0, 1\], got 1.5"):
         TrackerConfig(alpha=1.5)
@@ -429,4 +432,6 @@ def test_the_perception_process_tracks_what_it_is_sent():
         assert 0.0 < result.capture_s < 1.0 and result.detect_s < 1.0
         assert process.latest() is None  # nothing new
     assert not process.is_alive()
-    np.testing.assert_allclose(result.centers_at(0.6), result.centers + 0.1 * result.velocities)
+    np.testing.assert_allclose(
+        result.centers_at(0.6), result.centers + 0.1 * result.velocities, atol=1e-12
+    )

@@ -85,7 +85,7 @@ def test_a_serial_device_drives_serve_and_its_faults_reach_the_status(tmp_path):
     finally:
         engine.close()
         os.close(slave)
-    np.testing.assert_allclose(snap.vectors["p_reference"], [0.05, 0.1, 0.0])
+    np.testing.assert_allclose(snap.vectors["p_reference"], [0.05, 0.1, 0.0], atol=1e-9)
     assert np.linalg.norm(snap.vectors["p_tool"] - [0.05, 0.1, 0.0]) < 0.005
     assert leader_status(snap.status, "serial") == (
         "leader serial **stale**: stale ticks 1, bad lines 1, sequence gaps 1, disconnects 1"
