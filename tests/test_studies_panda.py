@@ -91,7 +91,10 @@ def test_sim2_crowded_boxes_trap_the_cbf_and_ia_acbf_gets_through_best(sim2):
     check_crowded(results["methods"])
     check_files(folder, ("path_3d.png", "path_xy.png", "error.png", "delta_h.png"))
     written = json.loads((folder / "results.json").read_text())
-    assert written["methods"]["cbf"]["paper"] == {"max_error_m": 0.189, "reached_goal": False}
+    for method in METHODS:  # our figures are written, and each outcome is the paper's
+        ours = written["methods"][method]
+        assert ours["max_tracking_error_m"] == results["methods"][method]["max_tracking_error_m"]
+        assert ours["reached_goal"] == ours["paper"]["reached_goal"], method
 
 
 @pytest.mark.parametrize(
