@@ -30,4 +30,5 @@ class SceneError(SandboxError):
 
 
 class ConfigError(SandboxError):
-    """A safety or follower configuration value out of its allowed range."""
+    """A configuration value or constructor argument out of its allowed range, or a name
+    that is none of the allowed ones (the message lists them)."""

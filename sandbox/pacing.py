@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import time
 
+from sandbox.errors import ConfigError
+
 SPIN_S = 1e-4  # the last part of a wait, spent yielding instead of sleeping [s]
 LONG_STALL_S = 0.1  # later than this, do not try to catch up [s]
 
@@ -19,11 +21,14 @@ class Pacer:
 
     Args:
         period: Tick period [s].
+
+    Raises:
+        ConfigError: When `period` is not positive.
     """
 
     def __init__(self, period: float) -> None:
         if not period > 0:
-            raise ValueError(f"period must be > 0 [s], got {period}")
+            raise ConfigError(f"Pacer: period must be > 0 [s], got {period}")
         self.period = period
         self.deadline: float | None = None  # perf_counter time of the next tick [s]
         self.late_ticks = 0

@@ -107,7 +107,7 @@ class World:
         """PyBullet body id of object `name`.
 
         Raises:
-            KeyError: When there is no such object; the message lists the names.
+            ConfigError: When there is no such object; the message lists the names.
         """
         self._check_names((name,))
         return self._bodies[name]
@@ -125,15 +125,31 @@ class World:
         return np.array(position)
 
     def object_positions(self, names: Sequence[str]) -> list[tuple[float, float, float]]:
-        """Centres of objects [m], one direct PyBullet call each (~2.5 us)."""
+        """Centres of objects [m], one direct PyBullet call each (~2.5 us).
+
+        Raises:
+            ConfigError: When a name is not an object's; the message lists the names.
+        """
         cid, bodies = self._cid, self._bodies
         get = pybullet.getBasePositionAndOrientation
-        return [get(bodies[n], physicsClientId=cid)[0] for n in names]
+        try:
+            return [get(bodies[n], physicsClientId=cid)[0] for n in names]
+        except KeyError:
+            self._check_names(names)
+            raise
 
     def object_velocities(self, names: Sequence[str]) -> list[tuple[float, float, float]]:
-        """Linear velocities of objects [m/s], one direct PyBullet call each (~2.5 us)."""
+        """Linear velocities of objects [m/s], one direct PyBullet call each (~2.5 us).
+
+        Raises:
+            ConfigError: When a name is not an object's; the message lists the names.
+        """
         cid, bodies = self._cid, self._bodies
-        return [pybullet.getBaseVelocity(bodies[n], physicsClientId=cid)[0] for n in names]
+        try:
+            return [pybullet.getBaseVelocity(bodies[n], physicsClientId=cid)[0] for n in names]
+        except KeyError:
+            self._check_names(names)
+            raise
 
     def attach(self, name: str, robot_body_id: int, link: int) -> int:
         """Hold object `name` rigidly to a robot link where it is now (a fixed constraint).
@@ -293,7 +309,7 @@ class World:
         for name in names:
             if name not in self._bodies:
                 known = ", ".join(self._bodies) or "(none)"
-                raise KeyError(f"no object {name!r} in the world; objects: {known}")
+                raise ConfigError(f"no object {name!r} in the world; objects: {known}")
 
 
 def _check_object(spec: ObjectSpec) -> None:

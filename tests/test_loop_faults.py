@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from sandbox.errors import ConfigError
 from sandbox.follower.point2d import Point2DFollower
 from sandbox.leader.base import LeaderSample
 from sandbox.leader.feedback import feedback_force
@@ -97,6 +98,13 @@ def test_feedback_force_definition():
     fx, fy, fz = feedback_force([0.0, 0.0, 0.0], [30.0, 40.0, 0.0], scale=1.0, limit=5.0)
     assert (fx, fy, fz) == pytest.approx((3.0, 4.0, 0.0))  # norm-saturated, direction kept
     assert feedback_force([math.nan, 0, 0], [0, 0, 0], scale=1.0, limit=5.0) == (0, 0, 0)
+
+
+def test_a_pacer_needs_a_positive_period():
+    for period in (0.0, -0.002, math.nan):
+        with pytest.raises(ConfigError) as info:
+            Pacer(period)
+        assert str(info.value) == f"Pacer: period must be > 0 [s], got {period}"
 
 
 def test_pacer_keeps_the_period_and_counts_a_stall():

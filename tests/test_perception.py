@@ -386,6 +386,9 @@ def test_tracker_outputs_follow_the_boundary_order():
     np.testing.assert_allclose(
         tracker.centers(t=0.2) - tracker.centers(), 0.1 * tracker.velocities(), atol=1e-12
     )
+    with pytest.raises(ConfigError) as info:
+        tracker.track("b")
+    assert str(info.value) == "no track 'b'; tracks: wall, p, loose, r"
     with pytest.raises(ConfigError, match=r"alpha must be in \(0, 1\], got 1.5"):
         TrackerConfig(alpha=1.5)
 

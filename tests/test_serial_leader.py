@@ -61,6 +61,20 @@ def test_a_port_that_cannot_be_opened_is_a_user_error(tmp_path) -> None:
     )
 
 
+@pytest.mark.parametrize(
+    "option,message",
+    [
+        ({"scale": 0.0}, "scale must be > 0 (world m per device m), got 0.0"),
+        ({"timeout_s": -0.1}, "timeout_s must be > 0 [s], got -0.1"),
+        ({"offset": (0.1, 0.2)}, "offset must be 3 numbers [m], got [0.1, 0.2]"),
+    ],
+)
+def test_a_bad_device_mapping_is_refused_before_the_port_is_opened(option, message) -> None:
+    with pytest.raises(SandboxError) as info:
+        SerialLeader("/dev/ttyACM7", start=(0, 0, 0), **option)
+    assert str(info.value) == f"serial port /dev/ttyACM7: {message}"
+
+
 def xor(payload: bytes) -> int:
     value = 0
     for byte in payload:

@@ -80,11 +80,15 @@ def test_bad_input_is_refused_with_a_message():
         World((sphere("a", [0.5, 0, 0.1]), sphere("a", [0.6, 0, 0.1])), dt_physics=DT)
     with pytest.raises(ConfigError, match="object 'b': a box needs `size`"):
         World((ObjectSpec(name="b", shape="box", position=np.zeros(3)),), dt_physics=DT)
-    with (
-        World((sphere("a", [0.5, 0, 0.1]),), dt_physics=DT) as world,
-        pytest.raises(KeyError, match="no object 'z' in the world; objects: a"),
-    ):
-        world.body_of("z")
+    with World((sphere("a", [0.5, 0, 0.1]),), dt_physics=DT) as world:
+        for lookup in (world.body_of, world.object_position):
+            with pytest.raises(ConfigError) as info:
+                lookup("z")
+            assert str(info.value) == "no object 'z' in the world; objects: a"
+        for lookup in (world.object_positions, world.object_velocities):
+            with pytest.raises(ConfigError) as info:
+                lookup(["a", "z"])
+            assert str(info.value) == "no object 'z' in the world; objects: a"
 
 
 def lowest_finger_vertex(follower: PandaFollower) -> np.ndarray:

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sandbox.errors import SandboxError
+from sandbox.errors import ConfigError, SandboxError
 from sandbox.leader.base import LeaderSample
 
 RETRY_S = 0.2  # wait between two reconnection attempts [s]
@@ -44,6 +44,9 @@ class DeviceLeader(ABC):
         timeout_s: No valid sample for this long makes the leader stale [s].
         name: What the device is, for messages and the I/O thread, e.g. `serial port COM3`.
         hint: How to fix a device that does not open, ending the `DeviceError` message.
+
+    Raises:
+        ConfigError: When `scale` or `timeout_s` is not positive or `offset` is not 3 numbers.
     """
 
     #: Counters every device reports, zero until they happen.
@@ -53,9 +56,14 @@ class DeviceLeader(ABC):
         self, *, start: Sequence[float], scale: float, offset: Sequence[float], timeout_s: float,
         name: str, hint: str,
     ) -> None:  # fmt: skip
-        if not scale > 0 or not timeout_s > 0:
-            raise ValueError(f"scale and timeout_s must be > 0, got {scale}, {timeout_s}")
-        self.scale, self.offset = float(scale), np.array(offset, dtype=float).reshape(3)
+        if not scale > 0:
+            raise ConfigError(f"{name}: scale must be > 0 (world m per device m), got {scale}")
+        if not timeout_s > 0:
+            raise ConfigError(f"{name}: timeout_s must be > 0 [s], got {timeout_s}")
+        offset = np.array(offset, dtype=float)
+        if offset.shape != (3,):
+            raise ConfigError(f"{name}: offset must be 3 numbers [m], got {offset.tolist()}")
+        self.scale, self.offset = float(scale), offset
         self.timeout_s = float(timeout_s)
         self.name, self.hint = name, hint
         self._held = LeaderSample(position=np.array(start, dtype=float), stale=True)

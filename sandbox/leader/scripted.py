@@ -7,6 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from sandbox.errors import ConfigError
 from sandbox.leader.base import LeaderSample
 
 
@@ -18,6 +19,10 @@ class ScriptedLeader:
         points: (k, 3) waypoints [m].
         gripper: (t [s], closed) events; the gripper holds the state of the last event
             at or before the sample time (open before the first).
+
+    Raises:
+        ConfigError: When the points are not 3-D, times and points differ in number or are
+            none, or the times do not strictly increase.
     """
 
     def __init__(
@@ -27,11 +32,22 @@ class ScriptedLeader:
         gripper: Sequence[tuple[float, bool]] = (),
     ) -> None:
         self.times = np.asarray(times, dtype=float).reshape(-1)
-        self.points = np.asarray(points, dtype=float).reshape(-1, 3)
+        points = np.asarray(points, dtype=float)
+        if points.ndim not in (1, 2) or points.shape[-1:] != (3,):
+            raise ConfigError(f"waypoints must be (k, 3) points [m], got shape {points.shape}")
+        self.points = points.reshape(-1, 3)
         if len(self.times) == 0 or len(self.times) != len(self.points):
-            raise ValueError("a scripted leader needs as many times as points, at least one")
-        if np.any(np.diff(self.times) <= 0):
-            raise ValueError("waypoint times must be strictly increasing")
+            raise ConfigError(
+                f"a scripted leader needs as many times as waypoints, at least one; got "
+                f"{len(self.times)} times and {len(self.points)} waypoints"
+            )
+        backwards = np.flatnonzero(np.diff(self.times) <= 0)
+        if len(backwards):
+            i = backwards[0]
+            raise ConfigError(
+                f"waypoint times must be strictly increasing, got {self.times[i + 1]} after "
+                f"{self.times[i]} (waypoint {i + 1})"
+            )
         self._gripper = sorted(gripper)
         self._t = self.times.tolist()
         self._p = [tuple(p) for p in self.points.tolist()]

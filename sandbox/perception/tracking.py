@@ -194,10 +194,10 @@ class BallTracker:
         """The track of object `name`.
 
         Raises:
-            KeyError: When there is no such track; the message lists the names.
+            ConfigError: When there is no such track; the message lists the names.
         """
         if name not in self._names:
-            raise KeyError(f"no track {name!r}; tracks: {', '.join(self._names) or '(none)'}")
+            raise ConfigError(f"no track {name!r}; tracks: {', '.join(self._names) or '(none)'}")
         return self._track(self._names.index(name))
 
     def update(self, detections: Sequence[Detection], t: float) -> None:
