@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -87,8 +88,20 @@ class Perceived:
         )
 
 
-class Perception:
-    """The synchronous pipeline: a `CameraRig`, a `BallDetector` and a `BallTracker`.
+@dataclass(frozen=True)
+class _Setup:
+    """A pipeline's arguments, as `_Pipeline` takes them; picklable for a spawned child."""
+
+    objects: tuple[ObjectSpec, ...]
+    camera: CameraSpec
+    robot: bool
+    t0: float
+    tracker: TrackerConfig | None
+
+
+class _Pipeline(ABC):
+    """Camera -> detection -> tracking of a scene's objects, wherever it runs: the arguments,
+    `from_scene`, `names` and closing, which `Perception` and `PerceptionProcess` share.
 
     Args:
         objects: The scene's objects.
@@ -97,6 +110,8 @@ class Perception:
         t0: Time of the objects' scene positions [s].
         tracker: Tracker parameters; None: `TrackerConfig()`.
     """
+
+    _names: tuple[str, ...]  # set by `_open`
 
     def __init__(
         self,
@@ -107,19 +122,44 @@ class Perception:
         t0: float = 0.0,
         tracker: TrackerConfig | None = None,
     ) -> None:
-        self.detector = BallDetector.from_objects(objects)
-        self.tracker = BallTracker(objects, t0=t0, config=tracker)
-        self.rig = CameraRig(objects, camera, robot=robot)
+        self._open(_Setup(tuple(objects), camera, robot, t0, tracker))
+
+    @abstractmethod
+    def _open(self, setup: _Setup) -> None:
+        """Build the pipeline from the constructor's arguments; set `_names`."""
 
     @classmethod
-    def from_scene(cls, scene: Scene, **options: Any) -> Perception:
+    def from_scene(cls, scene: Scene, **options: Any) -> Self:
         """The pipeline of a scene's objects and `perception.camera`; options as above."""
         return cls(scene.objects, scene.perception.camera, **options)
 
     @property
     def names(self) -> tuple[str, ...]:
         """Boundary names, the order of the results."""
-        return self.tracker.names
+        return self._names
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release what the pipeline holds."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Perception(_Pipeline):
+    """The synchronous pipeline: a `CameraRig`, a `BallDetector` and a `BallTracker`.
+
+    Args: as `_Pipeline`.
+    """
+
+    def _open(self, setup: _Setup) -> None:
+        self.detector = BallDetector.from_objects(setup.objects)
+        self.tracker = BallTracker(setup.objects, t0=setup.t0, config=setup.tracker)
+        self.rig = CameraRig(setup.objects, setup.camera, robot=setup.robot)
+        self._names = self.tracker.names
 
     def step(self, poses: PoseSnapshot) -> Perceived:
         """Render the snapshot, detect the balls and update the tracks.
@@ -154,57 +194,27 @@ class Perception:
         """Release the camera's PyBullet client."""
         self.rig.close()
 
-    def __enter__(self) -> Perception:
-        return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-class PerceptionProcess:
+class PerceptionProcess(_Pipeline):
     """`Perception` in a spawned process, fed and read without waiting.
 
-    Args:
-        objects: The scene's objects.
-        camera: The scene's camera.
-        robot: Mirror the Panda in the camera's world.
-        t0: Time of the objects' scene positions [s].
-        tracker: Tracker parameters; None: `TrackerConfig()`.
+    Args: as `_Pipeline`; the child builds its `Perception` from them.
     """
 
-    def __init__(
-        self,
-        objects: Sequence[ObjectSpec],
-        camera: CameraSpec,
-        *,
-        robot: bool = True,
-        t0: float = 0.0,
-        tracker: TrackerConfig | None = None,
-    ) -> None:
-        objects = tuple(objects)
-        self._names = BallTracker(objects).names
+    def _open(self, setup: _Setup) -> None:
+        self._names = BallTracker(setup.objects).names
         n = len(self._names)
         context = mp.get_context("spawn")  # no forked PyBullet state in the child
-        self._poses = Mailbox(snapshot_size(len(objects)), context)
+        self._poses = Mailbox(snapshot_size(len(setup.objects)), context)
         self._results = Mailbox(_HEADER + 7 * n, context)
         self._stop = context.Event()
         self._process = context.Process(
             target=_serve,
-            args=(objects, camera, robot, t0, tracker, self._poses, self._results, self._stop),
+            args=(setup, self._poses, self._results, self._stop),
             name="sandbox-perception",
             daemon=True,
         )
         self._process.start()
-
-    @classmethod
-    def from_scene(cls, scene: Scene, **options: Any) -> PerceptionProcess:
-        """The process of a scene's objects and `perception.camera`; options as above."""
-        return cls(scene.objects, scene.perception.camera, **options)
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        """Boundary names, the order of the results."""
-        return self._names
 
     def submit(self, poses: PoseSnapshot) -> None:
         """Hand the process the newest world state; an unrendered older one is dropped.
@@ -246,12 +256,6 @@ class PerceptionProcess:
             self._process.terminate()
             self._process.join()
 
-    def __enter__(self) -> PerceptionProcess:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     def _check_alive(self) -> None:
         if not self._process.is_alive() and not self._stop.is_set():
             raise RuntimeError(
@@ -260,18 +264,11 @@ class PerceptionProcess:
             )
 
 
-def _serve(
-    objects: tuple[ObjectSpec, ...],
-    camera: CameraSpec,
-    robot: bool,
-    t0: float,
-    tracker: TrackerConfig | None,
-    poses: Mailbox,
-    results: Mailbox,
-    stop: Any,
-) -> None:
+def _serve(setup: _Setup, poses: Mailbox, results: Mailbox, stop: Any) -> None:
     """The child process: render every new snapshot until `stop` is set."""
-    with Perception(objects, camera, robot=robot, t0=t0, tracker=tracker) as perception:
+    with Perception(
+        setup.objects, setup.camera, robot=setup.robot, t0=setup.t0, tracker=setup.tracker
+    ) as perception:
         while not stop.is_set():
             vector = poses.read()
             if vector is None:
