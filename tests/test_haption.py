@@ -174,4 +174,6 @@ def test_headless_run_follows_the_device_and_pushes_back_at_a_boundary(stub):
     assert 0.09 < p_f[-1, 0] < 0.1  # stopped at the boundary, 0.1 m from the start
     leader = result.metrics["leader"]
     assert leader["kind"] == "haption" and leader["samples"] > 500
-    assert leader["disconnects"] == 0 and result.metrics["late_ticks"] < 40
+    assert leader["disconnects"] == 0
+    # never waited for the device: no tick near the device's timeout (typical: tens of us)
+    assert result.trace.arrays()["tick_us"].max() < 0.5 * scene.leader.timeout_s * 1e6

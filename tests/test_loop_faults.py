@@ -120,12 +120,22 @@ def test_a_pacer_needs_a_positive_period():
 
 
 def test_pacer_keeps_the_period_and_counts_a_stall():
-    pacer = Pacer(0.002)
-    starts = [pacer.wait() for _ in range(100)]
-    assert 0.196 < starts[-1] - starts[0] < 0.215
-    time.sleep(0.02)  # a 20 ms stall: ten ticks late, caught up
-    late = [pacer.wait() for _ in range(20)]
-    assert pacer.late_ticks >= 1 and late[-1] - starts[0] < 0.26
+    """Judged on the schedule, not on how long the waits took: ticks never start before
+    their deadline, the deadlines keep the period through a short stall (the late ticks
+    catch up and are counted), and a long stall restarts the schedule."""
+    period = 0.002
+    pacer = Pacer(period)
+    pacer.wait()
+    due, starts = [], []
+    for k in range(1, 121):
+        if k == 100:
+            time.sleep(0.02)  # a 20 ms stall: ten ticks late, caught up
+        due.append(pacer.deadline)
+        starts.append(pacer.wait())
+    assert all(start >= deadline for start, deadline in zip(starts, due, strict=True))
+    np.testing.assert_allclose(np.diff(due), period, rtol=0, atol=1e-9)  # one schedule
+    assert pacer.late_ticks >= 1
     time.sleep(0.3)  # a long stall: the schedule restarts instead of bursting
-    a, b = pacer.wait(), pacer.wait()
-    assert b - a > 0.0015
+    start = pacer.wait()
+    assert pacer.deadline == pytest.approx(start + period, abs=1e-9)
+    assert pacer.late_ticks >= 2
