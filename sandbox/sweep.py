@@ -99,7 +99,9 @@ class SweepSpec:
     def configurations(self) -> list[dict[str, Any]]:
         """Every combination of the grid's values, the first key varying slowest."""
         values = [v for _, v in self.grid]
-        return [dict(zip(self.grid_keys, combo, strict=True)) for combo in itertools.product(*values)]
+        return [
+            dict(zip(self.grid_keys, combo, strict=True)) for combo in itertools.product(*values)
+        ]
 
 
 def _fail(source: str, key: str, message: str) -> SweepError:
@@ -158,7 +160,9 @@ def _grid(source: str, grid: object) -> tuple[tuple[str, tuple[Any, ...]], ...]:
     out = []
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
-            raise _fail(source, f"grid.{key}", f"must be a non-empty list of values, got {values!r}")
+            raise _fail(
+                source, f"grid.{key}", f"must be a non-empty list of values, got {values!r}"
+            )
         out.append((str(key), tuple(values)))
     return tuple(out)
 
@@ -225,7 +229,9 @@ def _jittered(source: str, d: Draw, base: Any, rng: np.random.Generator) -> Any:
     at = f"random.{d.key}.jitter"
     if _is_number(base):
         if len(d.params) != 1:
-            raise _fail(source, at, f"the scene's value is a number: give 1 width, not {len(d.params)}")
+            raise _fail(
+                source, at, f"the scene's value is a number: give 1 width, not {len(d.params)}"
+            )
         return float(base + rng.uniform(-d.params[0], d.params[0]))
     if isinstance(base, list) and all(_is_number(b) for b in base):
         if len(d.params) != len(base):
@@ -369,6 +375,7 @@ def wilson(successes: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
 def run_outcomes(row: dict[str, Any], obstacles: Sequence[str], objects: Sequence[str]
                  ) -> dict[str, bool | None]:  # fmt: skip
     """The rates' outcomes of one successful run (None: the scene has no such thing)."""
+
     def flag(name: str) -> bool | None:
         value = row.get(name)
         return None if value in (None, "") else _truth(value)
@@ -599,7 +606,7 @@ def run_ray(todo: Sequence[Task], address: str | None) -> Iterator[dict[str, Any
         import ray
     except ImportError:
         raise SandboxError(
-            "--backend ray needs Ray: pip install -e \".[cluster]\" (or pip install ray)"
+            '--backend ray needs Ray: pip install -e ".[cluster]" (or pip install ray)'
         ) from None
     started = not ray.is_initialized()
     if started:

@@ -3,7 +3,8 @@
 The control loop produces one `Tick` per control period: a frozen record of what the tick
 computed (the leader's sample, the reference used, the safety step's result, the follower's
 tool point, the haptic force, the tick's wall time). Everything downstream consumes it: the
-`Trace` of a run, the MCAP recorder, the browser snapshot and the judges.
+`Trace` of a run, the MCAP recorder, the browser snapshot and the judges. A record lives for
+its tick only: consumers copy what they keep.
 
 `QUANTITIES` names every per-tick quantity once, with its shape, type, unit and how it is
 read from a `Tick`: the trace's arrays, `trace.npz` and the recorder's `/loop` messages and
@@ -238,32 +239,24 @@ QUANTITIES: tuple[Quantity, ...] = (
 _DTYPES = {"float": np.float64, "bool": np.bool_, "path": np.int8}
 
 
-def _column(q: Quantity, ticks: Sequence[Tick]) -> np.ndarray:
-    """Quantity q of several ticks as one array, in the trace's dtype."""
-    values = [q.value(tick) for tick in ticks]
-    if q.kind == "path":
-        values = [SOLVE_PATHS.index(v) for v in values]
-    return np.array(values, dtype=_DTYPES[q.kind])
-
-
 class Trace:
     """Every quantity of `QUANTITIES` for every tick of a run; row k is tick k.
 
-    Ticks are collected as they come (a list append on the tick) and moved into the arrays
-    a chunk at a time. Shapes: (k,), (k, 3) or (k, n) for n boundaries.
+    A listener of the loop: each tick is written into preallocated arrays as it comes (it
+    holds no tick record past its tick: records that outlive their tick fill the garbage
+    collector's old generations, whose passes then stall the tick for tens of ms). Shapes:
+    (k,), (k, 3) or (k, n) for n boundaries.
 
     Args:
         names: Boundary names, in the safety layer's order.
         capacity: Ticks to allocate for (it grows if more come).
     """
 
-    CHUNK = 500  # ticks gathered before they are written into the arrays
-
     def __init__(self, names: Sequence[str], capacity: int = 0) -> None:
         self.names = tuple(names)
-        self._arrays = {q.name: self._allocate(q, capacity) for q in QUANTITIES}
-        self._pending: list[Tick] = []
-        self._written = 0
+        self._arrays = {q.name: self._allocate(q, max(capacity, 1)) for q in QUANTITIES}
+        self._columns = [(q.value, self._arrays[q.name], q.kind == "path") for q in QUANTITIES]
+        self.length = 0
 
     def _allocate(self, q: Quantity, rows: int) -> np.ndarray:
         shape = {"scalar": (rows,), "vector": (rows, 3), "boundaries": (rows, len(self.names))}
@@ -271,39 +264,31 @@ class Trace:
 
     def __call__(self, tick: Tick) -> None:
         """Record one tick (the loop's listener interface)."""
-        self._pending.append(tick)
-        if len(self._pending) >= self.CHUNK:
-            self._flush()
+        k = self.length
+        if k == len(self._columns[0][1]):
+            self._grow()
+        for value, array, path in self._columns:
+            v = value(tick)
+            array[k] = SOLVE_PATHS.index(v) if path else v
+        self.length = k + 1
 
-    def _flush(self) -> None:
-        ticks, start = self._pending, self._written
-        if not ticks:
-            return
-        end = start + len(ticks)
+    def _grow(self) -> None:
         for q in QUANTITIES:
-            array = self._arrays[q.name]
-            if end > len(array):  # grow by doubling
-                grown = self._allocate(q, max(end, 2 * len(array)))
-                grown[: len(array)] = array
-                array = self._arrays[q.name] = grown
-            array[start:end] = _column(q, ticks)
-        self._pending, self._written = [], end
-
-    @property
-    def length(self) -> int:
-        """Ticks recorded."""
-        return self._written + len(self._pending)
+            old = self._arrays[q.name]
+            new = self._allocate(q, 2 * len(old))
+            new[: len(old)] = old
+            self._arrays[q.name] = new
+        self._columns = [(q.value, self._arrays[q.name], q.kind == "path") for q in QUANTITIES]
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The recorded rows of every per-tick array, by name."""
-        self._flush()
-        return {name: array[: self._written] for name, array in self._arrays.items()}
+        return {name: array[: self.length] for name, array in self._arrays.items()}
 
     def __getattr__(self, name: str) -> np.ndarray:
         """A quantity's recorded rows, e.g. `trace.p_follower` (k, 3)."""
         if name.startswith("_") or name not in self.__dict__.get("_arrays", {}):
             raise AttributeError(name)
-        return self.arrays()[name]
+        return self._arrays[name][: self.length]
 
     def save(self, path: str | Path) -> None:
         """Write the trace as a compressed numpy archive (`numpy.load` reads it)."""
