@@ -43,14 +43,18 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Literal, Protocol, cast, overload
 
-__all__ = ["KERNEL_AVAILABLE", "Chain", "PyChain", "cholesky_solve", "load_chain",
+__all__ = ["KERNEL_AVAILABLE", "Chain", "Kinematics", "PyChain", "cholesky_solve", "load_chain",
            "py_stable_pd", "stable_pd"]  # fmt: skip
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[float, float, float, float, float, float, float, float, float]  # row-major
+#: A revolute joint of `Chain`: (rotation, translation) from the previous frame, and its axis.
+JointSpec = tuple[Sequence[float], Sequence[float], Sequence[float]]
+_Floats = Sequence[float]
 
 
 def cholesky_solve(a: Sequence[Sequence[float]], b: Sequence[float]) -> list[float]:
@@ -124,11 +128,12 @@ def py_stable_pd(
 
 def _mat_mul(a: Sequence[float], b: Sequence[float]) -> Mat3:
     """Product of two row-major 3x3 matrices."""
-    return tuple(
+    product = tuple(
         a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j]
         for i in range(3)
         for j in range(3)
-    )  # type: ignore[return-value]
+    )
+    return cast(Mat3, product)  # 9 entries by construction
 
 
 def _mat_vec(a: Sequence[float], v: Sequence[float]) -> Vec3:
@@ -141,7 +146,7 @@ def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def _axis_rotation(axis: Vec3, angle: float) -> Mat3:
+def _axis_rotation(axis: Sequence[float], angle: float) -> Mat3:
     """Rotation by `angle` [rad] about the unit `axis` (Rodrigues), row-major."""
     x, y, z = axis
     c, s = math.cos(angle), math.sin(angle)
@@ -163,8 +168,7 @@ class PyChain:
     """
 
     def __init__(
-        self, joints: Sequence[tuple[Sequence[float], Sequence[float], Sequence[float]]],
-        tool: tuple[Sequence[float], Sequence[float]],
+        self, joints: Sequence[JointSpec], tool: tuple[Sequence[float], Sequence[float]],
     ) -> None:  # fmt: skip
         self.joints = [(tuple(map(float, r)), tuple(map(float, t)), tuple(map(float, a)))
                        for r, t, a in joints]  # fmt: skip
@@ -356,20 +360,50 @@ def chain_parameters(
     return joints, (pending_r, pending_t)
 
 
+class Kinematics(Protocol):
+    """What a `Chain` computes, in C or in Python: see `PyChain`'s methods."""
+
+    @property
+    def n(self) -> int: ...
+
+    def fk(self, q: Sequence[float], /) -> tuple[Vec3, Mat3]: ...
+
+    def jacobian(self, q: Sequence[float], /) -> list[list[float]]: ...
+
+    def tool_state(self, q: Sequence[float], qd: Sequence[float], /) -> tuple[Vec3, Vec3]: ...
+
+    def ik_step(
+        self, q: Sequence[float], target: Sequence[float], rotation: Sequence[float],
+        damping: float, lower: Sequence[float], upper: Sequence[float],
+        rest: Sequence[float], posture_gain: float, max_step: Sequence[float], /,
+    ) -> list[float]: ...  # fmt: skip
+
+
+#: The chain kinematics, in C when the extension is built (same methods as `PyChain`).
+Chain: Callable[[Sequence[JointSpec], tuple[_Floats, _Floats]], Kinematics]
+#: `py_stable_pd`, in C when the extension is built (positional arguments only).
+stable_pd: Callable[
+    [Sequence[_Floats], _Floats, _Floats, _Floats, _Floats, _Floats, _Floats, _Floats, _Floats,
+     float],
+    list[float],
+]  # fmt: skip
 try:
     from sandbox.follower import _kernel
 except ImportError:  # the optional extension is not built (setup.py)
-    _kernel = None
-
-KERNEL_AVAILABLE = _kernel is not None
-
-#: The chain kinematics, in C when the extension is built (same methods as `PyChain`).
-Chain = PyChain if _kernel is None else _kernel.Chain
-#: `py_stable_pd`, in C when the extension is built.
-stable_pd = py_stable_pd if _kernel is None else _kernel.stable_pd
+    KERNEL_AVAILABLE = False
+    Chain, stable_pd = PyChain, py_stable_pd
+else:
+    KERNEL_AVAILABLE = True
+    Chain, stable_pd = _kernel.Chain, _kernel.stable_pd
 
 
-def load_chain(urdf: str | Path, tool_link: str, *, python: bool = False) -> PyChain:
+@overload
+def load_chain(urdf: str | Path, tool_link: str, *, python: Literal[True]) -> PyChain: ...
+@overload
+def load_chain(urdf: str | Path, tool_link: str, *, python: bool = False) -> Kinematics: ...
+def load_chain(urdf: str | Path, tool_link: str, *, python: bool = False) -> Kinematics:
     """The `Chain` (C when built, or `PyChain` when `python`) from a URDF's root to a link."""
     joints, tool = chain_parameters(urdf, tool_link)
-    return (PyChain if python else Chain)(joints, tool)
+    if python:
+        return PyChain(joints, tool)
+    return Chain(joints, tool)

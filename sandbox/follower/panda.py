@@ -209,7 +209,7 @@ class PandaFollower:
         self._cid = world.client_id
         # (world.steps, (q, qd) of the 9 joints, tool (position, velocity)): read once a step
         self._state_cache: tuple[int, tuple | None, tuple | None] = (-1, None, None)
-        self._mass: tuple[int, tuple | None] = (-MASS_REFRESH_STEPS, None)
+        self._mass: tuple[int, Sequence[Sequence[float]] | None] = (-MASS_REFRESH_STEPS, None)
         self._rate = float(rate_hz)
         self._substeps = substeps
         self._gains = PandaGains() if gains is None else gains
@@ -273,7 +273,7 @@ class PandaFollower:
         """The IK joint target q_p of the current period, (7,) [rad]."""
         return np.array(self._q_target)
 
-    def reset(self, tool_point: Sequence[float]) -> None:
+    def reset(self, tool_point: np.ndarray | Sequence[float]) -> None:
         """Put the robot at rest with its tool point at `tool_point`.
 
         The joints are set (not driven) to the IK solution from `HOME` with a null-space
@@ -321,7 +321,7 @@ class PandaFollower:
         self._held_torque = None
         self._jacobian_prev = None
 
-    def command_acceleration(self, a_tool: Sequence[float]) -> None:
+    def command_acceleration(self, a_tool: np.ndarray | Sequence[float]) -> None:
         """Compute the torque giving the tool point acceleration `a_tool` (`direct` framework).
 
         Operational-space control through the nominal model (the URDF's, without payload):
@@ -433,7 +433,7 @@ class PandaFollower:
         self._held_torque = None
         self._state_cache = (-1, None, None)
         self._mass = (-MASS_REFRESH_STEPS, None)  # (world.steps when read, M)
-        if self._payload_body is not None:
+        if self._payload is not None and self._payload_body is not None:
             below = self.tool_point() - [0.0, 0.0, self._payload.length]
             client.resetBasePositionAndOrientation(self._payload_body, below, [0, 0, 0, 1])
             client.resetBaseVelocity(self._payload_body, [0.0] * 3, [0.0] * 3)
@@ -449,7 +449,7 @@ class PandaFollower:
         q_all, qd_all = self._joint_states()
         bias = pybullet.calculateInverseDynamics(body, q_all, qd_all, _ZEROS, physicsClientId=cid)
         mass_step, mass = self._mass
-        if self._world.steps - mass_step >= MASS_REFRESH_STEPS:
+        if mass is None or self._world.steps - mass_step >= MASS_REFRESH_STEPS:
             mass = pybullet.calculateMassMatrix(body, q_all, physicsClientId=cid)
             self._mass = (self._world.steps, mass)
         gains = self._gains
@@ -513,7 +513,7 @@ def reachable(tool_point: Sequence[float], *, yaw: float = 0.0) -> bool:
 
 
 @functools.cache
-def _kinematic_model() -> tuple[BulletClient, int, kernel.Chain | kernel.PyChain]:
+def _kinematic_model() -> tuple[BulletClient, int, kernel.Kinematics]:
     """A Panda alone in its own DIRECT client, and its chain, for `reachable`."""
     client = connect()
     return client, _load_panda(client), kernel.load_chain(_urdf_path(), "panda_grasptarget")
@@ -551,7 +551,8 @@ def _arm_limits(
     """The arm's lower and upper position limits [rad], effort limits [N m] and speed limits
     [rad/s], (7,) each, from the URDF."""
     infos = [client.getJointInfo(body, joint) for joint in ARM_JOINTS]
-    return tuple(np.array([info[i] for info in infos]) for i in (8, 9, 10, 11))
+    lower, upper, effort, speed = (np.array([info[i] for info in infos]) for i in (8, 9, 10, 11))
+    return lower, upper, effort, speed
 
 
 @functools.cache
@@ -582,7 +583,7 @@ def elbow_stretch() -> float:
 def _solve(
     client: BulletClient,
     body: int,
-    chain: kernel.Chain | kernel.PyChain,
+    chain: kernel.Kinematics,
     target: np.ndarray,
     orientation: tuple[float, float, float, float],
 ) -> list[float]:
