@@ -316,6 +316,20 @@ def _origin(joint: ET.Element) -> tuple[Mat3, Vec3]:
     return _rpy_matrix(*rpy), (xyz[0], xyz[1], xyz[2])
 
 
+def urdf_attribute(element: ET.Element, name: str, path: str = ".") -> str:
+    """The attribute `name` of `element`'s first sub-element at `path` (`.`: its own).
+
+    Raises:
+        ValueError: When the URDF has no such element or attribute.
+    """
+    found = element.find(path)
+    value = None if found is None else found.get(name)
+    if value is None:
+        missing = f"attribute {name!r}" if path == "." else f"<{path} {name}=...>"
+        raise ValueError(f"URDF {element.tag} {element.get('name')!r} has no {missing}")
+    return value
+
+
 def chain_parameters(
     urdf: str | Path, tool_link: str
 ) -> tuple[list[tuple[Mat3, Vec3, Vec3]], tuple[Mat3, Vec3]]:
@@ -324,11 +338,11 @@ def chain_parameters(
     Fixed joints are folded into the neighbouring transforms.
 
     Raises:
-        ValueError: When the link is not in the file, or the path has a joint other than
-            revolute and fixed.
+        ValueError: When the link is not in the file, the path has a joint other than
+            revolute and fixed, or a joint lacks an element or attribute it needs.
     """
     robot = ET.parse(urdf).getroot()
-    by_child = {j.find("child").get("link"): j for j in robot.findall("joint")}
+    by_child = {urdf_attribute(j, "link", "child"): j for j in robot.findall("joint")}
     if tool_link not in by_child:
         raise ValueError(f"{urdf}: no joint has the child link {tool_link!r}")
     path = []
@@ -336,7 +350,7 @@ def chain_parameters(
     while link in by_child:
         joint = by_child[link]
         path.append(joint)
-        link = joint.find("parent").get("link")
+        link = urdf_attribute(joint, "link", "parent")
     path.reverse()
     identity: Mat3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     joints = []
@@ -353,7 +367,7 @@ def chain_parameters(
             raise ValueError(f"{urdf}: joint {joint.get('name')!r} is {kind}, not revolute")
         axis_element = joint.find("axis")
         axis = [1.0, 0.0, 0.0] if axis_element is None else [
-            float(v) for v in axis_element.get("xyz").split()]  # fmt: skip
+            float(v) for v in urdf_attribute(joint, "xyz", "axis").split()]  # fmt: skip
         norm = math.sqrt(sum(v * v for v in axis))
         joints.append((pending_r, pending_t, (axis[0] / norm, axis[1] / norm, axis[2] / norm)))
         pending_r, pending_t = identity, (0.0, 0.0, 0.0)

@@ -526,9 +526,11 @@ def tracking_limits() -> tuple[np.ndarray, np.ndarray]:
     at most `elbow_stretch()`."""
     robot = ET.parse(_urdf_path()).getroot()
     by_name = {joint.get("name"): joint for joint in robot.findall("joint")}
-    soft = [by_name[f"panda_joint{i}"].find("safety_controller") for i in range(1, 8)]
-    lower = np.array([float(s.get("soft_lower_limit")) for s in soft])
-    upper = np.array([float(s.get("soft_upper_limit")) for s in soft])
+    arm = [by_name[f"panda_joint{i}"] for i in range(1, 8)]
+    lower, upper = (
+        np.array([float(kernel.urdf_attribute(j, limit, "safety_controller")) for j in arm])
+        for limit in ("soft_lower_limit", "soft_upper_limit")
+    )
     upper[3] = min(upper[3], elbow_stretch())
     lower.setflags(write=False)
     upper.setflags(write=False)

@@ -17,6 +17,7 @@ import pybullet_data
 import trimesh
 import viser
 
+from sandbox.follower.kernel import urdf_attribute
 from sandbox.scene import Scene
 from sandbox.ui.engine import gizmo_drives
 from sandbox.ui.snapshot import Snapshot
@@ -51,20 +52,20 @@ def panda_visuals() -> list[tuple[int, Path, np.ndarray]]:
     Row 0 is the base (panda_link0), row i + 1 is PyBullet link i (joint i's child).
     """
     root = ET.parse(PANDA_URDF).getroot()
-    order = ["panda_link0"] + [j.find("child").get("link") for j in root.findall("joint")]
+    order = ["panda_link0"] + [urdf_attribute(j, "link", "child") for j in root.findall("joint")]
     visuals = []
     for link in root.findall("link"):
         visual = link.find("visual")
         mesh = None if visual is None else visual.find("geometry/mesh")
-        if mesh is None:
+        if visual is None or mesh is None:
             continue
         origin = visual.find("origin")
         xyz = np.zeros(3) if origin is None else np.array(origin.get("xyz", "0 0 0").split(), float)
         rpy = np.zeros(3) if origin is None else np.array(origin.get("rpy", "0 0 0").split(), float)
         transform = trimesh.transformations.euler_matrix(*rpy, axes="sxyz")
         transform[:3, 3] = xyz
-        path = PANDA_URDF.parent / mesh.get("filename").removeprefix("package://")
-        visuals.append((order.index(link.get("name")), path, transform))
+        path = PANDA_URDF.parent / urdf_attribute(mesh, "filename").removeprefix("package://")
+        visuals.append((order.index(urdf_attribute(link, "name")), path, transform))
     return visuals
 
 
