@@ -43,7 +43,8 @@ def _wxyz(xyzw: np.ndarray) -> tuple[float, float, float, float]:
 
 
 def _rgb(color: tuple[float, float, float]) -> tuple[int, int, int]:
-    return tuple(int(round(255 * c)) for c in color)  # type: ignore[return-value]
+    r, g, b = color
+    return int(round(255 * r)), int(round(255 * g)), int(round(255 * b))
 
 
 def panda_visuals() -> list[tuple[int, Path, np.ndarray]]:
@@ -62,7 +63,8 @@ def panda_visuals() -> list[tuple[int, Path, np.ndarray]]:
         origin = visual.find("origin")
         xyz = np.zeros(3) if origin is None else np.array(origin.get("xyz", "0 0 0").split(), float)
         rpy = np.zeros(3) if origin is None else np.array(origin.get("rpy", "0 0 0").split(), float)
-        transform = trimesh.transformations.euler_matrix(*rpy, axes="sxyz")
+        roll, pitch, yaw = rpy
+        transform = trimesh.transformations.euler_matrix(roll, pitch, yaw, axes="sxyz")
         transform[:3, 3] = xyz
         path = PANDA_URDF.parent / urdf_attribute(mesh, "filename").removeprefix("package://")
         visuals.append((order.index(urdf_attribute(link, "name")), path, transform))
@@ -90,16 +92,20 @@ class SceneView:
             for row, path, transform in panda_visuals():
                 if row not in self.links:
                     self.links[row] = api.add_frame(f"/panda/link{row}", show_axes=False)
-                mesh = trimesh.load(path, force="mesh")
+                # force="mesh" makes it a Trimesh; trimesh annotates load() as any Geometry
+                mesh: trimesh.Trimesh = trimesh.load(path, force="mesh")  # type: ignore[assignment]
                 mesh.apply_transform(transform)
                 api.add_mesh_trimesh(f"/panda/link{row}/{path.stem}", mesh)
-        self.objects = {}
+        self.objects: dict[str, viser.IcosphereHandle | viser.BoxHandle] = {}
         for o in scene.objects:
             name = f"/objects/{o.name}"
+            handle: viser.IcosphereHandle | viser.BoxHandle
             if o.shape == "sphere":
+                assert o.radius is not None  # the scene loader requires it of a sphere
                 handle = api.add_icosphere(name, radius=float(o.radius), color=_rgb(o.color),
                                            position=tuple(o.position))  # fmt: skip
             else:
+                assert o.size is not None  # the scene loader requires it of a box
                 handle = api.add_box(name, color=_rgb(o.color), dimensions=tuple(o.size),
                                      position=tuple(o.position))  # fmt: skip
             self.objects[o.name] = handle
