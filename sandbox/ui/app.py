@@ -26,7 +26,7 @@ from sandbox.runner import check_reach, start_point
 from sandbox.scene import Scene, load_scene
 from sandbox.ui.engine import gizmo_drives, run_engine
 from sandbox.ui.panel import Panel
-from sandbox.ui.snapshot import SnapshotLayout
+from sandbox.ui.snapshot import Snapshot, SnapshotLayout
 from sandbox.ui.view import SceneView
 
 VIEW_HZ = 30.0
@@ -70,7 +70,7 @@ class SandboxApp:
         self.gripper_closed = False
         self.view: SceneView | None = None
         self.panel: Panel | None = None
-        self.last_snapshot = None
+        self.last_snapshot: Snapshot | None = None
         self.views_drawn = 0
         self._closed = False
         self.server: viser.ViserServer | None = None
@@ -88,6 +88,7 @@ class SandboxApp:
         return scene
 
     def _build(self) -> None:
+        assert self.server is not None  # built once the server is up
         scene = self.scene
         start = start_point(scene)
         self.layout = SnapshotLayout(len(scene.objects),
@@ -129,6 +130,7 @@ class SandboxApp:
             if self.panel is not None:
                 self.panel.notice = f"cannot open {name}: {e}"
             return
+        assert self.server is not None  # a page callback: the server is up
         self.server.scene.reset()
         if self.panel is not None:
             self.panel.remove()
@@ -146,6 +148,7 @@ class SandboxApp:
                 if values is not None and len(values) == self.layout.size:
                     snap = self.layout.decode(values)
                     if int(snap.status["generation"]) == self.generation:
+                        assert self.view is not None and self.panel is not None  # _build's
                         self.last_snapshot = snap
                         self.view.update(snap)
                         self.panel.record(snap)
@@ -190,6 +193,7 @@ def serve(scene_path: str | Path, *, scenes_dir: Path, host: str = "127.0.0.1",
     )
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops as cleanly as Ctrl-C
     try:
+        assert app.server is not None  # SandboxApp raises when the server does not start
         port = app.server.get_port()  # viser moves on to the next port if this one is taken
         print(f"sandbox: {app.scene.name} on http://{host}:{port} (Ctrl-C stops)", flush=True)
         app.serve_forever()
