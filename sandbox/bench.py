@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sandbox.safety import Boundary, SafetyConfig, SafetyLayer, barrier_rows
-from sandbox.safety.layer import KERNEL_AVAILABLE
+from sandbox.safety.config import Method
+from sandbox.safety.layer import KERNEL_AVAILABLE, KernelChoice
 from sandbox.safety.qp import QPFailure, SafetyQP
 
 WORKSPACE_CENTER = np.array([0.45, 0.0, 0.3])
@@ -74,8 +75,8 @@ def _stats(samples_s: list[float]) -> dict[str, float]:
 
 
 def bench_safety(
-    n_boundaries: int, *, steps: int = 5000, method: str = "ia-acbf",
-    kernels: tuple[str, ...] | None = None,
+    n_boundaries: int, *, steps: int = 5000, method: Method = "ia-acbf",
+    kernels: tuple[KernelChoice, ...] | None = None,
 ) -> dict:  # fmt: skip
     """Time whole safety steps on each path of the tick, and OSQP alone on the same rows.
 
@@ -91,7 +92,8 @@ def bench_safety(
         was not safe), and the share of ticks where the filter changed u_no.
     """
     if kernels is None:
-        kernels = ("python", "c") if KERNEL_AVAILABLE else ("python",)
+        available: tuple[KernelChoice, ...] = ("python", "c") if KERNEL_AVAILABLE else ("python",)
+        kernels = available
     trace = safety_trace(n_boundaries, steps=steps)
     config = SafetyConfig(method=method)
     osqp = SafetyQP(n_boundaries, eps=config.qp_eps, fast_path=False)
@@ -119,7 +121,7 @@ def bench_safety(
 
 
 def _time_steps(
-    trace: SafetyTrace, config: SafetyConfig, kernel: str, osqp: SafetyQP | None
+    trace: SafetyTrace, config: SafetyConfig, kernel: KernelChoice, osqp: SafetyQP | None
 ) -> tuple[list[float], list[float], int]:
     """Step times [s] over the trace; with `osqp`: also OSQP's on the active ticks' rows."""
     n_boundaries = len(trace.boundaries)
@@ -205,7 +207,8 @@ def bench_tick(*, steps: int = 3000, block: int = 100) -> dict:
         loop = ControlLoop(safety=layer, follower=follower, leader=leader, dt=trace.dt)
         body, cid = follower.body_id, world.client_id
         hold = [0.0] * len(ARM_JOINTS)
-        full, floor = [], []
+        full: list[float] = []
+        floor: list[float] = []
         clock = time.perf_counter
         while len(full) < steps:
             for _ in range(min(block, steps - len(full))):
