@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from sandbox.errors import ConfigError
 
@@ -138,7 +138,7 @@ class SafetyConfig:
         """The mass the barrier rows use [kg]: `barrier_mass`, else `proxy_mass`."""
         return self.proxy_mass if self.barrier_mass is None else self.barrier_mass
 
-    def replace(self, **changes: object) -> SafetyConfig:
+    def replace(self, **changes: Any) -> SafetyConfig:
         """A copy with some fields changed (validated like a new one)."""
         return dataclasses.replace(self, **changes)
 

@@ -150,7 +150,7 @@ class SafetyQP:
         self._Ax = np.ones(A0.nnz)
         self._lower = np.full(n_rows + n_box, -np.inf)
         self._upper = np.full(n_rows + n_box, np.inf)
-        if n_box:
+        if u_max is not None:  # the n_box rows
             self._lower[n_rows:] = -u_max
             self._upper[n_rows:] = u_max
         self._solver: osqp.OSQP | None = None
@@ -190,7 +190,8 @@ class SafetyQP:
         if not force_osqp:
             in_box = self.u_max is None or max(map(abs, u_nominal)) <= self.u_max
             if in_box and _feasible(u_nominal, A_on, b_on, tol=0.0):
-                return QPSolution(tuple(u_nominal), "free")
+                ux, uy, uz = u_nominal  # 3 values: _feasible unpacked them
+                return QPSolution((ux, uy, uz), "free")
             if self.fast_path and A_on:
                 u = project_few(u_nominal, A_on, b_on)
                 if u is not None and (self.u_max is None or max(map(abs, u)) <= self.u_max):
