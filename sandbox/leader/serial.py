@@ -131,7 +131,7 @@ class SerialLeader(DeviceLeader):
                  "(ls /dev/serial/by-id/ on Linux)",
         )  # fmt: skip
         self.port_name, self.baud = port, baud
-        self._port: serial.SerialBase | None = None
+        self._port: serial.Serial | None = None  # what serial_for_url returns
         self._buffer = b""
         self._last_seq: int | None = None
 

@@ -15,6 +15,7 @@ import msgspec
 import viser
 import zstandard
 from websockets.sync.client import connect
+from websockets.typing import Subprotocol
 
 
 class ViewerProbe:
@@ -26,8 +27,8 @@ class ViewerProbe:
     """
 
     def __init__(self, url: str, watch: tuple[str, ...] = ("/tool",)) -> None:
-        self.socket = connect(url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None,
-                              open_timeout=30)  # fmt: skip
+        subprotocol = Subprotocol(f"viser-v{viser.__version__}")
+        self.socket = connect(url, subprotocols=[subprotocol], max_size=None, open_timeout=30)
         self.watch = watch
         self.positions: dict[str, tuple[float, float, float]] = {}
         self.updates: Counter[str] = Counter()  # position updates per watched node
