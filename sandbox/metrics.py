@@ -47,6 +47,7 @@ def point_clearance(points: np.ndarray, obj: ObjectSpec, *, planar: bool = False
         offset = offset.copy()
         offset[:, 2] = 0.0
     if obj.shape == "sphere":
+        assert obj.radius is not None  # the scene loader requires it of a sphere
         return np.linalg.norm(offset, axis=1) - float(obj.radius)
     half = np.asarray(obj.size) / 2.0
     q = np.abs(offset) - half

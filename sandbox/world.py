@@ -260,10 +260,12 @@ class World:
         client = self._client
         rgba = [*spec.color, 1.0]
         if spec.shape == "box":
+            assert spec.size is not None  # the scene loader requires it of a box
             half = [0.5 * float(s) for s in spec.size]
             collision = client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
             visual = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=rgba)
         else:
+            assert spec.radius is not None  # the scene loader requires it of a sphere
             radius = float(spec.radius)
             collision = client.createCollisionShape(pybullet.GEOM_SPHERE, radius=radius)
             visual = client.createVisualShape(pybullet.GEOM_SPHERE, radius=radius, rgbaColor=rgba)

@@ -102,8 +102,8 @@ class PinholeCamera:
     @classmethod
     def look_at(
         cls,
-        position: Sequence[float],
-        target: Sequence[float],
+        position: np.ndarray | Sequence[float],
+        target: np.ndarray | Sequence[float],
         *,
         width: int,
         height: int,

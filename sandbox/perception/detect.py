@@ -163,7 +163,9 @@ def _css_names() -> dict[str, str]:
 
     names: dict[str, str] = {}
     for name in sorted(matplotlib.colors.CSS4_COLORS):
-        names.setdefault(matplotlib.colors.CSS4_COLORS[name].lower(), name)
+        hex_ = matplotlib.colors.CSS4_COLORS[name]
+        # matplotlib types the table's values as any colour; they are hex strings
+        names.setdefault(hex_.lower(), name)  # type: ignore[union-attr]
     return names
 
 
@@ -184,7 +186,8 @@ def color_classes(objects: Sequence[ObjectSpec]) -> tuple[ColorClass, ...]:
     by_color: dict[tuple[float, float, float], list[ObjectSpec]] = {}
     for spec in objects:
         if spec.shape == "sphere":
-            by_color.setdefault(tuple(float(c) for c in spec.color), []).append(spec)
+            r, g, b = spec.color
+            by_color.setdefault((float(r), float(g), float(b)), []).append(spec)
     hues = {}
     for rgb, balls in by_color.items():
         hue, saturation, _ = colorsys.rgb_to_hsv(*rgb)
@@ -208,7 +211,10 @@ def color_classes(objects: Sequence[ObjectSpec]) -> tuple[ColorClass, ...]:
                 f" in hue; the camera needs >= {MIN_HUE_GAP_DEG} deg to tell them apart"
             )
         _, saturation, _ = colorsys.rgb_to_hsv(*rgb)
-        radii = [float(ball.radius) for ball in balls]
+        radii = []
+        for ball in balls:
+            assert ball.radius is not None  # the scene loader requires it of a sphere
+            radii.append(float(ball.radius))
         classes.append(
             ColorClass(
                 name=color_name(rgb),

@@ -144,7 +144,13 @@ class BallTracker:
         self._fixed = np.array([s.shape != "sphere" for s in kept], dtype=bool)
         self._x = np.array([s.position for s in kept], dtype=float).reshape(-1, 3)  # (k, 3)
         self._v = np.zeros_like(self._x)  # (k, 3) [m/s]
-        radii = [s.radius if s.shape == "sphere" else 0.5 * float(np.max(s.size)) for s in kept]
+        radii: list[float | None] = []
+        for s in kept:
+            if s.shape == "sphere":
+                radii.append(s.radius)
+            else:
+                assert s.size is not None  # the scene loader requires it of a box
+                radii.append(0.5 * float(np.max(s.size)))
         self._radius = np.array(radii, dtype=float)  # (k,)
         self._last_seen = np.full(len(kept), float(t0))  # (k,) [s]
         self._seen_now = np.zeros(len(kept), dtype=bool)

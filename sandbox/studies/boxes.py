@@ -175,16 +175,17 @@ def reproduce_boxes(study: BoxStudy, out: Path) -> dict:
 
 def geometry(scene: Scene) -> dict:
     """The layout a run used: boxes, safety spheres, adaptation limits and the line."""
+    boxes = {}
+    for o in scene.objects:
+        assert o.size is not None  # the scene loader requires it of a box
+        boxes[o.name] = {
+            "center_m": [float(x) for x in o.position],
+            "size_m": [float(x) for x in o.size],
+            "boundary_radius_m": o.boundary_radius,
+            "delta_h_max_m": o.adaptation.get("delta_h_max"),
+        }
     return {
-        "boxes": {
-            o.name: {
-                "center_m": [float(x) for x in o.position],
-                "size_m": [float(x) for x in o.size],
-                "boundary_radius_m": o.boundary_radius,
-                "delta_h_max_m": o.adaptation.get("delta_h_max"),
-            }
-            for o in scene.objects
-        },
+        "boxes": boxes,
         "line_m": scene.leader.points.tolist(),
         "line_times_s": scene.leader.times.tolist(),
         "gripper": [(e.t, e.action) for e in scene.leader.gripper],
@@ -309,7 +310,8 @@ def _plot_xy(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
     for o in scene.objects:
         dh_max = o.adaptation.get("delta_h_max")
         if o.boundary_radius is not None and dh_max:
-            ax.add_patch(plt.Circle(tuple(map(float, o.position[:2])), o.boundary_radius - dh_max,
+            x, y = (float(v) for v in o.position[:2])
+            ax.add_patch(plt.Circle((x, y), o.boundary_radius - dh_max,
                                     fill=False, ls=":", lw=0.8, color=o.color))  # fmt: skip
     ref = scene.leader.points
     ax.plot(ref[:, 0], ref[:, 1], ":", color="gray", lw=1.5, label="operator's line")

@@ -95,6 +95,7 @@ def derivatives(points: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, 
 
 def surface_distance(points: np.ndarray, obj: ObjectSpec) -> np.ndarray:
     """Distance of points (k, 3) to a sphere obstacle's surface, (k,) [m]."""
+    assert obj.radius is not None  # the scene loader requires it of a sphere
     return np.linalg.norm(points - obj.position, axis=1) - float(obj.radius)
 
 
@@ -209,6 +210,7 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     """Write the study's figures into `out`."""
     out.mkdir(parents=True, exist_ok=True)
     ball = _obstacle(runs["3"])
+    assert ball.radius is not None and ball.boundary_radius is not None  # a guarded sphere
     arrays = {case: run.trace.arrays() for case, run in runs.items()}
 
     # Trajectories, top view with y across (the sweep direction) and x up.

@@ -248,6 +248,7 @@ def plot(results: dict[str, RunResult], out: Path) -> None:
     ax.plot(*a["p_follower"].T, color="tab:blue", lw=1.5, label="follower (IA-ACBF)")
     u, v = np.mgrid[0 : 2 * np.pi : 24j, 0 : np.pi : 12j]
     for o in scene.objects:
+        assert o.radius is not None  # every object of this study is a sphere
         c, r = o.position, float(o.radius)
         ax.plot_surface(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
                         c[2] + r * np.cos(v), color=o.color, alpha=0.8)  # fmt: skip
@@ -257,6 +258,7 @@ def plot(results: dict[str, RunResult], out: Path) -> None:
 
     fig, axes = plt.subplots(1, len(scene.objects), figsize=(4 * len(scene.objects), 4))
     for ax, o in zip(np.atleast_1d(axes), scene.objects, strict=True):
+        assert o.radius is not None and o.boundary_radius is not None  # guarded spheres
         c = o.position
         for case, a in arrays.items():  # side view: horizontal distance vs height
             horizontal = np.linalg.norm(a["p_follower"][:, :2] - c[:2], axis=1)
