@@ -16,6 +16,7 @@ import numpy as np
 import trimesh
 import viser
 
+from sandbox.follower.kernel import urdf_attribute
 from sandbox.follower.panda import urdf_path
 from sandbox.scene import Scene
 from sandbox.ui.engine import gizmo_drives
@@ -42,7 +43,8 @@ def _wxyz(xyzw: np.ndarray) -> tuple[float, float, float, float]:
 
 
 def _rgb(color: tuple[float, float, float]) -> tuple[int, int, int]:
-    return tuple(int(round(255 * c)) for c in color)  # type: ignore[return-value]
+    r, g, b = color
+    return int(round(255 * r)), int(round(255 * g)), int(round(255 * b))
 
 
 def panda_visuals() -> list[tuple[int, Path, np.ndarray]]:
@@ -51,20 +53,21 @@ def panda_visuals() -> list[tuple[int, Path, np.ndarray]]:
     Row 0 is the base (panda_link0), row i + 1 is PyBullet link i (joint i's child).
     """
     root = ET.parse(PANDA_URDF).getroot()
-    order = ["panda_link0"] + [j.find("child").get("link") for j in root.findall("joint")]
+    order = ["panda_link0"] + [urdf_attribute(j, "link", "child") for j in root.findall("joint")]
     visuals = []
     for link in root.findall("link"):
         visual = link.find("visual")
         mesh = None if visual is None else visual.find("geometry/mesh")
-        if mesh is None:
+        if visual is None or mesh is None:
             continue
         origin = visual.find("origin")
         xyz = np.zeros(3) if origin is None else np.array(origin.get("xyz", "0 0 0").split(), float)
         rpy = np.zeros(3) if origin is None else np.array(origin.get("rpy", "0 0 0").split(), float)
-        transform = trimesh.transformations.euler_matrix(*rpy, axes="sxyz")
+        roll, pitch, yaw = rpy
+        transform = trimesh.transformations.euler_matrix(roll, pitch, yaw, axes="sxyz")
         transform[:3, 3] = xyz
-        path = PANDA_URDF.parent / mesh.get("filename").removeprefix("package://")
-        visuals.append((order.index(link.get("name")), path, transform))
+        path = PANDA_URDF.parent / urdf_attribute(mesh, "filename").removeprefix("package://")
+        visuals.append((order.index(urdf_attribute(link, "name")), path, transform))
     return visuals
 
 
@@ -89,16 +92,20 @@ class SceneView:
             for row, path, transform in panda_visuals():
                 if row not in self.links:
                     self.links[row] = api.add_frame(f"/panda/link{row}", show_axes=False)
-                mesh = trimesh.load(path, force="mesh")
+                # force="mesh" makes it a Trimesh; trimesh annotates load() as any Geometry
+                mesh: trimesh.Trimesh = trimesh.load(path, force="mesh")  # type: ignore[assignment]
                 mesh.apply_transform(transform)
                 api.add_mesh_trimesh(f"/panda/link{row}/{path.stem}", mesh)
-        self.objects = {}
+        self.objects: dict[str, viser.IcosphereHandle | viser.BoxHandle] = {}
         for o in scene.objects:
             name = f"/objects/{o.name}"
+            handle: viser.IcosphereHandle | viser.BoxHandle
             if o.shape == "sphere":
+                assert o.radius is not None  # the scene loader requires it of a sphere
                 handle = api.add_icosphere(name, radius=float(o.radius), color=_rgb(o.color),
                                            position=tuple(o.position))  # fmt: skip
             else:
+                assert o.size is not None  # the scene loader requires it of a box
                 handle = api.add_box(name, color=_rgb(o.color), dimensions=tuple(o.size),
                                      position=tuple(o.position))  # fmt: skip
             self.objects[o.name] = handle
