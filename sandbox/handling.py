@@ -63,7 +63,7 @@ class ObjectHandling:
         self.body_id = self.robot.body_id
         self.boundary_names = safety.names
         self.movable = frozenset(o.name for o in scene.objects if o.movable)
-        self.radius = {o.name: float(o.radius) if o.shape == "sphere" else 0.0
+        self.radius = {o.name: float(o.radius) if o.radius is not None else 0.0
                        for o in scene.objects}  # fmt: skip
         self.centers_source = centers_source
         # Static objects never move: with no movable one among the boundaries, the centres

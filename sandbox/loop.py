@@ -29,7 +29,7 @@ from sandbox.follower.base import Follower
 from sandbox.leader.base import Leader, LeaderSample
 from sandbox.leader.feedback import feedback_force
 from sandbox.safety import SafetyLayer
-from sandbox.tick import Tick, Trace
+from sandbox.tick import Tick, Trace, Vec3
 
 #: Called with every tick's record once the tick is done (trace, recorder, judges, ...).
 Listener = Callable[[Tick], object]
@@ -78,7 +78,7 @@ class ControlLoop:
         self.direct = safety.config.framework == "direct"
         self.last: Tick | None = None
         self.gripper_closed = False
-        self.p_reference: Sequence[float] = safety.position  # in use, held while stale [m]
+        self.p_reference: Vec3 = safety.position  # in use, held while stale [m]
         self.force_feedback = (0.0, 0.0, 0.0)  # of the last tick [N]
         self.stale = self.rejected = False  # of the last tick
         self.stale_ticks = self.rejected_references = 0
@@ -121,7 +121,7 @@ class ControlLoop:
         self.k += 1
         return tick
 
-    def _reference(self, sample: LeaderSample) -> Sequence[float]:
+    def _reference(self, sample: LeaderSample) -> Vec3:
         """The reference of this tick: the sample's, or the held one (stale or rejected)."""
         self.stale, self.rejected = sample.stale, False
         if sample.stale:

@@ -29,7 +29,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from mcap.exceptions import McapError
@@ -48,7 +48,7 @@ LEADER_TOPIC, LOOP_TOPIC = "/leader", "/loop"
 
 _VEC3 = {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3}
 _RECORDED = tuple(q for q in QUANTITIES if q.recorded)
-LEADER_SCHEMA = {
+LEADER_SCHEMA: dict[str, Any] = {
     "title": "sandbox.LeaderSample", "type": "object",
     "properties": {
         "t": {"type": "number", "description": "tick time [s]"},
@@ -57,7 +57,7 @@ LEADER_SCHEMA = {
         "gripper_closed": {"type": "boolean"}, "stale": {"type": "boolean"},
     },
 }  # fmt: skip
-LOOP_SCHEMA = {
+LOOP_SCHEMA: dict[str, Any] = {
     "title": "sandbox.LoopState",
     "type": "object",
     "properties": {q.name: json_schema(q) for q in _RECORDED},
@@ -188,7 +188,8 @@ def read_recording(path: str | Path) -> Recording:
     Raises:
         RecordingError: Not a readable MCAP file of this sandbox, or it has no ticks.
     """
-    leader, loop = [], []
+    leader: list[dict[str, Any]] = []
+    loop: list[dict[str, Any]] = []
     try:
         with open(path, "rb") as f:
             reader = make_reader(f)

@@ -26,6 +26,9 @@ from sandbox.leader.base import LeaderSample
 if TYPE_CHECKING:
     from sandbox.safety import StepResult
 
+#: A 3-vector as the loop passes it: a numpy array or a tuple of floats [m].
+Vec3 = Sequence[float] | np.ndarray
+
 #: How a tick's filter found u_p (`StepResult.solve_path`); the trace stores the index.
 SOLVE_PATHS = ("free", "closed-form", "osqp", "fallback")
 
@@ -52,8 +55,8 @@ class Tick(NamedTuple):
     k: int
     t: float
     sample: LeaderSample
-    p_reference: Sequence[float]
-    p_follower: Sequence[float]
+    p_reference: Vec3
+    p_follower: Vec3
     step: StepResult
     enabled: tuple[bool, ...]
     gripper_closed: bool
@@ -292,7 +295,8 @@ class Trace:
 
     def save(self, path: str | Path) -> None:
         """Write the trace as a compressed numpy archive (`numpy.load` reads it)."""
-        np.savez_compressed(path, names=np.array(self.names), **self.arrays())
+        arrays: dict[str, Any] = self.arrays()
+        np.savez_compressed(path, names=np.array(self.names), **arrays)
 
 
 def json_value(q: Quantity, value: Any) -> Any:
@@ -310,8 +314,12 @@ def json_value(q: Quantity, value: Any) -> Any:
 
 def json_schema(q: Quantity) -> dict[str, Any]:
     """The JSON Schema of a quantity in the recordings."""
-    item = {"float": {"type": ["number", "null"]}, "bool": {"type": "boolean"},
-            "path": {"type": "string", "enum": list(SOLVE_PATHS)}}[q.kind]  # fmt: skip
+    items: dict[str, dict[str, Any]] = {
+        "float": {"type": ["number", "null"]},
+        "bool": {"type": "boolean"},
+        "path": {"type": "string", "enum": list(SOLVE_PATHS)},
+    }
+    item = items[q.kind]
     schema: dict[str, Any] = dict(item)
     if q.shape == "vector":
         schema = {"type": "array", "items": item, "minItems": 3, "maxItems": 3}

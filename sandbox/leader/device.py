@@ -60,10 +60,10 @@ class DeviceLeader(ABC):
             raise ConfigError(f"{name}: scale must be > 0 (world m per device m), got {scale}")
         if not timeout_s > 0:
             raise ConfigError(f"{name}: timeout_s must be > 0 [s], got {timeout_s}")
-        offset = np.array(offset, dtype=float)
-        if offset.shape != (3,):
-            raise ConfigError(f"{name}: offset must be 3 numbers [m], got {offset.tolist()}")
-        self.scale, self.offset = float(scale), offset
+        offset_m = np.array(offset, dtype=float)
+        if offset_m.shape != (3,):
+            raise ConfigError(f"{name}: offset must be 3 numbers [m], got {offset_m.tolist()}")
+        self.scale, self.offset = float(scale), offset_m
         self.timeout_s = float(timeout_s)
         self.name, self.hint = name, hint
         self._held = LeaderSample(position=np.array(start, dtype=float), stale=True)

@@ -153,7 +153,7 @@ class Engine:
         }  # fmt: skip
         zeros = np.zeros(3)
         vectors = {
-            "p_reference": loop.p_reference, "p_proxy": safety.position,
+            "p_reference": np.asarray(loop.p_reference), "p_proxy": safety.position,
             "p_tool": self.follower.tool_point(),
             "u_nominal": out.u_nominal if out else zeros, "u_safe": out.u_safe if out else zeros,
             "f_feedback": np.array(loop.force_feedback),
