@@ -54,6 +54,19 @@ def _parser() -> argparse.ArgumentParser:
     serve.add_argument("--set", dest="overrides", action="append", default=[],
                        metavar="KEY=VALUE", help="override a key of the scene by its dotted path")  # fmt: skip
 
+    sweep = sub.add_parser("sweep", help="many runs of a scene over a grid and random draws")
+    sweep.add_argument("spec", help="sweep spec file (YAML, CONTRACT section 6)")
+    sweep.add_argument("--backend", choices=("local", "ray"), default="local",
+                       help="local: a process pool on this machine; ray: Ray tasks")  # fmt: skip
+    sweep.add_argument("--address", default=None,
+                       help="a running Ray cluster to join (default: a local Ray instance)")  # fmt: skip
+    sweep.add_argument("--workers", type=int, default=None,
+                       help="local worker processes (default: one per core)")  # fmt: skip
+    sweep.add_argument("--out", default="results/sweeps",
+                       help="folder for the sweep's folder (default results/sweeps)")  # fmt: skip
+    sweep.add_argument("--resume", action="store_true",
+                       help="keep the rows of runs.csv and run only the missing ones")  # fmt: skip
+
     bench = sub.add_parser("bench", help="performance benchmarks (median, p99)")
     bench.add_argument("which", nargs="?", default="all",
                        choices=("safety", "tick", "serve", "all"))  # fmt: skip
@@ -104,6 +117,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     for study in STUDIES if args.study == "all" else (args.study,):
         run_study(study, args.out)
     return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from sandbox.sweep import sweep
+
+    result = sweep(args.spec, backend=args.backend, workers=args.workers, address=args.address,
+                   out_dir=args.out, resume=args.resume, progress=sys.stderr.isatty(),
+                   log=print)  # fmt: skip
+    return 130 if result.interrupted else 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -157,6 +179,7 @@ COMMANDS = {
     "serve": _cmd_serve,
     "run": _cmd_run,
     "reproduce": _cmd_reproduce,
+    "sweep": _cmd_sweep,
     "bench": _cmd_bench,
     "check": _cmd_check,
 }
