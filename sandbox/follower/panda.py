@@ -554,9 +554,15 @@ def urdf_path() -> str:
 
 
 def _load_panda(client: BulletClient) -> int:
-    """The Panda, its base frame at the world's origin (where `Chain` puts it)."""
+    """The Panda, its base frame at the world's origin (where `Chain` puts it).
+
+    Without its visual meshes: nothing renders this world (the camera has a mirror of its
+    own, the page its own meshes), and they are 85 % of the load (~90 ms of ~105 ms here),
+    which every run pays.
+    """
     client.setAdditionalSearchPath(pybullet_data.getDataPath())
-    return client.loadURDF(PANDA_URDF, [0.0, 0.0, 0.0], useFixedBase=True)
+    return client.loadURDF(PANDA_URDF, [0.0, 0.0, 0.0], useFixedBase=True,
+                           flags=pybullet.URDF_IGNORE_VISUAL_SHAPES)  # fmt: skip
 
 
 def _arm_limits(
