@@ -170,17 +170,17 @@ class CameraCenters:
     Args:
         perception: The pipeline; its `names` must be the safety layer's boundary order.
         world: The simulation's world.
-        robot_body_id: The Panda's body id (mirrored in the camera's world).
+        robot: The robot in `world` (mirrored in the camera's world).
         dt: Control period [s].
         every: Ticks between frames, >= 1.
     """
 
-    def __init__(self, perception, world: World, robot_body_id: int, *, dt: float,
+    def __init__(self, perception, world: World, robot: RobotBody, *, dt: float,
                  every: int) -> None:  # fmt: skip
         from sandbox.perception import read_poses
 
         self._read_poses = read_poses
-        self.perception, self.world, self.robot_body_id = perception, world, robot_body_id
+        self.perception, self.world, self.robot = perception, world, robot
         self.dt, self.every = dt, max(int(every), 1)
         self.synchronous = hasattr(perception, "step")
         self.last = None  # the newest `Perceived`
@@ -189,7 +189,7 @@ class CameraCenters:
     def __call__(self, k: int) -> tuple[np.ndarray, np.ndarray] | None:
         t = (k + 1) * self.dt  # called after tick k's physics step
         if k % self.every == 0:
-            poses = self._read_poses(self.world, self.robot_body_id, t=t)
+            poses = self._read_poses(self.world, self.robot, t=t)
             if self.synchronous:
                 self.last = self.perception.step(poses)
                 self.frames += 1

@@ -185,10 +185,12 @@ def _camera_centers(scene: Scene, world: World, follower: Follower,
     tick)."""
     from sandbox.perception import Perception, PerceptionProcess
 
-    assert follower.body is not None
-    pipeline = (Perception if perception == "inline" else PerceptionProcess).from_scene(scene)
+    robot = follower.body
+    assert robot is not None
+    kind = Perception if perception == "inline" else PerceptionProcess
+    pipeline = kind.from_scene(scene, robot=robot)
     every = round(scene.rate_hz / scene.perception.camera.rate_hz)
-    return CameraCenters(pipeline, world, follower.body.body_id, dt=scene.dt, every=every)
+    return CameraCenters(pipeline, world, robot, dt=scene.dt, every=every)
 
 
 class Session:

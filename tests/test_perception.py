@@ -109,7 +109,7 @@ def test_depth_is_the_metric_z_depth_of_a_wall_facing_the_camera():
 def test_backprojected_pixels_lie_on_the_planes_they_show():
     """Ground pixels on z = 0 and wall pixels on y = 0.3: exact intrinsics and extrinsics."""
     scene = load_scene(DEFAULT_SCENE)
-    with CameraRig(scene.objects, scene.perception.camera, robot=False) as rig:
+    with CameraRig(scene.objects, scene.perception.camera, robot=None) as rig:
         frame = rig.capture(segmentation=True)
         rows, cols = np.nonzero(frame.segmentation == rig.world.ground_id)
         points = rig.camera.backproject(cols, rows, frame.depth[rows, cols])
@@ -153,9 +153,9 @@ def test_the_mirror_copies_the_objects_and_the_panda():
         follower = PandaFollower(world)
         follower.reset([0.5, -0.1, 0.12])
         place(world, "red1", [0.3, 0.2, 0.1])
-        snapshot = read_poses(world, follower.body_id, t=1.5)
+        snapshot = read_poses(world, follower.body, t=1.5)
         snapshot = PoseSnapshot.from_vector(snapshot.to_vector())  # what a process receives
-        with CameraRig(scene.objects, scene.perception.camera) as rig:
+        with CameraRig(scene.objects, scene.perception.camera, robot=follower.body) as rig:
             rig.set_poses(snapshot)
             for spec in scene.objects:
                 np.testing.assert_allclose(
@@ -199,13 +199,13 @@ def test_colour_classes_come_from_the_scene_balls():
 def test_shipped_scene_balls_within_5_mm_in_centre_and_3_mm_in_radius(robot):
     scene = load_scene(DEFAULT_SCENE)
     with World(scene.objects, dt_physics=0.002) as world:
-        robot_id = None
+        body = None
         if robot:  # the Panda at the scene's start, its hand in the image above the balls
             follower = PandaFollower(world)
             follower.reset(scene.leader.points[0])
-            robot_id = follower.body_id
-        with CameraRig(scene.objects, scene.perception.camera, robot=robot) as rig:
-            frame = rig.capture_poses(read_poses(world, robot_id))
+            body = follower.body
+        with CameraRig(scene.objects, scene.perception.camera, robot=body) as rig:
+            frame = rig.capture_poses(read_poses(world, body))
     detections = BallDetector.from_objects(scene.objects).detect(frame)
     assert len(detections) == 4
     for spec in scene.objects:
@@ -221,7 +221,7 @@ def test_shipped_scene_balls_within_5_mm_in_centre_and_3_mm_in_radius(robot):
 
 def test_the_silhouette_fallback_is_within_5_mm_and_3_mm_too():
     scene = load_scene(DEFAULT_SCENE)
-    with CameraRig(scene.objects, scene.perception.camera, robot=False) as rig:
+    with CameraRig(scene.objects, scene.perception.camera, robot=None) as rig:
         frame = rig.capture()
     detector = BallDetector.from_objects(scene.objects, min_fit_pixels=10**6)
     detections = detector.detect(frame)
@@ -241,7 +241,7 @@ def test_boxes_of_a_ball_colour_and_grey_things_are_not_balls():
          "color": "gray"},
     )  # fmt: skip
     detector = BallDetector(color_classes(scene.objects[:1]))  # grey balls have no class
-    with CameraRig(scene.objects, scene.perception.camera, robot=False) as rig:
+    with CameraRig(scene.objects, scene.perception.camera, robot=None) as rig:
         detections = detector.detect(rig.capture())
     assert len(detections) == 1
     np.testing.assert_allclose(detections[0].center, [0.5, 0.0, R], atol=1e-3)
@@ -250,7 +250,7 @@ def test_boxes_of_a_ball_colour_and_grey_things_are_not_balls():
 def test_a_half_hidden_ball_is_still_measured():
     scene = inline_scene(ball("a", "red", 0.5, 0.0), OCCLUDER)
     a = np.array([0.5, 0.0, R])
-    with CameraRig(scene.objects, scene.perception.camera, robot=False) as rig:
+    with CameraRig(scene.objects, scene.perception.camera, robot=None) as rig:
         view_line = a + 0.3 * (rig.camera.position - a)
         place(rig.world, "occluder", view_line + [0.0, 0.04, 0.0])  # its edge on the ball
         frame = rig.capture(segmentation=True)
@@ -277,7 +277,7 @@ def run_frames(scene, paths, frames, *, occlusion=None, config=None):
     history = []
     with (
         World(scene.objects, dt_physics=0.002) as world,
-        Perception(scene.objects, scene.perception.camera, robot=False, tracker=config) as perception,
+        Perception(scene.objects, scene.perception.camera, robot=None, tracker=config) as perception,
     ):  # fmt: skip
         for k in range(1, frames + 1):
             t = k * FRAME_DT
@@ -419,7 +419,7 @@ def test_the_perception_process_tracks_what_it_is_sent():
     scene = inline_scene(ball("a", "red", 0.45, 0.0), ball("b", "hotpink", 0.5, 0.1))
     with (
         World(scene.objects, dt_physics=0.002) as world,
-        PerceptionProcess.from_scene(scene, robot=False) as process,
+        PerceptionProcess.from_scene(scene, robot=None) as process,
     ):
         assert process.latest() is None
         place(world, "a", [0.5, -0.1, R])  # 11 cm: within the gate 0.02 m + 1 m/s * 0.5 s

@@ -34,7 +34,7 @@ import numpy as np
 
 from sandbox._pybullet import pybullet
 from sandbox.errors import ConfigError
-from sandbox.follower.panda import JOINTS, PANDA_URDF
+from sandbox.follower.base import RobotBody
 from sandbox.scene import CameraSpec, ObjectSpec
 from sandbox.world import World
 
@@ -311,8 +311,8 @@ class PoseSnapshot:
         t: Simulation time [s].
         object_poses: (n, 7) base position [m] and quaternion (x, y, z, w) of each object,
             in the rig's object order.
-        joint_positions: (9,) the robot's joint angles [rad] and finger openings [m], in
-            `sandbox.follower.panda.JOINTS` order; None without a robot.
+        joint_positions: The robot's joint positions ([rad], [m] for prismatic fingers) in
+            its `RobotBody.joints` order; None without a robot.
     """
 
     t: float
@@ -320,13 +320,14 @@ class PoseSnapshot:
     joint_positions: np.ndarray | None = None
 
     def to_vector(self) -> np.ndarray:
-        """Flat float64 vector `[t, n, poses..., has_robot, joints...]`, for shared memory."""
+        """Flat float64 vector `[t, n, poses..., m, joints...]` (m joints, 0: no robot), for
+        shared memory."""
         joints = self.joint_positions
         return np.concatenate(
             [
                 [self.t, len(self.object_poses)],
                 np.asarray(self.object_poses, dtype=float).ravel(),
-                [0.0] if joints is None else [1.0, *joints],
+                [0.0] if joints is None else [len(joints), *joints],
             ]
         )
 
@@ -335,7 +336,8 @@ class PoseSnapshot:
         """The inverse of `to_vector`."""
         n = int(vector[1])
         end = 2 + 7 * n
-        joints = vector[end + 1 : end + 1 + len(JOINTS)] if vector[end] else None
+        m = int(vector[end])
+        joints = vector[end + 1 : end + 1 + m] if m else None
         return cls(
             t=float(vector[0]),
             object_poses=np.array(vector[2:end]).reshape(n, 7),
@@ -343,19 +345,19 @@ class PoseSnapshot:
         )
 
 
-def snapshot_size(n_objects: int) -> int:
-    """Length of `PoseSnapshot.to_vector()` for `n_objects` objects and a robot."""
-    return 2 + 7 * n_objects + 1 + len(JOINTS)
+def snapshot_size(n_objects: int, robot: RobotBody | None) -> int:
+    """Length of `PoseSnapshot.to_vector()` for `n_objects` objects and the robot."""
+    return 2 + 7 * n_objects + 1 + (len(robot.joints) if robot is not None else 0)
 
 
 def read_poses(
-    world: World, robot_body_id: int | None = None, *, t: float = 0.0, names: Sequence[str] = ()
+    world: World, robot: RobotBody | None = None, *, t: float = 0.0, names: Sequence[str] = ()
 ) -> PoseSnapshot:
     """Copy the camera-relevant state out of the simulation (~30 us here).
 
     Args:
         world: The simulation's world.
-        robot_body_id: Body id of the Panda in it (`PandaFollower.body_id`); None: no robot.
+        robot: The robot in it (`Follower.body`); None: no robot.
         t: Simulation time of the state [s].
         names: The objects to copy, in the rig's order; empty: all, in the world's order.
 
@@ -370,8 +372,8 @@ def read_poses(
         )
         poses.append((*position, *orientation))
     joints = None
-    if robot_body_id is not None:
-        states = pybullet.getJointStates(robot_body_id, JOINTS, physicsClientId=cid)
+    if robot is not None:
+        states = pybullet.getJointStates(robot.body_id, robot.joints, physicsClientId=cid)
         joints = np.array([state[0] for state in states])
     return PoseSnapshot(
         t=float(t), object_poses=np.array(poses).reshape(-1, 7), joint_positions=joints
@@ -382,14 +384,15 @@ class CameraRig:
     """A camera over a mirror world, posed from the simulation's state before each capture.
 
     The mirror holds the scene's objects (built by `World`, so their shapes and colours match
-    the simulation) and, with `robot=True`, pybullet_data's Panda at the origin, as the
-    follower loads it. It never steps physics; `set_poses` places its bodies. A payload the
-    follower hangs from the hand (Experiment 1) is not mirrored.
+    the simulation) and, given a `robot`, the same robot model at the origin, as the follower
+    loads it. It never steps physics; `set_poses` places its bodies. A payload the follower
+    hangs from the hand (Experiment 1) is not mirrored.
 
     Args:
         objects: The scene's objects.
         spec: The scene's camera.
-        robot: Mirror the Panda (it occludes the balls and costs ~27 ms more per capture).
+        robot: The robot to mirror (`Follower.body`: its URDF and joints); it occludes the
+            balls and costs ~27 ms more per capture. None: no robot.
         near, far: Clipping planes [m], see `NEAR`, `FAR`.
     """
 
@@ -398,7 +401,7 @@ class CameraRig:
         objects: Sequence[ObjectSpec],
         spec: CameraSpec,
         *,
-        robot: bool = True,
+        robot: RobotBody | None,
         near: float = NEAR,
         far: float = FAR,
     ) -> None:
@@ -408,9 +411,10 @@ class CameraRig:
         self._objects = tuple(objects)
         self._bodies = [self._world.body_of(spec.name) for spec in objects]
         self._robot: int | None = None
-        if robot:
+        self._joints = robot.joints if robot is not None else ()
+        if robot is not None:
             self._robot = pybullet.loadURDF(
-                PANDA_URDF, [0.0, 0.0, 0.0], useFixedBase=True, physicsClientId=self._cid
+                robot.urdf, [0.0, 0.0, 0.0], useFixedBase=True, physicsClientId=self._cid
             )
 
     @property
@@ -430,7 +434,7 @@ class CameraRig:
 
     @property
     def robot_body_id(self) -> int | None:
-        """Body id of the mirrored Panda, None without it."""
+        """Body id of the mirrored robot, None without it."""
         return self._robot
 
     def set_poses(self, poses: PoseSnapshot) -> None:
@@ -448,7 +452,7 @@ class CameraRig:
         for body, pose in zip(self._bodies, poses.object_poses.tolist(), strict=True):
             pybullet.resetBasePositionAndOrientation(body, pose[:3], pose[3:], physicsClientId=cid)
         if self._robot is not None and poses.joint_positions is not None:
-            for joint, angle in zip(JOINTS, poses.joint_positions.tolist(), strict=True):
+            for joint, angle in zip(self._joints, poses.joint_positions.tolist(), strict=True):
                 pybullet.resetJointState(self._robot, joint, angle, physicsClientId=cid)
 
     def capture(self, t: float = 0.0, *, segmentation: bool = False) -> Frame:

@@ -27,6 +27,7 @@ from typing import Any, Self
 
 import numpy as np
 
+from sandbox.follower.base import RobotBody
 from sandbox.mailbox import Mailbox
 from sandbox.perception.camera import CameraRig, PoseSnapshot, snapshot_size
 from sandbox.perception.detect import BallDetector
@@ -94,7 +95,7 @@ class _Setup:
 
     objects: tuple[ObjectSpec, ...]
     camera: CameraSpec
-    robot: bool
+    robot: RobotBody | None
     t0: float
     tracker: TrackerConfig | None
 
@@ -106,7 +107,7 @@ class _Pipeline(ABC):
     Args:
         objects: The scene's objects.
         camera: The scene's camera.
-        robot: Mirror the Panda in the camera's world.
+        robot: The robot to mirror in the camera's world (`Follower.body`); None: none.
         t0: Time of the objects' scene positions [s].
         tracker: Tracker parameters; None: `TrackerConfig()`.
     """
@@ -118,7 +119,7 @@ class _Pipeline(ABC):
         objects: Sequence[ObjectSpec],
         camera: CameraSpec,
         *,
-        robot: bool = True,
+        robot: RobotBody | None,
         t0: float = 0.0,
         tracker: TrackerConfig | None = None,
     ) -> None:
@@ -165,7 +166,7 @@ class Perception(_Pipeline):
         """Render the snapshot, detect the balls and update the tracks.
 
         Args:
-            poses: The world's state (`read_poses(world, robot_body_id, t=t)`), not older than
+            poses: The world's state (`read_poses(world, robot, t=t)`), not older than
                 the last one.
 
         Returns:
@@ -205,7 +206,7 @@ class PerceptionProcess(_Pipeline):
         self._names = BallTracker(setup.objects).names
         n = len(self._names)
         context = mp.get_context("spawn")  # no forked PyBullet state in the child
-        self._poses = Mailbox(snapshot_size(len(setup.objects)), context)
+        self._poses = Mailbox(snapshot_size(len(setup.objects), setup.robot), context)
         self._results = Mailbox(_HEADER + 7 * n, context)
         self._stop = context.Event()
         self._process = context.Process(
