@@ -1,9 +1,20 @@
 /*
- * Python numbers to C doubles and back, shared by the package's C extensions
- * (sandbox/safety/_kernel.c, sandbox/follower/_kernel.c). Include after <Python.h>.
+ * What the package's C extensions (sandbox/safety/_kernel.c, sandbox/follower/_kernel.c)
+ * share: the floating-point contract that keeps them on the floats of the Python code they
+ * transcribe, and Python numbers to C doubles and back. Include after <Python.h> and the C
+ * headers, before any function of the extension.
  */
 #ifndef SANDBOX_FLOATS_H
 #define SANDBOX_FLOATS_H
+
+/* Python rounds every operation to double: no fused multiply-add may merge two operations
+ * (a * b + c rounded once), in this header or in the file that includes it. The pragma holds
+ * for the rest of the translation unit. */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#elif defined(__GNUC__)
+#pragma GCC optimize("fp-contract=off")
+#endif
 
 /* The first n numbers of a sequence into out[0..n): exactly n of them when exact, at least
  * n otherwise. -1 with an exception set on failure. */

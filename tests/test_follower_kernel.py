@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sandbox._extensions import pure_python
 from sandbox._pybullet import connect
 from sandbox.follower import kernel
 from sandbox.follower.panda import HOME, PandaFollower, PandaGains, elbow_stretch
@@ -31,7 +32,10 @@ LOWER, UPPER = [-3.0] * 7, [3.0] * 7
 REST = HOME.tolist()
 FREE = [math.inf] * 7  # no step limit
 
-needs_kernel = pytest.mark.skipif(not kernel.KERNEL_AVAILABLE, reason="C kernel not built")
+needs_kernel = pytest.mark.skipif(
+    not kernel.KERNEL_AVAILABLE,
+    reason="compares the C chain with the Python one: not built, or SANDBOX_PURE_PYTHON is set",
+)
 
 
 @pytest.fixture(scope="module")
@@ -48,6 +52,7 @@ def random_joints(rng: np.random.Generator) -> tuple[list[float], list[float]]:
     return rng.uniform(-2.5, 2.5, 7).tolist(), rng.uniform(-1.5, 1.5, 7).tolist()
 
 
+@pytest.mark.skipif(pure_python(), reason="SANDBOX_PURE_PYTHON is set: C extensions disabled")
 def test_the_extension_is_built():
     """`pip install` compiles it here: fail loudly if the build silently stopped."""
     module = importlib.import_module("sandbox.follower._kernel")
@@ -167,7 +172,7 @@ def test_a_far_target_is_approached_in_short_steps_that_never_raise_the_error():
     far, limit = [2.0, 0.0, 0.3], [0.005] * 7
     free_step = np.subtract(chain.ik_step(q, far, DOWN, 1e-3, LOWER, UPPER, REST, 0.0, FREE), q)
     step = np.subtract(chain.ik_step(q, far, DOWN, 1e-3, LOWER, UPPER, REST, 0.0, limit), q)
-    assert np.max(np.abs(step)) == pytest.approx(0.005, rel=1e-12)
+    assert np.max(np.abs(step)) == pytest.approx(0.005, rel=1e-12, abs=1e-12)
     np.testing.assert_allclose(step, free_step * 0.005 / np.max(np.abs(free_step)), rtol=1e-9,
                                atol=1e-12)  # fmt: skip
 

@@ -16,13 +16,6 @@
 
 #include "../_floats.h"
 
-/* Python rounds every operation to double: no fused multiply-add may merge two of ours. */
-#if defined(__clang__)
-#pragma STDC FP_CONTRACT OFF
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
-
 #define MAX_JOINTS 16
 #define MAX_ROWS 16 /* of a system solved by cholesky_solve */
 

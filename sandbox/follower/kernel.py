@@ -3,7 +3,8 @@
 Two pieces, each written here in pure Python as the reference, and transcribed operation for
 operation in the optional C extension `sandbox.follower._kernel` (`_kernel.c`), which gives
 the same floats (tests/test_follower_kernel.py) at a fraction of the cost. `Chain` and
-`stable_pd` are the C versions when the extension is built (`KERNEL_AVAILABLE`); the
+`stable_pd` are the C versions when the extension is built and the environment variable
+`SANDBOX_PURE_PYTHON` is not set (`KERNEL_AVAILABLE`, `sandbox/_extensions.py`); the
 pure-Python ones stay importable as `PyChain` and `py_stable_pd`.
 
 **Kinematics** (`Chain`): a serial chain of revolute joints from the base frame to a tool
@@ -45,6 +46,8 @@ import math
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
+
+from sandbox._extensions import optional_extension
 
 __all__ = ["KERNEL_AVAILABLE", "Chain", "PyChain", "cholesky_solve", "load_chain",
            "py_stable_pd", "stable_pd"]  # fmt: skip
@@ -356,11 +359,8 @@ def chain_parameters(
     return joints, (pending_r, pending_t)
 
 
-try:
-    from sandbox.follower import _kernel
-except ImportError:  # the optional extension is not built (setup.py)
-    _kernel = None
-
+#: The C extension, None when it is not built or SANDBOX_PURE_PYTHON is set (sandbox._extensions).
+_kernel = optional_extension("sandbox.follower._kernel")
 KERNEL_AVAILABLE = _kernel is not None
 
 #: The chain kinematics, in C when the extension is built (same methods as `PyChain`).

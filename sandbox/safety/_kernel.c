@@ -35,13 +35,6 @@
 
 #include "../_floats.h"
 
-/* Python rounds every operation to double: no fused multiply-add may merge two of ours. */
-#if defined(__clang__)
-#pragma STDC FP_CONTRACT OFF
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
-
 #define APF_MIN_DISTANCE 1e-3  /* apf._MIN_DISTANCE [m] */
 #define FEASIBILITY_TOL 1e-9   /* qp._FEASIBILITY_TOL [m/s^2] */
 #define N_RESULT 15            /* items of the tuple a tick returns */
