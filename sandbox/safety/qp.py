@@ -11,6 +11,10 @@ Three ways to solve it, cheapest first:
    solution.
 3. OSQP, set up once with a fixed sparsity pattern, updated in place and warm started every
    call, at tolerance `eps` with polishing (exact to ~1e-8).
+
+Ways 1 and 2 are `solve_without_osqp`, which the Python kernel (`kernel.py`) calls on every
+tick and `_kernel.c` transcribes; `SafetyQP.solve` runs all three. OSQP's setup takes its
+matrices only as scipy.sparse CSC matrices: that constructor is all that is used of scipy.
 """
 
 from __future__ import annotations
@@ -123,6 +127,32 @@ def project_few(
     return None
 
 
+def solve_without_osqp(
+    u_nominal: Sequence[float], A: Sequence[Sequence[float]], b: Sequence[float], *,
+    u_max: float | None, fast_path: bool,
+) -> QPSolution | None:  # fmt: skip
+    """Ways 1 and 2 of the module docstring: u_no when it is safe, else the closed form.
+
+    Args:
+        u_nominal: (3,) nominal input u_no [N].
+        A: The rows in force (3,) [1/kg].
+        b: Their bounds [m/s^2].
+        u_max: Optional bound on each component of u [N].
+        fast_path: Try the closed form (`project_few`).
+
+    Returns:
+        The solution (path `free` or `closed-form`), or None when OSQP must decide.
+    """
+    in_box = u_max is None or max(map(abs, u_nominal)) <= u_max
+    if in_box and _feasible(u_nominal, A, b, tol=0.0):
+        return QPSolution(tuple(u_nominal), "free")
+    if fast_path and A:
+        u = project_few(u_nominal, A, b)
+        if u is not None and (u_max is None or max(map(abs, u)) <= u_max):
+            return QPSolution(u, "closed-form")
+    return None
+
+
 class SafetyQP:
     """The QP of eq. (5) over `n_rows` barrier rows and an optional box |u_j| <= u_max.
 
@@ -143,11 +173,15 @@ class SafetyQP:
         self.u_max = u_max
         self.fast_path = fast_path
         n_box = 3 if u_max is not None else 0
-        blocks = [sp.csc_matrix(np.ones((n_rows, 3)))]
-        if n_box:
-            blocks.append(sp.identity(3, format="csc"))
-        A0 = sp.vstack(blocks, format="csc")  # dense rows: every entry stored
-        self._Ax = np.ones(A0.nnz)
+        # A: (n_rows + n_box, 3) in CSC, every barrier entry stored (the rows are dense and
+        # change every tick), then column j's box entry 1 at row n_rows + j.
+        column_rows = np.arange(n_rows)
+        indices = np.concatenate(
+            [np.append(column_rows, n_rows + j) if n_box else column_rows for j in range(3)]
+        )
+        indptr = np.arange(4) * (n_rows + (1 if n_box else 0))
+        self._Ax = np.ones(indices.size)
+        A0 = sp.csc_matrix((self._Ax.copy(), indices, indptr), shape=(n_rows + n_box, 3))
         self._lower = np.full(n_rows + n_box, -np.inf)
         self._upper = np.full(n_rows + n_box, np.inf)
         if n_box:
@@ -157,7 +191,8 @@ class SafetyQP:
         if n_rows:
             self._solver = osqp.OSQP()
             self._solver.setup(
-                sp.identity(3, format="csc"), np.zeros(3), A0, self._lower, self._upper,
+                sp.csc_matrix((np.ones(3), np.arange(3), np.arange(4)), shape=(3, 3)),  # P = I
+                np.zeros(3), A0, self._lower, self._upper,
                 eps_abs=eps, eps_rel=eps, polishing=True, warm_starting=True, verbose=False,
                 max_iter=10000,
             )  # fmt: skip
@@ -188,13 +223,11 @@ class SafetyQP:
             A_on = [a for a, on in zip(A, enabled, strict=True) if on]
             b_on = [bi for bi, on in zip(b, enabled, strict=True) if on]
         if not force_osqp:
-            in_box = self.u_max is None or max(map(abs, u_nominal)) <= self.u_max
-            if in_box and _feasible(u_nominal, A_on, b_on, tol=0.0):
-                return QPSolution(tuple(u_nominal), "free")
-            if self.fast_path and A_on:
-                u = project_few(u_nominal, A_on, b_on)
-                if u is not None and (self.u_max is None or max(map(abs, u)) <= self.u_max):
-                    return QPSolution(u, "closed-form")
+            solution = solve_without_osqp(
+                u_nominal, A_on, b_on, u_max=self.u_max, fast_path=self.fast_path
+            )
+            if solution is not None:
+                return solution
         return self._solve_osqp(u_nominal, A, b, enabled)
 
     def _solve_osqp(
