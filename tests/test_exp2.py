@@ -6,8 +6,6 @@ import numpy as np
 import pytest
 
 from sandbox.runner import judge_sort_halves, run_scene
-from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
-from sandbox.safety.layer import KERNEL_AVAILABLE
 from sandbox.scene import load_scene, scene_from_dict
 from sandbox.studies import exp2
 from sandbox.studies.exp2 import Ball, Move
@@ -138,46 +136,6 @@ def test_sort_halves_judge():
     assert not judge_sort_halves(scene, {n: np.array(p) for n, p in fallen.items()})
     away = {**sorted_, "p1": (1.2, -0.1, 0.025)}  # off the table
     assert not judge_sort_halves(scene, {n: np.array(p) for n, p in away.items()})
-
-
-KERNELS = ["python", "c"] if KERNEL_AVAILABLE else ["python"]
-
-
-@pytest.mark.parametrize("kernel", KERNELS)
-def test_a_boundary_margin_grows_the_radius_and_keeps_delta_h_relative_to_r0(kernel):
-    boundaries = [Boundary(name="b", center=np.array([0.4, 0.0, 0.2]), radius=0.05)]
-    layer = SafetyLayer(SafetyConfig(method="cbf"), boundaries, [0.4, -0.15, 0.2], kernel=kernel)
-    layer.set_boundary_margin("b", 0.025)
-    assert layer.radii[0] == pytest.approx(0.075)
-    for _ in range(2000):
-        out = layer.step([0.4, 0.0, 0.2])
-    assert out.position[1] == pytest.approx(-0.075, abs=1e-3)  # held at the grown boundary
-    assert out.delta_h[0] == 0.0 and layer.intention.delta_h[0] == 0.0
-    layer.set_boundary_margin("b", 0.0)
-    assert layer.radii[0] == pytest.approx(0.05)
-    with pytest.raises(Exception, match="margin must be"):
-        layer.set_boundary_margin("b", -0.01)
-
-
-def test_both_kernels_agree_with_margins():
-    if not KERNEL_AVAILABLE:
-        pytest.skip("the C kernel is not built")
-    boundaries = [Boundary(name="b", center=np.array([0.4, 0.0, 0.2]), radius=0.05),
-                  Boundary(name="c", center=np.array([0.4, 0.3, 0.2]), radius=0.05)]  # fmt: skip
-    runs = []
-    for kernel in ("python", "c"):
-        layer = SafetyLayer(SafetyConfig(), boundaries, [0.4, -0.15, 0.2], kernel=kernel)
-        rows = []
-        for k in range(2500):
-            if k == 400:
-                layer.set_boundary_margin("b", 0.025)
-            if k == 1800:
-                layer.set_boundary_margin("b", 0.0)
-            out = layer.step([0.4, 0.0, 0.2])
-            rows.append((*out.position, *out.delta_h, *out.h_tilde))
-        runs.append(np.array(rows))
-    assert np.array_equal(runs[0], runs[1])
-    assert runs[0][:, 3].max() > 0.0  # b shrank (relative to r0) despite the margin
 
 
 def test_the_camera_in_the_loop_gives_the_same_outcome_as_ground_truth(cases):

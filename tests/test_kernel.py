@@ -1,37 +1,77 @@
-"""The C kernel (sandbox/safety/_kernel.c) against the pure-Python tick it transcribes.
+"""The two safety kernels (sandbox/safety/kernel.py): one interface, the same floats.
 
-Both paths run side by side on the same inputs and must agree on every field of every tick:
-the benchmark traces with 1, 4 and 16 boundaries under every method, with the follower
-known on some ticks, boundaries that move, switch off and on, and the configuration changed
-mid-run; and the braking fallback of an infeasible QP.
+`PyKernel` on its own (its interface, its misuse), and the C kernel (`_kernel.c`) against
+it: both run side by side on the same inputs and must agree on every field of every tick to
+the bit: the benchmark traces with 1, 4 and 16 boundaries under every method, with the
+follower known on some ticks, boundaries that move, switch off and on, grow by a margin and
+change radius, and the configuration changed mid-run; and the braking fallback of an
+infeasible QP. Without the C kernel (not built, or SANDBOX_PURE_PYTHON set) the comparisons
+are skipped and the rest runs on the Python kernel.
 """
 
 from __future__ import annotations
 
 import importlib
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from sandbox._extensions import PURE_PYTHON_ENV, pure_python
 from sandbox.bench import safety_trace
 from sandbox.errors import ConfigError
-from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
-from sandbox.safety.layer import KERNEL_AVAILABLE
+from sandbox.safety import Boundary, SafetyConfig, SafetyLayer, StepResult
+from sandbox.safety import kernel as kernels
+from sandbox.safety.config import field_names
+from sandbox.safety.intention import Events
+from sandbox.safety.kernel import CONFIG_FIELDS, KERNEL_AVAILABLE, RESULT_FIELDS, PyKernel
 
-TOL = 1e-12
 ARRAY_FIELDS = ("u_nominal", "u_safe", "position", "velocity", "h_tilde", "confidence",
                 "delta_h", "interaction")  # fmt: skip
 
-needs_kernel = pytest.mark.skipif(not KERNEL_AVAILABLE, reason="C kernel not built")
+needs_kernel = pytest.mark.skipif(
+    not KERNEL_AVAILABLE,
+    reason="compares the C kernel with the Python one: not built, or SANDBOX_PURE_PYTHON is set",
+)
+#: Every kernel class this run has: the Python one, and the C one when available.
+KERNEL_TYPES = [PyKernel] + ([kernels.CKernel] if KERNEL_AVAILABLE else [])
+LAYER_KERNELS = ["python"] + (["c"] if KERNEL_AVAILABLE else [])
 
 
+@pytest.mark.skipif(pure_python(), reason="SANDBOX_PURE_PYTHON is set: C extensions disabled")
 def test_the_extension_is_built():
     """`pip install` compiles it here: fail loudly if the build silently stopped."""
     module = importlib.import_module("sandbox.safety._kernel")
-    assert hasattr(module, "Kernel")
+    assert kernels.Kernel is module.Kernel is kernels.CKernel
     layer = SafetyLayer(SafetyConfig(), [Boundary("b", np.zeros(3), 0.1)], [0.3, 0.0, 0.0])
     assert layer.kernel == "c"  # the default
+
+
+def test_the_environment_variable_turns_every_extension_off():
+    """In a fresh interpreter: SANDBOX_PURE_PYTHON=1 selects the Python code everywhere."""
+    code = (
+        "from sandbox.safety import SafetyConfig, SafetyLayer\n"
+        "from sandbox.safety import kernel\n"
+        "from sandbox.follower import kernel as follower\n"
+        "assert kernel.Kernel is kernel.PyKernel and not kernel.KERNEL_AVAILABLE\n"
+        "assert follower.Chain is follower.PyChain and not follower.KERNEL_AVAILABLE\n"
+        "assert follower.stable_pd is follower.py_stable_pd\n"
+        "assert SafetyLayer(SafetyConfig()).kernel == 'python'\n"
+        "try:\n"
+        "    SafetyLayer(SafetyConfig(), kernel='c')\n"
+        "except Exception as e:\n"
+        "    print(type(e).__name__, e)\n"
+    )
+    env = {**os.environ, PURE_PYTHON_ENV: "1"}
+    root = Path(__file__).resolve().parents[1]  # this checkout's sandbox, not an installed one
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True,
+                         text=True, check=True)  # fmt: skip
+    assert out.stdout.startswith("ConfigError kernel='c' but the C kernel is not available")
+    assert "SANDBOX_PURE_PYTHON is set; use 'auto' or 'python'" in out.stdout
 
 
 def test_kernel_choice():
@@ -39,6 +79,38 @@ def test_kernel_choice():
     assert SafetyLayer(SafetyConfig(), boundaries, kernel="python").kernel == "python"
     with pytest.raises(ConfigError, match="kernel must be one of auto, python, c"):
         SafetyLayer(SafetyConfig(), boundaries, kernel="fortran")
+    if not KERNEL_AVAILABLE:
+        with pytest.raises(ConfigError, match="kernel='c' but the C kernel is not available"):
+            SafetyLayer(SafetyConfig(), boundaries, kernel="c")
+
+
+def test_result_and_config_fields_have_one_definition():
+    """StepResult reads the result tuple by RESULT_FIELDS' names; configure takes
+    SafetyConfig's own field names."""
+    events = list(Events._fields)
+    first = RESULT_FIELDS.index(events[0])
+    assert list(RESULT_FIELDS[first : first + len(events)]) == events
+    fields = [name for name in RESULT_FIELDS if name not in events] + ["events"]
+    layer = SafetyLayer(SafetyConfig(), [Boundary("b", np.zeros(3), 0.1)], [0.3, 0.0, 0.0],
+                        kernel="python")  # fmt: skip
+    out = layer.step([0.2, 0.0, 0.0])
+    for name in fields:  # each field is the item of that name
+        if name == "events":
+            assert out.events == Events(*out._raw[first : first + len(events)])
+        else:
+            assert np.array_equal(getattr(out, name), out._raw[RESULT_FIELDS.index(name)])
+    items = {name: out._raw[RESULT_FIELDS.index(name)] for name in fields if name != "events"}
+    assert StepResult(**items, events=out.events)._raw == out._raw  # the same order
+    declared = field_names()
+    assert set(CONFIG_FIELDS) <= set(declared)
+    assert list(CONFIG_FIELDS) == [name for name in declared if name in CONFIG_FIELDS]
+
+
+@needs_kernel
+def test_the_c_kernel_exports_the_python_kernels_names():
+    module = importlib.import_module("sandbox.safety._kernel")
+    assert module.RESULT_FIELDS == RESULT_FIELDS
+    assert module.CONFIG_FIELDS == CONFIG_FIELDS
 
 
 def pair(config, boundaries, start, dt=0.002):
@@ -47,21 +119,26 @@ def pair(config, boundaries, start, dt=0.002):
 
 
 def same(x, y) -> bool:
-    """Equal shapes and dtypes, values within TOL (NaN where the other is NaN)."""
+    """Equal shapes, dtypes and values, to the bit (NaN where the other is NaN)."""
     x, y = np.asarray(x), np.asarray(y)
-    return (x.shape == y.shape and x.dtype == y.dtype
-            and np.allclose(x.astype(float), y.astype(float), rtol=0.0, atol=TOL,
-                            equal_nan=True))  # fmt: skip
+    if x.shape != y.shape or x.dtype != y.dtype:
+        return False
+    if x.dtype.kind != "f":
+        return bool(np.array_equal(x, y))
+    return bool(np.array_equal(x, y, equal_nan=True)
+                and np.array_equal(np.signbit(x), np.signbit(y)))  # fmt: skip
 
 
 def same_raw(x, y) -> bool:
-    """The raw tuples of two StepResults: equal types, floats within TOL (NaN as NaN)."""
+    """The raw tuples of two StepResults: equal types and values, floats to the bit (a NaN
+    where the other has one)."""
     if type(x) is not type(y):
         return False
     if isinstance(x, tuple):
         return len(x) == len(y) and all(map(same_raw, x, y))
     if isinstance(x, float):
-        return abs(x - y) <= TOL or (math.isnan(x) and math.isnan(y))
+        return x == y and math.copysign(1.0, x) == math.copysign(1.0, y) or (
+            math.isnan(x) and math.isnan(y))  # fmt: skip
     return x == y
 
 
@@ -80,7 +157,7 @@ def assert_same_result(a, b, where, public=True):
 
 
 def assert_same_state(a, b):
-    for name in ("position", "velocity", "centers", "radii", "enabled"):
+    for name in ("position", "velocity", "centers", "radii", "margins", "enabled"):
         assert same(getattr(a, name), getattr(b, name)), name
     ia, ib = a.intention, b.intention
     for name in ("growing", "c0", "t", "confidence", "delta_h"):
@@ -150,6 +227,13 @@ def test_c_and_python_agree_on_every_tick(n_boundaries, method):
         if k == 2800:  # a barrier that assumes another mass than the proxy's
             for layer in (py, c):
                 layer.update_config(layer.config.replace(proxy_mass=3.0, barrier_mass=1.0))
+        if k in (500, 1500):  # every boundary but the first grows (a held ball), then not
+            for layer in (py, c):
+                for name in names[1:]:
+                    layer.set_boundary_margin(name, 0.012 if k == 500 else 0.0)
+        if k in (1000, 2900):  # the first boundary is re-measured
+            for layer in (py, c):
+                layer.set_boundary_radius(names[0], 0.035 if k == 1000 else 0.05)
         out_py, out_c = py.step(p_ref, p_follower), c.step(p_ref, p_follower)
         assert_same_result(out_py, out_c, (k, method), public=k % 10 == 0)
         paths[out_py.solve_path] = paths.get(out_py.solve_path, 0) + 1
@@ -222,8 +306,11 @@ def test_infeasible_qp_takes_the_same_fallback_in_both():
                     layer.set_boundary_enabled("left", False)
             out_py, out_c = py.step([0.0, 0.2, 0.0]), c.step(np.array([0.0, 0.2, 0.0]))
             assert_same_result(out_py, out_c, k)
-            assert out_c.solve_path == ("fallback" if k < 20 else then if k == 20 else
-                                        out_c.solve_path)  # fmt: skip
+            assert out_py.solve_path == out_c.solve_path
+            if k <= 20:
+                assert out_c.solve_path == ("fallback" if k < 20 else then)
+            else:  # feasible from now on: the closed form or OSQP, then free once braked
+                assert out_c.solve_path != "fallback"
             assert out_c.qp_ok is (k >= 20)
         assert py.qp_failures == c.qp_failures == 20
         assert_same_state(py, c)
@@ -257,10 +344,10 @@ def test_inputs_of_any_numeric_kind_are_read_alike():
         assert_same_result(py.step(p_ref, p_ref), c.step(p_ref, p_ref), p_ref)
 
 
-@needs_kernel
-def test_bad_inputs_are_refused_and_leave_the_state_alone():
+@pytest.mark.parametrize("kernel", LAYER_KERNELS)
+def test_bad_inputs_are_refused_and_leave_the_state_alone(kernel):
     boundaries = [Boundary("b", np.array([0.4, 0.0, 0.2]), 0.05)]
-    layer = SafetyLayer(SafetyConfig(), boundaries, [0.4, -0.15, 0.2], kernel="c")
+    layer = SafetyLayer(SafetyConfig(), boundaries, [0.4, -0.15, 0.2], kernel=kernel)
     layer.step([0.4, 0.0, 0.2])
     before = (layer.position, layer.velocity, layer.ticks)
     for bad in ([0.4, 0.0], np.zeros((1, 3)), "abc", None, [0.4, "x", 0.2]):
@@ -272,37 +359,113 @@ def test_bad_inputs_are_refused_and_leave_the_state_alone():
     assert layer.ticks == before[2]
 
 
-@needs_kernel
-def test_kernel_misuse_raises():
-    from sandbox.safety._kernel import Kernel
+def configured(kernel_type, r0=(0.05, 0.1), dt=0.002, **changes):
+    """A kernel configured with SafetyConfig's defaults (and `changes`)."""
+    config = SafetyConfig(**changes)
+    kernel = kernel_type(list(r0), dt)
+    kernel.configure(**{name: getattr(config, name) for name in CONFIG_FIELDS})
+    return kernel
 
-    kernel = Kernel([0.05, 0.1])
-    assert kernel.n == 2
+
+@pytest.mark.parametrize("kernel_type", KERNEL_TYPES)
+def test_kernel_misuse_raises(kernel_type):
+    kernel = kernel_type([0.05, 0.1], 0.002)
+    assert (kernel.n, kernel.dt) == (2, 0.002)
     with pytest.raises(RuntimeError, match="configure"):
         kernel.step((0.0, 0.0, 0.0))
     with pytest.raises(RuntimeError, match="no tick is waiting"):
         kernel.finish(0.0, 0.0, 0.0, "osqp", True)
     with pytest.raises(RuntimeError, match="no tick is waiting"):
         kernel.pending()
-    with pytest.raises(ValueError, match="3 rows, got 2|2 rows"):
+    with pytest.raises(ValueError, match="centers must have 2 rows, got 1"):
         kernel.set_centers([(0, 0, 0)], [(0, 0, 0)] * 2, [(0, 0, 0)] * 2)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="flags must have 2 values, got 1"):
         kernel.set_enabled([True])
+    with pytest.raises(ValueError, match="margins must have 2 numbers, got 3"):
+        kernel.set_margins([0.0, 0.0, 0.0])
+    with pytest.raises(TypeError):
+        kernel.set_r0([0.05, "x"])
     with pytest.raises(TypeError):
         kernel.set_params(*[(1.0, 1.0)] * 6)
     with pytest.raises(TypeError):
-        Kernel([0.05, "x"])
+        kernel_type([0.05, "x"], 0.002)
+    with pytest.raises(ValueError, match="dt must be a positive number"):
+        kernel_type([0.05], 0.0)
+    assert kernel.margins == (0.0, 0.0) and kernel.r0 == (0.05, 0.1)  # left as they were
+
+
+@pytest.mark.parametrize("kernel_type", KERNEL_TYPES)
+def test_configure_takes_exactly_the_config_fields(kernel_type):
+    kernel = kernel_type([0.05], 0.002)
+    config = {name: getattr(SafetyConfig(), name) for name in CONFIG_FIELDS}
+    with pytest.raises(TypeError, match="configure\\(\\) missing keyword argument 'alpha1'"):
+        kernel.configure(**{k: v for k, v in config.items() if k != "alpha1"})
+    with pytest.raises(TypeError, match="unexpected keyword argument 'model_mass'"):
+        kernel.configure(**config, model_mass=1.0)
+    with pytest.raises(
+        ValueError, match="method must be one of ia-acbf, cbf, apf, none, got 'mpc'"
+    ):
+        kernel.configure(**{**config, "method": "mpc"})
+    with pytest.raises(ValueError, match="proxy_mass and barrier_mass must be positive"):
+        kernel.configure(**{**config, "barrier_mass": 0.0})
+    with pytest.raises(RuntimeError, match="configure"):  # nothing was configured
+        kernel.step((0.0, 0.0, 0.0))
+    kernel.configure(**config)
+    assert kernel.step((0.1, 0.0, 0.0)) is not None
+
+
+@pytest.mark.parametrize("kernel_type", KERNEL_TYPES)
+def test_radius_is_r0_plus_margin_minus_delta_h(kernel_type):
+    kernel = configured(kernel_type, method="cbf")  # cbf: Delta h is left as it is
+    kernel.set_centers([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)], [(0.0, 0.0, 0.0)] * 2,
+                       [(0.0, 0.0, 0.0)] * 2)  # fmt: skip
+    kernel.set_intention([False, True], [0.0, 0.5], [0.0, 0.1], [0.0, 0.6], [0.01, 0.02])
+    kernel.set_margins([0.004, 0.0])
+    kernel.set_r0([0.06, 0.1])
+    assert kernel.r0 == (0.06, 0.1) and kernel.margins == (0.004, 0.0)
+    assert kernel.radii == (0.06 + 0.004 - 0.01, 0.1 + 0.0 - 0.02)
+    assert kernel.intention()[4] == (0.01, 0.02)  # Delta h is not shifted by the margin
+    kernel.reset((0.2, 0.0, 0.0))
+    raw = kernel.step((0.2, 0.0, 0.0))  # at rest where the reference is: it stays
+    assert raw[RESULT_FIELDS.index("position")] == (0.2, 0.0, 0.0)
+    h_tilde = raw[RESULT_FIELDS.index("h_tilde")]
+    assert h_tilde[0] == math.sqrt(0.2 * 0.2) - (0.06 + 0.004 - 0.01)  # from that radius
+    assert raw[RESULT_FIELDS.index("delta_h")] == (0.01, 0.02)
 
 
 @needs_kernel
-def test_intention_read_from_the_kernel_is_a_copy():
+def test_the_kernels_agree_on_their_getters_and_setters():
+    py, c = (configured(t, r0=(0.05, 0.1, 0.02)) for t in (PyKernel, kernels.CKernel))
+    centers = [(0.4, 0.0, 0.2), (0.5, 0.1, 0.2), (0.3, -0.1, 0.25)]
+    for kernel in (py, c):
+        kernel.set_centers(centers, [(0.01, 0.0, 0.0)] * 3, [(0.0, 0.0, 0.1)] * 3)
+        kernel.set_enabled([True, 0, 1])
+        kernel.set_margins(np.array([0.0, 0.01, 0.003]))
+        kernel.set_r0((0.04, 0.1, 0.025))
+        kernel.set_state((0.4, -0.1, 0.2), [0.0, 0.3, 0.0])
+    for name in ("n", "dt", "position", "velocity", "centers", "enabled", "r0", "margins",
+                 "radii"):  # fmt: skip
+        assert getattr(py, name) == getattr(c, name), name
+        assert same_raw(getattr(py, name), getattr(c, name)), name
+    assert same_raw(py.intention(), c.intention())
+    for p_ref in ([0.4, 0.0, 0.2], [0.4, 0.05, 0.2], [math.nan, 0.0, 0.2]):
+        out_py, out_c = py.step(p_ref), c.step(p_ref)
+        assert (out_py is None) == (out_c is None)
+        if out_py is None:
+            assert same_raw(py.pending(), c.pending())
+            out_py, out_c = (k.finish(0.0, 0.0, 0.0, "fallback", False) for k in (py, c))
+        assert same_raw(out_py, out_c)
+
+
+@pytest.mark.parametrize("kernel", LAYER_KERNELS)
+def test_intention_read_from_the_kernel_is_a_copy(kernel):
     layer = SafetyLayer(
         SafetyConfig(), [Boundary("b", np.array([0.4, 0.0, 0.2]), 0.05)], [0.4, -0.15, 0.2],
-        kernel="c",
+        kernel=kernel,
     )  # fmt: skip
     for _ in range(1500):
         layer.step([0.4, 0.0, 0.2])
     delta_h = layer.intention.delta_h[0]
-    assert delta_h > 0 and layer.radii[0] == pytest.approx(0.05 - delta_h)
+    assert delta_h > 0 and layer.radii[0] == pytest.approx(0.05 - delta_h, rel=1e-12, abs=1e-12)
     layer.intention.delta_h[0] = 0.0  # a copy: the layer is unchanged
     assert layer.intention.delta_h[0] == delta_h

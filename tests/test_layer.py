@@ -8,9 +8,12 @@ import pytest
 
 from sandbox.errors import ConfigError
 from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
+from sandbox.safety.layer import KERNEL_AVAILABLE
 
 DT = 0.002
 CENTER = np.array([0.4, 0.0, 0.2])
+#: The kernels this run has (the C one: built and SANDBOX_PURE_PYTHON not set).
+KERNELS = ["python", "c"] if KERNEL_AVAILABLE else ["python"]
 
 
 def one_boundary_layer(method="ia-acbf", start=(0.4, -0.15, 0.2), **config):
@@ -32,10 +35,11 @@ def test_contract_api():
     assert out.qp_ok is True
     layer.set_boundary_centers(np.array([[0.4, 0.0, 0.2]]))
     # the nominal input is the PD of eq. (10) on the first tick (no reference motion yet)
-    assert out.u_nominal == pytest.approx(400.0 * np.array([0.0, 0.15, 0.0]))
+    assert out.u_nominal == pytest.approx(400.0 * np.array([0.0, 0.15, 0.0]), rel=1e-12,
+                                          abs=1e-12)  # fmt: skip
 
 
-@pytest.mark.parametrize("kernel", ["python", "c"])
+@pytest.mark.parametrize("kernel", KERNELS)
 def test_proxy_state_is_the_position_and_velocity_as_floats(kernel):
     layer = SafetyLayer(SafetyConfig(), [Boundary(name="b1", center=CENTER, radius=0.05)],
                         np.array([0.4, -0.15, 0.2]), kernel=kernel)  # fmt: skip
@@ -112,8 +116,8 @@ def test_solver_failure_takes_the_braking_fallback_and_the_layer_goes_on():
     layer.set_state(np.zeros(3), np.array([0.3, 0.0, 0.0]))
     out = layer.step(np.array([0.0, 0.2, 0.0]))
     assert not out.qp_ok and out.solve_path == "fallback"
-    assert np.allclose(out.velocity, 0.0)  # braked to rest within the tick
-    assert np.allclose(out.position, 0.0)
+    assert np.allclose(out.velocity, 0.0, rtol=0.0, atol=1e-12)  # braked to rest in the tick
+    assert np.allclose(out.position, 0.0, rtol=0.0, atol=1e-12)
     assert layer.qp_failures == 1
     for _ in range(20):
         out = layer.step(np.array([0.0, 0.2, 0.0]))
@@ -156,7 +160,7 @@ def test_per_boundary_adaptation_overrides():
                   Boundary("b", CENTER + [0.0, 0.5, 0.0], 0.05)]  # fmt: skip
     layer = SafetyLayer(SafetyConfig(), boundaries, [0.4, -0.15, 0.2])
     run(layer, lambda t: CENTER, 3.0)
-    assert layer.radii[0] == pytest.approx(0.04)
+    assert layer.radii[0] == pytest.approx(0.04, rel=1e-12, abs=1e-12)
     assert layer.params.delta_h_max == (0.01, 0.05)  # None default: the boundary's own r0
 
 
@@ -180,3 +184,72 @@ def test_direct_framework_acts_on_the_given_state():
     layer.set_state(np.array([0.4, -0.0505, 0.2]), np.array([0.0, 0.5, 0.0]))
     out = layer.step(CENTER)
     assert out.u_safe[1] < -10.0  # brakes hard: the state is about to cross
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_a_boundary_margin_grows_the_radius_and_keeps_delta_h_relative_to_r0(kernel):
+    boundaries = [Boundary(name="b", center=np.array([0.4, 0.0, 0.2]), radius=0.05)]
+    layer = SafetyLayer(SafetyConfig(method="cbf"), boundaries, [0.4, -0.15, 0.2], kernel=kernel)
+    layer.set_boundary_margin("b", 0.025)
+    assert layer.radii[0] == 0.05 + 0.025 and layer.margins[0] == 0.025
+    for _ in range(2000):
+        out = layer.step([0.4, 0.0, 0.2])
+    assert out.position[1] == pytest.approx(-0.075, abs=1e-3)  # held at the grown boundary
+    assert out.h_tilde[0] == pytest.approx(0.0, abs=1e-4)  # measured from r0 + margin
+    assert out.delta_h[0] == 0.0 and layer.intention.delta_h[0] == 0.0
+    layer.set_boundary_margin("b", 0.0)
+    assert layer.radii[0] == 0.05 and layer.margins[0] == 0.0
+    with pytest.raises(ConfigError, match="margin must be a finite number >= 0 m, got -0.01"):
+        layer.set_boundary_margin("b", -0.01)
+    with pytest.raises(ConfigError, match="no boundary named 'x'; boundaries: b"):
+        layer.set_boundary_margin("x", 0.01)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_a_margin_leaves_the_adaptation_relative_to_r0(kernel):
+    """b shrinks while it has a margin: Delta h is reported from r0, saturated at r0."""
+    boundaries = [Boundary(name="b", center=np.array([0.4, 0.0, 0.2]), radius=0.05),
+                  Boundary(name="c", center=np.array([0.4, 0.3, 0.2]), radius=0.05)]  # fmt: skip
+    layer = SafetyLayer(SafetyConfig(), boundaries, [0.4, -0.15, 0.2], kernel=kernel)
+    for k in range(2500):
+        if k == 400:
+            layer.set_boundary_margin("b", 0.025)
+        if k == 1800:
+            layer.set_boundary_margin("b", 0.0)
+        out = layer.step([0.4, 0.0, 0.2])
+        if k == 1799:
+            with_margin = out.delta_h[0], layer.radii[0]
+    delta_h, radius = with_margin
+    assert delta_h > 0.02  # b shrank despite the margin
+    assert radius == 0.05 + 0.025 - delta_h
+    assert out.delta_h[0] <= 0.05 == layer.params.delta_h_max[0]  # its own r0, not shifted
+    assert layer.radii[0] == 0.05 - out.delta_h[0]
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_set_boundary_radius_changes_r0_and_the_default_saturation(kernel):
+    boundaries = [
+        Boundary("a", CENTER, 0.05),
+        Boundary("b", CENTER + [0.0, 0.5, 0.0], 0.05, adaptation={"delta_h_max": 0.01}),
+    ]
+    layer = SafetyLayer(SafetyConfig(), boundaries, [0.4, -0.15, 0.2], kernel=kernel)
+    run(layer, lambda t: CENTER, 3.0)  # a shrinks towards its centre
+    shrunk = layer.intention.delta_h[0]
+    assert shrunk > 0.04
+    layer.set_boundary_radius("a", 0.03)  # Delta h_max follows r0: Delta h is saturated to it
+    assert layer.params.delta_h_max == (0.03, 0.01)
+    assert layer.intention.delta_h[0] == 0.03 and layer.radii[0] == 0.0
+    assert layer.boundaries[0].radius == 0.03
+    layer.set_boundary_radius("b", 0.08)  # b's override stays
+    assert layer.params.delta_h_max == (0.03, 0.01) and layer.radii[1] == 0.08
+    layer.update_config(layer.config.replace(method="cbf"))
+    assert list(layer.radii) == [0.03, 0.08]
+    out = layer.step(CENTER)
+    assert out.h_tilde[1] == pytest.approx(np.linalg.norm(out.position - layer.centers[1]) - 0.08,
+                                           rel=1e-12, abs=1e-12)  # fmt: skip
+    with pytest.raises(ConfigError, match="radius must be a finite number > 0 m, got 0.0"):
+        layer.set_boundary_radius("a", 0.0)
+    low = SafetyLayer(SafetyConfig(delta_h_min=0.02), boundaries[:1], kernel=kernel)
+    with pytest.raises(ConfigError, match="boundary 'a': delta_h_max must be >= delta_h_min"):
+        low.set_boundary_radius("a", 0.01)
+    assert low.radii[0] == 0.05 - 0.0 and low.boundaries[0].radius == 0.05  # unchanged

@@ -1,6 +1,10 @@
-"""The safety layer: virtual proxy, barrier QP (OSQP) and IA-ACBF. Pure numpy + osqp.
+"""The safety layer: virtual proxy, barrier QP (OSQP) and IA-ACBF. numpy + osqp.
 
-from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
+    from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
+
+The per-tick arithmetic runs in a kernel (`kernel.py`): the Python `PyKernel`, or its C
+transcription `_kernel.Kernel` when built (same interface, same floats);
+`SANDBOX_PURE_PYTHON=1` selects the Python one.
 """
 
 from sandbox.safety.barrier import Boundary, barrier_rows

@@ -1,13 +1,16 @@
 /*
- * sandbox.safety._kernel: the per-tick arithmetic of SafetyLayer.step in C.
+ * sandbox.safety._kernel: the safety layer's per-tick state and arithmetic in C.
  *
- * The pure-Python code is the reference and the fallback when this module is not built:
- * SafetyLayer._update_reference and SafetyLayer.step (layer.py), barrier_rows (barrier.py),
- * the free check and project_few of SafetyQP.solve (qp.py), detect and IntentionState.update
- * (intention.py) and repulsion (apf.py). Each function here is a transcription of one of
- * them on plain doubles, with the same variable names and the same order of operations, so
- * that both paths give the same floats (tests/test_kernel.py compares them on every tick).
- * Only what needs a general solver stays in Python: OSQP and the braking fallback.
+ * Type Kernel: a transcription of sandbox/safety/kernel.py's PyKernel, the reference, with
+ * its interface (the module docstring there lists it): the same constructor, methods and
+ * getters, the same result tuple. Each function here transcribes one function of the Python
+ * code on plain doubles, with the same variable names and the same order of operations and
+ * no fused multiply-add (../_floats.h), so that both give the same floats to the bit
+ * (tests/test_kernel.py compares them on every tick): update_reference
+ * (PyKernel._update_reference), barrier_rows (barrier.py), solve_without_osqp and
+ * project_few (qp.py), repulsion (apf.py), update_intention (IntentionState.update in
+ * intention.py), finish_tick (PyKernel._finish with intention.detect). What needs a general
+ * solver stays in Python (SafetyLayer): OSQP and the braking fallback.
  *
  * One tick, from Python:
  *
@@ -16,14 +19,17 @@
  *         u_nominal, A, b = kernel.pending()       # solve with OSQP, or brake
  *         raw = kernel.finish(ux, uy, uz, solve_path, qp_ok)
  *
- * raw is one tuple: (u_nominal, u_safe, position, velocity, h_tilde, confidence, delta_h,
- * interaction, e1, e2, e3, e4, rho, qp_ok, solve_path), the 3-vectors and the per-boundary
- * values as tuples of floats (bools for interaction and e2), which StepResult reads lazily.
+ * raw is one tuple, its items named by the module's RESULT_FIELDS (enum Result below), the
+ * 3-vectors and the per-boundary values as tuples of floats (bools for interaction and e2),
+ * which StepResult reads lazily. configure takes the SafetyConfig fields named by
+ * CONFIG_FIELDS (the Config struct below, whose members carry the same names).
  *
- * The state (the proxy, the reference filter, the intention state of every boundary) lives
- * in the Kernel object; the methods set_* / reset / configure / set_intention write it and
- * the getters read it. A Kernel holds no Python object but two interned strings, and the
- * module has no mutable global state beyond the type object.
+ * The state (the proxy, the reference filter, the geometry and intention state of every
+ * boundary) lives in the Kernel object; the methods set_* / reset / configure /
+ * set_intention write it and the getters read it. A tick allocates nothing but its result
+ * (the tuple and the numbers in it).
+ * A Kernel holds no Python object but two interned strings, and the module has no mutable
+ * global state beyond the type object.
  */
 
 #define PY_SSIZE_T_CLEAN
@@ -35,17 +41,88 @@
 
 #include "../_floats.h"
 
+#ifndef M_PI
+#define M_PI 3.14159265358979323846 /* math.pi */
+#endif
+
 #define APF_MIN_DISTANCE 1e-3  /* apf._MIN_DISTANCE [m] */
 #define FEASIBILITY_TOL 1e-9   /* qp._FEASIBILITY_TOL [m/s^2] */
-#define N_RESULT 15            /* items of the tuple a tick returns */
 
 enum { METHOD_IA_ACBF, METHOD_CBF, METHOD_APF, METHOD_NONE };
+static const char *const METHOD_NAMES[] = {"ia-acbf", "cbf", "apf", "none"};
+#define N_METHODS 4
 enum { PATH_FREE, PATH_CLOSED_FORM, PATH_SOLVER };  /* PATH_SOLVER: Python takes over */
+
+/* The items of the result tuple of a tick, in order; their names are RESULT_FIELDS. */
+enum Result {
+    R_U_NOMINAL, R_U_SAFE, R_POSITION, R_VELOCITY, R_H_TILDE, R_CONFIDENCE, R_DELTA_H,
+    R_INTERACTION, R_E1, R_E2, R_E3, R_E4, R_RHO, R_QP_OK, R_SOLVE_PATH, N_RESULT
+};
+static const char *const RESULT_NAMES[N_RESULT] = {
+    [R_U_NOMINAL] = "u_nominal", [R_U_SAFE] = "u_safe", [R_POSITION] = "position",
+    [R_VELOCITY] = "velocity", [R_H_TILDE] = "h_tilde", [R_CONFIDENCE] = "confidence",
+    [R_DELTA_H] = "delta_h", [R_INTERACTION] = "interaction", [R_E1] = "e1", [R_E2] = "e2",
+    [R_E3] = "e3", [R_E4] = "e4", [R_RHO] = "rho", [R_QP_OK] = "qp_ok",
+    [R_SOLVE_PATH] = "solve_path",
+};
+
+/* The SafetyConfig values the tick uses, each member named as its SafetyConfig field. */
+typedef struct {
+    int method;                /* METHOD_* */
+    double proxy_mass;         /* [kg] */
+    int has_barrier_mass;      /* barrier_mass is not None */
+    double barrier_mass;       /* [kg] */
+    double stiffness, damping; /* K_p [N/m], D_p [N s/m] */
+    double reference_filter_hz;
+    int reference_acceleration;
+    double alpha1, alpha2;     /* [1/s] */
+    int has_u_max;             /* u_max is not None */
+    double u_max;              /* [N] */
+    double p_ref, h_ref, u_ref1, u_ref2, apf_gain, apf_influence;
+    int fast_path;
+} Config;
+
+/* How configure reads a Config member from its keyword argument. */
+enum FieldKind { FIELD_METHOD, FIELD_DOUBLE, FIELD_OPTIONAL_DOUBLE, FIELD_FLAG };
+typedef struct {
+    const char *name;
+    enum FieldKind kind;
+    size_t offset;     /* of the member in Config */
+    size_t has_offset; /* FIELD_OPTIONAL_DOUBLE: of its int "is not None" */
+} ConfigField;
+
+#define DOUBLE_FIELD(f) {#f, FIELD_DOUBLE, offsetof(Config, f), 0}
+#define OPTIONAL_FIELD(f)                                                                  \
+    {#f, FIELD_OPTIONAL_DOUBLE, offsetof(Config, f), offsetof(Config, has_##f)}
+#define FLAG_FIELD(f) {#f, FIELD_FLAG, offsetof(Config, f), 0}
+
+/* The keyword arguments of configure, in SafetyConfig's order; their names are CONFIG_FIELDS. */
+static const ConfigField CONFIG[] = {
+    {"method", FIELD_METHOD, offsetof(Config, method), 0},
+    DOUBLE_FIELD(proxy_mass),
+    OPTIONAL_FIELD(barrier_mass),
+    DOUBLE_FIELD(stiffness),
+    DOUBLE_FIELD(damping),
+    DOUBLE_FIELD(reference_filter_hz),
+    FLAG_FIELD(reference_acceleration),
+    DOUBLE_FIELD(alpha1),
+    DOUBLE_FIELD(alpha2),
+    OPTIONAL_FIELD(u_max),
+    DOUBLE_FIELD(p_ref),
+    DOUBLE_FIELD(h_ref),
+    DOUBLE_FIELD(u_ref1),
+    DOUBLE_FIELD(u_ref2),
+    DOUBLE_FIELD(apf_gain),
+    DOUBLE_FIELD(apf_influence),
+    FLAG_FIELD(fast_path),
+};
+#define N_CONFIG ((Py_ssize_t)(sizeof CONFIG / sizeof CONFIG[0]))
 
 /* One spherical boundary: its geometry, its parameters and state, and this tick's values. */
 typedef struct {
     double c[3], c_dot[3], c_ddot[3]; /* centre [m], its velocity and acceleration */
     double r0;                        /* initial radius [m] */
+    double margin;                    /* radius growth on top of r0 [m] */
     int enabled;                      /* its row constrains the proxy */
     /* eqs. (18)-(21): r, D, k, c1, c2 and the saturations of Delta h */
     double growth_rate, decay_rate, learning_gain, c1, c2, delta_h_min, delta_h_max;
@@ -54,7 +131,7 @@ typedef struct {
     double c0, t, confidence, delta_h;
     /* this tick */
     double delta_h_start; /* Delta h at the start of the tick [m] */
-    double radius;     /* r0 - Delta h at the start of the tick [m] */
+    double radius;     /* r0 + margin - Delta h at the start of the tick [m] */
     double a[3], b;    /* barrier row a . u >= b */
     double h_tilde;    /* h~ at the current state [m] */
     double normal[3];  /* n_c, centre to proxy after a coasting step */
@@ -72,11 +149,13 @@ typedef struct {
     Py_ssize_t n;       /* boundaries, fixed at construction */
     BoundaryState *bd;  /* n */
     Row *rows;          /* n, scratch of the QP */
+    double dt;          /* tick [s], fixed at construction */
     int configured;
-    /* SafetyConfig */
-    double dt, proxy_mass, barrier_mass, stiffness, damping, mff, alpha1, alpha2, filter_gain;
-    int method, has_u_max, fast_path;
-    double u_max, p_ref, h_ref, u_ref1, u_ref2, apf_gain, apf_influence;
+    Config cfg;
+    /* derived from cfg by configure */
+    double model_mass;  /* the mass the barrier rows assume: barrier_mass, else proxy_mass */
+    double mff;         /* the M_p a_r feed-forward of eq. (10): proxy_mass or 0 */
+    double filter_gain; /* of the reference filter, 1 - exp(-2 pi f dt) */
     /* the proxy */
     double p[3], v[3];
     /* the reference filter: last sample, filtered velocity and acceleration */
@@ -180,7 +259,7 @@ boundary_flags(const KernelObject *k, size_t offset)
 
 /* -- the tick ---------------------------------------------------------------------------- */
 
-/* SafetyLayer._update_reference: filtered finite-difference reference velocity v_r and
+/* PyKernel._update_reference: filtered finite-difference reference velocity v_r and
  * acceleration a_r (SPEC section 2). The first sample has no difference: both stay. */
 static void
 update_reference(KernelObject *k, const double r[3], double v_r[3], double a_r[3])
@@ -207,14 +286,14 @@ update_reference(KernelObject *k, const double r[3], double v_r[3], double a_r[3
 static void
 barrier_rows(KernelObject *k)
 {
-    const double dt = k->dt, alpha1 = k->alpha1;
-    const double lam = 1.0 - k->alpha2 * dt;
+    const double dt = k->dt, alpha1 = k->cfg.alpha1;
+    const double lam = 1.0 - k->cfg.alpha2 * dt;
     const double k_psi = 1.0 / ((1.0 + alpha1 * dt) * dt);
-    const double inv_dt = 1.0 / dt, inv_dt2 = 1.0 / (dt * dt), inv_m = 1.0 / k->barrier_mass;
+    const double inv_dt = 1.0 / dt, inv_dt2 = 1.0 / (dt * dt), inv_m = 1.0 / k->model_mass;
     for (Py_ssize_t i = 0; i < k->n; i++) {
         BoundaryState *bd = &k->bd[i];
         bd->delta_h_start = bd->delta_h;
-        const double radius = bd->radius = bd->r0 - bd->delta_h;
+        const double radius = bd->radius = bd->r0 + bd->margin - bd->delta_h;
         double e[3], w[3], back[3], f[3], n[3];
         for (int j = 0; j < 3; j++) {
             e[j] = k->p[j] - bd->c[j];                 /* e_k */
@@ -267,14 +346,14 @@ feasible(const double u[3], const Row *rows, Py_ssize_t m, double tol)
 static int
 in_box(const KernelObject *k, const double u[3])
 {
-    if (!k->has_u_max)
+    if (!k->cfg.has_u_max)
         return 1;
     double biggest = fabs(u[0]);
     for (int j = 1; j < 3; j++) {
         if (fabs(u[j]) > biggest)
             biggest = fabs(u[j]);
     }
-    return biggest <= k->u_max;
+    return biggest <= k->cfg.u_max;
 }
 
 /* qp.project_few: the exact projection of u_nominal on {u : A u >= b} when at most two rows
@@ -327,7 +406,7 @@ project_few(const double u_nominal[3], Row *rows, Py_ssize_t m, double u[3])
     return 0;
 }
 
-/* SafetyQP.solve up to OSQP, eq. (5): PATH_FREE (u_no is safe) or PATH_CLOSED_FORM with u
+/* qp.solve_without_osqp, eq. (5): PATH_FREE (u_no is safe) or PATH_CLOSED_FORM with u
  * set, or PATH_SOLVER when OSQP must decide. Only the enabled rows are in force. */
 static int
 solve_without_osqp(KernelObject *k, double u[3])
@@ -346,7 +425,7 @@ solve_without_osqp(KernelObject *k, double u[3])
         memcpy(u, u_no, 3 * sizeof(double));
         return PATH_FREE;
     }
-    if (k->fast_path && m > 0 && project_few(u_no, k->rows, m, u) && in_box(k, u))
+    if (k->cfg.fast_path && m > 0 && project_few(u_no, k->rows, m, u) && in_box(k, u))
         return PATH_CLOSED_FORM;
     return PATH_SOLVER;
 }
@@ -359,11 +438,11 @@ repulsion(const KernelObject *k, double force[3])
     force[0] = force[1] = force[2] = 0.0;
     for (Py_ssize_t i = 0; i < k->n; i++) {
         const BoundaryState *bd = &k->bd[i];
-        if (!bd->enabled || !(bd->h_tilde <= k->apf_influence))
+        if (!bd->enabled || !(bd->h_tilde <= k->cfg.apf_influence))
             continue;
         const double rho = APF_MIN_DISTANCE > bd->h_tilde ? APF_MIN_DISTANCE : bd->h_tilde;
         const double magnitude =
-            k->apf_gain * (1.0 / rho - 1.0 / k->apf_influence) / (rho * rho);
+            k->cfg.apf_gain * (1.0 / rho - 1.0 / k->cfg.apf_influence) / (rho * rho);
         for (int j = 0; j < 3; j++)
             force[j] = force[j] + magnitude * bd->normal[j];
     }
@@ -399,12 +478,13 @@ update_intention(BoundaryState *bd, double dt, int adapt)
     bd->delta_h = bd->delta_h_max < value ? bd->delta_h_max : value;
 }
 
-/* The rest of SafetyLayer.step once the safe input u_safe is known: integration (eq. 9),
- * Events 1-4 at the new state (eqs. 14-17), confidence and Delta h (18-21), the outputs. */
+/* PyKernel._finish, the rest of a tick once the safe input u_safe is known: integration
+ * (eq. 9), Events 1-4 at the new state (eqs. 14-17), confidence and Delta h (18-21), the
+ * result tuple. */
 static PyObject *
 finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int qp_ok)
 {
-    const double dt = k->dt, s = dt / k->proxy_mass;
+    const double dt = k->dt, s = dt / k->cfg.proxy_mass;
     const double *u_no = k->u_nominal;
     k->pending = 0;
 
@@ -427,22 +507,22 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
     if (k->has_follower) {
         const double gx = p[0] - k->p_follower[0], gy = p[1] - k->p_follower[1],
                      gz = p[2] - k->p_follower[2];
-        e1 = gx * gx + gy * gy + gz * gz <= k->p_ref * k->p_ref;
+        e1 = gx * gx + gy * gy + gz * gz <= k->cfg.p_ref * k->cfg.p_ref;
     }
     const double norm2 = u_no[0] * u_no[0] + u_no[1] * u_no[1] + u_no[2] * u_no[2];
     const double rho =
         norm2 > 0.0 ? (u_safe[0] * u_no[0] + u_safe[1] * u_no[1] + u_safe[2] * u_no[2]) / norm2
                     : 1.0;
-    const int e3 = norm2 >= k->u_ref1 * k->u_ref1;
-    const int e4 = rho <= k->u_ref2;
+    const int e3 = norm2 >= k->cfg.u_ref1 * k->cfg.u_ref1;
+    const int e4 = rho <= k->cfg.u_ref2;
 
     /* E2 (15) and the transient intention per boundary; a disabled boundary is never
      * interacted with. Then the quantification and adaptation. */
-    const int adapt = k->method == METHOD_IA_ACBF;
+    const int adapt = k->cfg.method == METHOD_IA_ACBF;
     int changed = 0;
     for (Py_ssize_t i = 0; i < k->n; i++) {
         BoundaryState *bd = &k->bd[i];
-        bd->e2 = bd->h_new <= k->h_ref;
+        bd->e2 = bd->h_new <= k->cfg.h_ref;
         bd->interaction = e1 && e3 && e4 && bd->e2 && bd->enabled;
         update_intention(bd, dt, adapt);
         changed |= bd->delta_h != bd->delta_h_start;
@@ -454,34 +534,33 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
         }
     }
 
-    /* The result tuple, in StepResult's order. */
+    /* The result tuple, item by item (RESULT_FIELDS). */
     PyObject *result = PyTuple_New(N_RESULT), *item;
     if (result == NULL)
         return NULL;
-    Py_ssize_t at = 0;
-#define PUT(expr)                                                                          \
+#define PUT(index, expr)                                                                   \
     do {                                                                                   \
         if ((item = (expr)) == NULL) {                                                     \
             Py_DECREF(result); /* the items not set yet are NULL: fine for the dealloc */ \
             return NULL;                                                                   \
         }                                                                                  \
-        PyTuple_SET_ITEM(result, at++, item);                                              \
+        PyTuple_SET_ITEM(result, (index), item);                                           \
     } while (0)
-    PUT(floats_of(u_no, 3, 0));              /* u_nominal */
-    PUT(floats_of(u_safe, 3, 0));            /* u_safe */
-    PUT(floats_of(k->p, 3, 0));              /* position */
-    PUT(floats_of(k->v, 3, 0));              /* velocity */
-    PUT(BOUNDARY_DOUBLES(k, h_new));         /* h_tilde */
-    PUT(BOUNDARY_DOUBLES(k, confidence));    /* confidence */
-    PUT(BOUNDARY_DOUBLES(k, delta_h));       /* delta_h */
-    PUT(BOUNDARY_FLAGS(k, interaction));     /* interaction */
-    PUT(PyBool_FromLong(e1));                /* events: e1, e2, e3, e4, rho */
-    PUT(BOUNDARY_FLAGS(k, e2));
-    PUT(PyBool_FromLong(e3));
-    PUT(PyBool_FromLong(e4));
-    PUT(PyFloat_FromDouble(rho));
-    PUT(PyBool_FromLong(qp_ok));             /* qp_ok */
-    PUT(Py_NewRef(solve_path));              /* solve_path */
+    PUT(R_U_NOMINAL, floats_of(u_no, 3, 0));
+    PUT(R_U_SAFE, floats_of(u_safe, 3, 0));
+    PUT(R_POSITION, floats_of(k->p, 3, 0));
+    PUT(R_VELOCITY, floats_of(k->v, 3, 0));
+    PUT(R_H_TILDE, BOUNDARY_DOUBLES(k, h_new));
+    PUT(R_CONFIDENCE, BOUNDARY_DOUBLES(k, confidence));
+    PUT(R_DELTA_H, BOUNDARY_DOUBLES(k, delta_h));
+    PUT(R_INTERACTION, BOUNDARY_FLAGS(k, interaction));
+    PUT(R_E1, PyBool_FromLong(e1));
+    PUT(R_E2, BOUNDARY_FLAGS(k, e2));
+    PUT(R_E3, PyBool_FromLong(e3));
+    PUT(R_E4, PyBool_FromLong(e4));
+    PUT(R_RHO, PyFloat_FromDouble(rho));
+    PUT(R_QP_OK, PyBool_FromLong(qp_ok));
+    PUT(R_SOLVE_PATH, Py_NewRef(solve_path));
 #undef PUT
     return result;
 }
@@ -491,42 +570,48 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
 static PyObject *
 Kernel_new(PyTypeObject *type, PyObject *args, PyObject *kwds)
 {
-    static char *kwlist[] = {"radii", NULL};
-    PyObject *radii_obj;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O:Kernel", kwlist, &radii_obj))
+    static char *kwlist[] = {"r0", "dt", NULL};
+    PyObject *r0_obj;
+    double dt;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "Od:Kernel", kwlist, &r0_obj, &dt))
         return NULL;
-    Py_ssize_t n = PySequence_Length(radii_obj);
+    if (!(isfinite(dt) && dt > 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "dt must be a positive number");
+        return NULL;
+    }
+    Py_ssize_t n = PySequence_Length(r0_obj);
     if (n < 0)
         return NULL;
-    double *radii = PyMem_Calloc(n > 0 ? n : 1, sizeof(double));
-    if (radii == NULL)
+    double *r0 = PyMem_Calloc(n > 0 ? n : 1, sizeof(double));
+    if (r0 == NULL)
         return PyErr_NoMemory();
-    if (read_doubles(radii_obj, n, radii, "radii") < 0) {
-        PyMem_Free(radii);
+    if (read_doubles(r0_obj, n, r0, "r0") < 0) {
+        PyMem_Free(r0);
         return NULL;
     }
     KernelObject *self = (KernelObject *)type->tp_alloc(type, 0); /* zeroed */
     if (self == NULL) {
-        PyMem_Free(radii);
+        PyMem_Free(r0);
         return NULL;
     }
     self->n = n;
+    self->dt = dt;
     self->bd = PyMem_Calloc(n > 0 ? n : 1, sizeof(BoundaryState));
     self->rows = PyMem_Calloc(n > 0 ? n : 1, sizeof(Row));
     self->path_free = PyUnicode_InternFromString("free");
     self->path_closed_form = PyUnicode_InternFromString("closed-form");
     if (self->bd == NULL || self->rows == NULL || self->path_free == NULL ||
         self->path_closed_form == NULL) {
-        PyMem_Free(radii);
+        PyMem_Free(r0);
         Py_DECREF(self); /* Kernel_dealloc frees what was allocated */
         return PyErr_Occurred() ? NULL : PyErr_NoMemory();
     }
     for (Py_ssize_t i = 0; i < n; i++) {
-        self->bd[i].r0 = radii[i];
-        self->bd[i].radius = radii[i];
+        self->bd[i].r0 = r0[i];
+        self->bd[i].radius = r0[i];
         self->bd[i].enabled = 1;
     }
-    PyMem_Free(radii);
+    PyMem_Free(r0);
     return (PyObject *)self;
 }
 
@@ -541,77 +626,97 @@ Kernel_dealloc(KernelObject *self)
 }
 
 PyDoc_STRVAR(configure_doc,
-"configure(*, dt, proxy_mass, barrier_mass, stiffness, damping, reference_acceleration,\n"
-"          alpha1, alpha2,"
-"          filter_gain, method, u_max, fast_path, p_ref, h_ref, u_ref1, u_ref2, apf_gain,\n"
-"          apf_influence)\n"
+"configure(**config)\n"
 "--\n\n"
-"Set the scalars of SafetyConfig (and the tick dt and the reference filter's gain).\n"
-"u_max: None for no box. Must be called before the first step.");
+"Set the SafetyConfig values the tick uses, every name of CONFIG_FIELDS as a keyword\n"
+"(barrier_mass, u_max: None allowed). Must be called before the first step.");
+
+/* One keyword argument of configure into its Config member; -1 with an exception set. */
+static int
+read_config_field(const ConfigField *field, PyObject *value, Config *cfg)
+{
+    char *at = (char *)cfg + field->offset;
+    switch (field->kind) {
+    case FIELD_METHOD: {
+        const char *name = PyUnicode_Check(value) ? PyUnicode_AsUTF8(value) : NULL;
+        if (name == NULL && PyErr_Occurred())
+            return -1;
+        for (int m = 0; name != NULL && m < N_METHODS; m++) {
+            if (strcmp(name, METHOD_NAMES[m]) == 0) {
+                *(int *)at = m;
+                return 0;
+            }
+        }
+        PyErr_Format(PyExc_ValueError, "method must be one of ia-acbf, cbf, apf, none, got %R",
+                     value);
+        return -1;
+    }
+    case FIELD_FLAG: {
+        int flag = PyObject_IsTrue(value);
+        if (flag < 0)
+            return -1;
+        *(int *)at = flag;
+        return 0;
+    }
+    case FIELD_OPTIONAL_DOUBLE:
+        *(int *)((char *)cfg + field->has_offset) = value != Py_None;
+        if (value == Py_None) {
+            *(double *)at = 0.0;
+            return 0;
+        }
+        /* fall through */
+    case FIELD_DOUBLE:
+        *(double *)at = PyFloat_AsDouble(value);
+        return *(double *)at == -1.0 && PyErr_Occurred() ? -1 : 0;
+    }
+    return 0;
+}
 
 static PyObject *
 Kernel_configure(KernelObject *self, PyObject *args, PyObject *kwds)
 {
-    static char *kwlist[] = {
-        "dt", "proxy_mass", "barrier_mass", "stiffness", "damping", "reference_acceleration",
-        "alpha1",
-        "alpha2", "filter_gain", "method", "u_max", "fast_path", "p_ref", "h_ref", "u_ref1",
-        "u_ref2", "apf_gain", "apf_influence", NULL,
-    };
-    double dt, mass, barrier_mass, stiffness, damping, alpha1, alpha2, filter_gain;
-    double p_ref, h_ref, u_ref1, u_ref2, apf_gain, apf_influence, u_max = 0.0;
-    int reference_acceleration, fast_path, method;
-    const char *method_name;
-    PyObject *u_max_obj;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "dddddpdddsOpdddddd:configure", kwlist,
-                                     &dt, &mass, &barrier_mass, &stiffness, &damping, &reference_acceleration,
-                                     &alpha1, &alpha2, &filter_gain, &method_name, &u_max_obj,
-                                     &fast_path, &p_ref, &h_ref, &u_ref1, &u_ref2, &apf_gain,
-                                     &apf_influence))
-        return NULL;
-    if (strcmp(method_name, "ia-acbf") == 0)
-        method = METHOD_IA_ACBF;
-    else if (strcmp(method_name, "cbf") == 0)
-        method = METHOD_CBF;
-    else if (strcmp(method_name, "apf") == 0)
-        method = METHOD_APF;
-    else if (strcmp(method_name, "none") == 0)
-        method = METHOD_NONE;
-    else {
-        PyErr_Format(PyExc_ValueError, "method must be one of ia-acbf, cbf, apf, none, got '%s'",
-                     method_name);
+    if (PyTuple_GET_SIZE(args) != 0) {
+        PyErr_SetString(PyExc_TypeError, "configure() takes keyword arguments only");
         return NULL;
     }
-    if (u_max_obj != Py_None) {
-        u_max = PyFloat_AsDouble(u_max_obj);
-        if (u_max == -1.0 && PyErr_Occurred())
+    Py_ssize_t given = kwds == NULL ? 0 : PyDict_GET_SIZE(kwds);
+    Config cfg;
+    memset(&cfg, 0, sizeof cfg);
+    for (Py_ssize_t f = 0; f < N_CONFIG; f++) {
+        PyObject *value = kwds == NULL ? NULL : PyDict_GetItemString(kwds, CONFIG[f].name);
+        if (value == NULL) {
+            PyErr_Format(PyExc_TypeError, "configure() missing keyword argument '%s'",
+                         CONFIG[f].name);
+            return NULL;
+        }
+        if (read_config_field(&CONFIG[f], value, &cfg) < 0)
             return NULL;
     }
-    if (!(isfinite(dt) && dt > 0.0 && isfinite(mass) && mass > 0.0 && isfinite(barrier_mass) &&
-          barrier_mass > 0.0)) {
-        PyErr_SetString(PyExc_ValueError,
-                        "dt, proxy_mass and barrier_mass must be positive numbers");
+    if (given != N_CONFIG) { /* a name that is not in CONFIG */
+        PyObject *key, *value;
+        Py_ssize_t pos = 0;
+        while (PyDict_Next(kwds, &pos, &key, &value)) {
+            int known = 0;
+            for (Py_ssize_t f = 0; f < N_CONFIG && !known; f++)
+                known = PyUnicode_Check(key) &&
+                        PyUnicode_CompareWithASCIIString(key, CONFIG[f].name) == 0;
+            if (!known) {
+                PyErr_Format(PyExc_TypeError, "configure() got an unexpected keyword argument %R",
+                             key);
+                return NULL;
+            }
+        }
+    }
+    const double model_mass = cfg.has_barrier_mass ? cfg.barrier_mass : cfg.proxy_mass;
+    if (!(isfinite(cfg.proxy_mass) && cfg.proxy_mass > 0.0 && isfinite(model_mass) &&
+          model_mass > 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "proxy_mass and barrier_mass must be positive numbers");
         return NULL;
     }
-    self->dt = dt;
-    self->proxy_mass = mass;
-    self->barrier_mass = barrier_mass; /* the mass the barrier rows assume */
-    self->stiffness = stiffness;
-    self->damping = damping;
-    self->mff = reference_acceleration ? mass : 0.0; /* the M_p a_r feed-forward of eq. (10) */
-    self->alpha1 = alpha1;
-    self->alpha2 = alpha2;
-    self->filter_gain = filter_gain;
-    self->method = method;
-    self->has_u_max = u_max_obj != Py_None;
-    self->u_max = u_max;
-    self->fast_path = fast_path;
-    self->p_ref = p_ref;
-    self->h_ref = h_ref;
-    self->u_ref1 = u_ref1;
-    self->u_ref2 = u_ref2;
-    self->apf_gain = apf_gain;
-    self->apf_influence = apf_influence;
+    self->cfg = cfg;
+    self->model_mass = model_mass;
+    self->mff = cfg.reference_acceleration ? cfg.proxy_mass : 0.0;
+    self->filter_gain = 1.0 - exp(-2.0 * M_PI * cfg.reference_filter_hz * self->dt);
     self->configured = 1;
     self->pending = 0;
     Py_RETURN_NONE;
@@ -729,6 +834,47 @@ Kernel_set_enabled(KernelObject *self, PyObject *flags_obj)
     Py_RETURN_NONE;
 }
 
+/* n numbers into the double at `offset` of every BoundaryState (all or nothing). */
+static PyObject *
+set_boundary_doubles(KernelObject *self, PyObject *values_obj, size_t offset, const char *what)
+{
+    Py_ssize_t n = self->n;
+    double *values = PyMem_Calloc(n > 0 ? n : 1, sizeof(double));
+    if (values == NULL)
+        return PyErr_NoMemory();
+    if (read_doubles(values_obj, n, values, what) < 0) {
+        PyMem_Free(values);
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < n; i++)
+        *(double *)((char *)&self->bd[i] + offset) = values[i];
+    PyMem_Free(values);
+    self->pending = 0;
+    Py_RETURN_NONE;
+}
+
+PyDoc_STRVAR(set_r0_doc,
+"set_r0(r0)\n"
+"--\n\n"
+"The initial radii r0 [m], n values (Delta h stays relative to them).");
+
+static PyObject *
+Kernel_set_r0(KernelObject *self, PyObject *r0)
+{
+    return set_boundary_doubles(self, r0, offsetof(BoundaryState, r0), "r0");
+}
+
+PyDoc_STRVAR(set_margins_doc,
+"set_margins(margins)\n"
+"--\n\n"
+"The radius growth of every boundary on top of r0 [m], n values.");
+
+static PyObject *
+Kernel_set_margins(KernelObject *self, PyObject *margins)
+{
+    return set_boundary_doubles(self, margins, offsetof(BoundaryState, margin), "margins");
+}
+
 PyDoc_STRVAR(set_state_doc,
 "set_state(position, velocity)\n"
 "--\n\n"
@@ -841,7 +987,7 @@ Kernel_set_intention(KernelObject *self, PyObject *const *args, Py_ssize_t nargs
 PyDoc_STRVAR(step_doc,
 "step(p_reference, p_follower=None)\n"
 "--\n\n"
-"One tick of SafetyLayer.step: the reference filter, the nominal input (eq. 10), the barrier\n"
+"One tick: the reference filter, the nominal input (eq. 10), the barrier\n"
 "rows, and the safe input by method (ia-acbf / cbf: free check and closed-form projection;\n"
 "apf: repulsion; none: u_no), then finish().\n\n"
 "Returns the tick's result tuple, or None when the filter needs OSQP or the braking fallback\n"
@@ -874,18 +1020,18 @@ Kernel_step(KernelObject *self, PyObject *const *args, Py_ssize_t nargs)
     /* Nominal input, eq. (10) with the reference acceleration (SPEC section 2). */
     double *u_no = self->u_nominal;
     for (int j = 0; j < 3; j++)
-        u_no[j] = self->mff * a_r[j] + self->damping * (v_r[j] - self->v[j]) +
-                  self->stiffness * (r[j] - self->p[j]);
+        u_no[j] = self->mff * a_r[j] + self->cfg.damping * (v_r[j] - self->v[j]) +
+                  self->cfg.stiffness * (r[j] - self->p[j]);
     barrier_rows(self);
 
-    switch (self->method) {
+    switch (self->cfg.method) {
     case METHOD_IA_ACBF:
     case METHOD_CBF: {
         int finite = isfinite(u_no[0]) && isfinite(u_no[1]) && isfinite(u_no[2]);
         for (Py_ssize_t i = 0; i < self->n && finite; i++)
             finite = isfinite(self->bd[i].b);
         int path = finite ? solve_without_osqp(self, u_safe) : PATH_SOLVER;
-        if (path == PATH_SOLVER) { /* OSQP or the braking fallback: SafetyLayer._filter */
+        if (path == PATH_SOLVER) { /* OSQP or the braking fallback: the caller's */
             self->pending = 1;
             Py_RETURN_NONE;
         }
@@ -996,6 +1142,66 @@ Kernel_get_n(KernelObject *self, void *Py_UNUSED(closure))
     return PyLong_FromSsize_t(self->n);
 }
 
+static PyObject *
+Kernel_get_dt(KernelObject *self, void *Py_UNUSED(closure))
+{
+    return PyFloat_FromDouble(self->dt);
+}
+
+static PyObject *
+Kernel_get_centers(KernelObject *self, void *Py_UNUSED(closure))
+{
+    PyObject *out = PyTuple_New(self->n);
+    if (out == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < self->n; i++) {
+        PyObject *row = floats_of(self->bd[i].c, 3, 0);
+        if (row == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(out, i, row);
+    }
+    return out;
+}
+
+static PyObject *
+Kernel_get_enabled(KernelObject *self, void *Py_UNUSED(closure))
+{
+    return BOUNDARY_FLAGS(self, enabled);
+}
+
+static PyObject *
+Kernel_get_r0(KernelObject *self, void *Py_UNUSED(closure))
+{
+    return BOUNDARY_DOUBLES(self, r0);
+}
+
+static PyObject *
+Kernel_get_margins(KernelObject *self, void *Py_UNUSED(closure))
+{
+    return BOUNDARY_DOUBLES(self, margin);
+}
+
+/* PyKernel.radii: r0 + margin - Delta h of every boundary, as the next tick will use it. */
+static PyObject *
+Kernel_get_radii(KernelObject *self, void *Py_UNUSED(closure))
+{
+    PyObject *out = PyTuple_New(self->n);
+    if (out == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < self->n; i++) {
+        const BoundaryState *bd = &self->bd[i];
+        PyObject *item = PyFloat_FromDouble(bd->r0 + bd->margin - bd->delta_h);
+        if (item == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(out, i, item);
+    }
+    return out;
+}
+
 static PyMethodDef Kernel_methods[] = {
     {"configure", (PyCFunction)(void (*)(void))Kernel_configure, METH_VARARGS | METH_KEYWORDS,
      configure_doc},
@@ -1004,6 +1210,8 @@ static PyMethodDef Kernel_methods[] = {
     {"set_centers", (PyCFunction)(void (*)(void))Kernel_set_centers, METH_FASTCALL,
      set_centers_doc},
     {"set_enabled", (PyCFunction)Kernel_set_enabled, METH_O, set_enabled_doc},
+    {"set_r0", (PyCFunction)Kernel_set_r0, METH_O, set_r0_doc},
+    {"set_margins", (PyCFunction)Kernel_set_margins, METH_O, set_margins_doc},
     {"set_state", (PyCFunction)(void (*)(void))Kernel_set_state, METH_FASTCALL, set_state_doc},
     {"reset", (PyCFunction)Kernel_reset, METH_O, reset_doc},
     {"intention", (PyCFunction)Kernel_intention, METH_NOARGS, intention_doc},
@@ -1019,14 +1227,22 @@ static PyGetSetDef Kernel_getset[] = {
     {"position", (getter)Kernel_get_position, NULL, "(x, y, z) proxy position [m]", NULL},
     {"velocity", (getter)Kernel_get_velocity, NULL, "(x, y, z) proxy velocity [m/s]", NULL},
     {"n", (getter)Kernel_get_n, NULL, "number of boundaries", NULL},
+    {"dt", (getter)Kernel_get_dt, NULL, "tick [s]", NULL},
+    {"centers", (getter)Kernel_get_centers, NULL, "n boundary centres (x, y, z) [m]", NULL},
+    {"enabled", (getter)Kernel_get_enabled, NULL, "n flags: the boundary constrains the proxy",
+     NULL},
+    {"r0", (getter)Kernel_get_r0, NULL, "n initial radii [m]", NULL},
+    {"margins", (getter)Kernel_get_margins, NULL, "n radius growths [m]", NULL},
+    {"radii", (getter)Kernel_get_radii, NULL, "n current radii r0 + margin - Delta h [m]", NULL},
     {NULL, NULL, NULL, NULL, NULL},
 };
 
 PyDoc_STRVAR(Kernel_doc,
-"Kernel(radii)\n"
+"Kernel(r0, dt)\n"
 "--\n\n"
-"The per-tick state and arithmetic of a SafetyLayer with len(radii) boundaries of initial\n"
-"radii r0 [m]: centres at the origin and at rest, all enabled, not configured yet.");
+"The per-tick state and arithmetic of a SafetyLayer with len(r0) boundaries of initial\n"
+"radii r0 [m] and the tick dt [s]: centres at the origin and at rest, all enabled, no\n"
+"margins, not configured yet. sandbox.safety.kernel.PyKernel is the reference.");
 
 static PyTypeObject KernelType = {
     PyVarObject_HEAD_INIT(NULL, 0)
@@ -1044,7 +1260,7 @@ static PyTypeObject KernelType = {
 static struct PyModuleDef kernel_module = {
     PyModuleDef_HEAD_INIT,
     .m_name = "sandbox.safety._kernel",
-    .m_doc = "The per-tick arithmetic of SafetyLayer.step in C (layer.py is the reference).",
+    .m_doc = "The safety layer's per-tick state and arithmetic in C (kernel.py is the reference).",
     .m_size = -1,
 };
 
@@ -1056,9 +1272,30 @@ PyInit__kernel(void)
     PyObject *module = PyModule_Create(&kernel_module);
     if (module == NULL)
         return NULL;
-    if (PyModule_AddObjectRef(module, "Kernel", (PyObject *)&KernelType) < 0) {
+    PyObject *result_fields = PyTuple_New(N_RESULT);
+    PyObject *config_fields = PyTuple_New(N_CONFIG);
+    int failed = result_fields == NULL || config_fields == NULL;
+    for (Py_ssize_t i = 0; i < N_RESULT && !failed; i++) {
+        PyObject *name = PyUnicode_InternFromString(RESULT_NAMES[i]);
+        failed = name == NULL;
+        if (!failed)
+            PyTuple_SET_ITEM(result_fields, i, name);
+    }
+    for (Py_ssize_t i = 0; i < N_CONFIG && !failed; i++) {
+        PyObject *name = PyUnicode_InternFromString(CONFIG[i].name);
+        failed = name == NULL;
+        if (!failed)
+            PyTuple_SET_ITEM(config_fields, i, name);
+    }
+    if (failed || PyModule_AddObjectRef(module, "Kernel", (PyObject *)&KernelType) < 0 ||
+        PyModule_AddObjectRef(module, "RESULT_FIELDS", result_fields) < 0 ||
+        PyModule_AddObjectRef(module, "CONFIG_FIELDS", config_fields) < 0) {
+        Py_XDECREF(result_fields);
+        Py_XDECREF(config_fields);
         Py_DECREF(module);
         return NULL;
     }
+    Py_DECREF(result_fields);
+    Py_DECREF(config_fields);
     return module;
 }

@@ -1,0 +1,511 @@
+"""The per-tick state and arithmetic of the safety layer, behind one interface, in two kernels.
+
+`PyKernel` here is the readable definition, on plain Python floats: the reference filter,
+the nominal input (eq. 10), the barrier rows (`barrier.barrier_rows`), the free check and
+the closed-form projection (`qp.solve_without_osqp`), the APF and `none` methods
+(`apf.repulsion`), the integration (eq. 9), Events 1-4 (`intention.detect`), confidence and
+Delta h (`intention.IntentionState`). `_kernel.c` (type `Kernel`) transcribes it operation
+for operation, with no fused multiply-add (`sandbox/_floats.h`), so both give the same
+floats to the bit (`tests/test_kernel.py`). What needs a general solver is left to the
+caller (`SafetyLayer`): OSQP and the braking fallback.
+
+`Kernel` is chosen once, at import: the C type when the extension is built and the
+environment variable `SANDBOX_PURE_PYTHON` is not set (`sandbox/_extensions.py`), else
+`PyKernel`.
+
+The interface, alike in both (n boundaries, 3-vectors as tuples of floats):
+
+    kernel = Kernel(r0, dt)              # r0: n initial radii [m]; dt: tick [s]
+    kernel.configure(**{name: getattr(config, name) for name in CONFIG_FIELDS})
+    kernel.set_params(*adaptation)       # intention.AdaptationParams, n values each
+    kernel.set_centers(centers, velocities, accelerations)   # n 3-vectors each
+    kernel.set_enabled(flags)            # n truth values
+    kernel.set_r0(r0); kernel.set_margins(margins)           # n values each [m]
+    kernel.set_state(position, velocity); kernel.reset(position)
+    kernel.intention(); kernel.set_intention(growing, c0, t, confidence, delta_h)
+
+    raw = kernel.step(p_reference, p_follower)   # p_follower: 3 numbers or None
+    if raw is None:                              # u_no unsafe and no closed form,
+        u_nominal, A, b = kernel.pending()       # or non-finite: OSQP, or brake
+        raw = kernel.finish(ux, uy, uz, solve_path, qp_ok)
+
+and the read-only attributes `n`, `dt`, `position`, `velocity`, `centers`, `enabled`, `r0`,
+`margins` and `radii`. `raw` is one tuple, its items named by `RESULT_FIELDS` in order.
+
+Boundary i's radius is r0_i + margin_i - Delta h_i: the margin grows a sphere (a held ball's
+extent), Delta h stays relative to r0 with its saturations [Delta h_min, Delta h_max] of
+`set_params`, and the reported h~ is measured from that radius.
+
+Every setter drops a tick waiting for `finish`. Wrong shapes and types raise ValueError or
+TypeError and leave the state as it was; the ranges of the values are `SafetyLayer`'s and
+`SafetyConfig`'s to check.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from sandbox._extensions import optional_extension
+from sandbox.safety.apf import repulsion
+from sandbox.safety.barrier import BarrierRows, barrier_rows
+from sandbox.safety.intention import AdaptationParams, IntentionState, detect
+from sandbox.safety.qp import solve_without_osqp
+
+#: The items of a tick's result tuple, in order: the `StepResult` fields, with the events
+#: as their five items e1, e2, e3, e4, rho (`intention.Events`).
+RESULT_FIELDS: tuple[str, ...] = (
+    "u_nominal",  # (3,) [N]
+    "u_safe",  # (3,) [N]
+    "position",  # (3,) after the step [m]
+    "velocity",  # (3,) after the step [m/s]
+    "h_tilde",  # n, at the new position with the new Delta h [m]
+    "confidence",  # n [-]
+    "delta_h",  # n [m]
+    "interaction",  # n bools
+    "e1",
+    "e2",  # n bools
+    "e3",
+    "e4",
+    "rho",
+    "qp_ok",
+    "solve_path",
+)
+
+#: The keyword arguments of `configure`: `SafetyConfig` fields, in their declaration order.
+CONFIG_FIELDS: tuple[str, ...] = (
+    "method",
+    "proxy_mass",
+    "barrier_mass",  # None: the proxy's own
+    "stiffness",
+    "damping",
+    "reference_filter_hz",
+    "reference_acceleration",
+    "alpha1",
+    "alpha2",
+    "u_max",  # None: no box
+    "p_ref",
+    "h_ref",
+    "u_ref1",
+    "u_ref2",
+    "apf_gain",
+    "apf_influence",
+    "fast_path",
+)
+
+_METHODS = ("ia-acbf", "cbf", "apf", "none")
+_DOUBLE_FIELDS = ("stiffness", "damping", "reference_filter_hz", "alpha1", "alpha2", "p_ref",
+                  "h_ref", "u_ref1", "u_ref2", "apf_gain", "apf_influence")  # fmt: skip
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+class _Tick(NamedTuple):
+    """What `step` computed before the safe input, kept for `finish`."""
+
+    u_nominal: tuple[float, float, float]
+    rows: BarrierRows
+    radii: list[float]  # r0 + margin - Delta h at the start of the tick [m]
+    delta_h: tuple[float, ...]  # Delta h at the start of the tick [m]
+    p_follower: tuple[float, float, float] | None
+
+
+class PyKernel:
+    """The safety layer's per-tick state and arithmetic on plain floats (module docstring).
+
+    Args:
+        r0: n initial radii [m]; the centres start at the origin, at rest, all enabled, with
+            no margin.
+        dt: Tick [s], > 0.
+
+    Raises:
+        TypeError, ValueError: Not a sequence of numbers, or dt not a positive number.
+    """
+
+    def __init__(self, r0: Sequence[float], dt: float) -> None:
+        dt = _as_float(dt)
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError("dt must be a positive number")
+        radii = _floats(r0, len(r0), "r0")
+        n = len(radii)
+        self._n, self._dt = n, dt
+        self._r0, self._margins = radii, [0.0] * n
+        self._centers = [_ZERO3] * n
+        self._center_velocities = [_ZERO3] * n
+        self._center_accelerations = [_ZERO3] * n
+        self._enabled = [True] * n
+        self._intention = IntentionState(n)
+        zeros = (0.0,) * n
+        self._params = AdaptationParams(*[zeros] * len(AdaptationParams._fields))
+        self._configured = False
+        self._p, self._v = _ZERO3, _ZERO3
+        self._p_ref_prev: tuple[float, float, float] | None = None
+        self._v_ref, self._a_ref = _ZERO3, _ZERO3
+        self._pending: _Tick | None = None
+
+    # -- configuration and state ---------------------------------------------------------
+
+    def configure(self, **config: Any) -> None:
+        """Set the `SafetyConfig` values the tick uses, by the names in `CONFIG_FIELDS`.
+
+        Must be called before the first step.
+
+        Raises:
+            TypeError: A name missing or not in `CONFIG_FIELDS`.
+            ValueError: An unknown method, or a mass that is not a positive number.
+        """
+        missing = [name for name in CONFIG_FIELDS if name not in config]
+        if missing:
+            raise TypeError(f"configure() missing keyword argument {missing[0]!r}")
+        unknown = [name for name in config if name not in CONFIG_FIELDS]
+        if unknown:
+            raise TypeError(f"configure() got an unexpected keyword argument {unknown[0]!r}")
+        method = config["method"]
+        if method not in _METHODS:
+            raise ValueError(f"method must be one of {', '.join(_METHODS)}, got {method!r}")
+        proxy_mass = _as_float(config["proxy_mass"])
+        barrier_mass = config["barrier_mass"]
+        model_mass = proxy_mass if barrier_mass is None else _as_float(barrier_mass)
+        if not (math.isfinite(proxy_mass) and proxy_mass > 0.0 and math.isfinite(model_mass)
+                and model_mass > 0.0):  # fmt: skip
+            raise ValueError("proxy_mass and barrier_mass must be positive numbers")
+        u_max = config["u_max"]
+        values = {name: _as_float(config[name]) for name in _DOUBLE_FIELDS}
+        self._method = method
+        self._proxy_mass, self._model_mass = proxy_mass, model_mass
+        self._stiffness, self._damping = values["stiffness"], values["damping"]
+        self._mff = proxy_mass if config["reference_acceleration"] else 0.0  # M_p a_r, eq. (10)
+        self._filter_gain = 1.0 - math.exp(-2.0 * math.pi * values["reference_filter_hz"]
+                                           * self._dt)  # fmt: skip
+        self._alpha1, self._alpha2 = values["alpha1"], values["alpha2"]
+        self._u_max = None if u_max is None else _as_float(u_max)
+        self._fast_path = bool(config["fast_path"])
+        self._p_ref, self._h_ref = values["p_ref"], values["h_ref"]
+        self._u_ref1, self._u_ref2 = values["u_ref1"], values["u_ref2"]
+        self._apf_gain, self._apf_influence = values["apf_gain"], values["apf_influence"]
+        self._configured = True
+        self._pending = None
+
+    def set_params(self, *params: Sequence[float]) -> None:
+        """The adaptation parameters of eqs. (18)-(21): `AdaptationParams`' 7 fields, n each."""
+        if len(params) != len(AdaptationParams._fields):
+            raise TypeError(f"set_params takes 7 arguments, got {len(params)}")
+        values = [tuple(_floats(p, self._n, name))
+                  for p, name in zip(params, AdaptationParams._fields, strict=True)]  # fmt: skip
+        self._params = AdaptationParams(*values)
+        self._pending = None
+
+    def set_centers(self, centers: Sequence, velocities: Sequence, accelerations: Sequence
+                    ) -> None:  # fmt: skip
+        """The boundary centres [m], their velocities [m/s] and accelerations [m/s^2]."""
+        rows = [_rows3(value, self._n, name) for value, name in (
+            (centers, "centers"), (velocities, "velocities"),
+            (accelerations, "accelerations"))]  # fmt: skip
+        self._centers, self._center_velocities, self._center_accelerations = rows
+        self._pending = None
+
+    def set_enabled(self, flags: Sequence[object]) -> None:
+        """Which boundaries constrain the proxy: n truth values."""
+        values = [bool(f) for f in _sequence(flags, "flags")]
+        if len(values) != self._n:
+            raise ValueError(f"flags must have {self._n} values, got {len(values)}")
+        self._enabled = values
+        self._pending = None
+
+    def set_r0(self, r0: Sequence[float]) -> None:
+        """The initial radii r0 [m], n values (Delta h stays relative to them)."""
+        self._r0 = _floats(r0, self._n, "r0")
+        self._pending = None
+
+    def set_margins(self, margins: Sequence[float]) -> None:
+        """The radius growth of every boundary on top of r0 [m], n values."""
+        self._margins = _floats(margins, self._n, "margins")
+        self._pending = None
+
+    def set_state(self, position: Sequence[float], velocity: Sequence[float]) -> None:
+        """Overwrite the proxy's position [m] and velocity [m/s]."""
+        p, v = _vec3(position, "position"), _vec3(velocity, "velocity")
+        self._p, self._v = p, v
+        self._pending = None
+
+    def reset(self, position: Sequence[float]) -> None:
+        """Put the proxy at rest at `position` [m] and forget the reference history."""
+        self._p = _vec3(position, "position")
+        self._v = _ZERO3
+        self._p_ref_prev, self._v_ref, self._a_ref = None, _ZERO3, _ZERO3
+        self._pending = None
+
+    def intention(self) -> tuple[tuple, tuple, tuple, tuple, tuple]:
+        """The `IntentionState` as (growing, c0, t, confidence, delta_h), n values each."""
+        s = self._intention
+        return (tuple(s.growing), tuple(s.c0), tuple(s.t), tuple(s.confidence),
+                tuple(s.delta_h))  # fmt: skip
+
+    def set_intention(self, growing: Sequence, c0: Sequence[float], t: Sequence[float],
+                      confidence: Sequence[float], delta_h: Sequence[float]) -> None:  # fmt: skip
+        """Overwrite the `IntentionState`, n values each."""
+        n = self._n
+        flags = [g != 0.0 for g in _floats(growing, n, "growing")]
+        values = [_floats(x, n, name) for x, name in (
+            (c0, "c0"), (t, "t"), (confidence, "confidence"), (delta_h, "delta_h"))]  # fmt: skip
+        s = self._intention
+        s.growing = flags
+        s.c0, s.t, s.confidence, s.delta_h = values
+        self._pending = None
+
+    @property
+    def n(self) -> int:
+        """Number of boundaries."""
+        return self._n
+
+    @property
+    def dt(self) -> float:
+        """Tick [s]."""
+        return self._dt
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        """Proxy position [m]."""
+        return self._p
+
+    @property
+    def velocity(self) -> tuple[float, float, float]:
+        """Proxy velocity [m/s]."""
+        return self._v
+
+    @property
+    def centers(self) -> tuple[tuple[float, float, float], ...]:
+        """n boundary centres [m]."""
+        return tuple(self._centers)
+
+    @property
+    def enabled(self) -> tuple[bool, ...]:
+        """n flags: the boundary constrains the proxy."""
+        return tuple(self._enabled)
+
+    @property
+    def r0(self) -> tuple[float, ...]:
+        """n initial radii [m]."""
+        return tuple(self._r0)
+
+    @property
+    def margins(self) -> tuple[float, ...]:
+        """n radius growths [m]."""
+        return tuple(self._margins)
+
+    @property
+    def radii(self) -> tuple[float, ...]:
+        """n current radii r0 + margin - Delta h [m]."""
+        return tuple(self._radii())
+
+    def _radii(self) -> list[float]:
+        return [r0 + m - dh for r0, m, dh in zip(self._r0, self._margins,
+                                                 self._intention.delta_h, strict=True)]  # fmt: skip
+
+    # -- the tick --------------------------------------------------------------------------
+
+    def step(self, p_reference: Sequence[float], p_follower: Sequence[float] | None = None
+             ) -> tuple | None:  # fmt: skip
+        """One tick up to the safe input, then `finish`'s part when no solver is needed.
+
+        The reference filter, the nominal input (eq. 10), the barrier rows, and the safe input
+        by method: `ia-acbf` / `cbf` the free check and closed-form projection, `apf` the
+        repulsion, `none` u_no.
+
+        Args:
+            p_reference: (3,) operator reference p_r [m].
+            p_follower: (3,) follower tool point p_f for Event 1 [m]; None: synchronised.
+
+        Returns:
+            The result tuple (`RESULT_FIELDS`), or None when the filter needs OSQP or the
+            braking fallback (u_no unsafe and no closed form, or non-finite inputs): read
+            `pending()` and call `finish`.
+        """
+        if not self._configured:
+            raise RuntimeError("Kernel.configure must be called before step")
+        rx, ry, rz = _vec3(p_reference, "p_reference")
+        follower = None if p_follower is None else _vec3(p_follower, "p_follower")
+        self._pending = None
+        (vrx, vry, vrz), (arx, ary, arz) = self._update_reference(rx, ry, rz)
+        (px, py, pz), (vx, vy, vz) = self._p, self._v
+        kp, kd, mff = self._stiffness, self._damping, self._mff
+        u_no = (  # eq. (10) with the reference acceleration (SPEC section 2)
+            mff * arx + kd * (vrx - vx) + kp * (rx - px),
+            mff * ary + kd * (vry - vy) + kp * (ry - py),
+            mff * arz + kd * (vrz - vz) + kp * (rz - pz),
+        )
+        delta_h = tuple(self._intention.delta_h)
+        radii = self._radii()
+        rows = barrier_rows(
+            self._p, self._v, self._centers, self._center_velocities,
+            self._center_accelerations, radii, mass=self._model_mass, alpha1=self._alpha1,
+            alpha2=self._alpha2, dt=self._dt,
+        )  # fmt: skip
+        tick = _Tick(u_no, rows, radii, delta_h, follower)
+        method, on = self._method, self._enabled
+        if method in ("ia-acbf", "cbf"):
+            if all(map(math.isfinite, u_no)) and all(map(math.isfinite, rows.b)):
+                if all(on):
+                    A, b = rows.A, rows.b
+                else:
+                    A = [a for a, e in zip(rows.A, on, strict=True) if e]
+                    b = [bi for bi, e in zip(rows.b, on, strict=True) if e]
+                solution = solve_without_osqp(u_no, A, b, u_max=self._u_max,
+                                              fast_path=self._fast_path)  # fmt: skip
+                if solution is not None:
+                    return self._finish(tick, solution.u, solution.path, True)
+            self._pending = tick  # OSQP or the braking fallback: the caller's
+            return None
+        if method == "apf":
+            force = repulsion(
+                [h for h, e in zip(rows.h_tilde, on, strict=True) if e],
+                [n for n, e in zip(rows.normal, on, strict=True) if e],
+                gain=self._apf_gain, influence=self._apf_influence,
+            )  # fmt: skip
+            u_p = (u_no[0] + force[0], u_no[1] + force[1], u_no[2] + force[2])
+            return self._finish(tick, u_p, "free", True)
+        return self._finish(tick, u_no, "free", True)  # none
+
+    def pending(self) -> tuple[tuple, tuple, tuple]:
+        """The tick waiting for `finish`: (u_nominal, A, b), the nominal input [N] and the
+        barrier rows A u >= b of every boundary, enabled or not."""
+        if self._pending is None:
+            raise RuntimeError("no tick is waiting for finish()")
+        tick = self._pending
+        return tick.u_nominal, tuple(tick.rows.A), tuple(tick.rows.b)
+
+    def finish(self, ux: float, uy: float, uz: float, solve_path: str, qp_ok: bool) -> tuple:
+        """Complete the pending tick with the safe input u [N] found by the caller.
+
+        Returns:
+            The result tuple (`RESULT_FIELDS`).
+        """
+        if self._pending is None:
+            raise RuntimeError("no tick is waiting for finish()")
+        u = (_as_float(ux), _as_float(uy), _as_float(uz))
+        if not isinstance(solve_path, str):
+            raise TypeError(f"solve_path must be a str, got {solve_path!r}")
+        return self._finish(self._pending, u, solve_path, bool(qp_ok))
+
+    def _update_reference(
+        self, rx: float, ry: float, rz: float
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """Filtered finite-difference reference velocity and acceleration (SPEC section 2).
+
+        The first sample has no difference: both stay as they are.
+        """
+        prev = self._p_ref_prev
+        self._p_ref_prev = (rx, ry, rz)
+        if prev is None:
+            return self._v_ref, self._a_ref
+        g, inv_dt = self._filter_gain, 1.0 / self._dt
+        (vx, vy, vz), (ax, ay, az) = self._v_ref, self._a_ref
+        nvx = vx + g * ((rx - prev[0]) * inv_dt - vx)
+        nvy = vy + g * ((ry - prev[1]) * inv_dt - vy)
+        nvz = vz + g * ((rz - prev[2]) * inv_dt - vz)
+        self._a_ref = (
+            ax + g * ((nvx - vx) * inv_dt - ax),
+            ay + g * ((nvy - vy) * inv_dt - ay),
+            az + g * ((nvz - vz) * inv_dt - az),
+        )
+        self._v_ref = (nvx, nvy, nvz)
+        return self._v_ref, self._a_ref
+
+    def _finish(self, tick: _Tick, u_p: Sequence[float], solve_path: str, qp_ok: bool
+                ) -> tuple:  # fmt: skip
+        """Integration (eq. 9), Events 1-4 at the new state (eqs. 14-17), confidence and
+        Delta h (eqs. 18-21), and the result tuple."""
+        self._pending = None
+        dt, s, u_no = self._dt, self._dt / self._proxy_mass, tick.u_nominal
+        (px, py, pz), (vx, vy, vz) = self._p, self._v
+        vx, vy, vz = vx + s * u_p[0], vy + s * u_p[1], vz + s * u_p[2]  # semi-implicit Euler
+        px, py, pz = px + dt * vx, py + dt * vy, pz + dt * vz
+        self._p, self._v = (px, py, pz), (vx, vy, vz)
+
+        h_new = []  # h~ at the new position, with this tick's radii
+        for (cx, cy, cz), r in zip(self._centers, tick.radii, strict=True):
+            dx, dy, dz = px - cx, py - cy, pz - cz  # products, not ** 2 (libm pow: 1 ulp off)
+            h_new.append(math.sqrt(dx * dx + dy * dy + dz * dz) - r)
+        events = detect(
+            p_proxy=self._p, p_follower=tick.p_follower, h_tilde=h_new, u_nominal=u_no,
+            u_safe=u_p, p_ref=self._p_ref, h_ref=self._h_ref, u_ref1=self._u_ref1,
+            u_ref2=self._u_ref2,
+        )  # fmt: skip
+        interaction = events.interaction
+        if not all(self._enabled):  # a disabled boundary is never interacted with
+            interaction = tuple(i and e for i, e in zip(interaction, self._enabled, strict=True))
+        state = self._intention
+        state.update(interaction, self._params, dt, adapt=self._method == "ia-acbf")
+        delta_h = tuple(state.delta_h)
+        if delta_h != tick.delta_h:  # report h~ with the boundary as it now is
+            h_new = [h + new - old for h, new, old in zip(h_new, delta_h, tick.delta_h,
+                                                          strict=True)]  # fmt: skip
+        return (u_no, tuple(u_p), self._p, self._v, tuple(h_new), tuple(state.confidence),
+                delta_h, interaction, *events, qp_ok, solve_path)  # fmt: skip
+
+
+def _as_float(x: object) -> float:
+    """A number as a float, as the C kernel reads one (a str is not a number)."""
+    if type(x) is float:
+        return x
+    if isinstance(x, str | bytes | bytearray):
+        raise TypeError(f"must be real number, not {type(x).__name__}")
+    return float(x)  # type: ignore[arg-type]
+
+
+def _sequence(value: object, what: str) -> Sequence:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, list | tuple):
+        return value
+    try:
+        return list(value)  # type: ignore[call-overload]
+    except TypeError:
+        raise TypeError(f"{what} must be a sequence") from None
+
+
+def _floats(value: object, n: int, what: str) -> list[float]:
+    """Exactly n numbers as floats."""
+    items = _sequence(value, what)
+    if len(items) != n:
+        raise ValueError(f"{what} must have {n} numbers, got {len(items)}")
+    return [_as_float(x) for x in items]
+
+
+def _vec3(value: object, what: str) -> tuple[float, float, float]:
+    """A 3-vector as floats: a numpy array of shape (3,) or any sequence of 3 numbers."""
+    items = value.tolist() if isinstance(value, np.ndarray) else value
+    try:
+        x, y, z = items  # type: ignore[misc]
+    except TypeError:
+        raise TypeError(f"{what} must be a sequence of 3 numbers") from None
+    except ValueError:
+        raise ValueError(f"{what} must have 3 numbers") from None
+    return _as_float(x), _as_float(y), _as_float(z)
+
+
+def _rows3(value: object, n: int, what: str) -> list[tuple[float, float, float]]:
+    """n 3-vectors as tuples of floats."""
+    rows = _sequence(value, what)
+    if len(rows) != n:
+        raise ValueError(f"{what} must have {n} rows, got {len(rows)}")
+    return [_vec3(row, what) for row in rows]
+
+
+_kernel = optional_extension("sandbox.safety._kernel")
+if _kernel is not None and (getattr(_kernel, "RESULT_FIELDS", None) != RESULT_FIELDS
+                            or getattr(_kernel, "CONFIG_FIELDS", None) != CONFIG_FIELDS):  # fmt: skip
+    raise ImportError(
+        "sandbox.safety._kernel was built from another version of _kernel.c (its "
+        "RESULT_FIELDS or CONFIG_FIELDS differ): rebuild it (pip install ., or python setup.py "
+        "build_ext --inplace), or set SANDBOX_PURE_PYTHON=1"
+    )
+
+#: Whether the C kernel is built and not disabled by SANDBOX_PURE_PYTHON.
+KERNEL_AVAILABLE = _kernel is not None
+#: The C kernel's type, None without it.
+CKernel: type | None = None if _kernel is None else _kernel.Kernel
+#: The kernel a SafetyLayer runs by default: the C one when available, else `PyKernel`.
+Kernel: type = PyKernel if CKernel is None else CKernel
