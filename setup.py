@@ -1,8 +1,8 @@
 """Build of the optional C extensions; the metadata is in pyproject.toml.
 
 Both are optional: without a compiler the install goes on and the pure-Python code they
-transcribe runs instead.
-- `sandbox.safety._kernel`: the safety layer's tick (sandbox/safety/layer.py).
+transcribe runs instead (as it does, with them built, under SANDBOX_PURE_PYTHON=1).
+- `sandbox.safety._kernel`: the safety layer's tick (sandbox/safety/kernel.py, PyKernel).
 - `sandbox.follower._kernel`: the follower's kinematics and joint PD (sandbox/follower/kernel.py).
 """
 
