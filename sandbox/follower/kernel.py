@@ -3,7 +3,8 @@
 Two pieces, each written here in pure Python as the reference, and transcribed operation for
 operation in the optional C extension `sandbox.follower._kernel` (`_kernel.c`), which gives
 the same floats (tests/test_follower_kernel.py) at a fraction of the cost. `Chain` and
-`stable_pd` are the C versions when the extension is built (`KERNEL_AVAILABLE`); the
+`stable_pd` are the C versions when the extension is built and the environment variable
+`SANDBOX_PURE_PYTHON` is not set (`KERNEL_AVAILABLE`, `sandbox/_extensions.py`); the
 pure-Python ones stay importable as `PyChain` and `py_stable_pd`.
 
 **Kinematics** (`Chain`): a serial chain of revolute joints from the base frame to a tool
@@ -46,6 +47,8 @@ import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Literal, Protocol, cast, overload
+
+from sandbox._extensions import optional_extension
 
 __all__ = ["KERNEL_AVAILABLE", "Chain", "Kinematics", "PyChain", "cholesky_solve", "load_chain",
            "py_stable_pd", "stable_pd"]  # fmt: skip
@@ -393,6 +396,10 @@ class Kinematics(Protocol):
     ) -> list[float]: ...  # fmt: skip
 
 
+#: The C extension, None when it is not built or SANDBOX_PURE_PYTHON is set (sandbox._extensions).
+_kernel = optional_extension("sandbox.follower._kernel")
+KERNEL_AVAILABLE = _kernel is not None
+
 #: The chain kinematics, in C when the extension is built (same methods as `PyChain`).
 Chain: Callable[[Sequence[JointSpec], tuple[_Floats, _Floats]], Kinematics]
 #: `py_stable_pd`, in C when the extension is built (positional arguments only).
@@ -401,13 +408,9 @@ stable_pd: Callable[
      float],
     list[float],
 ]  # fmt: skip
-try:
-    from sandbox.follower import _kernel
-except ImportError:  # the optional extension is not built (setup.py)
-    KERNEL_AVAILABLE = False
+if _kernel is None:
     Chain, stable_pd = PyChain, py_stable_pd
 else:
-    KERNEL_AVAILABLE = True
     Chain, stable_pd = _kernel.Chain, _kernel.stable_pd
 
 
