@@ -412,7 +412,7 @@ def summarize(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric_columns: S
                                    "runs": len(mine), "failed": len(mine) - len(ok)}  # fmt: skip
         outcomes = [run_outcomes(r, obstacles, objects) for r in ok]
         for rate in RATES:
-            flags = [o[rate] for o in outcomes if o[rate] is not None]
+            flags = [bool(o[rate]) for o in outcomes if o[rate] is not None]
             if flags:
                 k = sum(flags)
                 low, high = wilson(k, len(flags))

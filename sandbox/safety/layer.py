@@ -35,6 +35,7 @@ from collections.abc import Sequence
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from sandbox.errors import ConfigError
 from sandbox.safety.barrier import Boundary
@@ -312,9 +313,9 @@ class SafetyLayer:
 
     def set_boundary_centers(
         self,
-        centers: np.ndarray,
-        velocities: np.ndarray | None = None,
-        accelerations: np.ndarray | None = None,
+        centers: ArrayLike,
+        velocities: ArrayLike | None = None,
+        accelerations: ArrayLike | None = None,
     ) -> None:
         """Move the boundaries (perception, a carried object).
 
@@ -493,7 +494,7 @@ def _vec3(value: np.ndarray | Sequence[float], name: str) -> tuple[float, float,
     return x, y, z
 
 
-def _rows3(value: np.ndarray, n: int, name: str) -> list[tuple[float, float, float]]:
+def _rows3(value: ArrayLike, n: int, name: str) -> list[tuple[float, float, float]]:
     out = np.asarray(value, dtype=float)
     if out.shape != (n, 3) or not np.all(np.isfinite(out)):
         raise ConfigError(f"{name} must be ({n}, 3) finite numbers, got shape {out.shape}")

@@ -145,7 +145,8 @@ def solve_without_osqp(
     """
     in_box = u_max is None or max(map(abs, u_nominal)) <= u_max
     if in_box and _feasible(u_nominal, A, b, tol=0.0):
-        return QPSolution(tuple(u_nominal), "free")
+        ux, uy, uz = u_nominal  # 3 values: _feasible read them
+        return QPSolution((ux, uy, uz), "free")
     if fast_path and A:
         u = project_few(u_nominal, A, b)
         if u is not None and (u_max is None or max(map(abs, u)) <= u_max):
