@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from sandbox.errors import ConfigError
 
@@ -30,6 +30,35 @@ ADAPTATION_FIELDS: tuple[str, ...] = (
     "delta_h_min",
     "delta_h_max",
 )
+
+
+class Range(NamedTuple):
+    """The allowed values of a number: from `low` (excluded with `low_open`) to `high`
+    (included); None: unbounded."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+
+
+_POSITIVE = Range(low=0.0, low_open=True)
+_NON_NEGATIVE = Range(low=0.0)
+
+#: The range of every numeric field that has one, checked in this order by `SafetyConfig`; a
+#: field that may be None is checked when it is set. `check_adaptation` checks c1 and c2 (also
+#: for per-boundary values) and that `delta_h_min` and `delta_h_max` are finite, in order.
+FIELD_RANGES: dict[str, Range] = {
+    **dict.fromkeys(("proxy_mass", "reference_filter_hz", "alpha1", "alpha2", "qp_eps"), _POSITIVE),
+    **dict.fromkeys(
+        ("stiffness", "damping", "p_ref", "h_ref", "u_ref1", "u_ref2", "growth_rate",
+         "decay_rate", "learning_gain", "apf_gain", "apf_influence"),
+        _NON_NEGATIVE,
+    ),
+    "u_max": _POSITIVE,
+    "barrier_mass": _POSITIVE,
+    "c1": Range(low=0.0, high=1.0),
+    "c2": Range(low=0.0, high=1.0),
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -118,19 +147,11 @@ class SafetyConfig:
             raise ConfigError(
                 f"framework must be one of {', '.join(FRAMEWORKS)}, got {self.framework!r}"
             )
-        positive = ("proxy_mass", "reference_filter_hz", "alpha1", "alpha2", "qp_eps")
-        non_negative = (
-            "stiffness", "damping", "p_ref", "h_ref", "u_ref1", "u_ref2", "growth_rate",
-            "decay_rate", "learning_gain", "apf_gain", "apf_influence",
-        )  # fmt: skip
-        for name in positive:
-            _check_range(name, getattr(self, name), low=0.0, low_open=True)
-        for name in non_negative:
-            _check_range(name, getattr(self, name), low=0.0)
-        if self.u_max is not None:
-            _check_range("u_max", self.u_max, low=0.0, low_open=True)
-        if self.barrier_mass is not None:
-            _check_range("barrier_mass", self.barrier_mass, low=0.0, low_open=True)
+        for name, allowed in FIELD_RANGES.items():
+            value = getattr(self, name)
+            if value is not None or name not in _OPTIONAL:
+                _check_range(name, value, low=allowed.low, high=allowed.high,
+                             low_open=allowed.low_open)  # fmt: skip
         check_adaptation(self.c1, self.c2, self.delta_h_min, self.delta_h_max)
 
     @property
@@ -141,6 +162,9 @@ class SafetyConfig:
     def replace(self, **changes: object) -> SafetyConfig:
         """A copy with some fields changed (validated like a new one)."""
         return dataclasses.replace(self, **changes)
+
+
+_OPTIONAL = frozenset(f.name for f in dataclasses.fields(SafetyConfig) if f.default is None)
 
 
 def field_names() -> tuple[str, ...]:
@@ -162,8 +186,8 @@ def _check_range(
 
 def check_adaptation(c1: float, c2: float, dh_min: float, dh_max: float | None) -> None:
     """Check the confidence thresholds and saturations of eqs. (20)-(21)."""
-    _check_range("c1", c1, low=0.0, high=1.0)
-    _check_range("c2", c2, low=0.0, high=1.0)
+    _check_range("c1", c1, low=FIELD_RANGES["c1"].low, high=FIELD_RANGES["c1"].high)
+    _check_range("c2", c2, low=FIELD_RANGES["c2"].low, high=FIELD_RANGES["c2"].high)
     if c1 >= c2:
         raise ConfigError(f"c1 must be below c2, got c1={c1!r}, c2={c2!r}")
     _check_range("delta_h_min", dh_min)
