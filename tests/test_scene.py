@@ -133,7 +133,7 @@ def test_full_scene_loads_every_key(tmp_path: Path) -> None:
     assert s.follower.payload is not None
     assert (s.follower.payload.mass, s.follower.payload.length) == (0.5, 0.12)
     assert s.follower.gripper_yaw_deg == 90.0
-    assert s.follower.disturbance is None
+    assert getattr(s.follower, "disturbance", None) is None  # a point2d key
 
     leader = s.leader
     assert leader.kind == "scripted"
@@ -180,10 +180,11 @@ def test_full_scene_loads_every_key(tmp_path: Path) -> None:
 
 def test_arrays_are_read_only(tmp_path: Path) -> None:
     s = load_scene(write(tmp_path, FULL_SCENE))
+    serial = scene_from_dict(scene(leader={"kind": "serial", "port": "COM3"}), SOURCE)
     arrays = [
         s.leader.times,
         s.leader.points,
-        s.leader.offset,
+        serial.leader.offset,  # a device key
         s.objects[0].position,
         s.objects[0].size,
         s.perception.camera.position,
@@ -204,7 +205,7 @@ def test_point2d_scene_with_disturbance_zeroes_z() -> None:
         SOURCE,
     )
     assert s.robot == "point2d"
-    assert s.follower.mass_error == 1.0 and s.follower.payload is None
+    assert s.follower.mass_error == 1.0 and getattr(s.follower, "payload", None) is None
     assert s.follower.disturbance is not None
     assert (s.follower.disturbance.amplitude, s.follower.disturbance.omega) == (1.5, 1.0)
     np.testing.assert_array_equal(s.leader.points, [[0, 0, 0], [1, 1, 0]])

@@ -36,7 +36,7 @@ import numpy as np
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from sandbox.runner import RunResult, run_scene
-from sandbox.scene import ObjectSpec, Scene, load_scene
+from sandbox.scene import ObjectSpec, Scene, ScriptedLeaderSpec, load_scene
 from sandbox.studies.report import (
     draw_objects_xy,
     markdown_table,
@@ -175,6 +175,8 @@ def reproduce_boxes(study: BoxStudy, out: Path) -> dict:
 
 def geometry(scene: Scene) -> dict:
     """The layout a run used: boxes, safety spheres, adaptation limits and the line."""
+    leader = scene.leader
+    gripper = leader.gripper if isinstance(leader, ScriptedLeaderSpec) else ()
     return {
         "boxes": {
             o.name: {
@@ -187,7 +189,7 @@ def geometry(scene: Scene) -> dict:
         },
         "line_m": scene.leader.points.tolist(),
         "line_times_s": scene.leader.times.tolist(),
-        "gripper": [(e.t, e.action) for e in scene.leader.gripper],
+        "gripper": [(e.t, e.action) for e in gripper],
     }
 
 
