@@ -63,6 +63,8 @@ def _parser() -> argparse.ArgumentParser:
     check.add_argument("scene")
     check.add_argument("--set", dest="overrides", action="append", default=[],
                        metavar="KEY=VALUE")  # fmt: skip
+
+    sub.add_parser("schema", help="print the JSON Schema of scene files (for editors)")
     return parser
 
 
@@ -138,6 +140,13 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_schema(args: argparse.Namespace) -> int:
+    from sandbox.scene.schema import schema_text
+
+    sys.stdout.write(schema_text())
+    return 0
+
+
 def _cmd_serve(args: argparse.Namespace) -> int:
     from sandbox.paths import DEFAULT_SCENE, SCENES_DIR
     from sandbox.ui.app import serve
@@ -159,6 +168,7 @@ COMMANDS = {
     "reproduce": _cmd_reproduce,
     "bench": _cmd_bench,
     "check": _cmd_check,
+    "schema": _cmd_schema,
 }
 
 

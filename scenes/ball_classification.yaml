@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../assets/scene.schema.json
 # The ball classification task of the paper's Experiment 2 (Sec. VI-B, Figs. 9-12).
 # Two red and two pink balls lie on the table, each half of the workspace (split at y = 0)
 # holding one of each; the task is done when each half holds balls of one colour. Every

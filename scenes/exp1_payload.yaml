@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../assets/scene.schema.json
 # Experiment 1 of the paper (Sec. VI-A, Table II, Figs. 6-8): robustness to an unmodelled
 # payload. The operator sweeps the gripper across a red ball (r = 0.03 m, the obstacle,
 # 1.5 cm off the line so the barrier steers around one side of it) and back; a 0.5 kg mass

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../assets/scene.schema.json
 # Simulation 1 of the paper: robustness of the virtual proxy on a 2-D double integrator.
 #
 # The robot goes from the start (0, 0) to the goal (1.4, 1.2) along a straight reference

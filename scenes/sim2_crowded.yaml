@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../assets/scene.schema.json
 # Simulation 2 of the paper (Sec. V-B, Fig. 3a, Fig. 4): crowded obstacles.
 # The operator draws a straight line from P0 to Pg; two boxes sit close together across it,
 # each in a spherical safety boundary. The spheres overlap, so a fixed boundary (cbf) is

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../assets/scene.schema.json
 # Simulation 3 of the paper (Sec. V-B, Fig. 3b, Fig. 5): separated obstacles.
 # The operator draws a straight line from P0 to Pg; two boxes, each in a spherical safety
 # boundary, sit apart on either side of it: every method gets through; the comparison is

@@ -2,7 +2,7 @@
 
 `load_scene` reads a file, applies `--set KEY=VALUE` overrides and validates the whole scene;
 `scene_from_dict` validates an already parsed mapping; `apply_overrides` only applies
-overrides.
+overrides; `scene_schema` is the JSON Schema of scene files (`python -m sandbox schema`).
 
 - `model.py`: the frozen dataclasses, one field per key, one class per leader and follower
   kind;
@@ -11,6 +11,7 @@ overrides.
 - `reading.py`, `loading.py`: YAML with line-aware errors; `load_scene`;
 - `overrides.py`: `--set` by dotted path;
 - `validate.py`: the checks, read from the key definitions;
+- `schema.py`: the JSON Schema, read from the same definitions;
 - `problems.py`: key paths and the wording of every message.
 """
 
@@ -51,6 +52,7 @@ from sandbox.scene.model import (
     Waypoint,
 )
 from sandbox.scene.overrides import OVERRIDE_SOURCE, apply_overrides
+from sandbox.scene.schema import scene_schema
 from sandbox.scene.validate import scene_from_dict
 
 __all__ = [
@@ -89,4 +91,5 @@ __all__ = [
     "apply_overrides",
     "load_scene",
     "scene_from_dict",
+    "scene_schema",
 ]
