@@ -49,6 +49,17 @@ def test_schema_is_a_valid_draft_2020_12_schema() -> None:
     jsonschema.Draft202012Validator.check_schema(scene_schema())
 
 
+def test_draft_07_reads_the_schema_the_same() -> None:
+    """YAML language servers validate with a draft-07 engine: the schema keeps to keywords
+    that mean the same there, so both drafts judge every scene of these tests alike."""
+    schema = {k: v for k, v in scene_schema().items() if k != "$schema"}
+    jsonschema.Draft7Validator.check_schema(schema)
+    draft7 = jsonschema.Draft7Validator(schema)
+    shipped = [parse_yaml(p.read_text(encoding="utf-8"), At(str(p)), "") for p in SCENES]
+    for data in [*shipped, *ACCEPTED.values(), *REJECTED.values()]:
+        assert draft7.is_valid(data) == VALIDATOR.is_valid(data), data
+
+
 def test_the_shipped_schema_file_is_current() -> None:
     assert SCHEMA_FILE.read_text(encoding="utf-8") == schema_text(), (
         "assets/scene.schema.json is out of date with the scene's key definitions; "

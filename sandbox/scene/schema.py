@@ -13,6 +13,9 @@ follower's keys and `leader.gripper`). The `safety:` keys are the fields of `Saf
 with its ranges (`FIELD_RANGES`) and its docstring's descriptions. What a schema cannot say
 (times increasing from item to item, unique object names, c1 < c2, a camera target apart from
 its position) is left to `python -m sandbox check`.
+
+The schema keeps to keywords that draft-07 reads the same way (no `$defs`, `prefixItems` or
+`unevaluatedProperties`): YAML language servers still validate with a draft-07 engine.
 """
 
 from __future__ import annotations
