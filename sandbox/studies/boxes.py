@@ -36,7 +36,7 @@ import numpy as np
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from sandbox.runner import run_scene
-from sandbox.scene import ObjectSpec, Scene, load_scene
+from sandbox.scene import ObjectSpec, Scene, ScriptedLeaderSpec, load_scene
 from sandbox.session import RunResult
 from sandbox.studies.report import (
     draw_objects_xy,
@@ -185,11 +185,13 @@ def geometry(scene: Scene) -> dict:
             "boundary_radius_m": o.boundary_radius,
             "delta_h_max_m": o.adaptation.get("delta_h_max"),
         }
+    leader = scene.leader
+    gripper = leader.gripper if isinstance(leader, ScriptedLeaderSpec) else ()
     return {
         "boxes": boxes,
         "line_m": scene.leader.points.tolist(),
         "line_times_s": scene.leader.times.tolist(),
-        "gripper": [(e.t, e.action) for e in scene.leader.gripper],
+        "gripper": [(e.t, e.action) for e in gripper],
     }
 
 
