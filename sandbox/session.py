@@ -36,15 +36,26 @@ from sandbox.loop import ControlLoop, Listener
 from sandbox.metrics import compute_metrics, point_clearance
 from sandbox.pacing import Pacer
 from sandbox.safety import Boundary, SafetyLayer
-from sandbox.scene import Scene
+from sandbox.scene import (
+    DeviceLeaderSpec,
+    HaptionLeaderSpec,
+    PandaFollowerSpec,
+    Point2DFollowerSpec,
+    ReplayLeaderSpec,
+    Scene,
+    ScriptedLeaderSpec,
+    SerialLeaderSpec,
+)
+from sandbox.scene.model import PLANAR_ROBOTS
 from sandbox.tick import Trace
 
 if TYPE_CHECKING:
+    from sandbox.leader.haption import HaptionLeader
+    from sandbox.leader.serial import SerialLeader
     from sandbox.recording import Recorder
     from sandbox.world import World
 
 PANDA_SUBSTEPS = 1  # physics steps per control tick (the physics at the 500 Hz control rate)
-DEVICE_KINDS = ("serial", "haption")  # leaders that stream in real time
 DEFAULT_START = (0.45, 0.0, 0.3)  # [m] tool point when a scene's leader gives no waypoint
 
 #: A session's clock: `auto` paces device leaders to the wall and runs the rest as fast as
@@ -76,13 +87,13 @@ def boundaries_of(scene: Scene) -> list[Boundary]:
 def start_point(scene: Scene) -> np.ndarray:
     """(3,) where a run starts [m]: the leader's first waypoint, else where a replayed
     recording started, else `DEFAULT_START`."""
-    points = scene.leader.points
-    if len(points):
-        return np.array(points[0], dtype=float)
-    if scene.leader.kind == "replay":
+    leader = scene.leader
+    if len(leader.points):
+        return np.array(leader.points[0], dtype=float)
+    if isinstance(leader, ReplayLeaderSpec):
         from sandbox.recording import recording_start
 
-        return recording_start(scene.leader.file)
+        return recording_start(leader.file)
     return np.array(DEFAULT_START, dtype=float)
 
 
@@ -92,7 +103,7 @@ def check_reach(scene: Scene) -> None:
     Raises:
         SceneError: Naming the first waypoint out of reach.
     """
-    if scene.robot != "panda":
+    if not isinstance(scene.follower, PandaFollowerSpec):
         return
     from sandbox.follower.panda import reachable
 
@@ -109,7 +120,8 @@ def check_reach(scene: Scene) -> None:
 
 
 def build_leader(scene: Scene, start: np.ndarray) -> Leader:
-    """The scene's leader, its device opened (release it with `close_leader`).
+    """The scene's leader, its device opened (release it with `close_leader`), seen through
+    the scene's human operator (`leader.operator`) when it adds anything.
 
     Args:
         scene: The scene; its leader must not be the browser's gizmo.
@@ -120,30 +132,52 @@ def build_leader(scene: Scene, start: np.ndarray) -> Leader:
             missing VirtuoseAPI library; an unreadable recording.
     """
     spec = scene.leader
-    if spec.kind == "scripted":
-        events = [(e.t, e.action == "close") for e in spec.gripper]
-        return ScriptedLeader(spec.times, spec.points, events)
-    if spec.kind == "replay":
+    leader: Leader
+    if isinstance(spec, ScriptedLeaderSpec):
+        speed = spec.operator.speed_scale  # times divided by it (exactly 1: unchanged)
+        events = [(e.t / speed, e.action == "close") for e in spec.gripper]
+        leader = ScriptedLeader(spec.times / speed, spec.points, events)
+    elif isinstance(spec, ReplayLeaderSpec):
         from sandbox.leader.replay import ReplayLeader
 
-        return ReplayLeader(spec.file)
-    device_map = {"start": start, "scale": spec.scale, "offset": spec.offset,
-                  "timeout_s": spec.timeout_s}  # fmt: skip
-    if spec.kind == "serial":
-        from sandbox.leader.serial import SerialLeader
-
-        device = SerialLeader(spec.port, baud=spec.baud, **device_map)
-    elif spec.kind == "haption":
-        from sandbox.leader.haption import HaptionLeader, library_path
-
-        device = HaptionLeader(library=library_path(spec.library), address=spec.address,
-                               time_step=scene.dt, gripper_button=spec.gripper_button,
-                               **device_map)  # fmt: skip
+        leader = ReplayLeader(spec.file)
+    elif isinstance(spec, SerialLeaderSpec | HaptionLeaderSpec):
+        leader = _device(scene, spec, start)
     else:
         raise SandboxError(
             f"{scene.source}: leader.kind: a headless run needs a leader that runs without the "
             f"browser (scripted, serial, haption or replay), got {spec.kind!r}"
         )
+    return with_operator(scene, leader)
+
+
+def with_operator(scene: Scene, leader: Leader) -> Leader:
+    """`leader` seen through the scene's `leader.operator` (tremor, latency), if it adds any."""
+    model = scene.leader.operator
+    if not model.wraps:
+        return leader
+    from sandbox.leader.operator import HumanOperator
+
+    planar = scene.robot in PLANAR_ROBOTS
+    return HumanOperator(leader, model, scene.dt, planar=planar)
+
+
+def _device(scene: Scene, spec: SerialLeaderSpec | HaptionLeaderSpec, start: np.ndarray
+            ) -> Leader:  # fmt: skip
+    """A device leader, opened."""
+    device: SerialLeader | HaptionLeader
+    if isinstance(spec, SerialLeaderSpec):
+        from sandbox.leader.serial import SerialLeader
+
+        device = SerialLeader(spec.port, baud=spec.baud, start=start.tolist(), scale=spec.scale,
+                              offset=spec.offset.tolist(), timeout_s=spec.timeout_s)  # fmt: skip
+    else:
+        from sandbox.leader.haption import HaptionLeader, library_path
+
+        device = HaptionLeader(library=library_path(spec.library), address=spec.address,
+                               time_step=scene.dt, gripper_button=spec.gripper_button,
+                               start=start.tolist(), scale=spec.scale,
+                               offset=spec.offset.tolist(), timeout_s=spec.timeout_s)  # fmt: skip
     device.start()
     return device
 
@@ -154,19 +188,20 @@ def build_follower(scene: Scene) -> tuple[Follower, World | None]:
     Raises:
         SceneError: A Panda scene whose leader leaves the arm's reach.
     """
-    if scene.robot == "panda":
+    spec = scene.follower
+    if isinstance(spec, PandaFollowerSpec):
         check_reach(scene)
         from sandbox.follower.panda import PandaFollower
         from sandbox.world import World
 
         world = World(scene.objects, dt_physics=scene.dt / PANDA_SUBSTEPS)
         follower = PandaFollower(world, rate_hz=scene.rate_hz, substeps=PANDA_SUBSTEPS,
-                                 payload=scene.follower.payload,
-                                 yaw=math.radians(scene.follower.gripper_yaw_deg))  # fmt: skip
+                                 payload=spec.payload,
+                                 yaw=math.radians(spec.gripper_yaw_deg))  # fmt: skip
         return follower, world
     from sandbox.follower.point2d import Point2DFollower
 
-    spec = scene.follower
+    assert isinstance(spec, Point2DFollowerSpec)  # the scene's robot picks its spec
     disturbance = spec.disturbance
     follower_2d = Point2DFollower(
         dt=scene.dt,
@@ -264,7 +299,11 @@ class Session:
                perception: Literal["inline", "process"], judge: bool,
                record: str | Path | None) -> None:  # fmt: skip
         scene, start = self.scene, self.start
-        self._leader = leader(start) if leader is not None else build_leader(scene, start)
+        self._leader = (
+            with_operator(scene, leader(start))
+            if leader is not None
+            else build_leader(scene, start)
+        )
         self.safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
         self.follower, self.world = build_follower(scene)
         listeners: list[Listener] = []
@@ -290,7 +329,7 @@ class Session:
                                 dt=scene.dt, listeners=listeners,
                                 feedback_scale=scene.leader.feedback_scale,
                                 feedback_limit=scene.leader.feedback_limit)  # fmt: skip
-        paced = clock == "wall" or (clock == "auto" and scene.leader.kind in DEVICE_KINDS)
+        paced = clock == "wall" or (clock == "auto" and isinstance(scene.leader, DeviceLeaderSpec))
         self.pacer = Pacer(scene.dt) if paced else None
 
     @property

@@ -27,6 +27,7 @@ import csv
 import itertools
 import math
 import os
+import shlex
 import signal
 import sys
 import time
@@ -250,7 +251,7 @@ def _yaml_value(value: Any) -> str:
     if isinstance(value, float):
         return repr(value)
     if isinstance(value, list):
-        return "[" + ", ".join(_yaml_value(v) for v in value) + "]"
+        return "[" + ",".join(_yaml_value(v) for v in value) + "]"
     if isinstance(value, str):
         return value
     return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
@@ -325,7 +326,7 @@ def execute(task: Task) -> dict[str, Any]:
     row: dict[str, Any] = {"config": task.config, "run": task.run, "seed": task.seed,
                            "failed": False, "error": ""}  # fmt: skip
     row.update({key: _cell(value) for key, value in task.values.items()})
-    row["overrides"] = " ".join(f"--set {o}" for o in task.overrides)
+    row["overrides"] = " ".join(f"--set {shlex.quote(o)}" for o in task.overrides)
     try:
         metrics = run_scene(load_scene(task.scene, task.overrides)).metrics
     except Exception as e:  # noqa: BLE001 - a failed run is a row, the sweep goes on

@@ -14,12 +14,12 @@ from sandbox.leader.base import LeaderSample
 from sandbox.leader.operator import (
     TREMOR_BANDWIDTH_HZ,
     HumanOperator,
-    OperatorModel,
     Tremor,
     resonator,
     stationary_variance,
 )
 from sandbox.leader.scripted import ScriptedLeader
+from sandbox.scene import OperatorSpec
 
 DT = 0.002
 
@@ -92,7 +92,7 @@ class Ramp:
 
 
 def test_latency_delays_the_whole_sample_by_whole_ticks():
-    op = HumanOperator(Ramp(), OperatorModel(latency_s=0.01), DT)  # 5 ticks
+    op = HumanOperator(Ramp(), OperatorSpec(latency_s=0.01), DT)  # 5 ticks
     samples = [op.sample(k * DT) for k in range(30)]
     x = [s.position[0] * 1e3 for s in samples]
     np.testing.assert_allclose(x, [0.0] * 5 + list(range(25)), atol=1e-9)
@@ -102,7 +102,7 @@ def test_latency_delays_the_whole_sample_by_whole_ticks():
 
 def test_tremor_is_added_to_the_reference():
     leader = ScriptedLeader([0.0], [[0.4, 0.0, 0.2]])
-    op = HumanOperator(leader, OperatorModel(tremor_mm=2.0, seed=5), DT)
+    op = HumanOperator(leader, OperatorSpec(tremor_mm=2.0, seed=5), DT)
     tremor = Tremor(2e-3, 9.0, DT, seed=5)
     for k in range(50):
         np.testing.assert_allclose(op.sample(k * DT).position - [0.4, 0.0, 0.2], tremor.next(),
@@ -113,5 +113,5 @@ def test_bad_models_are_refused():
     with pytest.raises(ConfigError, match=r"tremor_hz must be in \(0, 250\) Hz"):
         Tremor(1e-3, 300.0, DT, seed=0)
     with pytest.raises(ConfigError, match="latency_s must be >= 0 s"):
-        HumanOperator(Ramp(), OperatorModel(latency_s=-1.0), DT)
-    assert not OperatorModel().wraps and OperatorModel(tremor_mm=0.1).wraps
+        HumanOperator(Ramp(), OperatorSpec(latency_s=-1.0), DT)
+    assert not OperatorSpec().wraps and OperatorSpec(tremor_mm=0.1).wraps

@@ -274,7 +274,7 @@ def test_haption_leader_and_feedback_keys() -> None:
             {**waypoints(0), "speed": 1},
             "leader.speed: unknown key; allowed: kind, waypoints, gripper, port, baud, scale, "
             "offset, timeout_s, library, address, gripper_button, file, feedback_scale, "
-            "feedback_limit",
+            "feedback_limit, operator",
         ),
         (
             {**waypoints(0), "scale": 2},

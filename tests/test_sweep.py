@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -61,7 +62,7 @@ def setup(tmp_path: Path, *, runs: int = 2, duration: float = 1.0) -> Path:
 
 def rows(path: Path) -> list[dict[str, str]]:
     with path.open(newline="") as f:
-        return sorted(csv.DictReader(f), key=lambda r: (int(r["config"]), int(r["run"])))
+        return sorted(csv.DictReader(f), key=lambda r: (int(r["config"]), int(r.get("run", 0))))
 
 
 def outcome(row: dict[str, str]) -> dict[str, str]:
@@ -103,7 +104,7 @@ def test_a_sweep_is_deterministic_over_worker_counts_and_reruns_alone(tmp_path):
     assert {r["leader.operator.seed"] for r in a} == {r["seed"] for r in a}
     # any run again, alone, with `run` and its printed overrides
     row = a[5]
-    again = sandbox("run", str(tmp_path / "scene.yaml"), *row["overrides"].split(" "),
+    again = sandbox("run", str(tmp_path / "scene.yaml"), *shlex.split(row["overrides"]),
                     "--out", str(tmp_path / "again"))  # fmt: skip
     assert again.returncode == 0, again.stderr
     import json

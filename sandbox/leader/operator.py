@@ -26,39 +26,18 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sandbox.errors import ConfigError
 from sandbox.leader.base import Leader, LeaderSample
 
+if TYPE_CHECKING:
+    from sandbox.scene import OperatorSpec
+
 TREMOR_BANDWIDTH_HZ = 4.0  # -3 dB width of the tremor band: 9 Hz tremor spans ~7-11 Hz [Hz]
 BURN_IN_S = 2.0  # the resonator runs this long before the first sample: stationary [s]
-
-
-@dataclass(frozen=True)
-class OperatorModel:
-    """The human hand (`leader.operator`, CONTRACT section 1).
-
-    Attributes:
-        tremor_mm: RMS per axis of the band-limited tremor, >= 0 [mm].
-        tremor_hz: Centre of the tremor band, > 0 and below the tick's Nyquist rate [Hz].
-        latency_s: The reference arrives this late, >= 0 [s].
-        speed_scale: Scripted leaders: waypoint and gripper times divided by this, > 0.
-        seed: The tremor's random stream.
-    """
-
-    tremor_mm: float = 0.0
-    tremor_hz: float = 9.0
-    latency_s: float = 0.0
-    speed_scale: float = 1.0
-    seed: int = 0
-
-    @property
-    def wraps(self) -> bool:
-        """Whether a leader needs wrapping (tremor or latency; speed is the script's)."""
-        return self.tremor_mm > 0.0 or self.latency_s > 0.0
 
 
 def resonator(f0: float, bandwidth: float, dt: float) -> tuple[float, float]:
@@ -123,12 +102,12 @@ class HumanOperator:
 
     Args:
         leader: The leader.
-        model: The hand.
+        model: The hand (`leader.operator` of the scene).
         dt: Tick [s].
         planar: No tremor on z (the point2d robot).
     """
 
-    def __init__(self, leader: Leader, model: OperatorModel, dt: float, *,
+    def __init__(self, leader: Leader, model: OperatorSpec, dt: float, *,
                  planar: bool = False) -> None:  # fmt: skip
         if not (math.isfinite(model.latency_s) and model.latency_s >= 0.0):
             raise ConfigError(f"latency_s must be >= 0 s, got {model.latency_s}")

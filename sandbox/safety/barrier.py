@@ -63,7 +63,7 @@ class Boundary:
     name: str
     center: np.ndarray
     radius: float
-    adaptation: dict[str, float] = field(default_factory=dict)
+    adaptation: dict[str, float | None] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         center = np.array(self.center, dtype=float).reshape(-1)

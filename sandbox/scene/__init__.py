@@ -17,7 +17,7 @@ overrides; `scene_schema` is the JSON Schema of scene files (`python -m sandbox 
 
 from __future__ import annotations
 
-from sandbox.scene.loading import load_scene
+from sandbox.scene.loading import load_scene, read_scene_data
 from sandbox.scene.model import (
     AXES,
     DEVICE_KINDS,
@@ -40,6 +40,7 @@ from sandbox.scene.model import (
     HaptionLeaderSpec,
     LeaderSpec,
     ObjectSpec,
+    OperatorSpec,
     PandaFollowerSpec,
     Payload,
     PerceptionSpec,
@@ -51,7 +52,7 @@ from sandbox.scene.model import (
     TaskSpec,
     Waypoint,
 )
-from sandbox.scene.overrides import OVERRIDE_SOURCE, apply_overrides
+from sandbox.scene.overrides import OVERRIDE_SOURCE, apply_overrides, value_at
 from sandbox.scene.schema import scene_schema
 from sandbox.scene.validate import scene_from_dict
 
@@ -78,6 +79,7 @@ __all__ = [
     "HaptionLeaderSpec",
     "LeaderSpec",
     "ObjectSpec",
+    "OperatorSpec",
     "PandaFollowerSpec",
     "Payload",
     "PerceptionSpec",
@@ -90,6 +92,8 @@ __all__ = [
     "Waypoint",
     "apply_overrides",
     "load_scene",
+    "read_scene_data",
     "scene_from_dict",
     "scene_schema",
+    "value_at",
 ]

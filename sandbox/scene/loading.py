@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from sandbox.errors import SceneError
 from sandbox.scene.model import ReplayLeaderSpec, Scene
@@ -12,6 +13,22 @@ from sandbox.scene.overrides import OVERRIDE_SOURCE, apply_overrides_traced
 from sandbox.scene.problems import is_within
 from sandbox.scene.reading import read_yaml
 from sandbox.scene.validate import check_keys, scene_from_dict
+
+
+def read_scene_data(path: str | Path) -> dict[str, Any]:
+    """A scene file's mapping as parsed, before overrides and validation.
+
+    Raises:
+        SceneError: The file is missing, unreadable, not YAML, empty, or not a mapping.
+    """
+    source = str(path)
+    data = read_yaml(Path(path), source)
+    if data is None:
+        raise SceneError(
+            source, "", "the file is empty; a scene needs at least version, name and leader"
+        )
+    check_keys(data, source)
+    return data
 
 
 def load_scene(path: str | Path, overrides: Sequence[str] = ()) -> Scene:
@@ -32,13 +49,7 @@ def load_scene(path: str | Path, overrides: Sequence[str] = ()) -> Scene:
             value that an override put there is reported with source `--set`.
     """
     source = str(path)
-    data = read_yaml(Path(path), source)
-    if data is None:
-        raise SceneError(
-            source, "", "the file is empty; a scene needs at least version, name and leader"
-        )
-    check_keys(data, source)
-    data, touched = apply_overrides_traced(data, overrides, OVERRIDE_SOURCE)
+    data, touched = apply_overrides_traced(read_scene_data(path), overrides, OVERRIDE_SOURCE)
     try:
         return _resolve_replay_file(scene_from_dict(data, source), Path(path).parent)
     except SceneError as e:

@@ -163,6 +163,31 @@ WAYPOINTS = Items(Waypoint, non_empty=True, times="t")
 
 
 @dataclass(frozen=True, kw_only=True)
+class OperatorSpec:
+    """What a human hand adds to the reference (`sandbox.leader.operator`); the defaults
+    change nothing."""
+
+    tremor_mm: float = key(
+        non_negative("mm"), default=0.0, doc="RMS per axis of band-limited tremor"
+    )
+    tremor_hz: float = key(
+        positive("Hz"), default=9.0,
+        doc="Centre of the tremor band (8-12 Hz is typical); below half the tick rate",
+    )  # fmt: skip
+    latency_s: float = key(non_negative("s"), default=0.0, doc="The reference arrives this late")
+    speed_scale: float = key(
+        positive(), default=1.0,
+        doc="Scripted leaders: waypoint and gripper times divided by this",
+    )  # fmt: skip
+    seed: int = key(Integer(low=0), default=0, doc="The tremor's random stream")
+
+    @property
+    def wraps(self) -> bool:
+        """Whether the leader needs wrapping (tremor or latency; the speed is the script's)."""
+        return self.tremor_mm > 0.0 or self.latency_s > 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
 class LeaderSpec:
     """The `leader:` section: what every kind shares; one subclass per kind (`LEADER_SPECS`).
 
@@ -178,6 +203,10 @@ class LeaderSpec:
         doc="Haptic force [N] per newton the safety layer takes away; 0: off",
     )  # fmt: skip
     feedback_limit: float = key(positive("N"), default=5.0, doc="Largest haptic force")
+    operator: OperatorSpec = key(
+        Section(OperatorSpec), default_factory=OperatorSpec,
+        doc="What a human hand adds to the reference: tremor, latency, speed",
+    )  # fmt: skip
 
     @functools.cached_property
     def times(self) -> np.ndarray:

@@ -96,6 +96,27 @@ def _assign(data: dict[str, Any], segments: list[str], value: Any, at: At) -> st
     raise AssertionError("unreachable: segments is never empty")
 
 
+def value_at(data: Mapping[str, Any], dotted: str, *, source: str = OVERRIDE_SOURCE) -> Any:
+    """The value a parsed scene holds at a `--set` path (the paths `apply_overrides` takes).
+
+    Raises:
+        SceneError: Nothing is there (the file leaves the key out, or no such item).
+    """
+    node: Any = data
+    path = At(source)
+    at = At(source, dotted)
+    for segment in dotted.split("."):
+        if isinstance(node, dict) and segment in node:
+            path, node = path.child(segment), node[segment]
+        elif isinstance(node, list) and (index := _find_item(node, segment)) is not None:
+            path, node = path.item(index), node[index]
+        elif isinstance(node, list):
+            at.fail(f"no item {segment!r} in {path.key}; {_items_allowed(node)}")
+        else:
+            at.fail(f"the scene gives no value here (no {segment!r} in {path.key or 'the scene'})")
+    return node
+
+
 def _find_item(items: list[Any], segment: str) -> int | None:
     """Index of the item named `segment`, else of index `segment`, else None."""
     for index, item in enumerate(items):
