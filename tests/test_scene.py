@@ -788,3 +788,19 @@ def test_invalid_value_in_the_file_is_still_blamed_on_the_file(tmp_path: Path) -
     with pytest.raises(SceneError) as info:
         load_scene(path, ["duration_s=3"])
     assert str(info.value) == f"{path}: objects[1].radius: must be a number > 0 [m], got -0.02"
+
+
+def test_a_star_sets_a_key_of_every_item_of_a_list():
+    data = {"version": 1, "name": "s", "leader": {"waypoints": [{"t": 0, "p": [0.4, 0, 0.2]}]},
+            "objects": [{"name": n, "shape": "sphere", "radius": 0.02, "position": [0.4, y, 0.02]}
+                        for n, y in (("a", -0.1), ("b", 0.1))]}  # fmt: skip
+    out = apply_overrides(data, ["objects.*.boundary_radius=0.03", "objects.b.radius=0.025"])
+    assert [o["boundary_radius"] for o in out["objects"]] == [0.03, 0.03]
+    assert [o["radius"] for o in out["objects"]] == [0.02, 0.025]
+    assert "boundary_radius" not in data["objects"][0]  # the input is not changed
+    with pytest.raises(SceneError) as info:
+        apply_overrides(data, ["leader.*.t=1"])
+    assert str(info.value).startswith("--set: leader.*.t: * stands for every item of a list")
+    with pytest.raises(SceneError) as info:
+        scene_from_dict(apply_overrides(data, ["objects.*.radius=-1"]), "--set")
+    assert str(info.value) == "--set: objects[0].radius: must be a number > 0 [m], got -1"

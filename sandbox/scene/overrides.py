@@ -22,7 +22,7 @@ def apply_overrides(
 
     KEY is a dotted path: `safety.proxy_mass`, `duration_s`, `objects.o1.boundary_radius`
     (a list item by its `name`), `objects.0.radius` or `leader.waypoints.1.t` (by index;
-    a name wins over an index). Missing mapping keys are created, so `safety.proxy_mass=2`
+    a name wins over an index), `objects.*.boundary_radius` (every item of the list). Missing mapping keys are created, so `safety.proxy_mass=2`
     works on a scene without a `safety` section; list items must exist. VALUE is parsed as
     YAML: `2`, `true`, `red`, `[0.4, 0, 0.2]`, `{mass: 0.5, length: 0.1}`, `null`.
 
@@ -49,8 +49,34 @@ def apply_overrides_traced(
     touched = []
     for text in overrides:
         segments, value = _parse_override(text, source)
-        touched.append(_assign(result, segments, value, At(source, ".".join(segments))))
+        at = At(source, ".".join(segments))
+        for concrete in _expand(result, segments, at):
+            touched.append(_assign(result, concrete, copy.deepcopy(value), at))
     return result, touched
+
+
+def _expand(data: Mapping[str, Any], segments: list[str], at: At) -> list[list[str]]:
+    """The paths a `*` segment stands for: one per item of the list it is in
+    (`objects.*.boundary_radius`: every object's)."""
+    if "*" not in segments:
+        return [segments]
+    star = segments.index("*")
+    node: Any = data
+    for segment in segments[:star]:
+        if isinstance(node, dict):
+            node = node.get(segment)
+        elif isinstance(node, list) and (index := _find_item(node, segment)) is not None:
+            node = node[index]
+        else:
+            node = None
+    if not isinstance(node, list) or not node:
+        at.fail(f"* stands for every item of a list, but {'.'.join(segments[:star])} is "
+                f"{'an empty list' if node == [] else found(node)}")  # fmt: skip
+    return [
+        concrete
+        for i in range(len(node))
+        for concrete in _expand(data, [*segments[:star], str(i), *segments[star + 1 :]], at)
+    ]
 
 
 def _parse_override(text: str, source: str) -> tuple[list[str], Any]:
