@@ -344,3 +344,89 @@ def format_serve(result: dict) -> str:
         f"{p99['median']:.0f} us, worst {p99['max']:.0f} us",
         f"  viewer updates {result['viewer_updates_hz']:.1f} Hz (target 25 Hz)",
     ])  # fmt: skip
+
+
+def bench_sweep(*, runs: tuple[int, int] = (4, 16), workers: tuple[int, ...] = (1, 2)) -> dict:
+    """Sweep throughput and per-run overhead, on Simulation 3's scene (jittered boxes).
+
+    Each backend runs the same sweep twice, with `runs[0]` and `runs[1]` runs; the slope of
+    the wall time over the run count is the cost of one more run and the intercept the
+    start-up (spawning the workers, a local Ray instance). The overhead of a run is its cost
+    on one worker beyond its own ticks (`wall_time_s` of its metrics): reading the scene,
+    building the session, judging, passing the row back, writing it.
+
+    Returns:
+        Per backend and worker count: `startup_s`, `per_run_s`, `runs_per_s`, and for one
+        worker `run_ticks_s` and `overhead_s` (and its share of a run); the Ray entry is
+        None when Ray is not installed.
+    """
+    import tempfile
+    from pathlib import Path
+
+    from sandbox.paths import SCENES_DIR
+    from sandbox.sweep import sweep
+
+    def timed(tmp: Path, n: int, backend: str, w: int) -> tuple[float, float]:
+        spec = tmp / f"bench-{backend}-{w}-{n}.yaml"
+        spec.write_text(
+            f"version: 1\nname: {spec.stem}\nscene: {SCENES_DIR / 'sim3_separated.yaml'}\n"
+            f"runs: {n}\nseed: 1\nrandom:\n  objects.o1.position: {{jitter: [0.002, 0.002, 0.0]}}\n"
+        )  # fmt: skip
+        t0 = time.perf_counter()
+        result = sweep(spec, backend=backend, workers=w, out_dir=tmp / "out")
+        elapsed = time.perf_counter() - t0
+        rows = result.rows
+        overheads.extend(float(r["task_s"]) - float(r["wall_time_s"]) for r in rows)
+        return elapsed, float(np.mean([float(r["wall_time_s"]) for r in rows]))
+
+    overheads: list[float] = []
+
+    def line(tmp: Path, backend: str, w: int) -> dict:
+        overheads.clear()
+        (t1, _), (t2, ticks) = (timed(tmp, n, backend, w) for n in runs)
+        per_run = (t2 - t1) / (runs[1] - runs[0])
+        in_worker = float(np.median(overheads))
+        entry = {"workers": w, "startup_s": t1 - runs[0] * per_run, "per_run_s": per_run,
+                 "runs_per_s": 1.0 / per_run, "run_ticks_s": ticks,
+                 "in_worker_overhead_s": in_worker}  # fmt: skip
+        if w == 1:  # beyond the ticks: in the worker, and passing the task and its row
+            entry["overhead_s"] = per_run - ticks
+            entry["overhead_share"] = (per_run - ticks) / ticks
+        return entry
+
+    out: dict = {"scene": "sim3_separated.yaml", "runs": list(runs)}
+    with tempfile.TemporaryDirectory() as folder:
+        tmp = Path(folder)
+        out["local"] = [line(tmp, "local", w) for w in workers]
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            out["ray"] = None
+        else:
+            out["ray"] = [line(tmp, "ray", w) for w in workers[:1]]
+    local = {e["workers"]: e for e in out["local"]}
+    if 1 in local and 2 in local:
+        out["speedup_2_over_1"] = local[2]["runs_per_s"] / local[1]["runs_per_s"]
+    return out
+
+
+def format_sweep(result: dict) -> str:
+    lines = [f"sweep: {result['scene']} (jittered), {result['runs'][0]} and {result['runs'][1]}"
+             " runs per backend; cost of one more run from the slope"]  # fmt: skip
+    for backend in ("local", "ray"):
+        entries = result.get(backend)
+        if entries is None:
+            lines.append(f'  {backend:5}  not installed (pip install -e ".[cluster]")')
+            continue
+        for e in entries:
+            text = (f"  {backend:5} {e['workers']} worker{'s' if e['workers'] > 1 else ' '}  "
+                    f"{e['runs_per_s']:5.2f} runs/s, {e['per_run_s'] * 1e3:6.0f} ms a run, "
+                    f"start-up {e['startup_s']:5.1f} s")  # fmt: skip
+            text += (f"; in the worker {e['in_worker_overhead_s'] * 1e3:3.0f} ms beyond the run's "
+                     f"{e['run_ticks_s'] * 1e3:.0f} ms of ticks")  # fmt: skip
+            if "overhead_s" in e:
+                text += f", in all {e['overhead_s'] * 1e3:.0f} ms ({e['overhead_share']:.1%})"
+            lines.append(text)
+    if "speedup_2_over_1" in result:
+        lines.append(f"  2 workers / 1 worker: {result['speedup_2_over_1']:.2f}x (target 1.8x)")
+    return "\n".join(lines)

@@ -69,7 +69,7 @@ def _parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="performance benchmarks (median, p99)")
     bench.add_argument("which", nargs="?", default="all",
-                       choices=("safety", "tick", "serve", "all"))  # fmt: skip
+                       choices=("safety", "tick", "serve", "sweep", "all"))  # fmt: skip
     bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
     check = sub.add_parser("check", help="validate a scene file")
@@ -140,12 +140,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         results["tick"] = bench.bench_tick()
     if args.which in ("serve", "all"):
         results["serve"] = bench.bench_serve()
+    if args.which in ("sweep", "all"):
+        results["sweep"] = bench.bench_sweep()
     if args.json:
         print(json.dumps(results, indent=2))
     else:
         texts = [bench.format_safety(results["safety"])] if "safety" in results else []
         texts += [bench.format_tick(results["tick"])] if "tick" in results else []
         texts += [bench.format_serve(results["serve"])] if "serve" in results else []
+        texts += [bench.format_sweep(results["sweep"])] if "sweep" in results else []
         print("\n\n".join(texts))
     return 0
 

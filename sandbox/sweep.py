@@ -27,6 +27,7 @@ import csv
 import itertools
 import math
 import os
+import re
 import shlex
 import signal
 import sys
@@ -327,12 +328,14 @@ def execute(task: Task) -> dict[str, Any]:
                            "failed": False, "error": ""}  # fmt: skip
     row.update({key: _cell(value) for key, value in task.values.items()})
     row["overrides"] = " ".join(f"--set {shlex.quote(o)}" for o in task.overrides)
+    t0 = time.perf_counter()
     try:
         metrics = run_scene(load_scene(task.scene, task.overrides)).metrics
     except Exception as e:  # noqa: BLE001 - a failed run is a row, the sweep goes on
         row["failed"], row["error"] = True, f"{type(e).__name__}: {e}".replace("\n", " ")
         return row
     row.update(flatten(metrics))
+    row["task_s"] = time.perf_counter() - t0  # the whole run in its worker, wall clock [s]
     return row
 
 
@@ -563,7 +566,7 @@ def _plots(spec: SweepSpec, summary: Sequence[dict[str, Any]], out: Path) -> lis
             ax.grid(alpha=0.3)
             if len(methods) > 1 or methods[0]:
                 ax.legend(title="method")
-            name = f"{rate}_vs_{axis.replace('.', '_')}.png"
+            name = f"{rate}_vs_{re.sub(r'[^A-Za-z0-9]+', '_', axis).strip('_')}.png"
             save_figure(fig, out / name)
             written.append(name)
     return written

@@ -50,7 +50,7 @@ random:
   leader.operator.speed_scale: {{uniform: [0.9, 1.1]}}
 """
 
-WALL_CLOCK = ("timing.", "wall_time_s", "late_ticks")
+WALL_CLOCK = ("timing.", "wall_time_s", "late_ticks", "task_s")
 
 
 def setup(tmp_path: Path, *, runs: int = 2, duration: float = 1.0) -> Path:
