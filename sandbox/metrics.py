@@ -82,6 +82,7 @@ def compute_metrics(
     task_success: bool | None = None,
     leader_faults: dict[str, int] | None = None,
     late_ticks: int | None = None,
+    reference_path: np.ndarray | None = None,
 ) -> dict:
     """The `metrics.json` of a run.
 
@@ -95,6 +96,8 @@ def compute_metrics(
         task_success: The `sort_halves` judgement, if the scene has that task.
         leader_faults: The leader device's fault counters (bad lines, gaps, disconnects).
         late_ticks: Ticks that started over a period late, for runs paced to the wall.
+        reference_path: (m, 3) the leader's reference path, the polyline the path errors
+            are measured to [m]; None: the scene's leader waypoints.
 
     Returns:
         The metrics as a JSON-ready dict, keys as in CONTRACT section 3, plus `solve_paths`,
@@ -105,7 +108,8 @@ def compute_metrics(
     arrays = trace.arrays()
     p_f = arrays["p_follower"]
     leader = scene.leader
-    path_error = distance_to_polyline(p_f, leader.points) if len(leader.points) else np.zeros(0)
+    path = leader.points if reference_path is None else reference_path
+    path_error = distance_to_polyline(p_f, path) if len(path) else np.zeros(0)
     h = np.where(arrays["enabled"], arrays["h_tilde"], np.inf)  # a boundary off is no limit
     if h.size and not np.isfinite(h).any():
         h = h[:0]

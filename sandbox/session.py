@@ -40,6 +40,7 @@ from sandbox.scene import (
     DeviceLeaderSpec,
     HaptionLeaderSpec,
     PandaFollowerSpec,
+    PickPlaceLeaderSpec,
     Point2DFollowerSpec,
     ReplayLeaderSpec,
     Scene,
@@ -90,6 +91,10 @@ def start_point(scene: Scene) -> np.ndarray:
     leader = scene.leader
     if len(leader.points):
         return np.array(leader.points[0], dtype=float)
+    if isinstance(leader, PickPlaceLeaderSpec):
+        from sandbox.leader.planner import START
+
+        return np.array(START, dtype=float)
     if isinstance(leader, ReplayLeaderSpec):
         from sandbox.recording import recording_start
 
@@ -108,12 +113,15 @@ def check_reach(scene: Scene) -> None:
     from sandbox.follower.panda import reachable
 
     yaw = math.radians(scene.follower.gripper_yaw_deg)
-    for i, point in enumerate(scene.leader.points):
+    planned = isinstance(scene.leader, PickPlaceLeaderSpec)
+    points = scripted_path(scene)[1] if planned else scene.leader.points
+    for i, point in enumerate(points):
         if not reachable(point, yaw=yaw):
             shown = ", ".join(f"{x:g}" for x in point)
+            where = f"the planned path's waypoint {i}, " if planned else ""
             raise SceneError(
-                scene.source, f"leader.waypoints[{i}].p",
-                f"[{shown}] is out of the Panda's reach with the gripper pointing down; "
+                scene.source, "leader.moves" if planned else f"leader.waypoints[{i}].p",
+                f"{where}[{shown}] is out of the Panda's reach with the gripper pointing down; "
                 "reachable points lie within about 0.85 m of the shoulder (0, 0, 0.333) and "
                 "0.15 m or more from the base axis, above the ground",
             )  # fmt: skip
@@ -133,10 +141,10 @@ def build_leader(scene: Scene, start: np.ndarray) -> Leader:
     """
     spec = scene.leader
     leader: Leader
-    if isinstance(spec, ScriptedLeaderSpec):
+    if isinstance(spec, ScriptedLeaderSpec | PickPlaceLeaderSpec):
+        times, points, events = scripted_path(scene)
         speed = spec.operator.speed_scale  # times divided by it (exactly 1: unchanged)
-        events = [(e.t / speed, e.action == "close") for e in spec.gripper]
-        leader = ScriptedLeader(spec.times / speed, spec.points, events)
+        leader = ScriptedLeader(times / speed, points, [(t / speed, c) for t, c in events])
     elif isinstance(spec, ReplayLeaderSpec):
         from sandbox.leader.replay import ReplayLeader
 
@@ -149,6 +157,39 @@ def build_leader(scene: Scene, start: np.ndarray) -> Leader:
             f"browser (scripted, serial, haption or replay), got {spec.kind!r}"
         )
     return with_operator(scene, leader)
+
+
+def scripted_path(scene: Scene) -> tuple[np.ndarray, np.ndarray, list[tuple[float, bool]]]:
+    """The path of a scripted or pick-and-place leader: (k,) times [s], (k, 3) points [m]
+    and (t [s], closed) gripper events. A pick-and-place operator plans it from the objects
+    where the scene puts them (`sandbox.leader.planner`).
+
+    Raises:
+        SceneError: A move names no movable sphere of the scene.
+    """
+    spec = scene.leader
+    if isinstance(spec, ScriptedLeaderSpec):
+        return spec.times, spec.points, [(e.t, e.action == "close") for e in spec.gripper]
+    assert isinstance(spec, PickPlaceLeaderSpec)
+    from sandbox.leader.planner import START, Ball, plan
+
+    balls = {o.name: o for o in scene.objects if o.shape == "sphere" and o.movable}
+    for i, move in enumerate(spec.moves):
+        for role in ("ball", "over"):
+            name = getattr(move, role)
+            if name not in balls:
+                raise SceneError(scene.source, f"leader.moves[{i}].{role}",
+                                 f"{name!r} is not a movable sphere of the scene; movable "
+                                 f"spheres: {', '.join(balls) or 'none'}")  # fmt: skip
+    script = plan(
+        [Ball(o.name, float(o.position[0]), float(o.position[1]), float(o.radius or 0.0))
+         for o in balls.values()],
+        [(m.ball, m.over) for m in spec.moves],
+        start=spec.points[0] if len(spec.points) else START,
+    )  # fmt: skip
+    times = np.array([w["t"] for w in script.waypoints])
+    points = np.array([w["p"] for w in script.waypoints])
+    return times, points, [(g["t"], g["action"] == "close") for g in script.gripper]
 
 
 def with_operator(scene: Scene, leader: Leader) -> Leader:
@@ -243,6 +284,7 @@ class Session:
         recorder: The MCAP recorder with `record`, else None.
         pacer: Paces ticks to the wall clock, None on the simulated clock.
         steps: Ticks in the scene's `duration_s`.
+        reference_path: (m, 3) the leader's path, the polyline path errors are measured to.
     """
 
     def __init__(self, scene: Scene) -> None:
@@ -299,6 +341,8 @@ class Session:
                perception: Literal["inline", "process"], judge: bool,
                record: str | Path | None) -> None:  # fmt: skip
         scene, start = self.scene, self.start
+        planned = isinstance(scene.leader, ScriptedLeaderSpec | PickPlaceLeaderSpec)
+        self.reference_path = scripted_path(scene)[1] if planned else scene.leader.points
         self._leader = (
             with_operator(scene, leader(start))
             if leader is not None
@@ -371,7 +415,8 @@ class Session:
         metrics = compute_metrics(scene, trace, clearance=clearance, contact=contact,
                                   wall_time_s=wall, task_success=task_success,
                                   leader_faults=leader_faults(self.leader),
-                                  late_ticks=self.pacer.late_ticks if self.pacer else None)  # fmt: skip
+                                  late_ticks=self.pacer.late_ticks if self.pacer else None,
+                                  reference_path=self.reference_path)  # fmt: skip
         if out_dir is not None:
             out = Path(out_dir)
             out.mkdir(parents=True, exist_ok=True)

@@ -5,12 +5,13 @@
 # ball has the same conservative initial safety sphere r0 = 0.05 m: the safety layer is
 # never told which ball the operator means to pick (roles are for judging the run only).
 #
-# The scripted operator (written by sandbox/studies/exp2.py::operator_script for this
-# layout; a test checks they agree) does what the paper's operator does (Fig. 10): above
-# red1, descend into it and hold (its boundary shrinks), close, lift, carry it low over
-# pink1 (crossing pink1's boundary for under 0.5 s, so it never shrinks) into y > 0, put it
-# down, open; then pink2 over red2 into y < 0. `python -m sandbox reproduce exp2` runs it
-# with IA-ACBF and with classical CBF at r0 = 0.05 m and 0.02 m.
+# The operator plans its path from where the balls are (leader.kind: pick_and_place), so a
+# layout moved with --set or a sweep's jitter gets an operator that aims at it. It does what
+# the paper's operator does (Fig. 10): above red1, descend into it and hold (its boundary
+# shrinks), close, lift, carry it low over pink1 (crossing pink1's boundary for under 0.5 s,
+# so it never shrinks) into y > 0, put it down, open; then pink2 over red2 into y < 0.
+# `python -m sandbox reproduce exp2` runs it with IA-ACBF and with classical CBF at
+# r0 = 0.05 m and 0.02 m.
 #
 # `python -m sandbox serve` opens this scene by default with the gizmo as the leader.
 version: 1
@@ -25,37 +26,10 @@ safety:
   framework: proxy
 
 leader:
-  kind: scripted
-  waypoints:
-    - {t: 0.0, p: [0.45, 0.0, 0.25]}
-    - {t: 1.218, p: [0.42, -0.15, 0.15]}
-    - {t: 1.818, p: [0.42, -0.15, 0.025]}
-    - {t: 4.418, p: [0.42, -0.15, 0.025]}
-    - {t: 5.018, p: [0.42, -0.15, 0.025]}
-    - {t: 5.818, p: [0.42, -0.15, 0.15]}
-    - {t: 6.369, p: [0.42, -0.14, 0.068]}
-    - {t: 7.036, p: [0.42, 0.06, 0.068]}
-    - {t: 7.582, p: [0.42, 0.06, 0.027]}
-    - {t: 7.982, p: [0.42, 0.06, 0.027]}
-    - {t: 8.482, p: [0.42, 0.06, 0.027]}
-    - {t: 9.302, p: [0.42, 0.06, 0.15]}
-    - {t: 10.495, p: [0.58, 0.14, 0.15]}
-    - {t: 11.095, p: [0.58, 0.14, 0.022]}
-    - {t: 13.695, p: [0.58, 0.14, 0.022]}
-    - {t: 14.295, p: [0.58, 0.14, 0.022]}
-    - {t: 15.095, p: [0.58, 0.14, 0.15]}
-    - {t: 15.632, p: [0.58, 0.13, 0.07]}
-    - {t: 16.299, p: [0.58, -0.07, 0.07]}
-    - {t: 16.912, p: [0.58, -0.07, 0.024]}
-    - {t: 17.312, p: [0.58, -0.07, 0.024]}
-    - {t: 17.812, p: [0.58, -0.07, 0.024]}
-    - {t: 18.652, p: [0.58, -0.07, 0.15]}
-    - {t: 19.652, p: [0.58, -0.07, 0.15]}
-  gripper:
-    - {t: 4.418, action: close}
-    - {t: 7.982, action: open}
-    - {t: 13.695, action: close}
-    - {t: 17.312, action: open}
+  kind: pick_and_place           # plans its path from where the balls are (sandbox/leader/planner.py)
+  moves:
+    - {ball: red1, over: pink1}
+    - {ball: pink2, over: red2}
 
 objects:
   - {name: red1, shape: sphere, radius: 0.025, position: [0.42, -0.15, 0.025], color: red,

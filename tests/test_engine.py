@@ -123,10 +123,10 @@ def test_the_ball_task_can_be_done_by_hand_through_the_gizmo():
     held in between), sorts the balls along the shipped scene's operator script."""
     from sandbox.judges import judge_sort_halves
     from sandbox.leader.scripted import ScriptedLeader
+    from sandbox.session import scripted_path
 
     scene = load_scene(DEFAULT_SCENE)
-    hand = ScriptedLeader(scene.leader.times, scene.leader.points,
-                          [(e.t, e.action == "close") for e in scene.leader.gripper])  # fmt: skip
+    hand = ScriptedLeader(*scripted_path(scene))  # the shipped scene's operator, by hand
     gizmo, snapshots = Mailbox(4), Mailbox(4096)
     engine = Engine(scene, gizmo, snapshots, generation=1)
     try:

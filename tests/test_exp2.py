@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sandbox.errors import SceneError
 from sandbox.judges import judge_sort_halves
 from sandbox.runner import run_scene
 from sandbox.scene import load_scene, scene_from_dict
+from sandbox.session import scripted_path
 from sandbox.studies import exp2
 from sandbox.studies.exp2 import Ball, Move
 from sandbox.studies.report import scene_path
@@ -101,18 +103,32 @@ def test_other_layouts_with_their_own_operator_script(layout):
         assert (m["max_delta_h_m"][b.name] > 0.03) == (b.name in moved)
 
 
-def test_the_shipped_scene_is_the_helpers_script():
+def test_the_shipped_scene_is_the_studys_layout_and_plan():
     scene = load_scene(scene_path(exp2.SCENE))
     expected = scene_from_dict(exp2.scene_dict(), "helper")
-    assert np.array_equal(scene.leader.times, expected.leader.times)
-    assert np.array_equal(scene.leader.points, expected.leader.points)
-    assert scene.leader.gripper == expected.leader.gripper
+    assert scene.leader == expected.leader
 
     def spec(o):
         return o.name, o.position.tolist(), o.radius, o.color, o.role, o.boundary_radius, o.mass
 
     assert list(map(spec, scene.objects)) == list(map(spec, expected.objects))
     assert scene.task == expected.task and scene.duration_s == expected.duration_s
+
+
+def test_the_planned_operator_aims_at_the_balls_where_they_are():
+    """Moved balls get a path that descends onto them where they are, and holds there."""
+    scene = load_scene(scene_path(exp2.SCENE), ["objects.red1.position=[0.43,-0.16,0.025]"])
+    times, points, events = scripted_path(scene)
+    closes = [t for t, closed in events if closed]
+    at_close = points[np.searchsorted(times, closes[0]) - 1]
+    np.testing.assert_allclose(at_close, [0.43, -0.16, 0.025], rtol=0, atol=1e-4)
+    assert np.all(np.diff(times) > 0) and len(closes) == 2
+    with pytest.raises(SceneError) as info:
+        scripted_path(load_scene(scene_path(exp2.SCENE), ["leader.moves.0.ball=red9"]))
+    assert str(info.value).endswith(
+        "leader.moves[0].ball: 'red9' is not a movable sphere of the scene; movable spheres: "
+        "red1, pink1, pink2, red2"
+    )
 
 
 def _scene(positions: dict[str, tuple[float, float, float]]):

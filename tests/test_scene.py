@@ -273,8 +273,8 @@ def test_haption_leader_and_feedback_keys() -> None:
         (
             {**waypoints(0), "speed": 1},
             "leader.speed: unknown key; allowed: kind, waypoints, gripper, port, baud, scale, "
-            "offset, timeout_s, library, address, gripper_button, file, feedback_scale, "
-            "feedback_limit, operator",
+            "offset, timeout_s, library, address, gripper_button, file, moves, "
+            "feedback_scale, feedback_limit, operator",
         ),
         (
             {**waypoints(0), "scale": 2},
@@ -441,7 +441,8 @@ BAD = [
     ({"version": 1, "name": "t"}, "leader: required key missing"),
     (
         scene(leader={"kind": "joystick"}),
-        "leader.kind: 'joystick' is not allowed; allowed: scripted, gizmo, serial, haption, replay",
+        "leader.kind: 'joystick' is not allowed; allowed: scripted, gizmo, serial, haption, replay, "
+        "pick_and_place",
     ),
     (scene(leader={}), "leader.waypoints: required key missing for kind 'scripted'"),
     (

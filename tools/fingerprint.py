@@ -61,7 +61,7 @@ def scenes() -> dict:
     out = {}
     for path in sorted(SCENES_DIR.glob("*.yaml")):
         scene = load_scene(path)
-        if scene.leader.kind == "scripted":
+        if scene.leader.kind in ("scripted", "pick_and_place"):
             print(f"scene {path.name}", file=sys.stderr, flush=True)
             out[path.name] = _run(scene)
     return out

@@ -289,12 +289,33 @@ class ReplayLeaderSpec(LeaderSpec):
     file: str = key(Text(), doc="The recording (MCAP), relative to the scene file")
 
 
+@dataclass(frozen=True, kw_only=True)
+class MoveSpec:
+    """One move of the pick-and-place operator."""
+
+    ball: str = key(Text(), doc="The ball to pick (a movable sphere)")
+    over: str = key(Text(), doc="The ball to carry it over; it is put down beyond it")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PickPlaceLeaderSpec(LeaderSpec):
+    """A scripted operator that plans its path from where the balls are
+    (`sandbox.leader.planner`): for each move, pick the ball, carry it low over the other
+    and put it down beyond it. The first waypoint, if any, is where it starts."""
+
+    kind: str = field(default="pick_and_place", init=False)
+    moves: tuple[MoveSpec, ...] = key(
+        Items(MoveSpec, non_empty=True), only_for={"robot": ("panda",)},
+        doc="The moves, in order",
+    )  # fmt: skip
+
+
 #: kind -> its leader spec; the `leader.kind` key's allowed values.
 LEADER_SPECS: dict[str, type[LeaderSpec]] = {
     spec.kind: spec
     for spec in (
         ScriptedLeaderSpec, GizmoLeaderSpec, SerialLeaderSpec, HaptionLeaderSpec,
-        ReplayLeaderSpec,
+        ReplayLeaderSpec, PickPlaceLeaderSpec,
     )
 }  # fmt: skip
 LEADER_KINDS: tuple[str, ...] = tuple(LEADER_SPECS)

@@ -5,8 +5,8 @@ workspace (split at y = 0) holding one of each; the task (`sort_halves`) is done
 half holds balls of one colour. Every ball has the same conservative safety sphere
 r0 = 0.05 m, and the safety layer is never told which ball the operator means to pick.
 
-The scripted operator (`operator_script`, written out in `scenes/ball_classification.yaml`)
-does what the paper's operator does (Fig. 10), twice: go above a ball, descend into it and
+The operator (`leader.kind: pick_and_place`, `sandbox.leader.planner`: it plans its path from
+where the balls are) does what the paper's operator does (Fig. 10), twice: go above a ball, descend into it and
 hold the gripper against it (under IA-ACBF its boundary shrinks after about a second), close,
 lift, carry it across the split low over a ball of the other colour (the leader crosses that
 ball's boundary for under half a second, so it never shrinks: the proxy goes over it), put it
@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sandbox.leader import planner
+from sandbox.leader.planner import plan
 from sandbox.runner import run_scene
 from sandbox.scene import load_scene
 from sandbox.session import RunResult
@@ -40,21 +42,6 @@ from sandbox.studies.report import (
     text_table,
     write_results,
 )
-
-#: Tool-point heights and timing of the scripted operator.
-TRAVEL_Z = 0.15  # [m] height of the moves between balls
-PASS_ABOVE = 0.04  # [m] the carry passes this far above the centre of the ball it crosses
-LEAD_IN = 0.09  # [m] the carry starts its low pass this far before that ball (horizontally)
-PLACE_BEYOND = 0.11  # [m] the ball is put down this far beyond the crossed ball
-TRAVEL_SPEED = 0.15  # [m/s] moves between balls
-PASS_SPEED = 0.3  # [m/s] the low pass over a ball
-DESCEND_S = 0.6  # [s] from travel height into the ball
-HOLD_S = 2.6  # [s] holding against the ball before closing (IA-ACBF shrinks it meanwhile)
-CLOSE_S = 0.6  # [s] the fingers closing
-LIFT_S = 0.8  # [s]
-SETTLE_S = 0.4  # [s] after putting down, before opening
-OPEN_S = 0.5  # [s] the fingers opening
-START = (0.45, 0.0, 0.25)  # [m] the tool point at t = 0
 
 
 @dataclass(frozen=True)
@@ -76,68 +63,6 @@ class Move:
     over: str
 
 
-def _go(points: list, t: float, p: Sequence[float], speed: float) -> float:
-    """Append a waypoint reached at `speed` from the last one; returns its time."""
-    t += max(float(np.linalg.norm(np.subtract(p, points[-1]["p"]))) / speed, 0.05)
-    points.append({"t": round(t, 3), "p": [round(float(x), 4) for x in p]})
-    return t
-
-
-def _hold(points: list, t: float, duration: float) -> float:
-    return _go(points, t, points[-1]["p"], 1.0) if duration <= 0 else _add(points, t + duration)
-
-
-def _add(points: list, t: float) -> float:
-    points.append({"t": round(t, 3), "p": list(points[-1]["p"])})
-    return t
-
-
-def place_point(ball: Ball, over: Ball) -> np.ndarray:
-    """(2,) where a move puts `ball` down: `PLACE_BEYOND` past `over`, on the line from
-    `ball` through `over` [m]."""
-    a, b = np.array([ball.x, ball.y]), np.array([over.x, over.y])
-    direction = (b - a) / np.linalg.norm(b - a)
-    return b + PLACE_BEYOND * direction
-
-
-def operator_script(balls: Sequence[Ball], moves: Sequence[Move]) -> tuple[list, list, float]:
-    """The scripted operator for a layout: leader waypoints, gripper events, duration.
-
-    Args:
-        balls: The layout.
-        moves: The pick-and-place moves, in order.
-
-    Returns:
-        (waypoints [{t, p}], gripper [{t, action}], duration [s]) as in a scene file.
-    """
-    by_name = {b.name: b for b in balls}
-    points: list = [{"t": 0.0, "p": list(START)}]
-    gripper: list = []
-    t = 0.0
-    for move in moves:
-        ball, over = by_name[move.ball], by_name[move.over]
-        t = _go(points, t, (ball.x, ball.y, TRAVEL_Z), TRAVEL_SPEED)
-        t = _go(points, t, (ball.x, ball.y, ball.radius), (TRAVEL_Z - ball.radius) / DESCEND_S)
-        t = _add(points, t + HOLD_S)
-        gripper.append({"t": round(t, 3), "action": "close"})
-        t = _add(points, t + CLOSE_S)
-        t = _go(points, t, (ball.x, ball.y, TRAVEL_Z), (TRAVEL_Z - ball.radius) / LIFT_S)
-        a, b = np.array([ball.x, ball.y]), np.array([over.x, over.y])
-        direction = (b - a) / np.linalg.norm(b - a)
-        z_pass = over.radius + PASS_ABOVE
-        lead_in = b - LEAD_IN * direction
-        t = _go(points, t, (*lead_in, z_pass), TRAVEL_SPEED)
-        target = place_point(ball, over)
-        t = _go(points, t, (*target, z_pass), PASS_SPEED)
-        t = _go(points, t, (*target, ball.radius + 0.002), TRAVEL_SPEED / 2)
-        t = _add(points, t + SETTLE_S)
-        gripper.append({"t": round(t, 3), "action": "open"})
-        t = _add(points, t + OPEN_S)
-        t = _go(points, t, (*target, TRAVEL_Z), TRAVEL_SPEED)
-    t = _add(points, t + 1.0)
-    return points, gripper, round(t + 0.5, 1)
-
-
 #: The shipped layout (scenes/ball_classification.yaml): each half starts with one red and
 #: one pink ball; red1 goes over pink1 into y > 0, then pink2 over red2 into y < 0.
 LAYOUT = (
@@ -152,16 +77,19 @@ MOVES = (Move("red1", "pink1"), Move("pink2", "red2"))
 def scene_dict(balls: Sequence[Ball] = LAYOUT, moves: Sequence[Move] = MOVES, *,
                r0: float = 0.05, method: str = "ia-acbf") -> dict:  # fmt: skip
     """A ball-classification scene (a dict for `scene_from_dict`) for a layout and its
-    moves, with the scripted operator of `operator_script`. The moved balls are the
-    `object`s, the balls they are carried over the `obstacle`s (judging only)."""
-    waypoints, gripper, duration = operator_script(balls, moves)
+    moves, with the pick-and-place operator (`sandbox.leader.planner`) and the duration of
+    its plan. The moved balls are the `object`s, the balls they are carried over the
+    `obstacle`s (judging only)."""
+    duration = plan([planner.Ball(b.name, b.x, b.y, b.radius) for b in balls],
+                    [(m.ball, m.over) for m in moves]).duration_s  # fmt: skip
     moved = {m.ball for m in moves}
     return {
         "version": 1, "name": "ball-classification",
         "description": "Sort two red and two pink balls into one colour per half.",
         "robot": "panda", "rate_hz": 500, "duration_s": duration,
         "safety": {"method": method, "framework": "proxy"},
-        "leader": {"kind": "scripted", "waypoints": waypoints, "gripper": gripper},
+        "leader": {"kind": "pick_and_place",
+                   "moves": [{"ball": m.ball, "over": m.over} for m in moves]},
         "objects": [
             {"name": b.name, "shape": "sphere", "radius": b.radius,
              "position": [b.x, b.y, b.radius], "color": b.color,

@@ -39,8 +39,8 @@ BAD_LINES = ("bad_checksum", "bad_format", "non_finite")  # device counters show
 
 def gizmo_drives(scene: Scene) -> bool:
     """Whether `serve` drives the scene with the gizmo (the scene names no device or
-    recording: its scripted or gizmo leader is replaced by the gizmo)."""
-    return scene.leader.kind in ("scripted", "gizmo")
+    recording: its scripted, pick-and-place or gizmo leader is replaced by the gizmo)."""
+    return scene.leader.kind in ("scripted", "pick_and_place", "gizmo")
 
 
 class GizmoLeader:
