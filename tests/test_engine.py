@@ -148,3 +148,27 @@ def test_the_ball_task_can_be_done_by_hand_through_the_gizmo():
         engine.close()
     assert grasps == 2
     assert judge_sort_halves(scene, positions)
+
+
+def test_the_panels_hand_tremor_shakes_the_gizmos_reference_and_stops():
+    scene = load_scene(DEFAULT_SCENE)
+    gizmo, snapshots = Mailbox(4), Mailbox(4096)
+    engine = Engine(scene, gizmo, snapshots, generation=1)
+    try:
+        held = np.array([0.5, -0.05, 0.3])
+        gizmo.write(np.array([*held, 0.0]))
+
+        def references(ticks: int) -> np.ndarray:
+            return np.array([np.asarray(engine.loop.tick().p_reference) for _ in range(ticks)])
+
+        still = references(50)
+        engine.apply(("tremor_mm", 2.0))
+        shaking = references(1500)
+        engine.apply(("tremor_mm", 0.0))
+        again = references(50)
+    finally:
+        engine.close()
+    np.testing.assert_array_equal(still, np.tile(held, (50, 1)))
+    rms = np.sqrt(np.mean((shaking - held) ** 2, axis=0)) * 1e3
+    assert np.all((1.0 < rms) & (rms < 3.5)), rms  # 2 mm RMS per axis, 3 s of it
+    np.testing.assert_array_equal(again, np.tile(held, (50, 1)))

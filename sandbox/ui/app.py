@@ -103,6 +103,7 @@ class SandboxApp:
             send=self.commands.put, on_gripper=self._set_gripper, on_home=self._gizmo_home,
             on_scene=self._switch_scene,
             leader="gizmo" if gizmo_drives(scene) else scene.leader.kind,
+            tremor_mm=scene.leader.operator.tremor_mm,
         )  # fmt: skip
         self._send_gizmo()
 

@@ -27,7 +27,7 @@ from sandbox.errors import SandboxError
 from sandbox.leader.base import LeaderSample, leader_faults
 from sandbox.mailbox import Mailbox
 from sandbox.scene import Scene, load_scene
-from sandbox.session import Session
+from sandbox.session import Session, start_point, with_operator
 from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, Snapshot, SnapshotLayout
 
 SNAPSHOT_HZ = 30.0
@@ -86,9 +86,10 @@ class Engine:
         self.scene = scene
         self.snapshots = snapshots
         self.generation = generation
+        hand = self.gizmo = GizmoLeader(gizmo, start_point(scene)) if gizmo_drives(scene) else None
         self.session = Session.from_scene(
             scene, clock="wall", perception="process", judge=False, record=record,
-            leader=(lambda start: GizmoLeader(gizmo, start)) if gizmo_drives(scene) else None,
+            leader=(lambda start: hand) if hand is not None else None,
         )  # fmt: skip
         session = self.session
         self.safety, self.follower, self.leader = session.safety, session.follower, session.leader
@@ -119,6 +120,11 @@ class Engine:
                     print(f"sandbox: setting not applied: {e}", file=sys.stderr, flush=True)
         elif kind == "pause":
             self.paused = bool(value)
+        elif kind == "tremor_mm" and self.gizmo is not None:  # the hand on the gizmo
+            scene = self.scene
+            hand = dataclasses.replace(scene.leader.operator, tremor_mm=max(float(value), 0.0))
+            leader = dataclasses.replace(scene.leader, operator=hand)
+            self.loop.leader = with_operator(dataclasses.replace(scene, leader=leader), self.gizmo)
 
     def tick(self, start: float) -> None:
         self.tick_starts.append(start)

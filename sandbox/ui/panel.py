@@ -53,13 +53,14 @@ class Panel:
         on_home: Called when the user asks to put the gizmo back on the tool point.
         on_scene: Called with a display name from the scene picker.
         leader: What drives the scene: `gizmo`, or the scene's device or `replay`.
+        tremor_mm: The hand's tremor on the gizmo at the start (`leader.operator`) [mm].
     """
 
     def __init__(
         self, server: viser.ViserServer, *, names: tuple[str, ...], config: SafetyConfig,
         scenes: list[str], current_scene: str, send: Callable[[tuple[str, Any]], None],
         on_gripper: Callable[[bool], None], on_home: Callable[[], None],
-        on_scene: Callable[[str], None], leader: str = "gizmo",
+        on_scene: Callable[[str], None], leader: str = "gizmo", tremor_mm: float = 0.0,
     ) -> None:  # fmt: skip
         gui = server.gui
         self.names = names
@@ -76,6 +77,11 @@ class Panel:
             gripper.on_click(lambda event: on_gripper(event.target.value == "close"))
             home = add(gui.add_button("gizmo to tool point", hint="Put the gizmo on the tool"))
             home.on_click(lambda _: on_home())
+            if leader == "gizmo":  # a human hand on the gizmo: 9 Hz band-limited tremor
+                tremor = add(gui.add_slider("hand tremor [mm RMS]", 0.0, 5.0, 0.1,
+                                            float(np.clip(tremor_mm, 0.0, 5.0)),
+                                            hint="added to the gizmo's reference, per axis"))  # fmt: skip
+                tremor.on_update(lambda event: send(("tremor_mm", float(event.target.value))))
         with gui.add_folder("Safety") as folder:
             self.handles.append(folder)
             method = add(gui.add_dropdown("method", METHODS, initial_value=config.method))
