@@ -170,5 +170,5 @@ def test_the_panels_hand_tremor_shakes_the_gizmos_reference_and_stops():
         engine.close()
     np.testing.assert_array_equal(still, np.tile(held, (50, 1)))
     rms = np.sqrt(np.mean((shaking - held) ** 2, axis=0)) * 1e3
-    assert np.all((1.0 < rms) & (rms < 3.5)), rms  # 2 mm RMS per axis, 3 s of it
+    assert np.all((rms > 1.0) & (rms < 3.5)), rms  # 2 mm RMS per axis, 3 s of it
     np.testing.assert_array_equal(again, np.tile(held, (50, 1)))
