@@ -187,14 +187,9 @@ def format_safety(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
-#: The benchmark's balls: static, so small that the gripper never touches one (the smallest
-#: boundary is 3 cm), so the physics costs what it costs in free space [m].
-BENCH_BALL_RADIUS = 0.005
-
-
 def bench_scene(trace: SafetyTrace) -> Scene:
-    """The Panda among the trace's boundaries, each around a small static ball, driven
-    along the trace's waypoints by a scripted leader."""
+    """The Panda among the trace's boundaries (keep-out zones: no bodies, so PyBullet costs
+    what it costs in free space), driven along the trace's waypoints by a scripted leader."""
     data = {
         "version": 1,
         "name": "bench-tick",
@@ -207,9 +202,8 @@ def bench_scene(trace: SafetyTrace) -> Scene:
                           for t, p in zip(trace.times, trace.waypoints, strict=True)],
         },
         "objects": [
-            {"name": b.name, "shape": "sphere", "radius": BENCH_BALL_RADIUS,
-             "position": b.center.tolist(), "movable": False, "role": "obstacle",
-             "boundary_radius": b.radius}
+            {"name": b.name, "shape": "zone", "position": b.center.tolist(),
+             "role": "obstacle", "boundary_radius": b.radius}
             for b in trace.boundaries
         ],
     }  # fmt: skip

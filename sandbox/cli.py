@@ -155,10 +155,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_check(args: argparse.Namespace) -> int:
     from sandbox.scene import load_scene
-    from sandbox.session import check_reach
+    from sandbox.session import check_scene
 
     scene = load_scene(args.scene, args.overrides)
-    check_reach(scene)
+    check_scene(scene)
     n = len(scene.objects)
     print(f"{args.scene}: ok ({scene.name}: robot {scene.robot}, {n} object{'' if n == 1 else 's'}, "
           f"leader {scene.leader.kind})")  # fmt: skip

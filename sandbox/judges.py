@@ -6,10 +6,13 @@ for judging only (SPEC section 5).
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 
 from sandbox.handling import ObjectHandling
-from sandbox.scene import Scene
+from sandbox.scene import ObjectSpec, Scene
 from sandbox.tick import Tick
 from sandbox.world import World
 
@@ -20,24 +23,29 @@ class ContactJudge:
     A listener of the control loop, after the object handling. An object held in the
     gripper (`handling.held`) is left out of the clearances while held (nan), and its own
     contacts count as the robot's: a held ball touching an obstacle is a collision
-    (CONTRACT section 3).
+    (CONTRACT section 3). A zone has no body: it is judged on the tool point at the start of
+    the tick, against its safety sphere (entering it is a contact).
 
     Args:
         world: The world.
         body_id: The robot's body id in it.
-        names: The objects to judge.
+        objects: The objects to judge.
         steps: Ticks of the run (rows of `clearance` and `contact`).
         handling: The run's object handling, if any (who holds what).
     """
 
     MAX_DISTANCE = 0.1  # [m] clearances beyond this are recorded as this (a lower bound)
 
-    def __init__(self, world: World, body_id: int, names: tuple[str, ...], steps: int,
+    def __init__(self, world: World, body_id: int, objects: Sequence[ObjectSpec], steps: int,
                  handling: ObjectHandling | None = None) -> None:  # fmt: skip
-        self.world, self.body_id, self.names = world, body_id, names
+        self.world, self.body_id = world, body_id
+        self.names = tuple(o.name for o in objects if o.shape != "zone")
+        self.zones = {o.name: (tuple(o.position.tolist()), float(o.boundary_radius or 0.0))
+                      for o in objects if o.shape == "zone"}  # fmt: skip
         self.handling = handling
-        self.clearance = {name: np.full(steps, np.nan) for name in names}
-        self.contact = {name: np.zeros(steps, dtype=bool) for name in names}
+        every = (*self.names, *self.zones)
+        self.clearance = {name: np.full(steps, np.nan) for name in every}
+        self.contact = {name: np.zeros(steps, dtype=bool) for name in every}
 
     def __call__(self, tick: Tick) -> None:
         k = tick.k
@@ -50,6 +58,10 @@ class ContactJudge:
         for name in names:
             self.clearance[name][k] = clearances[name]
             self.contact[name][k] = name in touching
+        for name, (center, radius) in self.zones.items():
+            depth = math.dist(tick.p_follower, center) - radius
+            self.clearance[name][k] = min(depth, self.MAX_DISTANCE)
+            self.contact[name][k] = depth < 0.0
 
 
 #: A movable object whose centre ends outside the table is dropped: beyond this distance

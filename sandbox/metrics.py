@@ -36,7 +36,8 @@ def point_clearance(points: np.ndarray, obj: ObjectSpec, *, planar: bool = False
 
     Args:
         points: (k, 3) [m].
-        obj: A sphere (a circle when `planar`) or a box, axis-aligned.
+        obj: A sphere (a circle when `planar`), a box, axis-aligned, or a zone (its
+            safety sphere, radius `boundary_radius`).
         planar: Ignore z (the point2d robot of Simulation 1).
 
     Returns:
@@ -46,9 +47,10 @@ def point_clearance(points: np.ndarray, obj: ObjectSpec, *, planar: bool = False
     if planar:
         offset = offset.copy()
         offset[:, 2] = 0.0
-    if obj.shape == "sphere":
-        assert obj.radius is not None  # the scene loader requires it of a sphere
-        return np.linalg.norm(offset, axis=1) - float(obj.radius)
+    if obj.shape in ("sphere", "zone"):
+        radius = obj.radius if obj.shape == "sphere" else obj.boundary_radius
+        assert radius is not None  # the scene loader requires it of a sphere, the session of a zone
+        return np.linalg.norm(offset, axis=1) - float(radius)
     half = np.asarray(obj.size) / 2.0
     q = np.abs(offset) - half
     if planar:

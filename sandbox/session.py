@@ -75,7 +75,15 @@ class RunResult:
 
 
 def boundaries_of(scene: Scene) -> list[Boundary]:
-    """The safety boundaries of a scene: one per object that has a `boundary_radius`."""
+    """The safety boundaries of a scene: one per object that has a `boundary_radius`.
+
+    Raises:
+        SceneError: A zone without a `boundary_radius` (a zone is its safety boundary).
+    """
+    for i, o in enumerate(scene.objects):
+        if o.shape == "zone" and o.boundary_radius is None:
+            raise SceneError(scene.source, f"objects[{i}].boundary_radius",
+                             "required for shape 'zone': a zone is its safety boundary")  # fmt: skip
     return [
         Boundary(
             name=o.name, center=o.position, radius=o.boundary_radius, adaptation=dict(o.adaptation)
@@ -100,6 +108,17 @@ def start_point(scene: Scene) -> np.ndarray:
 
         return recording_start(leader.file)
     return np.array(DEFAULT_START, dtype=float)
+
+
+def check_scene(scene: Scene) -> None:
+    """What a scene file cannot say for itself, checked before a run (`check`, `serve`):
+    every zone has its boundary, and a Panda's leader stays within reach.
+
+    Raises:
+        SceneError: Naming the key.
+    """
+    boundaries_of(scene)
+    check_reach(scene)
 
 
 def check_reach(scene: Scene) -> None:
@@ -359,8 +378,7 @@ class Session:
             listeners.append(self.handling)
             if judge:
                 assert self.follower.body is not None
-                names = tuple(o.name for o in scene.objects)
-                self.judge = ContactJudge(self.world, self.follower.body.body_id, names,
+                self.judge = ContactJudge(self.world, self.follower.body.body_id, scene.objects,
                                           self.steps, self.handling)  # fmt: skip
                 listeners.append(self.judge)
         self.follower.reset(start)

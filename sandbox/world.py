@@ -4,7 +4,8 @@ A `World` owns one PyBullet client in DIRECT mode. Every call goes through that 
 the global default one, so several worlds can live in one process (tests, studies run side by
 side). The ground is the collision plane z = 0; objects are placed by their centre in world
 coordinates (CONTRACT section 1). Movable objects are dynamic bodies with their mass, the
-others are static (mass 0). The robot is loaded into the same client by its follower.
+others are static (mass 0); a `zone` is a keep-out sphere with no body (its safety boundary
+is all there is of it). The robot is loaded into the same client by its follower.
 
 Cost of the queries (measured on the 2-core development machine, DIRECT mode):
 `getClosestPoints` culls robot links by their bounding boxes inside Bullet, so `clearances`
@@ -72,8 +73,15 @@ class World:
         self._client.setGravity(0.0, 0.0, GRAVITY)
         self._client.setTimeStep(self._dt_physics)
         self._ground = self._client.loadURDF("plane.urdf", [0.0, 0.0, 0.0])
-        self._bodies = {spec.name: self._create_body(spec) for spec in objects}
+        self._bodies = {o.name: self._create_body(o) for o in objects if o.shape != "zone"}
         self._names_of = {body: name for name, body in self._bodies.items()}
+        # Zones have no body: a keep-out sphere is only a safety boundary, where the scene
+        # puts it; their centres are read like the bodies' (`object_positions`).
+        self._zones: dict[str, tuple[float, float, float]] = {
+            o.name: (float(o.position[0]), float(o.position[1]), float(o.position[2]))
+            for o in objects
+            if o.shape == "zone"
+        }
 
     @property
     def client(self) -> BulletClient:
@@ -100,7 +108,7 @@ class World:
 
     @property
     def names(self) -> tuple[str, ...]:
-        """Object names, in scene order."""
+        """Names of the objects with a body (not the zones), in scene order."""
         return tuple(self._bodies)
 
     def body_of(self, name: str) -> int:
@@ -110,6 +118,8 @@ class World:
             ConfigError: When there is no such object; the message lists the names.
         """
         self._check_names((name,))
+        if name in self._zones:
+            raise ConfigError(f"object {name!r} is a zone: a safety boundary without a body")
         return self._bodies[name]
 
     def step(self) -> None:
@@ -119,10 +129,7 @@ class World:
 
     def object_position(self, name: str) -> np.ndarray:
         """Centre of object `name` in world coordinates, (3,) [m]."""
-        position, _ = pybullet.getBasePositionAndOrientation(
-            self.body_of(name), physicsClientId=self._cid
-        )
-        return np.array(position)
+        return np.array(self.object_positions((name,))[0])
 
     def object_positions(self, names: Sequence[str]) -> list[tuple[float, float, float]]:
         """Centres of objects [m], one direct PyBullet call each (~2.5 us).
@@ -130,10 +137,11 @@ class World:
         Raises:
             ConfigError: When a name is not an object's; the message lists the names.
         """
-        cid, bodies = self._cid, self._bodies
+        cid, bodies, zones = self._cid, self._bodies, self._zones
         get = pybullet.getBasePositionAndOrientation
         try:
-            return [get(bodies[n], physicsClientId=cid)[0] for n in names]
+            return [zones[n] if n in zones else get(bodies[n], physicsClientId=cid)[0]
+                    for n in names]  # fmt: skip
         except KeyError:
             self._check_names(names)
             raise
@@ -144,9 +152,11 @@ class World:
         Raises:
             ConfigError: When a name is not an object's; the message lists the names.
         """
-        cid, bodies = self._cid, self._bodies
+        cid, bodies, zones = self._cid, self._bodies, self._zones
         try:
-            return [pybullet.getBaseVelocity(bodies[n], physicsClientId=cid)[0] for n in names]
+            return [(0.0, 0.0, 0.0) if n in zones else
+                    pybullet.getBaseVelocity(bodies[n], physicsClientId=cid)[0]
+                    for n in names]  # fmt: skip
         except KeyError:
             self._check_names(names)
             raise
@@ -301,23 +311,26 @@ class World:
         return body
 
     def _wanted(self, names: Iterable[str] | None) -> tuple[str, ...]:
+        """The bodies among `names` (None: all); zones have none to touch or measure."""
         if names is None:
             return self.names
         names = tuple(names)
         self._check_names(names)
-        return names
+        return tuple(n for n in names if n in self._bodies)
 
     def _check_names(self, names: Iterable[str]) -> None:
         for name in names:
-            if name not in self._bodies:
+            if name not in self._bodies and name not in self._zones:
                 known = ", ".join(self._bodies) or "(none)"
                 raise ConfigError(f"no object {name!r} in the world; objects: {known}")
 
 
 def _check_object(spec: ObjectSpec) -> None:
     """Raise ConfigError when `spec` lacks what its shape needs or a movable one its mass."""
-    if spec.shape not in ("box", "sphere"):
-        raise ConfigError(f"object {spec.name!r}: shape must be box or sphere, got {spec.shape!r}")
+    if spec.shape not in ("box", "sphere", "zone"):
+        raise ConfigError(
+            f"object {spec.name!r}: shape must be box, sphere or zone, got {spec.shape!r}"
+        )
     if spec.shape == "box" and spec.size is None:
         raise ConfigError(f"object {spec.name!r}: a box needs `size`")
     if spec.shape == "sphere" and spec.radius is None:

@@ -69,7 +69,7 @@ def test_check_accepts_a_good_scene(tmp_path):
         ),
         (
             ("shape: sphere", "shape: cube"),
-            "objects[0].shape: 'cube' is not allowed; allowed: box, sphere",
+            "objects[0].shape: 'cube' is not allowed; allowed: box, sphere, zone",
         ),
     ],
 )

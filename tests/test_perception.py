@@ -28,7 +28,7 @@ from sandbox.perception import (
 )
 from sandbox.perception.tracking import _gated_assignment
 from sandbox.scene import load_scene, scene_from_dict
-from sandbox.session import boundaries_of
+from sandbox.session import boundaries_of, start_point
 from sandbox.world import World
 
 FRAME_DT = 1.0 / 15.0  # the camera's rate in the scene files [s]
@@ -202,7 +202,7 @@ def test_shipped_scene_balls_within_5_mm_in_centre_and_3_mm_in_radius(robot):
         body = None
         if robot:  # the Panda at the scene's start, its hand in the image above the balls
             follower = PandaFollower(world)
-            follower.reset(scene.leader.points[0])
+            follower.reset(start_point(scene))
             body = follower.body
         with CameraRig(scene.objects, scene.perception.camera, robot=body) as rig:
             frame = rig.capture_poses(read_poses(world, body))

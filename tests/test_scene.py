@@ -492,7 +492,7 @@ BAD = [
     (scene(objects=[sphere(), {"shape": "sphere"}]), "objects[1].name: required key missing"),
     (
         scene(objects=[sphere(), box(shape="cube")]),
-        "objects[1].shape: 'cube' is not allowed; allowed: box, sphere",
+        "objects[1].shape: 'cube' is not allowed; allowed: box, sphere, zone",
     ),
     (
         scene(objects=[box(), sphere(), sphere("s2", radius=-0.01)]),

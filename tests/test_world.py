@@ -8,7 +8,7 @@ import numpy as np
 import pybullet_data
 import pytest
 
-from sandbox.errors import ConfigError
+from sandbox.errors import ConfigError, SceneError
 from sandbox.follower.panda import PandaFollower
 from sandbox.scene import ObjectSpec
 from sandbox.world import World
@@ -148,3 +148,46 @@ def test_contact_is_detected_when_the_hand_is_pushed_into_a_box():
         assert world.contacts(follower.body_id) == {"table"}
         assert world.contacts(follower.body_id, ["ball"]) == set()
         assert world.clearances(follower.body_id, ["table"])["table"] < 1.5e-3
+
+
+def test_a_zone_is_a_keep_out_sphere_with_no_body_kept_by_the_proxy_and_judged_on_the_tool():
+    """A zone has no body in the world (nothing to touch), its boundary is kept like any
+    other, and the run judges it on the tool point: its clearance is the tool point's
+    distance to the zone's sphere."""
+    from sandbox.runner import run_scene
+    from sandbox.scene import scene_from_dict
+
+    zone = {"name": "keep_out", "shape": "zone", "position": [0.45, 0.0, 0.2],
+            "boundary_radius": 0.05, "role": "obstacle"}  # fmt: skip
+    scene = scene_from_dict({
+        "version": 1, "name": "zone", "robot": "panda", "duration_s": 3.0,
+        "safety": {"method": "cbf"},
+        "leader": {"waypoints": [{"t": 0.0, "p": [0.45, -0.15, 0.2]},
+                                 {"t": 2.0, "p": [0.45, 0.0, 0.2]}]},
+        "objects": [zone],
+    }, "inline")  # fmt: skip
+    with World(scene.objects, dt_physics=0.002) as world:
+        assert world.names == () and world.object_positions(["keep_out"]) == [(0.45, 0.0, 0.2)]
+        with pytest.raises(ConfigError, match="'keep_out' is a zone: a safety boundary without"):
+            world.body_of("keep_out")
+    result = run_scene(scene)
+    m, a = result.metrics, result.trace.arrays()
+    assert m["boundary_violations"] == 0  # the proxy keeps out
+    distance = np.linalg.norm(a["p_follower"] - [0.45, 0.0, 0.2], axis=1) - 0.05
+    assert m["min_clearance_m"]["keep_out"] == pytest.approx(distance.min(), abs=1e-12)
+    # the tool follows the proxy held at the sphere: it grazes it by its tracking error
+    assert -0.001 < m["min_clearance_m"]["keep_out"] < 0.001
+    from sandbox.metrics import episodes
+
+    assert m["collisions"] == episodes(distance < 0.0)  # entering the zone is a contact
+    bad = scene_from_dict({**scene_data(scene), "objects": [{**zone, "boundary_radius": None}]},
+                          "inline")  # fmt: skip
+    with pytest.raises(SceneError) as info:
+        run_scene(bad)
+    assert str(info.value) == ("inline: objects[0].boundary_radius: required for shape 'zone': "
+                               "a zone is its safety boundary")  # fmt: skip
+
+
+def scene_data(scene) -> dict:
+    return {"version": 1, "name": scene.name, "robot": "panda", "duration_s": 0.1,
+            "leader": {"waypoints": [{"t": 0.0, "p": [0.45, -0.15, 0.2]}]}}  # fmt: skip

@@ -408,8 +408,8 @@ class CameraRig:
         self._camera = PinholeCamera.from_spec(spec, near=near, far=far)
         self._world = World(objects, dt_physics=1.0)  # never stepped
         self._cid = self._world.client_id
-        self._objects = tuple(objects)
-        self._bodies = [self._world.body_of(spec.name) for spec in objects]
+        self._objects = tuple(o for o in objects if o.shape != "zone")  # a zone shows nothing
+        self._bodies = [self._world.body_of(spec.name) for spec in self._objects]
         self._robot: int | None = None
         self._joints = robot.joints if robot is not None else ()
         if robot is not None:

@@ -41,7 +41,7 @@ from sandbox.scene.problems import show
 SCENE_VERSION = 1
 
 GripperAction = Literal["close", "open"]
-Shape = Literal["box", "sphere"]
+Shape = Literal["box", "sphere", "zone"]
 Role = Literal["obstacle", "object"]
 PerceptionSource = Literal["ground_truth", "camera"]
 TaskKind = Literal["reach_goal", "sort_halves"]
@@ -329,7 +329,9 @@ DEVICE_KINDS: tuple[str, ...] = tuple(
 
 @dataclass(frozen=True, kw_only=True)
 class ObjectSpec:
-    """One object on the table; with a `boundary_radius`, inside a safety sphere."""
+    """One object on the table; with a `boundary_radius`, inside a safety sphere. A `zone`
+    has no body in the simulation: it is a keep-out sphere, its safety boundary alone
+    (judged on the tool point)."""
 
     name: str = key(Text(), doc="Unique name (--set objects.NAME.KEY=VALUE)")
     shape: Shape = key(Choice(SHAPES), discriminator=True, doc="Geometry")
@@ -355,6 +357,7 @@ class ObjectSpec:
     )  # fmt: skip
     movable: bool = key(
         Flag(), default=False, default_for={"sphere": True},
+        only_for={"shape": ("box", "sphere")},
         doc="Can be grasped and pushed; default: true for spheres, false for boxes",
     )  # fmt: skip
     mass: float = key(positive("kg"), default=0.05, doc="Mass of a movable object")

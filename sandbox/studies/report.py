@@ -58,7 +58,7 @@ def draw_objects_xy(ax: plt.Axes, scene: Scene, *, boundaries: bool = True) -> N
         if o.shape == "sphere":
             assert o.radius is not None  # the scene loader requires it of a sphere
             ax.add_patch(plt.Circle((x, y), float(o.radius), color=o.color, alpha=0.6))
-        else:
+        elif o.shape == "box":
             assert o.size is not None  # the scene loader requires it of a box
             sx, sy = float(o.size[0]), float(o.size[1])
             ax.add_patch(plt.Rectangle((x - sx / 2, y - sy / 2), sx, sy, color=o.color,

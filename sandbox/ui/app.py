@@ -23,7 +23,7 @@ import viser
 from sandbox.errors import SandboxError
 from sandbox.mailbox import Mailbox
 from sandbox.scene import Scene, load_scene
-from sandbox.session import check_reach, start_point
+from sandbox.session import check_scene, start_point
 from sandbox.ui.engine import gizmo_drives, run_engine
 from sandbox.ui.panel import Panel
 from sandbox.ui.snapshot import Snapshot, SnapshotLayout
@@ -84,7 +84,7 @@ class SandboxApp:
 
     def _load(self, path: Path) -> Scene:
         scene = load_scene(path, self._overrides if path.resolve() == self._first else ())
-        check_reach(scene)
+        check_scene(scene)
         return scene
 
     def _build(self) -> None:

@@ -211,6 +211,9 @@ class Engine:
         for i, state in enumerate(states):
             links[i + 1, :3], links[i + 1, 3:] = state[4], state[5]
         for i, o in enumerate(self.scene.objects):
+            if o.shape == "zone":  # no body: where the scene puts it
+                objects[i, :3] = o.position
+                continue
             position, orientation = pybullet.getBasePositionAndOrientation(
                 self.world.body_of(o.name), physicsClientId=cid)  # fmt: skip
             objects[i, :3], objects[i, 3:] = position, orientation

@@ -19,6 +19,7 @@ import viser
 from sandbox.follower.kernel import urdf_attribute
 from sandbox.follower.panda import urdf_path
 from sandbox.scene import Scene
+from sandbox.session import scripted_path
 from sandbox.ui.engine import gizmo_drives
 from sandbox.ui.snapshot import Snapshot
 
@@ -100,6 +101,8 @@ class SceneView:
         for o in scene.objects:
             name = f"/objects/{o.name}"
             handle: viser.IcosphereHandle | viser.BoxHandle
+            if o.shape == "zone":  # no body: its safety sphere is all there is to draw
+                continue
             if o.shape == "sphere":
                 assert o.radius is not None  # the scene loader requires it of a sphere
                 handle = api.add_icosphere(name, radius=float(o.radius), color=_rgb(o.color),
@@ -124,8 +127,9 @@ class SceneView:
         self.tool = api.add_frame("/tool", axes_length=0.04, axes_radius=0.002)
         self.reference = api.add_icosphere("/reference", radius=0.006, color=(40, 40, 40),
                                            opacity=0.6)  # fmt: skip
-        points = scene.leader.points
-        if scene.leader.kind == "scripted" and len(points) > 1:
+        scripted = scene.leader.kind in ("scripted", "pick_and_place")
+        points = scripted_path(scene)[1] if scripted else scene.leader.points
+        if scripted and len(points) > 1:
             segments = np.stack([points[:-1], points[1:]], axis=1)
             api.add_line_segments("/reference_path", segments, colors=(120, 120, 120),
                                   thickness=0.003)  # fmt: skip
