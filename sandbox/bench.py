@@ -196,8 +196,8 @@ def bench_scene(trace: SafetyTrace) -> Scene:
         "robot": "panda",
         "rate_hz": 1.0 / trace.dt,
         "duration_s": len(trace.references) * trace.dt,
-        "leader": {
-            "kind": "scripted",
+        "leader": {  # a script renders no force: no haptic feedback computed
+            "kind": "scripted", "feedback_scale": 0.0,
             "waypoints": [{"t": float(t), "p": p.tolist()}
                           for t, p in zip(trace.times, trace.waypoints, strict=True)],
         },

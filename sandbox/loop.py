@@ -105,7 +105,7 @@ class ControlLoop:
             follower.set_gripper(closed)
         self.gripper_closed = closed
         if self.feedback_scale > 0.0:
-            self.force_feedback = feedback_force(out.u_nominal, out.u_safe,
+            self.force_feedback = feedback_force(out.raw("u_nominal"), out.raw("u_safe"),
                                                  scale=self.feedback_scale,
                                                  limit=self.feedback_limit)  # fmt: skip
             if self._send_force is not None:

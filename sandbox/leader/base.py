@@ -26,7 +26,7 @@ class LeaderSample:
     """The operator's command at one instant.
 
     Attributes:
-        position: (3,) reference p_r in the world frame [m].
+        position: (3,) reference p_r in the world frame [m]: an array or a tuple of floats.
         gripper_closed: Gripper command.
         stale: True when the source has not produced a fresh sample for too long; the
             reference is then held.
@@ -35,7 +35,7 @@ class LeaderSample:
             None when the source cannot tell (e.g. no sample yet).
     """
 
-    position: np.ndarray
+    position: np.ndarray | tuple[float, float, float]
     gripper_closed: bool = False
     stale: bool = False
     t: float | None = None

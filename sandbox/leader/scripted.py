@@ -77,4 +77,6 @@ class ScriptedLeader:
         return closed
 
     def sample(self, t: float) -> LeaderSample:
-        return LeaderSample(position=self.position(t), gripper_closed=self.gripper_closed(t), t=t)
+        # a tuple of floats, as the loop reads it (an array would be built and read back)
+        return LeaderSample(position=self.position_tuple(t), gripper_closed=self.gripper_closed(t),
+                            t=t)  # fmt: skip
