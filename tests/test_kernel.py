@@ -185,18 +185,29 @@ def moving_centers(base, k, dt):
     return pos, vel, acc
 
 
+def tremor(refs, rms=0.002, seed=5):
+    """The references with 9-Hz tremor of `rms` per axis [m] added (sandbox/leader/operator.py)."""
+    from sandbox.leader.operator import Tremor
+
+    shake = Tremor(rms, 9.0, 0.002, seed=seed)
+    return refs + np.array([shake.next() for _ in refs])
+
+
 @needs_kernel
+@pytest.mark.parametrize("intention_filter", ["lowpass-hysteresis", "none"])
 @pytest.mark.parametrize("method", ["ia-acbf", "cbf", "apf", "none"])
 @pytest.mark.parametrize("n_boundaries", [1, 4, 16])
-def test_c_and_python_agree_on_every_tick(n_boundaries, method):
+def test_c_and_python_agree_on_every_tick(n_boundaries, method, intention_filter):
     trace = safety_trace(n_boundaries, steps=2200)
     refs = scenario_references(trace)
-    config = SafetyConfig(method=method)
+    if intention_filter != "none":  # the filter has something to filter
+        refs = tremor(refs)
+    config = SafetyConfig(method=method, intention_filter=intention_filter)
     py, c = pair(config, trace.boundaries, refs[0], trace.dt)
     base = np.array([b.center for b in trace.boundaries])
     names = [b.name for b in trace.boundaries]
     paths: dict[str, int] = {}
-    max_delta_h = 0.0
+    max_delta_h, held = 0.0, 0
     for k, p_ref in enumerate(refs):
         # the follower: unknown on some ticks, near the proxy (E1) or far from it on others
         if k % 7 in (0, 1):
@@ -227,6 +238,15 @@ def test_c_and_python_agree_on_every_tick(n_boundaries, method):
         if k == 2800:  # a barrier that assumes another mass than the proxy's
             for layer in (py, c):
                 layer.update_config(layer.config.replace(proxy_mass=3.0, barrier_mass=1.0))
+        if k == 2450:  # the intention filter's parameters, and switched mid-run
+            for layer in (py, c):
+                layer.update_config(layer.config.replace(
+                    intention_filter_hz=3.0, h_ref_hysteresis=0.001,
+                    intention_filter="none" if intention_filter != "none" else
+                    "lowpass-hysteresis"))  # fmt: skip
+        if k == 2750:  # forgets the filters' state
+            for layer in (py, c):
+                layer.reset(layer.position)
         if k in (500, 1500):  # every boundary but the first grows (a held ball), then not
             for layer in (py, c):
                 for name in names[1:]:
@@ -238,7 +258,12 @@ def test_c_and_python_agree_on_every_tick(n_boundaries, method):
         assert_same_result(out_py, out_c, (k, method), public=k % 10 == 0)
         paths[out_py.solve_path] = paths.get(out_py.solve_path, 0) + 1
         max_delta_h = max(max_delta_h, out_c.delta_h[0])
+        # Event 2 held past h_ref by the hysteresis (h~ is reported after Delta h moved by k)
+        held += int(any(e and h > config.h_ref + 2e-4 for e, h in
+                        zip(out_c.events.e2, out_c.h_tilde, strict=True)))  # fmt: skip
     assert_same_state(py, c)
+    if intention_filter != "none" and method in ("ia-acbf", "cbf"):
+        assert held > 10  # the hysteresis acted
     if method in ("ia-acbf", "cbf"):  # every way of solving the QP was taken
         assert paths.get("free", 0) and paths.get("closed-form", 0) and paths.get("osqp", 0)
     if method == "ia-acbf":  # the adaptation happened

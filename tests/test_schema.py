@@ -111,7 +111,8 @@ def loader_keys(layout: Layout, prefix: str = "") -> dict[str, dict[str, Any]]:
             names = config.field_names() if isinstance(value, Safety) else config.ADAPTATION_FIELDS
             hints = config.SafetyConfig.__annotations__
             for name in names:
-                methods = {"method": config.METHODS, "framework": config.FRAMEWORKS}
+                methods = {"method": config.METHODS, "framework": config.FRAMEWORKS,
+                           "intention_filter": config.INTENTION_FILTERS}  # fmt: skip
                 keys[f"{path}.{name}"] = {
                     "only_for": {}, "required": False, "required_for": set(),
                     "allowed": set(methods[name]) if name in methods else None,

@@ -51,6 +51,9 @@
 enum { METHOD_IA_ACBF, METHOD_CBF, METHOD_APF, METHOD_NONE };
 static const char *const METHOD_NAMES[] = {"ia-acbf", "cbf", "apf", "none"};
 #define N_METHODS 4
+enum { FILTER_NONE, FILTER_LOWPASS_HYSTERESIS };
+static const char *const INTENTION_FILTER_NAMES[] = {"none", "lowpass-hysteresis"};
+#define N_INTENTION_FILTERS 2
 enum { PATH_FREE, PATH_CLOSED_FORM, PATH_SOLVER };  /* PATH_SOLVER: Python takes over */
 
 /* The items of the result tuple of a tick, in order; their names are RESULT_FIELDS. */
@@ -78,12 +81,17 @@ typedef struct {
     double alpha1, alpha2;     /* [1/s] */
     int has_u_max;             /* u_max is not None */
     double u_max;              /* [N] */
-    double p_ref, h_ref, u_ref1, u_ref2, apf_gain, apf_influence;
+    double p_ref, h_ref, u_ref1, u_ref2;
+    int intention_filter;       /* FILTER_* */
+    double intention_filter_hz; /* [Hz] */
+    double h_ref_hysteresis;    /* [m] */
+    double apf_gain, apf_influence;
     int fast_path;
 } Config;
 
 /* How configure reads a Config member from its keyword argument. */
-enum FieldKind { FIELD_METHOD, FIELD_DOUBLE, FIELD_OPTIONAL_DOUBLE, FIELD_FLAG };
+enum FieldKind { FIELD_METHOD, FIELD_INTENTION_FILTER, FIELD_DOUBLE, FIELD_OPTIONAL_DOUBLE,
+                 FIELD_FLAG };
 typedef struct {
     const char *name;
     enum FieldKind kind;
@@ -112,6 +120,9 @@ static const ConfigField CONFIG[] = {
     DOUBLE_FIELD(h_ref),
     DOUBLE_FIELD(u_ref1),
     DOUBLE_FIELD(u_ref2),
+    {"intention_filter", FIELD_INTENTION_FILTER, offsetof(Config, intention_filter), 0},
+    DOUBLE_FIELD(intention_filter_hz),
+    DOUBLE_FIELD(h_ref_hysteresis),
     DOUBLE_FIELD(apf_gain),
     DOUBLE_FIELD(apf_influence),
     FLAG_FIELD(fast_path),
@@ -136,7 +147,7 @@ typedef struct {
     double h_tilde;    /* h~ at the current state [m] */
     double normal[3];  /* n_c, centre to proxy after a coasting step */
     double h_new;      /* h~ at the new position, with the new Delta h [m] */
-    int e2, interaction;
+    int e2, interaction; /* e2 is also last tick's, for the hysteresis */
 } BoundaryState;
 
 /* A row in force (enabled), gathered for the QP. */
@@ -156,6 +167,10 @@ typedef struct {
     double model_mass;  /* the mass the barrier rows assume: barrier_mass, else proxy_mass */
     double mff;         /* the M_p a_r feed-forward of eq. (10): proxy_mass or 0 */
     double filter_gain; /* of the reference filter, 1 - exp(-2 pi f dt) */
+    double event_gain;  /* of the intention filter, intention.lowpass_gain */
+    double h_release;   /* h_ref + h_ref_hysteresis [m] */
+    /* the intention filter: u_no and u_p low-passed [N] */
+    double u_no_lowpass[3], u_p_lowpass[3];
     /* the proxy */
     double p[3], v[3];
     /* the reference filter: last sample, filtered velocity and acceleration */
@@ -502,6 +517,17 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
         bd->h_new = sqrt(dx * dx + dy * dy + dz * dz) - bd->radius;
     }
 
+    /* intention.lowpass3 on u_no and u_p, every tick (a switch finds them settled); with
+     * lowpass-hysteresis, Events 3-4 are evaluated on them. */
+    const double g = k->event_gain;
+    for (int j = 0; j < 3; j++) {
+        k->u_no_lowpass[j] = k->u_no_lowpass[j] + g * (u_no[j] - k->u_no_lowpass[j]);
+        k->u_p_lowpass[j] = k->u_p_lowpass[j] + g * (u_safe[j] - k->u_p_lowpass[j]);
+    }
+    const int filtered = k->cfg.intention_filter == FILTER_LOWPASS_HYSTERESIS;
+    const double *u_n = filtered ? k->u_no_lowpass : u_no;
+    const double *u_s = filtered ? k->u_p_lowpass : u_safe;
+
     /* intention.detect: E1 (14), E3 (16), E4 (17) with rho = u_p . u_no / ||u_no||^2. */
     int e1 = 1;
     if (k->has_follower) {
@@ -509,20 +535,23 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
                      gz = p[2] - k->p_follower[2];
         e1 = gx * gx + gy * gy + gz * gz <= k->cfg.p_ref * k->cfg.p_ref;
     }
-    const double norm2 = u_no[0] * u_no[0] + u_no[1] * u_no[1] + u_no[2] * u_no[2];
+    const double norm2 = u_n[0] * u_n[0] + u_n[1] * u_n[1] + u_n[2] * u_n[2];
     const double rho =
-        norm2 > 0.0 ? (u_safe[0] * u_no[0] + u_safe[1] * u_no[1] + u_safe[2] * u_no[2]) / norm2
-                    : 1.0;
+        norm2 > 0.0 ? (u_s[0] * u_n[0] + u_s[1] * u_n[1] + u_s[2] * u_n[2]) / norm2 : 1.0;
     const int e3 = norm2 >= k->cfg.u_ref1 * k->cfg.u_ref1;
     const int e4 = rho <= k->cfg.u_ref2;
 
-    /* E2 (15) and the transient intention per boundary; a disabled boundary is never
-     * interacted with. Then the quantification and adaptation. */
+    /* E2 (15), held while h~ <= h_release with lowpass-hysteresis, and the transient
+     * intention per boundary; a disabled boundary is never interacted with. Then the
+     * quantification and adaptation. */
     const int adapt = k->cfg.method == METHOD_IA_ACBF;
     int changed = 0;
     for (Py_ssize_t i = 0; i < k->n; i++) {
         BoundaryState *bd = &k->bd[i];
-        bd->e2 = bd->h_new <= k->cfg.h_ref;
+        if (filtered)
+            bd->e2 = bd->h_new <= k->cfg.h_ref || (bd->e2 && bd->h_new <= k->h_release);
+        else
+            bd->e2 = bd->h_new <= k->cfg.h_ref;
         bd->interaction = e1 && e3 && e4 && bd->e2 && bd->enabled;
         update_intention(bd, dt, adapt);
         changed |= bd->delta_h != bd->delta_h_start;
@@ -651,6 +680,20 @@ read_config_field(const ConfigField *field, PyObject *value, Config *cfg)
                      value);
         return -1;
     }
+    case FIELD_INTENTION_FILTER: {
+        const char *name = PyUnicode_Check(value) ? PyUnicode_AsUTF8(value) : NULL;
+        if (name == NULL && PyErr_Occurred())
+            return -1;
+        for (int m = 0; name != NULL && m < N_INTENTION_FILTERS; m++) {
+            if (strcmp(name, INTENTION_FILTER_NAMES[m]) == 0) {
+                *(int *)at = m;
+                return 0;
+            }
+        }
+        PyErr_Format(PyExc_ValueError,
+                     "intention_filter must be one of none, lowpass-hysteresis, got %R", value);
+        return -1;
+    }
     case FIELD_FLAG: {
         int flag = PyObject_IsTrue(value);
         if (flag < 0)
@@ -717,6 +760,8 @@ Kernel_configure(KernelObject *self, PyObject *args, PyObject *kwds)
     self->model_mass = model_mass;
     self->mff = cfg.reference_acceleration ? cfg.proxy_mass : 0.0;
     self->filter_gain = 1.0 - exp(-2.0 * M_PI * cfg.reference_filter_hz * self->dt);
+    self->event_gain = 1.0 - exp(-2.0 * M_PI * cfg.intention_filter_hz * self->dt);
+    self->h_release = cfg.h_ref + cfg.h_ref_hysteresis;
     self->configured = 1;
     self->pending = 0;
     Py_RETURN_NONE;
@@ -899,7 +944,8 @@ Kernel_set_state(KernelObject *self, PyObject *const *args, Py_ssize_t nargs)
 PyDoc_STRVAR(reset_doc,
 "reset(position)\n"
 "--\n\n"
-"Put the proxy at rest at position [m] and forget the reference history.");
+"Put the proxy at rest at position [m] and forget the reference history and the\n"
+"intention filter's (its low-passed inputs and Event 2's hysteresis).");
 
 static PyObject *
 Kernel_reset(KernelObject *self, PyObject *position)
@@ -912,6 +958,10 @@ Kernel_reset(KernelObject *self, PyObject *position)
     self->has_p_ref_prev = 0;
     memset(self->v_ref, 0, sizeof self->v_ref);
     memset(self->a_ref, 0, sizeof self->a_ref);
+    memset(self->u_no_lowpass, 0, sizeof self->u_no_lowpass);
+    memset(self->u_p_lowpass, 0, sizeof self->u_p_lowpass);
+    for (Py_ssize_t i = 0; i < self->n; i++)
+        self->bd[i].e2 = 0;
     self->pending = 0;
     Py_RETURN_NONE;
 }

@@ -15,10 +15,12 @@ from typing import Any, Literal, NamedTuple
 from sandbox.errors import ConfigError
 
 Method = Literal["ia-acbf", "cbf", "apf", "none"]
+IntentionFilter = Literal["none", "lowpass-hysteresis"]
 Framework = Literal["proxy", "direct"]
 
 METHODS: tuple[str, ...] = ("ia-acbf", "cbf", "apf", "none")
 FRAMEWORKS: tuple[str, ...] = ("proxy", "direct")
+INTENTION_FILTERS: tuple[str, ...] = ("none", "lowpass-hysteresis")
 
 #: Parameters of the intention quantification and adaptation that a boundary may override.
 ADAPTATION_FIELDS: tuple[str, ...] = (
@@ -48,10 +50,11 @@ _NON_NEGATIVE = Range(low=0.0)
 #: field that may be None is checked when it is set. `check_adaptation` checks c1 and c2 (also
 #: for per-boundary values) and that `delta_h_min` and `delta_h_max` are finite, in order.
 FIELD_RANGES: dict[str, Range] = {
-    **dict.fromkeys(("proxy_mass", "reference_filter_hz", "alpha1", "alpha2", "qp_eps"), _POSITIVE),
+    **dict.fromkeys(("proxy_mass", "reference_filter_hz", "alpha1", "alpha2",
+                     "intention_filter_hz", "qp_eps"), _POSITIVE),
     **dict.fromkeys(
-        ("stiffness", "damping", "p_ref", "h_ref", "u_ref1", "u_ref2", "growth_rate",
-         "decay_rate", "learning_gain", "apf_gain", "apf_influence"),
+        ("stiffness", "damping", "p_ref", "h_ref", "u_ref1", "u_ref2", "h_ref_hysteresis",
+         "growth_rate", "decay_rate", "learning_gain", "apf_gain", "apf_influence"),
         _NON_NEGATIVE,
     ),
     "u_max": _POSITIVE,
@@ -92,6 +95,21 @@ class SafetyConfig:
         h_ref: Event 2 boundary threshold, eq. (15) [m]. Paper: 0.0025.
         u_ref1: Event 3 input threshold on ||u_no||, eq. (16) [N]. Paper: 0.5.
         u_ref2: Event 4 threshold on rho = u_p.u_no / ||u_no||^2, eq. (17) [-]. Paper: 0.4.
+        intention_filter: How the events are evaluated. `none`: the paper's eqs. (14)-(17)
+            on this tick's signals, exactly. `lowpass-hysteresis` (ours, the default): Events
+            3 and 4 on u_no and u_p low-passed at `intention_filter_hz`, and Event 2 with
+            hysteresis (held until h~ > h_ref + `h_ref_hysteresis`), so that an operator's
+            tremor (8-12 Hz) neither makes Event 4 flicker nor ends Event 2 while the
+            boundary shrinks (`docs/safety.md`, "Intention detection under tremor").
+        intention_filter_hz: Cut-off of the first-order low-pass filters on u_no and u_p for
+            Events 3-4 with `lowpass-hysteresis` [Hz]. Ours: 1 Hz, a decade below the tremor
+            band (9 Hz attenuated 19 dB), and its 0.16-s lag is a quarter of the 0.6 s the
+            confidence needs to reach c2. Measured: 2 mm of tremor makes Event 4 flip
+            32 times/s with `none`, 0 times/s with 1 Hz.
+        h_ref_hysteresis: Width of Event 2's hysteresis with `lowpass-hysteresis` [m]: a held
+            Event 2 ends at h~ > h_ref + this. Ours: 0.005 (2 h_ref); with 2 mm of tremor
+            the ball task succeeded in 6 of 6 seeds at 0.005 and 6 of 6 at 0.0025, at 3 mm in
+            4 of 6 and 2 of 6, and the objects' boundaries shrank further with 0.005.
         growth_rate: r of the confidence growth, eq. (18) [1/s]. Ours: c reaches c2 = 0.95
             after 0.6 s of continuous interaction, and only 0.92 after 0.5 s.
         decay_rate: D of the confidence decay, eq. (19) [1/s]. Ours: 1 -> c1 in 1 s.
@@ -128,6 +146,9 @@ class SafetyConfig:
     h_ref: float = 0.0025
     u_ref1: float = 0.5
     u_ref2: float = 0.4
+    intention_filter: IntentionFilter = "lowpass-hysteresis"
+    intention_filter_hz: float = 1.0
+    h_ref_hysteresis: float = 0.005
     growth_rate: float = 5.0
     decay_rate: float = 2.3
     learning_gain: float = 8e-5
@@ -143,6 +164,11 @@ class SafetyConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.intention_filter not in INTENTION_FILTERS:
+            raise ConfigError(
+                f"intention_filter must be one of {', '.join(INTENTION_FILTERS)}, "
+                f"got {self.intention_filter!r}"
+            )
         if self.framework not in FRAMEWORKS:
             raise ConfigError(
                 f"framework must be one of {', '.join(FRAMEWORKS)}, got {self.framework!r}"

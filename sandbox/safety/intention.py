@@ -1,6 +1,10 @@
 """IA-ACBF: intention detection (eqs. 14-17), quantification (18-19) and adaptation (20-21).
 
 Everything here is per boundary and vectorised over the n boundaries.
+
+`detect` evaluates the paper's events, and, for `SafetyConfig.intention_filter`
+`lowpass-hysteresis` (ours), Event 2 with a release threshold above h_ref on inputs the
+caller low-passes with `lowpass3` (`docs/safety.md`, "Intention detection under tremor").
 """
 
 from __future__ import annotations
@@ -15,7 +19,8 @@ class Events(NamedTuple):
 
     Attributes:
         e1: Proxy and follower synchronised, ||p_p - p_f|| <= p_ref, eq. (14).
-        e2: Per boundary: proxy near boundary i, h~_i <= h_ref, eq. (15).
+        e2: Per boundary: proxy near boundary i, h~_i <= h_ref, eq. (15) (with hysteresis:
+            or E2_i held last tick and h~_i <= h_release).
         e3: Operator input effective, ||u_no|| >= u_ref1, eq. (16).
         e4: Operator input constrained, rho <= u_ref2, eq. (17).
         rho: u_p . u_no / ||u_no||^2, the share of u_no that survives the filter
@@ -46,8 +51,14 @@ def detect(
     h_ref: float,
     u_ref1: float,
     u_ref2: float,
+    e2_held: Sequence[bool] | None = None,
+    h_release: float = 0.0,
 ) -> Events:
     """Evaluate Events 1-4 (eqs. 14-17).
+
+    With `e2_held`, Event 2 has hysteresis: it holds when h~_i <= h_ref, and stays held while
+    h~_i <= h_release (a tremor that pulls the proxy out by less than h_release - h_ref does
+    not end it). Without, it is eq. (15).
 
     Args:
         p_proxy: (3,) proxy position [m].
@@ -59,6 +70,8 @@ def detect(
         h_ref: Event 2 threshold [m].
         u_ref1: Event 3 threshold [N].
         u_ref2: Event 4 threshold [-].
+        e2_held: n values of Event 2 at the previous tick; None: no hysteresis.
+        h_release: With `e2_held`: the threshold at which a held Event 2 ends [m], >= h_ref.
 
     Returns:
         The events.
@@ -71,12 +84,51 @@ def detect(
     nx, ny, nz = u_nominal
     norm2 = nx * nx + ny * ny + nz * nz
     rho = (u_safe[0] * nx + u_safe[1] * ny + u_safe[2] * nz) / norm2 if norm2 > 0.0 else 1.0
+    if e2_held is None:
+        e2 = tuple(h <= h_ref for h in h_tilde)
+    else:
+        pairs = zip(h_tilde, e2_held, strict=True)
+        e2 = tuple(h <= h_ref or (held and h <= h_release) for h, held in pairs)
     return Events(
         e1=bool(e1),
-        e2=tuple(h <= h_ref for h in h_tilde),
+        e2=e2,
         e3=norm2 >= u_ref1 * u_ref1,
         e4=rho <= u_ref2,
         rho=rho,
+    )
+
+
+def lowpass_gain(cutoff_hz: float, dt: float) -> float:
+    """Gain g of the first-order low-pass filter y_k = y_{k-1} + g (x_k - y_{k-1}).
+
+    g = 1 - exp(-2 pi f_c dt): the exact discretisation of 1 / (1 + s / (2 pi f_c)) for an
+    input held over each tick. Its step response from 0 is 1 - exp(-2 pi f_c k dt) after k
+    ticks; at f >> f_c it attenuates by about f_c / f (1 Hz: 9 Hz tremor by 19 dB).
+
+    Args:
+        cutoff_hz: Cut-off f_c [Hz], > 0.
+        dt: Tick [s], > 0.
+    """
+    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt)
+
+
+def lowpass3(
+    previous: Sequence[float], sample: Sequence[float], gain: float
+) -> tuple[float, float, float]:
+    """One tick of the first-order low-pass filter of `lowpass_gain` on a 3-vector.
+
+    Args:
+        previous: (3,) the filter's output at the previous tick.
+        sample: (3,) this tick's input.
+        gain: g of `lowpass_gain`.
+
+    Returns:
+        (3,) y_k = y_{k-1} + g (x_k - y_{k-1}).
+    """
+    return (
+        previous[0] + gain * (sample[0] - previous[0]),
+        previous[1] + gain * (sample[1] - previous[1]),
+        previous[2] + gain * (sample[2] - previous[2]),
     )
 
 

@@ -52,7 +52,13 @@ import numpy as np
 from sandbox._extensions import optional_extension
 from sandbox.safety.apf import repulsion
 from sandbox.safety.barrier import BarrierRows, barrier_rows
-from sandbox.safety.intention import AdaptationParams, IntentionState, detect
+from sandbox.safety.intention import (
+    AdaptationParams,
+    IntentionState,
+    detect,
+    lowpass3,
+    lowpass_gain,
+)
 from sandbox.safety.qp import solve_without_osqp
 
 #: The items of a tick's result tuple, in order: the `StepResult` fields, with the events
@@ -91,15 +97,21 @@ CONFIG_FIELDS: tuple[str, ...] = (
     "h_ref",
     "u_ref1",
     "u_ref2",
+    "intention_filter",
+    "intention_filter_hz",
+    "h_ref_hysteresis",
     "apf_gain",
     "apf_influence",
     "fast_path",
 )
 
 _METHODS = ("ia-acbf", "cbf", "apf", "none")
+_INTENTION_FILTERS = ("none", "lowpass-hysteresis")
 _DOUBLE_FIELDS = ("stiffness", "damping", "reference_filter_hz", "alpha1", "alpha2", "p_ref",
-                  "h_ref", "u_ref1", "u_ref2", "apf_gain", "apf_influence")  # fmt: skip
+                  "h_ref", "u_ref1", "u_ref2", "apf_gain", "apf_influence",
+                  "intention_filter_hz", "h_ref_hysteresis")  # fmt: skip
 _ZERO3 = (0.0, 0.0, 0.0)
+_Vec3 = tuple[float, float, float]
 
 
 class _Tick(NamedTuple):
@@ -143,6 +155,9 @@ class PyKernel:
         self._p, self._v = _ZERO3, _ZERO3
         self._p_ref_prev: tuple[float, float, float] | None = None
         self._v_ref, self._a_ref = _ZERO3, _ZERO3
+        # `intention_filter`: u_no and u_p low-passed [N], and each boundary's last Event 2
+        self._u_lowpass: tuple[_Vec3, _Vec3] = (_ZERO3, _ZERO3)
+        self._e2 = [False] * n
         self._pending: _Tick | None = None
 
     # -- configuration and state ---------------------------------------------------------
@@ -165,6 +180,10 @@ class PyKernel:
         method = config["method"]
         if method not in _METHODS:
             raise ValueError(f"method must be one of {', '.join(_METHODS)}, got {method!r}")
+        intention_filter = config["intention_filter"]
+        if intention_filter not in _INTENTION_FILTERS:
+            raise ValueError(f"intention_filter must be one of {', '.join(_INTENTION_FILTERS)}, "
+                             f"got {intention_filter!r}")  # fmt: skip
         proxy_mass = _as_float(config["proxy_mass"])
         barrier_mass = config["barrier_mass"]
         model_mass = proxy_mass if barrier_mass is None else _as_float(barrier_mass)
@@ -185,6 +204,9 @@ class PyKernel:
         self._p_ref, self._h_ref = values["p_ref"], values["h_ref"]
         self._u_ref1, self._u_ref2 = values["u_ref1"], values["u_ref2"]
         self._apf_gain, self._apf_influence = values["apf_gain"], values["apf_influence"]
+        self._filtered_events = intention_filter == "lowpass-hysteresis"
+        self._event_gain = lowpass_gain(values["intention_filter_hz"], self._dt)
+        self._h_release = values["h_ref"] + values["h_ref_hysteresis"]
         self._configured = True
         self._pending = None
 
@@ -231,10 +253,13 @@ class PyKernel:
         self._pending = None
 
     def reset(self, position: Sequence[float]) -> None:
-        """Put the proxy at rest at `position` [m] and forget the reference history."""
+        """Put the proxy at rest at `position` [m] and forget the reference history and the
+        intention filter's (its low-passed inputs and Event 2's hysteresis)."""
         self._p = _vec3(position, "position")
         self._v = _ZERO3
         self._p_ref_prev, self._v_ref, self._a_ref = None, _ZERO3, _ZERO3
+        self._u_lowpass = (_ZERO3, _ZERO3)
+        self._e2 = [False] * self._n
         self._pending = None
 
     def intention(self) -> tuple[tuple, tuple, tuple, tuple, tuple]:
@@ -419,6 +444,7 @@ class PyKernel:
         Delta h (eqs. 18-21), and the result tuple."""
         self._pending = None
         dt, s, u_no = self._dt, self._dt / self._proxy_mass, tick.u_nominal
+        u_safe = (u_p[0], u_p[1], u_p[2])
         (px, py, pz), (vx, vy, vz) = self._p, self._v
         vx, vy, vz = vx + s * u_p[0], vy + s * u_p[1], vz + s * u_p[2]  # semi-implicit Euler
         px, py, pz = px + dt * vx, py + dt * vy, pz + dt * vz
@@ -428,11 +454,22 @@ class PyKernel:
         for (cx, cy, cz), r in zip(self._centers, tick.radii, strict=True):
             dx, dy, dz = px - cx, py - cy, pz - cz  # products, not ** 2 (libm pow: 1 ulp off)
             h_new.append(math.sqrt(dx * dx + dy * dy + dz * dz) - r)
-        events = detect(
-            p_proxy=self._p, p_follower=tick.p_follower, h_tilde=h_new, u_nominal=u_no,
-            u_safe=u_p, p_ref=self._p_ref, h_ref=self._h_ref, u_ref1=self._u_ref1,
-            u_ref2=self._u_ref2,
-        )  # fmt: skip
+        g = self._event_gain  # filters updated every tick, so that a switch finds them settled
+        u_no_f, u_p_f = self._u_lowpass = (lowpass3(self._u_lowpass[0], u_no, g),
+                                           lowpass3(self._u_lowpass[1], u_safe, g))  # fmt: skip
+        if self._filtered_events:  # Events 3-4 below the tremor band, Event 2 with hysteresis
+            events = detect(
+                p_proxy=self._p, p_follower=tick.p_follower, h_tilde=h_new, u_nominal=u_no_f,
+                u_safe=u_p_f, p_ref=self._p_ref, h_ref=self._h_ref, u_ref1=self._u_ref1,
+                u_ref2=self._u_ref2, e2_held=self._e2, h_release=self._h_release,
+            )  # fmt: skip
+        else:  # the paper's eqs. (14)-(17)
+            events = detect(
+                p_proxy=self._p, p_follower=tick.p_follower, h_tilde=h_new, u_nominal=u_no,
+                u_safe=u_safe, p_ref=self._p_ref, h_ref=self._h_ref, u_ref1=self._u_ref1,
+                u_ref2=self._u_ref2,
+            )  # fmt: skip
+        self._e2 = list(events.e2)
         interaction = events.interaction
         if not all(self._enabled):  # a disabled boundary is never interacted with
             interaction = tuple(i and e for i, e in zip(interaction, self._enabled, strict=True))
@@ -442,7 +479,7 @@ class PyKernel:
         if delta_h != tick.delta_h:  # report h~ with the boundary as it now is
             h_new = [h + new - old for h, new, old in zip(h_new, delta_h, tick.delta_h,
                                                           strict=True)]  # fmt: skip
-        return (u_no, tuple(u_p), self._p, self._v, tuple(h_new), tuple(state.confidence),
+        return (u_no, u_safe, self._p, self._v, tuple(h_new), tuple(state.confidence),
                 delta_h, interaction, *events, qp_ok, solve_path)  # fmt: skip
 
 

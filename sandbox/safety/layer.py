@@ -268,7 +268,8 @@ class SafetyLayer:
         return state
 
     def reset(self, position: np.ndarray | Sequence[float]) -> None:
-        """Put the proxy at rest at `position` and forget the reference history."""
+        """Put the proxy at rest at `position` and forget the reference history and the
+        intention filter's."""
         self._kernel.reset(_vec3(position, "position"))
 
     def set_state(self, position: np.ndarray | Sequence[float],
