@@ -1,0 +1,123 @@
+"""Intention detection under tremor (`SafetyConfig.intention_filter`, docs/safety.md).
+
+The filter's pieces against their definitions: the first-order low-pass filter's step
+response against its closed form, Event 2's hysteresis against a two-threshold state machine
+on random sequences, the configuration's checks; then the shipped ball task with 2 mm of
+tremor, which the paper's events fail and `lowpass-hysteresis` completes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sandbox.errors import ConfigError
+from sandbox.runner import run_scene
+from sandbox.safety import SafetyConfig
+from sandbox.safety.intention import detect, lowpass3, lowpass_gain
+from sandbox.scene import load_scene
+from sandbox.studies.report import scene_path
+
+THRESHOLDS = dict(p_ref=0.02, h_ref=0.0025, u_ref1=0.5, u_ref2=0.4)
+
+
+@settings(max_examples=60, deadline=None)
+@given(cutoff=st.floats(0.05, 50.0), dt=st.sampled_from([0.001, 0.002, 0.01]),
+       step=st.floats(-30.0, 30.0))  # fmt: skip
+def test_lowpass_step_response_is_its_closed_form(cutoff, dt, step):
+    """From rest, a step x gives y_k = x (1 - exp(-2 pi f_c k dt)) on every axis."""
+    g = lowpass_gain(cutoff, dt)
+    assert 0.0 < g < 1.0
+    y = (0.0, 0.0, 0.0)
+    for k in range(1, 400):
+        y = lowpass3(y, (step, -step, 0.5 * step), g)
+        expected = step * (1.0 - math.exp(-2.0 * math.pi * cutoff * k * dt))
+        tol = 1e-12 * abs(step) * k + 1e-15
+        assert y[0] == pytest.approx(expected, rel=0, abs=tol)
+        assert y[1] == pytest.approx(-expected, rel=0, abs=tol)
+        assert y[2] == pytest.approx(0.5 * expected, rel=0, abs=tol)
+
+
+def test_lowpass_attenuates_tremor_as_a_first_order_filter():
+    """A 9-Hz sine through the 1-Hz filter: steady amplitude 1 / sqrt(1 + (9/1)^2), within the
+    tick's discretisation."""
+    dt, f, g = 0.002, 9.0, lowpass_gain(1.0, 0.002)
+    y, peak = (0.0, 0.0, 0.0), 0.0
+    for k in range(5000):
+        x = math.sin(2.0 * math.pi * f * k * dt)
+        y = lowpass3(y, (x, 0.0, 0.0), g)
+        if k > 2500:  # settled: 10 time constants
+            peak = max(peak, abs(y[0]))
+    assert peak == pytest.approx(1.0 / math.sqrt(1.0 + 81.0), rel=0.02, abs=1e-3)
+
+
+def e2_machine(h_values, h_ref, h_release):
+    """Event 2 with hysteresis, written as a state machine: enters at h <= h_ref, leaves
+    at h > h_release."""
+    held, out = False, []
+    for h in h_values:
+        held = h <= h_release if held else h <= h_ref
+        out.append(held)
+    return out
+
+
+def e2_of(h_values, *, h_release=None):
+    held, out = [False], []
+    for h in h_values:
+        events = detect(p_proxy=(0, 0, 0), p_follower=None, h_tilde=(h,),
+                        u_nominal=(1.0, 0, 0), u_safe=(0.1, 0, 0), **THRESHOLDS,
+                        e2_held=None if h_release is None else held,
+                        h_release=0.0 if h_release is None else h_release)  # fmt: skip
+        held = list(events.e2)
+        out.append(events.e2[0])
+    return out
+
+
+@settings(max_examples=80, deadline=None)
+@given(h_values=st.lists(st.floats(-0.002, 0.012), min_size=1, max_size=80),
+       band=st.floats(0.0, 0.008))  # fmt: skip
+def test_event_2_hysteresis_is_the_two_threshold_state_machine(h_values, band):
+    h_ref = THRESHOLDS["h_ref"]
+    assert e2_of(h_values, h_release=h_ref + band) == e2_machine(h_values, h_ref, h_ref + band)
+    # no band: the paper's eq. (15)
+    assert e2_of(h_values, h_release=h_ref) == [h <= h_ref for h in h_values]
+    assert e2_of(h_values) == [h <= h_ref for h in h_values]
+
+
+def test_event_2_is_held_through_an_excursion_and_ends_past_the_release():
+    h = [0.004, 0.002, 0.005, 0.0074, 0.0076, 0.006, 0.0024]
+    assert e2_of(h, h_release=0.0075) == [False, True, True, True, False, False, True]
+
+
+def test_configuration_checks_the_filter():
+    assert SafetyConfig().intention_filter == "lowpass-hysteresis"
+    with pytest.raises(ConfigError, match="intention_filter must be one of none, "
+                                          "lowpass-hysteresis, got 'median'"):  # fmt: skip
+        SafetyConfig(intention_filter="median")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="intention_filter_hz must be > 0, got 0.0"):
+        SafetyConfig(intention_filter_hz=0.0)
+    with pytest.raises(ConfigError, match="h_ref_hysteresis must be >= 0, got -0.001"):
+        SafetyConfig(h_ref_hysteresis=-0.001)
+
+
+@pytest.mark.parametrize("intention_filter", ["none", "lowpass-hysteresis"])
+def test_the_ball_task_under_2_mm_of_tremor(intention_filter):
+    """The shipped ball task with 2 mm RMS of 9-Hz tremor (seed 3): the paper's events never
+    let the objects' boundaries shrink enough to grasp; with the filter the task is done and
+    no obstacle's boundary shrinks."""
+    scene = load_scene(scene_path("ball_classification.yaml"), [
+        "leader.operator.tremor_mm=2", "leader.operator.seed=3",
+        f"safety.intention_filter={intention_filter}"])  # fmt: skip
+    m = run_scene(scene).metrics
+    obstacles = [m["max_delta_h_m"][name] for name in ("pink1", "red2")]
+    objects = [m["max_delta_h_m"][name] for name in ("red1", "pink2")]
+    if intention_filter == "none":
+        assert m["task_success"] is False
+        assert max(objects) < 0.01
+    else:
+        assert m["task_success"] is True
+        assert min(objects) > 0.03
+    assert max(obstacles) <= 1e-3
