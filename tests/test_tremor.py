@@ -93,7 +93,7 @@ def test_event_2_is_held_through_an_excursion_and_ends_past_the_release():
 
 
 def test_configuration_checks_the_filter():
-    assert SafetyConfig().intention_filter == "lowpass-hysteresis"
+    assert SafetyConfig().intention_filter == "none"  # the paper's events
     with pytest.raises(ConfigError, match="intention_filter must be one of none, "
                                           "lowpass-hysteresis, got 'median'"):  # fmt: skip
         SafetyConfig(intention_filter="median")  # type: ignore[arg-type]

@@ -95,12 +95,14 @@ class SafetyConfig:
         h_ref: Event 2 boundary threshold, eq. (15) [m]. Paper: 0.0025.
         u_ref1: Event 3 input threshold on ||u_no||, eq. (16) [N]. Paper: 0.5.
         u_ref2: Event 4 threshold on rho = u_p.u_no / ||u_no||^2, eq. (17) [-]. Paper: 0.4.
-        intention_filter: How the events are evaluated. `none`: the paper's eqs. (14)-(17)
-            on this tick's signals, exactly. `lowpass-hysteresis` (ours, the default): Events
+        intention_filter: How the events are evaluated. `none` (the default): the paper's
+            eqs. (14)-(17) on this tick's signals, exactly. `lowpass-hysteresis` (ours): Events
             3 and 4 on u_no and u_p low-passed at `intention_filter_hz`, and Event 2 with
             hysteresis (held until h~ > h_ref + `h_ref_hysteresis`), so that an operator's
             tremor (8-12 Hz) neither makes Event 4 flicker nor ends Event 2 while the
-            boundary shrinks (`docs/safety.md`, "Intention detection under tremor").
+            boundary shrinks (`docs/safety.md`, "Intention detection under tremor"). Not the
+            default: with the balls moved by up to 1 cm it shrank an obstacle's boundary
+            (by up to 21 mm) in 3 of the first 10 noise-free runs of the sweep.
         intention_filter_hz: Cut-off of the first-order low-pass filters on u_no and u_p for
             Events 3-4 with `lowpass-hysteresis` [Hz]. Ours: 1 Hz, a decade below the tremor
             band (9 Hz attenuated 19 dB), and its 0.16-s lag is a quarter of the 0.6 s the
@@ -146,7 +148,7 @@ class SafetyConfig:
     h_ref: float = 0.0025
     u_ref1: float = 0.5
     u_ref2: float = 0.4
-    intention_filter: IntentionFilter = "lowpass-hysteresis"
+    intention_filter: IntentionFilter = "none"
     intention_filter_hz: float = 1.0
     h_ref_hysteresis: float = 0.005
     growth_rate: float = 5.0
