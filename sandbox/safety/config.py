@@ -102,7 +102,7 @@ class SafetyConfig:
             tremor (8-12 Hz) neither makes Event 4 flicker nor ends Event 2 while the
             boundary shrinks (`docs/safety.md`, "Intention detection under tremor"). Not the
             default: with the balls moved by up to 1 cm it shrank an obstacle's boundary
-            (by up to 21 mm) in 3 of the first 10 noise-free runs of the sweep.
+            (by up to 21 mm) in 6 of 30 noise-free runs of the sweep.
         intention_filter_hz: Cut-off of the first-order low-pass filters on u_no and u_p for
             Events 3-4 with `lowpass-hysteresis` [Hz]. Ours: 1 Hz, a decade below the tremor
             band (9 Hz attenuated 19 dB), and its 0.16-s lag is a quarter of the 0.6 s the
