@@ -46,6 +46,7 @@ SPEC_VERSION = 1
 SPEC_KEYS = ("version", "name", "scene", "runs", "seed", "grid", "random")
 DISTRIBUTIONS = ("jitter", "uniform", "normal")
 OPERATOR_SEED = "leader.operator.seed"
+METHOD_KEY = "safety.method"
 RATES = ("reached_goal", "task_success", "collision_free", "boundary_kept", "obstacles_kept",
          "objects_reached")  # fmt: skip
 FALSE_INTENTION_M = 1e-3  # an obstacle whose boundary shrank by more was (falsely) entered [m]
@@ -518,8 +519,9 @@ def _markdown(spec: SweepSpec, summary: Sequence[dict[str, Any]]) -> str:
 
 
 def _plots(spec: SweepSpec, summary: Sequence[dict[str, Any]], out: Path) -> list[str]:
-    """Each rate against each grid axis (other than the method), one line per method,
-    pooled over the other axes; Wilson intervals as error bars."""
+    """Each rate against each grid axis (but the method's): one line per combination of the
+    other grid values (the method first), Wilson intervals as error bars. With no grid
+    axis but the method, one plot of each rate per method."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -527,45 +529,44 @@ def _plots(spec: SweepSpec, summary: Sequence[dict[str, Any]], out: Path) -> lis
 
     from sandbox.studies.report import save_figure
 
-    method_key = "safety.method"
-    axes = [k for k in spec.grid_keys if k != method_key]
+    axes = [k for k in spec.grid_keys if k != METHOD_KEY] or [METHOD_KEY]
     written = []
     for rate in RATES:
         if all(s[rate] == "" for s in summary):
             continue
         for axis in axes:
-            fig, ax = plt.subplots(figsize=(5.5, 3.8))
-            methods = sorted({str(s.get(method_key, "")) for s in summary})
+            others = sorted((k for k in spec.grid_keys if k != axis),
+                            key=lambda k: k != METHOD_KEY)  # fmt: skip
+            fig, ax = plt.subplots(figsize=(6.0, 4.0))
             xs = list(dict.fromkeys(s[axis] for s in summary))
             numeric = all(_float(x) is not None for x in xs)
             positions = [float(x) for x in xs] if numeric else list(range(len(xs)))
-            for m in methods:
+            lines = list(dict.fromkeys(tuple(s[k] for k in others) for s in summary))
+            for line in lines:
                 ys, lows, highs = [], [], []
                 for x in xs:
-                    group = [s for s in summary if s[axis] == x
-                             and str(s.get(method_key, "")) == m]  # fmt: skip
-                    k = n = 0
-                    for s in group:
-                        if s[rate] == "":
-                            continue
-                        n_s = s["runs"] - s["failed"]
-                        k += round(s[rate] * n_s)
-                        n += n_s
+                    match = [s for s in summary if s[axis] == x and s[rate] != ""
+                             and tuple(s[k] for k in others) == line]  # fmt: skip
+                    n = sum(s["runs"] - s["failed"] for s in match)
+                    k = sum(round(s[rate] * (s["runs"] - s["failed"])) for s in match)
                     low, high = wilson(k, n)
                     p = k / n if n else math.nan
                     ys.append(p)
                     lows.append(p - low if n else 0.0)
                     highs.append(high - p if n else 0.0)
+                label = ", ".join(f"{key.rsplit('.', 1)[-1]}={v}"
+                                  for key, v in zip(others, line, strict=True))  # fmt: skip
                 ax.errorbar(positions, ys, yerr=[lows, highs], marker="o", capsize=3,
-                            label=m or None)  # fmt: skip
+                            label=label or None)  # fmt: skip
             if not numeric:
                 ax.set_xticks(positions, [str(x) for x in xs])
             ax.set_xlabel(axis)
             ax.set_ylabel(rate.replace("_", " ") + " rate")
             ax.set_ylim(-0.05, 1.05)
             ax.grid(alpha=0.3)
-            if len(methods) > 1 or methods[0]:
-                ax.legend(title="method")
+            if others:
+                ax.legend(fontsize=7)
+            ax.set_title(f"{spec.name}: {rate.replace('_', ' ')} (Wilson 95 %)", fontsize=9)
             name = f"{rate}_vs_{re.sub(r'[^A-Za-z0-9]+', '_', axis).strip('_')}.png"
             save_figure(fig, out / name)
             written.append(name)
