@@ -100,9 +100,10 @@ class SafetyConfig:
             3 and 4 on u_no and u_p low-passed at `intention_filter_hz`, and Event 2 with
             hysteresis (held until h~ > h_ref + `h_ref_hysteresis`), so that an operator's
             tremor (8-12 Hz) neither makes Event 4 flicker nor ends Event 2 while the
-            boundary shrinks (`docs/safety.md`, "Intention detection under tremor"). Not the
-            default: with the balls moved by up to 1 cm it shrank an obstacle's boundary
-            (by up to 21 mm) in 6 of 30 noise-free runs of the sweep.
+            boundary shrinks (`docs/safety.md`, "Intention detection under tremor"). On
+            jittered ball layouts it sorts 30/30 up to 2 mm of tremor (`none`: 0/30 at 2 mm)
+            and no obstacle shrinks; not the default yet: the carried ball touches the ball
+            it crosses in 16/30 noise-free runs (`none`: 5/30).
         intention_filter_hz: Cut-off of the first-order low-pass filters on u_no and u_p for
             Events 3-4 with `lowpass-hysteresis` [Hz]. Ours: 1 Hz, a decade below the tremor
             band (9 Hz attenuated 19 dB), and its 0.16-s lag is a quarter of the 0.6 s the
