@@ -340,19 +340,19 @@ def format_serve(result: dict) -> str:
     ])  # fmt: skip
 
 
-def bench_sweep(*, runs: tuple[int, int] = (4, 16), workers: tuple[int, ...] = (1, 2)) -> dict:
+def bench_sweep(*, runs: int = 24, workers: tuple[int, ...] = (1, 2)) -> dict:
     """Sweep throughput and per-run overhead, on Simulation 3's scene (jittered boxes).
 
-    Each backend runs the same sweep twice, with `runs[0]` and `runs[1]` runs; the slope of
-    the wall time over the run count is the cost of one more run and the intercept the
-    start-up (spawning the workers, a local Ray instance). The overhead of a run is its cost
-    on one worker beyond its own ticks (`wall_time_s` of its metrics): reading the scene,
-    building the session, judging, passing the row back, writing it.
+    Each backend and worker count runs the same sweep of `runs` runs. Throughput is runs
+    over the sweep's whole wall time (start-up included: spawning the workers, a local Ray
+    instance with that many CPUs). The overhead of a run is measured in its worker: its
+    wall time beyond its own ticks (`wall_time_s` of its metrics), i.e. reading the scene,
+    building the session, judging; passing the task and the row costs the parent the rest.
 
     Returns:
-        Per backend and worker count: `startup_s`, `per_run_s`, `runs_per_s`, and for one
-        worker `run_ticks_s` and `overhead_s` (and its share of a run); the Ray entry is
-        None when Ray is not installed.
+        Per backend: entries with `workers`, `seconds`, `runs_per_s`, `run_ticks_s` (the
+        median run's ticks), `overhead_s` (median, in the worker) and `overhead_share`; the
+        Ray entry is None when Ray is not installed.
     """
     import tempfile
     from pathlib import Path
@@ -360,35 +360,21 @@ def bench_sweep(*, runs: tuple[int, int] = (4, 16), workers: tuple[int, ...] = (
     from sandbox.paths import SCENES_DIR
     from sandbox.sweep import sweep
 
-    def timed(tmp: Path, n: int, backend: str, w: int) -> tuple[float, float]:
-        spec = tmp / f"bench-{backend}-{w}-{n}.yaml"
+    def line(tmp: Path, backend: str, w: int) -> dict:
+        spec = tmp / f"bench-{backend}-{w}.yaml"
         spec.write_text(
             f"version: 1\nname: {spec.stem}\nscene: {SCENES_DIR / 'sim3_separated.yaml'}\n"
-            f"runs: {n}\nseed: 1\nrandom:\n  objects.o1.position: {{jitter: [0.002, 0.002, 0.0]}}\n"
+            f"runs: {runs}\nseed: 1\nrandom:\n  objects.o1.position: {{jitter: [0.002, 0.002, 0.0]}}\n"
         )  # fmt: skip
         t0 = time.perf_counter()
-        result = sweep(spec, backend=backend, workers=w, out_dir=tmp / "out")
-        elapsed = time.perf_counter() - t0
-        rows = result.rows
-        overheads.extend(float(r["task_s"]) - float(r["wall_time_s"]) for r in rows)
-        return elapsed, float(np.mean([float(r["wall_time_s"]) for r in rows]))
+        rows = sweep(spec, backend=backend, workers=w, out_dir=tmp / "out").rows
+        seconds = time.perf_counter() - t0
+        ticks = float(np.median([float(r["wall_time_s"]) for r in rows]))
+        overhead = float(np.median([float(r["task_s"]) - float(r["wall_time_s"]) for r in rows]))
+        return {"workers": w, "seconds": seconds, "runs_per_s": runs / seconds,
+                "run_ticks_s": ticks, "overhead_s": overhead, "overhead_share": overhead / ticks}  # fmt: skip
 
-    overheads: list[float] = []
-
-    def line(tmp: Path, backend: str, w: int) -> dict:
-        overheads.clear()
-        (t1, _), (t2, ticks) = (timed(tmp, n, backend, w) for n in runs)
-        per_run = (t2 - t1) / (runs[1] - runs[0])
-        in_worker = float(np.median(overheads))
-        entry = {"workers": w, "startup_s": t1 - runs[0] * per_run, "per_run_s": per_run,
-                 "runs_per_s": 1.0 / per_run, "run_ticks_s": ticks,
-                 "in_worker_overhead_s": in_worker}  # fmt: skip
-        if w == 1:  # beyond the ticks: in the worker, and passing the task and its row
-            entry["overhead_s"] = per_run - ticks
-            entry["overhead_share"] = (per_run - ticks) / ticks
-        return entry
-
-    out: dict = {"scene": "sim3_separated.yaml", "runs": list(runs)}
+    out: dict = {"scene": "sim3_separated.yaml", "runs": runs}
     with tempfile.TemporaryDirectory() as folder:
         tmp = Path(folder)
         out["local"] = [line(tmp, "local", w) for w in workers]
@@ -397,30 +383,30 @@ def bench_sweep(*, runs: tuple[int, int] = (4, 16), workers: tuple[int, ...] = (
         except ImportError:
             out["ray"] = None
         else:
-            out["ray"] = [line(tmp, "ray", w) for w in workers[:1]]
-    local = {e["workers"]: e for e in out["local"]}
-    if 1 in local and 2 in local:
-        out["speedup_2_over_1"] = local[2]["runs_per_s"] / local[1]["runs_per_s"]
+            out["ray"] = [line(tmp, "ray", w) for w in workers]
+    for backend in ("local", "ray"):
+        entries = {e["workers"]: e for e in out[backend] or ()}
+        if 1 in entries and 2 in entries:
+            out[f"{backend}_speedup_2_over_1"] = entries[2]["runs_per_s"] / entries[1]["runs_per_s"]
     return out
 
 
 def format_sweep(result: dict) -> str:
-    lines = [f"sweep: {result['scene']} (jittered), {result['runs'][0]} and {result['runs'][1]}"
-             " runs per backend; cost of one more run from the slope"]  # fmt: skip
+    lines = [f"sweep: {result['scene']} (jittered), {result['runs']} runs per line; throughput"
+             " over the whole sweep, start-up included; overhead measured in the worker"]  # fmt: skip
     for backend in ("local", "ray"):
         entries = result.get(backend)
         if entries is None:
             lines.append(f'  {backend:5}  not installed (pip install -e ".[cluster]")')
             continue
         for e in entries:
-            text = (f"  {backend:5} {e['workers']} worker{'s' if e['workers'] > 1 else ' '}  "
-                    f"{e['runs_per_s']:5.2f} runs/s, {e['per_run_s'] * 1e3:6.0f} ms a run, "
-                    f"start-up {e['startup_s']:5.1f} s")  # fmt: skip
-            text += (f"; in the worker {e['in_worker_overhead_s'] * 1e3:3.0f} ms beyond the run's "
-                     f"{e['run_ticks_s'] * 1e3:.0f} ms of ticks")  # fmt: skip
-            if "overhead_s" in e:
-                text += f", in all {e['overhead_s'] * 1e3:.0f} ms ({e['overhead_share']:.1%})"
-            lines.append(text)
-    if "speedup_2_over_1" in result:
-        lines.append(f"  2 workers / 1 worker: {result['speedup_2_over_1']:.2f}x (target 1.8x)")
+            lines.append(
+                f"  {backend:5} {e['workers']} worker{'s' if e['workers'] > 1 else ' '}  "
+                f"{e['runs_per_s']:5.2f} runs/s ({e['seconds']:5.1f} s); a run: "
+                f"{e['run_ticks_s'] * 1e3:4.0f} ms of ticks + {e['overhead_s'] * 1e3:3.0f} ms "
+                f"({e['overhead_share']:.1%})"
+            )  # fmt: skip
+        if f"{backend}_speedup_2_over_1" in result:
+            lines.append(f"  {backend:5} 2 workers / 1: {result[f'{backend}_speedup_2_over_1']:.2f}x"
+                         " (target 1.8x)")  # fmt: skip
     return "\n".join(lines)

@@ -520,8 +520,8 @@ def _markdown(spec: SweepSpec, summary: Sequence[dict[str, Any]]) -> str:
 
 def _plots(spec: SweepSpec, summary: Sequence[dict[str, Any]], out: Path) -> list[str]:
     """Each rate against each grid axis (but the method's): one line per combination of the
-    other grid values (the method first), Wilson intervals as error bars. With no grid
-    axis but the method, one plot of each rate per method."""
+    other grid values (the method first), Wilson intervals as error bars. With the method
+    the only grid axis, each rate against it; with no grid, none."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -529,7 +529,9 @@ def _plots(spec: SweepSpec, summary: Sequence[dict[str, Any]], out: Path) -> lis
 
     from sandbox.studies.report import save_figure
 
-    axes = [k for k in spec.grid_keys if k != METHOD_KEY] or [METHOD_KEY]
+    axes = [k for k in spec.grid_keys if k != METHOD_KEY] or [
+        k for k in spec.grid_keys if k == METHOD_KEY
+    ]
     written = []
     for rate in RATES:
         if all(s[rate] == "" for s in summary):
@@ -604,9 +606,10 @@ def run_local(todo: Sequence[Task], workers: int) -> Iterator[dict[str, Any]]:
         pool.join()
 
 
-def run_ray(todo: Sequence[Task], address: str | None) -> Iterator[dict[str, Any]]:
+def run_ray(todo: Sequence[Task], address: str | None, workers: int | None = None
+            ) -> Iterator[dict[str, Any]]:  # fmt: skip
     """The rows of `todo` as they finish, as Ray tasks (on the cluster at `address`, or a
-    local Ray instance)."""
+    local Ray instance with `workers` CPUs, default all)."""
     try:
         import ray
     except ImportError:
@@ -615,7 +618,8 @@ def run_ray(todo: Sequence[Task], address: str | None) -> Iterator[dict[str, Any
         ) from None
     started = not ray.is_initialized()
     if started:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False,
+        ray.init(address=address, num_cpus=workers if address is None else None,
+                 include_dashboard=False, log_to_driver=False,
                  configure_logging=False)  # fmt: skip
     remote = ray.remote(num_cpus=1)(execute)
     pending = [remote.remote(task) for task in todo]
@@ -705,8 +709,7 @@ def sweep(
     spec = load_spec(spec_path)
     if backend not in ("local", "ray"):
         raise SandboxError(f"--backend must be local or ray, got {backend!r}")
-    workers = workers or os.cpu_count() or 1
-    if workers < 1:
+    if workers is not None and workers < 1:
         raise SandboxError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir) / spec.name
     out.mkdir(parents=True, exist_ok=True)
@@ -725,7 +728,9 @@ def sweep(
     todo = [t for t in tasks(spec) if (t.config, t.run) not in done]
     bar = Progress(len(todo), enabled=progress)
     source: Iterable[dict[str, Any]] = (
-        run_local(todo, workers) if backend == "local" else run_ray(todo, address)
+        run_local(todo, workers or os.cpu_count() or 1)
+        if backend == "local"
+        else run_ray(todo, address, workers)
     )
     t0, interrupted, ran = time.monotonic(), False, 0
     try:
