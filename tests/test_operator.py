@@ -115,3 +115,25 @@ def test_bad_models_are_refused():
     with pytest.raises(ConfigError, match="latency_s must be >= 0 s"):
         HumanOperator(Ramp(), OperatorSpec(latency_s=-1.0), DT)
     assert not OperatorSpec().wraps and OperatorSpec(tremor_mm=0.1).wraps
+
+
+def test_the_operator_at_its_defaults_changes_nothing_bitwise():
+    """Every `leader.operator` key given at its default: the same trace, to the bit, as the
+    scene without the section (Simulation 1's scene, shortened)."""
+    from sandbox.paths import SCENES_DIR
+    from sandbox.runner import run_scene
+    from sandbox.scene import load_scene
+
+    short = ["duration_s=2.0"]
+    plain = run_scene(load_scene(SCENES_DIR / "sim1.yaml", short)).trace.arrays()
+    defaults = [f"leader.operator.{k}={v}" for k, v in
+                (("tremor_mm", 0.0), ("tremor_hz", 9.0), ("latency_s", 0.0),
+                 ("speed_scale", 1.0), ("seed", 123))]  # fmt: skip
+    same = run_scene(load_scene(SCENES_DIR / "sim1.yaml", [*short, *defaults])).trace.arrays()
+    for name in plain:
+        if name not in ("tick_us", "safety_us"):
+            np.testing.assert_array_equal(same[name], plain[name], err_msg=name)
+    shaken = run_scene(
+        load_scene(SCENES_DIR / "sim1.yaml", [*short, "leader.operator.tremor_mm=1"])
+    )
+    assert not np.array_equal(shaken.trace.arrays()["p_reference"], plain["p_reference"])
