@@ -7,6 +7,16 @@ from pathlib import Path
 
 
 def run_study(name: str, out_root: str | Path) -> dict:
-    """Run study `name` (sim1, ...), print its table and write its results under out_root."""
+    """Run study `name` (sim1, ...), print its table and write its results under out_root.
+
+    The studies' scenes leave `safety.intention_filter` at its default; the first line
+    printed says which detection that is (the paper's events, or the tremor-tolerant
+    extension of `docs/safety.md`).
+    """
+    from sandbox.safety import SafetyConfig
+
+    detection = SafetyConfig().intention_filter
+    paper = " (the paper's events, eqs. 14-17)" if detection == "none" else " (docs/safety.md)"
+    print(f"intention detection: {detection}{paper}")
     module = importlib.import_module(f"sandbox.studies.{name}")
     return module.reproduce(Path(out_root) / name)
