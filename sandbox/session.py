@@ -268,6 +268,8 @@ def build_follower(scene: Scene) -> tuple[Follower, World | None]:
         mass_error=spec.mass_error,
         amplitude=disturbance.amplitude if disturbance else 0.0,
         omega=disturbance.omega if disturbance else 1.0,
+        stiffness=spec.stiffness,
+        damping=spec.damping,
     )
     return follower_2d, None
 

@@ -53,6 +53,18 @@ def test_proxy_framework_is_robust_where_the_direct_cbf_is_not(tmp_path, capsys)
     for case in (direct, proxy):
         assert f"{case['mean_error_m']:.4f} ({case['paper']['mean_error_m']:.3f})" in printed
     assert f"reduced by {reduction:.1%}" in printed
+    # the paper's magnitudes: soft nominal gains give its case-2 error within 15 % (a loop
+    # that soft lets the disturbance push the robot off the line), and case 3 comes near
+    # its error only with a follower so soft that it cuts centimetres into an obstacle
+    soft = results["soft_gains"]
+    paper_direct = soft["2"]["paper"]["mean_error_m"]
+    assert abs(soft["2"]["mean_error_m"] - paper_direct) < 0.15 * paper_direct
+    assert soft["2"]["robot_penetrations"] >= 1
+    assert soft["3"]["mean_error_m"] < 0.1 * soft["2"]["mean_error_m"]  # stiff follower
+    assert soft["3s"]["mean_error_m"] > 0.5 * soft["2"]["mean_error_m"]
+    assert soft["3s"]["robot_max_depth_m"] > 0.05  # measured 89.5 mm
+    assert soft["3s"]["proxy_penetrations"] == 0  # the proxy itself still keeps out
+    assert "With soft nominal gains" in printed
 
 
 def test_the_uncertainty_reaches_the_robot_but_not_the_proxy():

@@ -128,6 +128,14 @@ class Point2DFollowerSpec(FollowerSpec):
         Section(Disturbance), default=None,
         doc="External force f_ext = amplitude * sin(omega * t) on each axis",
     )  # fmt: skip
+    stiffness: float = key(
+        positive("N/m"), default=2500.0,
+        doc="K_f of the PD that tracks the proxy (nominal mass 1 kg); 2500: 50 rad/s",
+    )  # fmt: skip
+    damping: float = key(
+        non_negative("N s/m"), default=100.0,
+        doc="D_f of the PD that tracks the proxy; 100: critical damping with 2500 N/m",
+    )  # fmt: skip
 
 
 #: robot -> its follower spec; the `robot` key's allowed values.

@@ -54,20 +54,32 @@ def _penetrations(points: np.ndarray, scene) -> tuple[int, float]:
     return count, depth
 
 
-def reproduce(out: Path) -> dict:
-    """Run the three cases, print the table beside the paper's, write results and plots."""
-    runs: dict[str, RunResult] = {}
-    for case, (_, _, overrides) in CASES.items():
-        runs[case] = run_scene(load_scene(scene_path("sim1.yaml"), overrides))
+#: The paper's magnitudes: soft nominal gains (K_p = 10 N/m, D_p = 6.3 N s/m) bring case 2's
+#: error to the paper's 0.233 m; case 3 reaches the paper's 0.145 m only with a follower as
+#: soft (K_f = 16 N/m, D_f = 8 N s/m, critically damped), which then cuts into an obstacle.
+SOFT = ["safety.stiffness=10", "safety.damping=6.3"]
+SOFT_FOLLOWER = ["follower.stiffness=16", "follower.damping=8"]
+SOFT_CASES = {
+    **{case: (label, uncertainty, [*SOFT, *sets]) for case, (label, uncertainty, sets)
+       in CASES.items()},
+    "3s": ("hierarchical, soft follower (K_f = 16)", "dm = 1, f_ext = 1.5 sin t",
+           [*SOFT, *SOFT_FOLLOWER]),
+}  # fmt: skip
+
+
+def _cases(cases: dict[str, tuple[str, str, list[str]]]) -> tuple[dict, dict[str, RunResult]]:
+    """Run `cases` on the shipped scene; their figures, case 1 the baseline."""
+    runs = {case: run_scene(load_scene(scene_path("sim1.yaml"), overrides))
+            for case, (_, _, overrides) in cases.items()}  # fmt: skip
     base = runs["1"].trace.arrays()["p_follower"]
-    results: dict = {"study": "sim1", "cases": {}}
+    entries: dict = {}
     for case, run in runs.items():
         arrays = run.trace.arrays()
         robot = arrays["p_follower"]
         count, depth = _penetrations(robot, run.scene)
         entry = {
-            "method": CASES[case][0],
-            "uncertainty": CASES[case][1],
+            "method": cases[case][0],
+            "uncertainty": cases[case][1],
             "mean_error_m": float(np.mean(np.linalg.norm(robot - base, axis=1))),
             "robot_penetrations": count,
             "robot_max_depth_m": depth,
@@ -77,13 +89,14 @@ def reproduce(out: Path) -> dict:
         if run.scene.safety.framework == "proxy":
             p_count, p_depth = _penetrations(arrays["p_proxy"], run.scene)
             entry["proxy_penetrations"], entry["proxy_max_depth_m"] = p_count, p_depth
-        entry["paper"] = PAPER.get(case)
-        results["cases"][case] = entry
+        entry["paper"] = PAPER.get(case.rstrip("s"))
+        entries[case] = entry
+    return entries, runs
 
-    header = ["case", "method", "uncertainty", "mean error vs case 1 [m] (paper)",
-              "robot penetrations, max depth (paper)", "proxy penetrations", "reached goal"]  # fmt: skip
+
+def _rows(entries: dict) -> list[list[str]]:
     rows = []
-    for case, e in results["cases"].items():
+    for case, e in entries.items():
         paper = e["paper"]
         err = "baseline" if case == "1" else f"{e['mean_error_m']:.4f}" + (
             f" ({paper['mean_error_m']:.3f})" if paper else "")  # fmt: skip
@@ -93,15 +106,36 @@ def reproduce(out: Path) -> dict:
                  if "proxy_penetrations" in e else "no proxy")  # fmt: skip
         rows.append([case, e["method"], e["uncertainty"], err, pen, proxy,
                      "yes" if e["reached_goal"] else "no"])  # fmt: skip
-    e2, e3 = results["cases"]["2"], results["cases"]["3"]
+    return rows
+
+
+def reproduce(out: Path) -> dict:
+    """Run the three cases, and again with the paper's magnitudes (soft gains), print the
+    tables beside the paper's, write results and plots."""
+    entries, runs = _cases(CASES)
+    soft, _ = _cases(SOFT_CASES)
+    results: dict = {"study": "sim1", "cases": entries, "soft_gains": soft}
+    header = ["case", "method", "uncertainty", "mean error vs case 1 [m] (paper)",
+              "robot penetrations, max depth (paper)", "proxy penetrations", "reached goal"]  # fmt: skip
+    rows, soft_rows = _rows(entries), _rows(soft)
+    e2, e3 = entries["2"], entries["3"]
     reduction = 1.0 - e3["mean_error_m"] / e2["mean_error_m"]
     results["error_reduction"] = reduction
     note = (f"Proxy framework vs classical CBF under uncertainty: mean error reduced by "
             f"{reduction:.1%} (paper: 37.8%).")  # fmt: skip
+    soft_note = ("The paper's magnitudes, nominal K_p = 10 N/m, D_p = 6.3 N s/m (case 1 the "
+                 "baseline again): case 2's error is the paper's; case 3 reaches the paper's "
+                 "error only with a follower as soft (3s), which cuts into an obstacle.")  # fmt: skip
     print("Simulation 1: robustness of the virtual proxy (paper Table I, Fig. 2)")
     print(text_table(header, rows))
     print(note)
-    table_md = "# Simulation 1\n\n" + markdown_table(header, rows) + "\n\n" + note
+    print()
+    print("With soft nominal gains (the paper's magnitudes)")
+    print(text_table(header, soft_rows))
+    print(soft_note)
+    table_md = ("# Simulation 1\n\n" + markdown_table(header, rows) + "\n\n" + note
+                + "\n\n## With soft nominal gains\n\n" + markdown_table(header, soft_rows)
+                + "\n\n" + soft_note)  # fmt: skip
     write_results(out, results, table_md)
     _plot(out, runs)
     print(f"wrote {out}/results.json, table.md, trajectories.png, obstacle_distance.png")
