@@ -259,19 +259,20 @@ def build_follower(scene: Scene) -> tuple[Follower, World | None]:
                                  payload=spec.payload,
                                  yaw=math.radians(spec.gripper_yaw_deg))  # fmt: skip
         return follower, world
-    from sandbox.follower.point2d import Point2DFollower
+    from sandbox.follower.point import PointFollower
 
     assert isinstance(spec, Point2DFollowerSpec)  # the scene's robot picks its spec
     disturbance = spec.disturbance
-    follower_2d = Point2DFollower(
+    follower_point = PointFollower(
         dt=scene.dt,
         mass_error=spec.mass_error,
         amplitude=disturbance.amplitude if disturbance else 0.0,
         omega=disturbance.omega if disturbance else 1.0,
         stiffness=spec.stiffness,
         damping=spec.damping,
+        planar=spec.planar,
     )
-    return follower_2d, None
+    return follower_point, None
 
 
 def _camera_centers(scene: Scene, world: World, follower: Follower,
@@ -421,13 +422,14 @@ class Session:
         if world is not None:
             final = dict(zip(movable, map(np.array, world.object_positions(movable)),
                              strict=True))  # fmt: skip
-        else:  # point2d: nothing moves
+        else:  # a point robot: nothing moves
             final = {o.name: o.position for o in scene.objects if o.movable}
         if self.judge is not None:
             clearance, contact = self.judge.clearance, self.judge.contact
         else:
             p_f = trace.arrays()["p_follower"]
-            clearance = {o.name: point_clearance(p_f, o, planar=True) for o in scene.objects}
+            planar = scene.robot in PLANAR_ROBOTS  # point robots: judged on the tool point
+            clearance = {o.name: point_clearance(p_f, o, planar=planar) for o in scene.objects}
             contact = {name: c < 0.0 for name, c in clearance.items()}
         task_success = None
         if scene.task is not None and scene.task.kind == "sort_halves":

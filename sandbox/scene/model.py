@@ -138,10 +138,20 @@ class Point2DFollowerSpec(FollowerSpec):
     )  # fmt: skip
 
 
+@dataclass(frozen=True, kw_only=True)
+class Point3DFollowerSpec(Point2DFollowerSpec):
+    """A tool point in space behind the proxy (the paper's Simulations 2-3 as it gives them):
+    the double integrator of Simulation 1 in 3-D, its collisions judged between the tool
+    point and the objects' true geometry."""
+
+    planar: ClassVar[bool] = False
+
+
 #: robot -> its follower spec; the `robot` key's allowed values.
 FOLLOWER_SPECS: dict[str, type[FollowerSpec]] = {
     "panda": PandaFollowerSpec,
     "point2d": Point2DFollowerSpec,
+    "point3d": Point3DFollowerSpec,
 }
 ROBOTS: tuple[str, ...] = tuple(FOLLOWER_SPECS)
 PLANAR_ROBOTS: tuple[str, ...] = tuple(r for r, spec in FOLLOWER_SPECS.items() if spec.planar)
@@ -453,7 +463,8 @@ class Scene:
     description: str = key(Text(allow_empty=True), default="", doc="What the scene shows")
     robot: str = key(
         Choice(ROBOTS), default="panda",
-        doc="panda: the PyBullet Franka Panda; point2d: the 2-D double integrator (Sim 1)",
+        doc="panda: the PyBullet Franka Panda; point2d: the 2-D double integrator (Sim 1); "
+        "point3d: a 3-D tool point (Sims 2-3 as the paper gives them)",
     )  # fmt: skip
     rate_hz: float = key(positive("Hz"), default=500.0, doc="Safety and follower rate")
     duration_s: float = key(positive("s"), default=8.0, doc="Length of a headless run")

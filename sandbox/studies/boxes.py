@@ -65,6 +65,8 @@ class BoxStudy:
         paper_reached: Whether each method completes the task in the paper.
         figure: The paper's figure for this layout.
         notes: Lines printed under the table and written to `table.md`.
+        paper_scene_file: The paper's layout as it gives it, for a tool-point robot
+            (`robot: point3d`), run beside the Panda's; None: none.
     """
 
     name: str
@@ -74,6 +76,7 @@ class BoxStudy:
     paper_reached: dict[str, bool]
     figure: str
     notes: tuple[str, ...] = field(default=())
+    paper_scene_file: str | None = None
 
 
 def run_methods(
@@ -107,6 +110,37 @@ def summarize(run: RunResult) -> dict:
     }
 
 
+def _entries(study: BoxStudy, runs: dict[str, RunResult]) -> dict:
+    """Each method's figures beside the paper's."""
+    return {
+        method: {
+            "label": LABELS[method],
+            **summarize(run),
+            "paper": {"max_error_m": study.paper[method],
+                      "reached_goal": study.paper_reached[method]},
+        }
+        for method, run in runs.items()
+    }  # fmt: skip
+
+
+def _rows(entries: dict) -> list[list]:
+    rows = []
+    for e in entries.values():
+        paper = e["paper"]
+        clear = ", ".join(f"{v * 1e3:.1f}" for v in e["min_clearance_m"].values())
+        dh = ", ".join(f"{v * 1e3:.1f}" for v in e["max_delta_h_m"].values())
+        rows.append([
+            e["label"],
+            f"{'yes' if e['reached_goal'] else 'no'} ({'yes' if paper['reached_goal'] else 'no'})",
+            f"{e['max_path_error_m']:.3f}",
+            f"{e['max_tracking_error_m']:.3f} ({paper['max_error_m']:.3f})",
+            e["collisions"],
+            clear,
+            dh,
+        ])  # fmt: skip
+    return rows
+
+
 def reproduce_boxes(study: BoxStudy, out: Path) -> dict:
     """Run the three methods on the study's scene, print the table, write results and plots.
 
@@ -123,16 +157,8 @@ def reproduce_boxes(study: BoxStudy, out: Path) -> dict:
         "study": study.name,
         "scene": study.scene_file,
         "geometry": geometry(scene),
-        "methods": {},
+        "methods": _entries(study, runs),
     }
-    for method, run in runs.items():
-        entry = {"label": LABELS[method], **summarize(run)}
-        entry["paper"] = {
-            "max_error_m": study.paper[method],
-            "reached_goal": study.paper_reached[method],
-        }
-        results["methods"][method] = entry
-
     header = [
         "method",
         "reached goal (paper)",
@@ -142,20 +168,16 @@ def reproduce_boxes(study: BoxStudy, out: Path) -> dict:
         "clearance o1, o2 [mm]",
         "max delta h [mm]",
     ]
-    rows = []
-    for e in results["methods"].values():
-        paper = e["paper"]
-        clear = ", ".join(f"{v * 1e3:.1f}" for v in e["min_clearance_m"].values())
-        dh = ", ".join(f"{v * 1e3:.1f}" for v in e["max_delta_h_m"].values())
-        rows.append([
-            e["label"],
-            f"{'yes' if e['reached_goal'] else 'no'} ({'yes' if paper['reached_goal'] else 'no'})",
-            f"{e['max_path_error_m']:.3f}",
-            f"{e['max_tracking_error_m']:.3f} ({paper['max_error_m']:.3f})",
-            e["collisions"],
-            clear,
-            dh,
-        ])  # fmt: skip
+    rows = _rows(results["methods"])
+    paper_rows: list[list] = []
+    if study.paper_scene_file is not None:
+        paper_runs = run_methods(scene_path(study.paper_scene_file))
+        results["paper_layout"] = {
+            "scene": study.paper_scene_file,
+            "geometry": geometry(paper_runs[METHODS[0]].scene),
+            "methods": _entries(study, paper_runs),
+        }
+        paper_rows = _rows(results["paper_layout"]["methods"])
     notes = [
         "Max path error: distance from the follower's tool point to the operator's line "
         "(SPEC section 8). Max tracking error: distance to the operator's reference at the "
@@ -163,11 +185,17 @@ def reproduce_boxes(study: BoxStudy, out: Path) -> dict:
         "CBF figure in Simulation 2 does.",
         *study.notes,
     ]
-    print(f"{study.title} (paper {study.figure})")
+    print(f"{study.title} (paper {study.figure}): the Panda, adapted layout ({study.scene_file})")
     print(text_table(header, rows))
+    table_md = f"# {study.title}\n\n## The Panda, adapted layout\n\n" + markdown_table(header, rows)
+    if paper_rows:
+        title = f"The paper's layout, a tool-point robot ({study.paper_scene_file})"
+        print(f"\n{title}")
+        print(text_table(header, paper_rows))
+        table_md += f"\n\n## {title}\n\n" + markdown_table(header, paper_rows)
     for note in notes:
         print(note)
-    table_md = f"# {study.title}\n\n" + markdown_table(header, rows) + "\n\n" + "\n\n".join(notes)
+    table_md += "\n\n" + "\n\n".join(notes)
     write_results(out, results, table_md)
     plot(out, study, runs)
     print(f"wrote {out}/results.json, table.md, " + ", ".join(PLOTS))

@@ -19,6 +19,7 @@ STUDY = BoxStudy(
     scene_file="sim2_crowded.yaml",
     paper={"ia-acbf": 0.049, "apf": 0.095, "cbf": 0.189},
     paper_reached={"ia-acbf": True, "apf": True, "cbf": False},
+    paper_scene_file="sim2_paper.yaml",
     figure="Fig. 4",
     notes=(
         "Paper: the classical CBF is trapped in a local minimum; IA-ACBF's maximum error is "

@@ -18,6 +18,7 @@ STUDY = BoxStudy(
     scene_file="sim3_separated.yaml",
     paper={"ia-acbf": 0.041, "cbf": 0.048, "apf": 0.070},
     paper_reached={"ia-acbf": True, "cbf": True, "apf": True},
+    paper_scene_file="sim3_paper.yaml",
     figure="Fig. 5",
     notes=(
         "Paper: all three methods complete the task; IA-ACBF's maximum error is 14.6% below "

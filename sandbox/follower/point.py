@@ -1,9 +1,11 @@
-"""The 2-D double integrator of the paper's Simulation 1, eqs. (22)-(23).
+"""Point robots: the double integrator of the paper's Simulation 1, eqs. (22)-(23).
 
     x_ddot = u / m + f_ext,    m = m_bar + Delta m,    m_bar = 1 kg,
 
-in the x-y plane (z stays 0). Every controller knows only the nominal mass m_bar; the mass
-error and the disturbance f_ext = amplitude sin(omega t) (on x and y) are the uncertainty.
+in the x-y plane (`point2d`: z stays 0), or in space (`point3d`: the tool point of the
+paper's Simulations 2-3, which its figures describe). Every controller knows only the
+nominal mass m_bar; the mass error and the disturbance f_ext = amplitude sin(omega t) (on x
+and y) are the uncertainty.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 NOMINAL_MASS = 1.0  # m_bar [kg]
 
 
-class Point2DFollower:
+class PointFollower:
     """Double integrator with mass error and a sinusoidal disturbance.
 
     In the proxy framework it tracks the proxy with a PD law on the nominal model,
@@ -33,6 +35,7 @@ class Point2DFollower:
         damping: D_f [N s/m]; 100 is critical damping on the nominal mass.
         substeps: Integration substeps per control period (the plant is simulated finer
             than it is controlled; the input is held).
+        planar: In the x-y plane (z held at 0); False: in space.
     """
 
     def __init__(
@@ -45,12 +48,14 @@ class Point2DFollower:
         stiffness: float = 2500.0,
         damping: float = 100.0,
         substeps: int = 4,
+        planar: bool = True,
     ) -> None:
         self.dt = dt
         self.mass = NOMINAL_MASS + mass_error
         self.amplitude, self.omega = amplitude, omega
         self.stiffness, self.damping = stiffness, damping
         self.substeps = substeps
+        self.planar = planar
         self.t = 0.0
         self._force = np.zeros(3)
         self.reset(np.zeros(3))
@@ -63,7 +68,8 @@ class Point2DFollower:
 
     def reset(self, tool_point: np.ndarray) -> None:
         self._p = np.array(tool_point, dtype=float)
-        self._p[2] = 0.0
+        if self.planar:
+            self._p[2] = 0.0
         self._v = np.zeros(3)
         self._force = np.zeros(3)
         self.t = 0.0
@@ -71,11 +77,13 @@ class Point2DFollower:
     def command(self, p_target: Sequence[float], v_target: Sequence[float]) -> None:
         self._force = (self.stiffness * (np.asarray(p_target) - self._p)
                        + self.damping * (np.asarray(v_target) - self._v))  # fmt: skip
-        self._force[2] = 0.0
+        if self.planar:
+            self._force[2] = 0.0
 
     def command_acceleration(self, a_tool: np.ndarray) -> None:
         self._force = NOMINAL_MASS * np.asarray(a_tool, dtype=float)
-        self._force[2] = 0.0
+        if self.planar:
+            self._force[2] = 0.0
 
     def disturbance(self, t: float) -> float:
         """f_ext(t) on each of x and y; eq. (22) adds it to the acceleration [m/s^2]."""
