@@ -16,8 +16,9 @@ from hypothesis import strategies as st
 
 from sandbox.errors import ConfigError
 from sandbox.runner import run_scene
-from sandbox.safety import SafetyConfig
+from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
 from sandbox.safety.intention import detect, lowpass3, lowpass_gain
+from sandbox.safety.kernel import KERNEL_AVAILABLE
 from sandbox.scene import load_scene
 from sandbox.studies.report import scene_path
 
@@ -90,6 +91,47 @@ def test_event_2_hysteresis_is_the_two_threshold_state_machine(h_values, band):
 def test_event_2_is_held_through_an_excursion_and_ends_past_the_release():
     h = [0.004, 0.002, 0.005, 0.0074, 0.0076, 0.006, 0.0024]
     assert e2_of(h, h_release=0.0075) == [False, True, True, True, False, False, True]
+
+
+def test_event_3_with_u_effective_needs_both_inputs():
+    def e3(u_nominal, u_effective):
+        return detect(p_proxy=(0, 0, 0), p_follower=None, h_tilde=(0.0,), u_nominal=u_nominal,
+                      u_safe=(0.0, 0, 0), **THRESHOLDS, u_effective=u_effective).e3  # fmt: skip
+
+    assert e3((0.5, 0, 0), None) and not e3((0.49, 0, 0), None)
+    assert e3((0.0, 0.5, 0), (0.0, 0.0, -0.5))  # inclusive, any direction
+    assert not e3((3.0, 0, 0), (0.3, 0.3, 0.0))  # the raw pull satisfied: no interaction
+    assert not e3((0.3, 0.3, 0.0), (3.0, 0, 0))  # the low-passed one below: neither
+
+
+def descend_into(intention_filter: str, kernel: str, steps: int = 2500) -> float:
+    """Largest Delta h of a boundary (r0 = 5 cm) whose centre is the reference, noise-free:
+    the ball task's hold (the operator descends to the ball's centre and holds there)."""
+    center = (0.42, -0.15, 0.025)
+    layer = SafetyLayer(SafetyConfig(intention_filter=intention_filter),
+                        [Boundary(name="ball", center=center, radius=0.05)],
+                        (0.42, -0.15, 0.15), dt=0.002, kernel=kernel)  # fmt: skip
+    largest = 0.0
+    for k in range(steps):  # 0.6 s down to the centre, then held there
+        z = max(0.15 - (0.15 - 0.025) * k / 300, 0.025)
+        largest = max(largest, float(layer.step((0.42, -0.15, z)).delta_h[0]))
+    return largest
+
+
+@pytest.mark.parametrize("kernel", ["python", "c"] if KERNEL_AVAILABLE else ["python"])
+def test_the_adaptation_ends_with_the_operators_pull(kernel):
+    """With the reference at the boundary's centre, the paper's Event 3 ends once the proxy is
+    within u_ref1 / K_p = 1.25 mm of it, and the boundary stops short of a point. The
+    low-passed u_no alone would keep Event 3 for ~0.4 s more and shrink it to nothing (the
+    proxy then runs into the reference at the shrinking speed, 1.4 mm deeper than the
+    paper's events let it: on jittered ball layouts the open gripper touched the ball beside
+    in 16/30 runs instead of 5/30); with Event 3 also on this tick's u_no it stops alike."""
+    r0 = 0.05
+    paper = descend_into("none", kernel)
+    filtered = descend_into("lowpass-hysteresis", kernel)
+    assert 0.04 < paper < r0 - 2e-4
+    assert 0.04 < filtered < r0 - 2e-4  # without Event 3 on this tick's u_no: r0
+    assert abs(filtered - paper) < 1e-3
 
 
 def test_configuration_checks_the_filter():

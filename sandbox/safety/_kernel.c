@@ -538,7 +538,11 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
     const double norm2 = u_n[0] * u_n[0] + u_n[1] * u_n[1] + u_n[2] * u_n[2];
     const double rho =
         norm2 > 0.0 ? (u_s[0] * u_n[0] + u_s[1] * u_n[1] + u_s[2] * u_n[2]) / norm2 : 1.0;
-    const int e3 = norm2 >= k->cfg.u_ref1 * k->cfg.u_ref1;
+    int e3 = norm2 >= k->cfg.u_ref1 * k->cfg.u_ref1;
+    if (filtered) { /* and on this tick's u_no: E3 ends with the operator's pull */
+        const double raw2 = u_no[0] * u_no[0] + u_no[1] * u_no[1] + u_no[2] * u_no[2];
+        e3 = e3 && raw2 >= k->cfg.u_ref1 * k->cfg.u_ref1;
+    }
     const int e4 = rho <= k->cfg.u_ref2;
 
     /* E2 (15), held while h~ <= h_release with lowpass-hysteresis, and the transient

@@ -21,7 +21,8 @@ class Events(NamedTuple):
         e1: Proxy and follower synchronised, ||p_p - p_f|| <= p_ref, eq. (14).
         e2: Per boundary: proxy near boundary i, h~_i <= h_ref, eq. (15) (with hysteresis:
             or E2_i held last tick and h~_i <= h_release).
-        e3: Operator input effective, ||u_no|| >= u_ref1, eq. (16).
+        e3: Operator input effective, ||u_no|| >= u_ref1, eq. (16) (with `u_effective`: and
+            ||u_effective|| >= u_ref1).
         e4: Operator input constrained, rho <= u_ref2, eq. (17).
         rho: u_p . u_no / ||u_no||^2, the share of u_no that survives the filter
             (1 when u_no = 0).
@@ -53,12 +54,18 @@ def detect(
     u_ref2: float,
     e2_held: Sequence[bool] | None = None,
     h_release: float = 0.0,
+    u_effective: Sequence[float] | None = None,
 ) -> Events:
     """Evaluate Events 1-4 (eqs. 14-17).
 
     With `e2_held`, Event 2 has hysteresis: it holds when h~_i <= h_ref, and stays held while
     h~_i <= h_release (a tremor that pulls the proxy out by less than h_release - h_ref does
     not end it). Without, it is eq. (15).
+
+    With `u_effective`, Event 3 needs both ||u_nominal|| and ||u_effective|| >= u_ref1: for
+    `lowpass-hysteresis`, u_nominal low-passed and u_effective this tick's, so that Event 3
+    ends as soon as the operator's pull is satisfied (the proxy within u_ref1 / K_p of the
+    reference), not a filter lag later.
 
     Args:
         p_proxy: (3,) proxy position [m].
@@ -72,6 +79,7 @@ def detect(
         u_ref2: Event 4 threshold [-].
         e2_held: n values of Event 2 at the previous tick; None: no hysteresis.
         h_release: With `e2_held`: the threshold at which a held Event 2 ends [m], >= h_ref.
+        u_effective: (3,) a second input Event 3 requires above u_ref1 [N]; None: none.
 
     Returns:
         The events.
@@ -89,10 +97,14 @@ def detect(
     else:
         pairs = zip(h_tilde, e2_held, strict=True)
         e2 = tuple(h <= h_ref or (held and h <= h_release) for h, held in pairs)
+    e3 = norm2 >= u_ref1 * u_ref1
+    if u_effective is not None:
+        ex, ey, ez = u_effective
+        e3 = e3 and ex * ex + ey * ey + ez * ez >= u_ref1 * u_ref1
     return Events(
         e1=bool(e1),
         e2=e2,
-        e3=norm2 >= u_ref1 * u_ref1,
+        e3=e3,
         e4=rho <= u_ref2,
         rho=rho,
     )

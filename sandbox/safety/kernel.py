@@ -457,11 +457,14 @@ class PyKernel:
         g = self._event_gain  # filters updated every tick, so that a switch finds them settled
         u_no_f, u_p_f = self._u_lowpass = (lowpass3(self._u_lowpass[0], u_no, g),
                                            lowpass3(self._u_lowpass[1], u_safe, g))  # fmt: skip
-        if self._filtered_events:  # Events 3-4 below the tremor band, Event 2 with hysteresis
+        if self._filtered_events:  # Events 3-4 below the tremor band (Event 3 also on this
+            # tick's u_no: it ends with the operator's pull, not a filter lag later), Event 2
+            # with hysteresis
             events = detect(
                 p_proxy=self._p, p_follower=tick.p_follower, h_tilde=h_new, u_nominal=u_no_f,
                 u_safe=u_p_f, p_ref=self._p_ref, h_ref=self._h_ref, u_ref1=self._u_ref1,
                 u_ref2=self._u_ref2, e2_held=self._e2, h_release=self._h_release,
+                u_effective=u_no,
             )  # fmt: skip
         else:  # the paper's eqs. (14)-(17)
             events = detect(
