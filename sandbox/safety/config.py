@@ -102,8 +102,10 @@ class SafetyConfig:
             tremor (8-12 Hz) neither makes Event 4 flicker nor ends Event 2 while the
             boundary shrinks (`docs/safety.md`, "Intention detection under tremor"). On
             jittered ball layouts it sorts 30/30 up to 2 mm of tremor (`none`: 0/30 at 2 mm)
-            and no obstacle shrinks; not the default yet: the carried ball touches the ball
-            it crosses in 16/30 noise-free runs (`none`: 5/30).
+            and no obstacle shrinks; Event 3 also needs this tick's ||u_no|| >= u_ref1, so
+            the adaptation ends with the operator's pull. Not the default: the tool gets to
+            the ball's centre, and the open gripper's hand touches the ball beside more often
+            (collision-free 17/30 noise-free, `none`: 25/30).
         intention_filter_hz: Cut-off of the first-order low-pass filters on u_no and u_p for
             Events 3-4 with `lowpass-hysteresis` [Hz]. Ours: 1 Hz, a decade below the tremor
             band (9 Hz attenuated 19 dB), and its 0.16-s lag is a quarter of the 0.6 s the
