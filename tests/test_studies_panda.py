@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from sandbox.scene import load_scene
@@ -191,3 +192,16 @@ def test_exp1_heavier_proxy_behind_its_own_barrier_is_smoother_and_held(exp1):
     for case in (light, heavy):
         assert case["proxy_obstacle_distance_m"] == pytest.approx(boundary, abs=1e-3)
         assert case["proxy_boundary_margin_m"] > -1e-3
+
+
+def test_the_payloads_force_on_the_hand_is_its_weight_at_rest_and_swings_with_the_sweep():
+    """Fig. 6b's disturbance: m g while the arm waits, more and less while it sweeps."""
+    from sandbox.studies.exp1 import CASES, disturbance_force
+
+    t, force = disturbance_force(CASES["3"][3])
+    weight = 0.5 * 9.81  # the shipped scene's payload: 0.5 kg
+    resting = np.linalg.norm(force[(t > 0.2) & (t < 0.5)], axis=1)
+    np.testing.assert_allclose(resting, weight, rtol=0.05, atol=1e-9)
+    magnitude = np.linalg.norm(force, axis=1)
+    assert magnitude.max() > 1.5 * weight and magnitude.min() < 0.7 * weight
+    assert np.all(np.isfinite(force)) and force.shape == (len(t), 3)

@@ -43,7 +43,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sandbox.runner import run_scene
-from sandbox.scene import ObjectSpec, load_scene
+from sandbox.scene import ObjectSpec, PandaFollowerSpec, load_scene
 from sandbox.session import RunResult
 from sandbox.studies.report import (
     markdown_table,
@@ -76,7 +76,13 @@ PAPER: dict[str, dict[str, float]] = {
     "4": {"mean_error_m": 0.0238, "obstacle_distance_m": 0.005},
 }
 COLORS = {"1": "black", "2": "tab:red", "3": "tab:blue", "4": "tab:orange", "5": "tab:green"}
-PLOTS = ("trajectories.png", "error.png", "obstacle_distance.png", "smoothness.png")
+PLOTS = (
+    "trajectories.png",
+    "error.png",
+    "obstacle_distance.png",
+    "smoothness.png",
+    "disturbance_force.png",
+)
 
 
 def run_cases(overrides: list[str] | tuple[str, ...] = ()) -> dict[str, RunResult]:
@@ -85,6 +91,41 @@ def run_cases(overrides: list[str] | tuple[str, ...] = ()) -> dict[str, RunResul
         case: run_scene(load_scene(scene_path(SCENE), [*sets, *overrides]))
         for case, (_, _, _, sets) in CASES.items()
     }
+
+
+def disturbance_force(sets: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """The force the unmodelled payload exerts on the hand over a run (the paper's Fig. 6b).
+
+    The payload is a point mass m on a rod (a point-to-point constraint) below the tool
+    point; the rod pulls the hand with F = m (g - a), a the payload's acceleration (central
+    differences of its velocity, read after every tick).
+
+    Args:
+        sets: The case's `--set` overrides of the shipped scene (with a payload).
+
+    Returns:
+        (k,) tick times [s] and (k, 3) the force on the hand [N].
+    """
+    from sandbox._pybullet import pybullet
+    from sandbox.follower.panda import PandaFollower
+    from sandbox.session import Session
+
+    scene = load_scene(scene_path(SCENE), sets)
+    assert isinstance(scene.follower, PandaFollowerSpec)
+    payload = scene.follower.payload
+    assert payload is not None  # the shipped scene hangs one
+    velocities: list[tuple[float, float, float]] = []
+    with Session.from_scene(scene, judge=False) as session:
+        follower, world = session.follower, session.world
+        assert isinstance(follower, PandaFollower) and world is not None
+        body, cid = follower.payload_body_id, world.client_id
+        session.loop.listeners.append(
+            lambda tick: velocities.append(pybullet.getBaseVelocity(body, physicsClientId=cid)[0])
+        )
+        trace = session.run().trace
+    acceleration = np.gradient(np.array(velocities), scene.dt, axis=0)  # (k, 3)
+    gravity = np.array([0.0, 0.0, -9.81])
+    return trace.arrays()["t"], payload.mass * (gravity - acceleration)
 
 
 def derivatives(points: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -192,10 +233,29 @@ def reproduce(out: Path) -> dict:
     for note in notes:
         print(note)
     table_md = "# Experiment 1\n\n" + markdown_table(header, rows) + "\n\n" + "\n\n".join(notes)
+    t, force = disturbance_force(CASES["3"][3])
+    magnitude = np.linalg.norm(force, axis=1)
+    results["disturbance_force_n"] = {"case": "3", "max": float(magnitude.max()),
+                                      "rms": float(np.sqrt(np.mean(magnitude**2)))}  # fmt: skip
     write_results(out, results, table_md)
     plot(out, runs)
+    _plot_disturbance(out, t, force)
     print(f"wrote {out}/results.json, table.md, " + ", ".join(PLOTS))
     return results
+
+
+def _plot_disturbance(out: Path, t: np.ndarray, force: np.ndarray) -> None:
+    """The payload's force on the hand over case 3's run (the paper's Fig. 6b)."""
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    for j, axis in enumerate("xyz"):
+        ax.plot(t, force[:, j], lw=1, label=f"F{axis}")
+    ax.plot(t, np.linalg.norm(force, axis=1), color="black", lw=1.2, label="|F|")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("force on the hand [N]")
+    ax.set_title("Experiment 1: the unmodelled payload's force (case 3; paper Fig. 6b)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=4)
+    save_figure(fig, out / "disturbance_force.png")
 
 
 def _obstacle(run: RunResult) -> ObjectSpec:
