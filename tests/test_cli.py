@@ -49,7 +49,10 @@ def test_check_accepts_a_good_scene(tmp_path):
 @pytest.mark.parametrize(
     "edit,message",
     [
-        (("robot: point2d", "robot: ur5"), "robot: 'ur5' is not allowed; allowed: panda, point2d"),
+        (
+            ("robot: point2d", "robot: ur5"),
+            "robot: 'ur5' is not allowed; allowed: panda, point2d, point3d",
+        ),
         (
             ("duration_s: 1.0", "duration_s: 1.0\nspeed: 3"),
             "speed: unknown key; allowed: version, name, description, robot, rate_hz, duration_s, "

@@ -195,14 +195,18 @@ def tremor(refs, rms=0.002, seed=5):
 
 @needs_kernel
 @pytest.mark.parametrize("intention_filter", ["lowpass-hysteresis", "none"])
-@pytest.mark.parametrize("method", ["ia-acbf", "cbf", "apf", "none"])
+@pytest.mark.parametrize(
+    "method, recovery",  # recovery acts only where boundaries adapt
+    [("ia-acbf", "safe"), ("ia-acbf", "paper"), ("cbf", "safe"), ("apf", "safe"),
+     ("none", "safe")],
+)  # fmt: skip
 @pytest.mark.parametrize("n_boundaries", [1, 4, 16])
-def test_c_and_python_agree_on_every_tick(n_boundaries, method, intention_filter):
+def test_c_and_python_agree_on_every_tick(n_boundaries, method, recovery, intention_filter):
     trace = safety_trace(n_boundaries, steps=2200)
     refs = scenario_references(trace)
     if intention_filter != "none":  # the filter has something to filter
         refs = tremor(refs)
-    config = SafetyConfig(method=method, intention_filter=intention_filter)
+    config = SafetyConfig(method=method, intention_filter=intention_filter, recovery=recovery)
     py, c = pair(config, trace.boundaries, refs[0], trace.dt)
     base = np.array([b.center for b in trace.boundaries])
     names = [b.name for b in trace.boundaries]

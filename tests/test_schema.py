@@ -112,7 +112,8 @@ def loader_keys(layout: Layout, prefix: str = "") -> dict[str, dict[str, Any]]:
             hints = config.SafetyConfig.__annotations__
             for name in names:
                 methods = {"method": config.METHODS, "framework": config.FRAMEWORKS,
-                           "intention_filter": config.INTENTION_FILTERS}  # fmt: skip
+                           "intention_filter": config.INTENTION_FILTERS,
+                           "recovery": config.RECOVERIES}  # fmt: skip
                 keys[f"{path}.{name}"] = {
                     "only_for": {}, "required": False, "required_for": set(),
                     "allowed": set(methods[name]) if name in methods else None,
@@ -174,7 +175,7 @@ def test_every_key_the_loader_accepts_is_in_the_schema_and_back() -> None:
     assert loader["leader.scale"]["only_for"] == {"kind": {"serial", "haption"}}
     assert loader["leader.gripper"]["only_for"] == {"robot": {"panda"}, "kind": {"scripted"}}
     assert loader["leader.waypoints"]["required_for"] == {"scripted"}
-    assert loader["follower.mass_error"]["only_for"] == {"robot": {"point2d"}}
+    assert loader["follower.mass_error"]["only_for"] == {"robot": {"point2d", "point3d"}}
     assert loader["objects[].radius"]["only_for"] == {"shape": {"sphere"}}
     assert loader["objects[].adaptation.c1"]["required"] is False
     assert {"safety.proxy_mass", "leader.waypoints[].p", "task.split"} <= set(loader)

@@ -54,6 +54,9 @@ static const char *const METHOD_NAMES[] = {"ia-acbf", "cbf", "apf", "none"};
 enum { FILTER_NONE, FILTER_LOWPASS_HYSTERESIS };
 static const char *const INTENTION_FILTER_NAMES[] = {"none", "lowpass-hysteresis"};
 #define N_INTENTION_FILTERS 2
+enum { RECOVERY_SAFE, RECOVERY_PAPER };
+static const char *const RECOVERY_NAMES[] = {"safe", "paper"};
+#define N_RECOVERIES 2
 enum { PATH_FREE, PATH_CLOSED_FORM, PATH_SOLVER };  /* PATH_SOLVER: Python takes over */
 
 /* The items of the result tuple of a tick, in order; their names are RESULT_FIELDS. */
@@ -83,6 +86,7 @@ typedef struct {
     double u_max;              /* [N] */
     double p_ref, h_ref, u_ref1, u_ref2;
     int intention_filter;       /* FILTER_* */
+    int recovery;               /* RECOVERY_* */
     double intention_filter_hz; /* [Hz] */
     double h_ref_hysteresis;    /* [m] */
     double apf_gain, apf_influence;
@@ -90,23 +94,25 @@ typedef struct {
 } Config;
 
 /* How configure reads a Config member from its keyword argument. */
-enum FieldKind { FIELD_METHOD, FIELD_INTENTION_FILTER, FIELD_DOUBLE, FIELD_OPTIONAL_DOUBLE,
-                 FIELD_FLAG };
+enum FieldKind { FIELD_CHOICE, FIELD_DOUBLE, FIELD_OPTIONAL_DOUBLE, FIELD_FLAG };
 typedef struct {
     const char *name;
     enum FieldKind kind;
     size_t offset;     /* of the member in Config */
     size_t has_offset; /* FIELD_OPTIONAL_DOUBLE: of its int "is not None" */
+    const char *const *choices; /* FIELD_CHOICE: the allowed names, the member their index */
+    int n_choices;
 } ConfigField;
 
-#define DOUBLE_FIELD(f) {#f, FIELD_DOUBLE, offsetof(Config, f), 0}
+#define DOUBLE_FIELD(f) {#f, FIELD_DOUBLE, offsetof(Config, f), 0, NULL, 0}
 #define OPTIONAL_FIELD(f)                                                                  \
-    {#f, FIELD_OPTIONAL_DOUBLE, offsetof(Config, f), offsetof(Config, has_##f)}
-#define FLAG_FIELD(f) {#f, FIELD_FLAG, offsetof(Config, f), 0}
+    {#f, FIELD_OPTIONAL_DOUBLE, offsetof(Config, f), offsetof(Config, has_##f), NULL, 0}
+#define FLAG_FIELD(f) {#f, FIELD_FLAG, offsetof(Config, f), 0, NULL, 0}
+#define CHOICE_FIELD(f, names, n) {#f, FIELD_CHOICE, offsetof(Config, f), 0, names, n}
 
 /* The keyword arguments of configure, in SafetyConfig's order; their names are CONFIG_FIELDS. */
 static const ConfigField CONFIG[] = {
-    {"method", FIELD_METHOD, offsetof(Config, method), 0},
+    CHOICE_FIELD(method, METHOD_NAMES, N_METHODS),
     DOUBLE_FIELD(proxy_mass),
     OPTIONAL_FIELD(barrier_mass),
     DOUBLE_FIELD(stiffness),
@@ -120,9 +126,10 @@ static const ConfigField CONFIG[] = {
     DOUBLE_FIELD(h_ref),
     DOUBLE_FIELD(u_ref1),
     DOUBLE_FIELD(u_ref2),
-    {"intention_filter", FIELD_INTENTION_FILTER, offsetof(Config, intention_filter), 0},
+    CHOICE_FIELD(intention_filter, INTENTION_FILTER_NAMES, N_INTENTION_FILTERS),
     DOUBLE_FIELD(intention_filter_hz),
     DOUBLE_FIELD(h_ref_hysteresis),
+    CHOICE_FIELD(recovery, RECOVERY_NAMES, N_RECOVERIES),
     DOUBLE_FIELD(apf_gain),
     DOUBLE_FIELD(apf_influence),
     FLAG_FIELD(fast_path),
@@ -464,9 +471,9 @@ repulsion(const KernelObject *k, double force[3])
 }
 
 /* IntentionState.update for boundary bd: phases, confidence (eqs. 18-19) and, if adapt, the
- * adaptation of Delta h (eqs. 20-21). */
+ * adaptation of Delta h (eqs. 20-21); it grows back by min(k, room) (INFINITY: k). */
 static void
-update_intention(BoundaryState *bd, double dt, int adapt)
+update_intention(BoundaryState *bd, double dt, int adapt, double room)
 {
     const int now = bd->interaction;
     if (now != bd->growing) { /* phase switch */
@@ -486,7 +493,7 @@ update_intention(BoundaryState *bd, double dt, int adapt)
     if (c >= bd->c2) /* (20) */
         value = bd->delta_h + bd->learning_gain;
     else if (c <= bd->c1)
-        value = bd->delta_h - bd->learning_gain;
+        value = bd->delta_h - (room >= bd->learning_gain ? bd->learning_gain : room);
     else
         return;
     value = bd->delta_h_min > value ? bd->delta_h_min : value; /* (21) */
@@ -549,6 +556,7 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
      * intention per boundary; a disabled boundary is never interacted with. Then the
      * quantification and adaptation. */
     const int adapt = k->cfg.method == METHOD_IA_ACBF;
+    const double k_room = 1.0 / (k->cfg.alpha1 * dt);
     int changed = 0;
     for (Py_ssize_t i = 0; i < k->n; i++) {
         BoundaryState *bd = &k->bd[i];
@@ -557,7 +565,13 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
         else
             bd->e2 = bd->h_new <= k->cfg.h_ref;
         bd->interaction = e1 && e3 && e4 && bd->e2 && bd->enabled;
-        update_intention(bd, dt, adapt);
+        double room = INFINITY; /* recovery `safe`: h~ >= 0 and psi / alpha1 >= 0 kept */
+        if (k->cfg.recovery == RECOVERY_SAFE) {
+            const double psi_room = bd->h_new + (bd->h_new - bd->h_tilde) * k_room;
+            const double r = bd->h_new < psi_room ? bd->h_new : psi_room;
+            room = r > 0.0 ? r : 0.0;
+        }
+        update_intention(bd, dt, adapt, room);
         changed |= bd->delta_h != bd->delta_h_start;
     }
     if (changed) { /* report h~ with the boundary as it now is */
@@ -670,32 +684,24 @@ read_config_field(const ConfigField *field, PyObject *value, Config *cfg)
 {
     char *at = (char *)cfg + field->offset;
     switch (field->kind) {
-    case FIELD_METHOD: {
+    case FIELD_CHOICE: {
         const char *name = PyUnicode_Check(value) ? PyUnicode_AsUTF8(value) : NULL;
         if (name == NULL && PyErr_Occurred())
             return -1;
-        for (int m = 0; name != NULL && m < N_METHODS; m++) {
-            if (strcmp(name, METHOD_NAMES[m]) == 0) {
+        for (int m = 0; name != NULL && m < field->n_choices; m++) {
+            if (strcmp(name, field->choices[m]) == 0) {
                 *(int *)at = m;
                 return 0;
             }
         }
-        PyErr_Format(PyExc_ValueError, "method must be one of ia-acbf, cbf, apf, none, got %R",
-                     value);
-        return -1;
-    }
-    case FIELD_INTENTION_FILTER: {
-        const char *name = PyUnicode_Check(value) ? PyUnicode_AsUTF8(value) : NULL;
-        if (name == NULL && PyErr_Occurred())
-            return -1;
-        for (int m = 0; name != NULL && m < N_INTENTION_FILTERS; m++) {
-            if (strcmp(name, INTENTION_FILTER_NAMES[m]) == 0) {
-                *(int *)at = m;
-                return 0;
-            }
+        PyObject *allowed = PyUnicode_FromString(field->choices[0]);
+        for (int m = 1; allowed != NULL && m < field->n_choices; m++)
+            Py_SETREF(allowed, PyUnicode_FromFormat("%U, %s", allowed, field->choices[m]));
+        if (allowed != NULL) {
+            PyErr_Format(PyExc_ValueError, "%s must be one of %U, got %R", field->name, allowed,
+                         value);
+            Py_DECREF(allowed);
         }
-        PyErr_Format(PyExc_ValueError,
-                     "intention_filter must be one of none, lowpass-hysteresis, got %R", value);
         return -1;
     }
     case FIELD_FLAG: {

@@ -16,11 +16,13 @@ from sandbox.errors import ConfigError
 
 Method = Literal["ia-acbf", "cbf", "apf", "none"]
 IntentionFilter = Literal["none", "lowpass-hysteresis"]
+Recovery = Literal["safe", "paper"]
 Framework = Literal["proxy", "direct"]
 
 METHODS: tuple[str, ...] = ("ia-acbf", "cbf", "apf", "none")
 FRAMEWORKS: tuple[str, ...] = ("proxy", "direct")
 INTENTION_FILTERS: tuple[str, ...] = ("none", "lowpass-hysteresis")
+RECOVERIES: tuple[str, ...] = ("safe", "paper")
 
 #: Parameters of the intention quantification and adaptation that a boundary may override.
 ADAPTATION_FIELDS: tuple[str, ...] = (
@@ -115,6 +117,13 @@ class SafetyConfig:
             Event 2 ends at h~ > h_ref + this. Ours: 0.005 (2 h_ref); with 2 mm of tremor
             the ball task succeeded in 6 of 6 seeds at 0.005 and 6 of 6 at 0.0025, at 3 mm in
             4 of 6 and 2 of 6, and the objects' boundaries shrank further with 0.005.
+        recovery: How a shrunk boundary grows back (Delta h decreasing, eq. 20). `safe`
+            (the default, ours): by at most k a tick and only as far as the proxy leaves
+            room, so that h~ >= 0 and the barrier's psi = dh~/dt + alpha1 h~ >= 0 still hold
+            at the proxy's new state (the invariance the barrier keeps for fixed boundaries
+            then holds while it recovers); `paper`: by k a tick wherever the proxy is, which
+            can put the proxy inside the boundary, which then pushes it out
+            (`docs/safety.md`, "Recovery").
         growth_rate: r of the confidence growth, eq. (18) [1/s]. Ours: c reaches c2 = 0.95
             after 0.6 s of continuous interaction, and only 0.92 after 0.5 s.
         decay_rate: D of the confidence decay, eq. (19) [1/s]. Ours: 1 -> c1 in 1 s.
@@ -154,6 +163,7 @@ class SafetyConfig:
     intention_filter: IntentionFilter = "none"
     intention_filter_hz: float = 1.0
     h_ref_hysteresis: float = 0.005
+    recovery: Recovery = "safe"
     growth_rate: float = 5.0
     decay_rate: float = 2.3
     learning_gain: float = 8e-5
@@ -173,6 +183,10 @@ class SafetyConfig:
             raise ConfigError(
                 f"intention_filter must be one of {', '.join(INTENTION_FILTERS)}, "
                 f"got {self.intention_filter!r}"
+            )
+        if self.recovery not in RECOVERIES:
+            raise ConfigError(
+                f"recovery must be one of {', '.join(RECOVERIES)}, got {self.recovery!r}"
             )
         if self.framework not in FRAMEWORKS:
             raise ConfigError(

@@ -178,7 +178,7 @@ class IntentionState:
 
     def update(
         self, interaction: Sequence[bool], params: AdaptationParams, dt: float, *,
-        adapt: bool = True,
+        adapt: bool = True, room: Sequence[float] | None = None,
     ) -> None:  # fmt: skip
         """Advance one tick.
 
@@ -188,6 +188,8 @@ class IntentionState:
             dt: Tick [s].
             adapt: Update Delta h (eqs. 20-21); False keeps it (the fixed-boundary methods
                 still report their confidence).
+            room: Per boundary, how far it may grow back this tick (`recovery: safe`) [m]:
+                Delta h decreases by min(k, room); None: by k (the paper's eq. 20).
         """
         growing, c0, t, conf, delta_h = self.growing, self.c0, self.t, self.confidence, self.delta_h
         r, d, k, c1, c2, low, high = params
@@ -204,7 +206,8 @@ class IntentionState:
                 if c >= c2[i]:  # (20)
                     value = delta_h[i] + k[i]
                 elif c <= c1[i]:
-                    value = delta_h[i] - k[i]
+                    step = k[i] if room is None or room[i] >= k[i] else room[i]
+                    value = delta_h[i] - step
                 else:
                     continue
                 delta_h[i] = min(max(value, low[i]), high[i])  # (21)

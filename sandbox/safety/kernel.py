@@ -100,6 +100,7 @@ CONFIG_FIELDS: tuple[str, ...] = (
     "intention_filter",
     "intention_filter_hz",
     "h_ref_hysteresis",
+    "recovery",
     "apf_gain",
     "apf_influence",
     "fast_path",
@@ -107,6 +108,7 @@ CONFIG_FIELDS: tuple[str, ...] = (
 
 _METHODS = ("ia-acbf", "cbf", "apf", "none")
 _INTENTION_FILTERS = ("none", "lowpass-hysteresis")
+_RECOVERIES = ("safe", "paper")
 _DOUBLE_FIELDS = ("stiffness", "damping", "reference_filter_hz", "alpha1", "alpha2", "p_ref",
                   "h_ref", "u_ref1", "u_ref2", "apf_gain", "apf_influence",
                   "intention_filter_hz", "h_ref_hysteresis")  # fmt: skip
@@ -184,6 +186,10 @@ class PyKernel:
         if intention_filter not in _INTENTION_FILTERS:
             raise ValueError(f"intention_filter must be one of {', '.join(_INTENTION_FILTERS)}, "
                              f"got {intention_filter!r}")  # fmt: skip
+        recovery = config["recovery"]
+        if recovery not in _RECOVERIES:
+            raise ValueError(f"recovery must be one of {', '.join(_RECOVERIES)}, "
+                             f"got {recovery!r}")  # fmt: skip
         proxy_mass = _as_float(config["proxy_mass"])
         barrier_mass = config["barrier_mass"]
         model_mass = proxy_mass if barrier_mass is None else _as_float(barrier_mass)
@@ -207,6 +213,7 @@ class PyKernel:
         self._filtered_events = intention_filter == "lowpass-hysteresis"
         self._event_gain = lowpass_gain(values["intention_filter_hz"], self._dt)
         self._h_release = values["h_ref"] + values["h_ref_hysteresis"]
+        self._safe_recovery = recovery == "safe"
         self._configured = True
         self._pending = None
 
@@ -476,8 +483,16 @@ class PyKernel:
         interaction = events.interaction
         if not all(self._enabled):  # a disabled boundary is never interacted with
             interaction = tuple(i and e for i, e in zip(interaction, self._enabled, strict=True))
+        room = None  # recovery `safe`: how far each boundary may grow back this tick [m]
+        if self._safe_recovery:  # h~ >= 0 and psi / alpha1 = h~ + dh~/dt / alpha1 >= 0 kept
+            k_room = 1.0 / (self._alpha1 * dt)
+            room = []
+            for h, h0 in zip(h_new, tick.rows.h_tilde, strict=True):
+                psi_room = h + (h - h0) * k_room
+                r = h if h < psi_room else psi_room
+                room.append(r if r > 0.0 else 0.0)
         state = self._intention
-        state.update(interaction, self._params, dt, adapt=self._method == "ia-acbf")
+        state.update(interaction, self._params, dt, adapt=self._method == "ia-acbf", room=room)
         delta_h = tuple(state.delta_h)
         if delta_h != tick.delta_h:  # report h~ with the boundary as it now is
             h_new = [h + new - old for h, new, old in zip(h_new, delta_h, tick.delta_h,
