@@ -37,18 +37,21 @@ EVENTS = ("e1", "e2", "e3", "e4", "interaction")
 def holds(scene) -> list[tuple[str, float, float]]:
     """(object, start, end) [s] of every hold of the scripted leader at an object ball, up to
     the gripper's closing (then the ball is held and its boundary off)."""
+    from sandbox.session import scripted_path
+
     objects = [o for o in scene.objects if o.role == "object"]
-    waypoints = scene.leader.waypoints
+    times, points, events = scripted_path(scene)  # the planned path of pick_and_place too
     out = []
-    for a, b in zip(waypoints, waypoints[1:], strict=False):
-        if np.allclose(a.p, b.p) and b.t > a.t:
+    for i in range(len(times) - 1):
+        ta, pa, tb, pb = times[i], points[i], times[i + 1], points[i + 1]
+        if np.allclose(pa, pb) and tb > ta:
             for o in objects:
-                if np.linalg.norm(np.asarray(a.p) - np.asarray(o.position)) < 0.01:
-                    if out and out[-1][0] == o.name and abs(out[-1][2] - a.t) < 1e-9:
-                        out[-1] = (o.name, out[-1][1], b.t)  # consecutive holds: one
+                if np.linalg.norm(np.asarray(pa) - np.asarray(o.position)) < 0.01:
+                    if out and out[-1][0] == o.name and abs(out[-1][2] - ta) < 1e-9:
+                        out[-1] = (o.name, out[-1][1], tb)  # consecutive holds: one
                     else:
-                        out.append((o.name, a.t, b.t))
-    closes = [g.t for g in scene.leader.gripper if g.action == "close"]
+                        out.append((o.name, ta, tb))
+    closes = [t for t, closed in events if closed]
     return [(name, start, min([end] + [c for c in closes if start < c <= end]))
             for name, start, end in out]  # fmt: skip
 
