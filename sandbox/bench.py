@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sandbox.errors import SandboxError, SceneError
 from sandbox.safety import Boundary, SafetyConfig, SafetyLayer, barrier_rows
 from sandbox.safety.config import Method
 from sandbox.safety.layer import KERNEL_AVAILABLE, KernelChoice
@@ -76,19 +77,24 @@ def safety_trace(n_boundaries: int, *, steps: int = 5000, seed: int = 7, dt: flo
 
 
 def _stats(samples_s: list[float]) -> dict[str, float]:
+    """Median, p99, p99.9 and the largest of samples [s], in us, and their count."""
     us = np.asarray(samples_s) * 1e6
-    return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)), "n": len(us)}
+    return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)),
+            "p99.9": float(np.percentile(us, 99.9)), "max": float(us.max()), "n": len(us)}  # fmt: skip
 
 
 def bench_safety(
-    n_boundaries: int, *, steps: int = 5000, method: Method = "ia-acbf",
-    kernels: tuple[KernelChoice, ...] | None = None,
+    n_boundaries: int, *, steps: int = 100_000, python_steps: int = 10_000,
+    method: Method = "ia-acbf", kernels: tuple[KernelChoice, ...] | None = None,
 ) -> dict:  # fmt: skip
     """Time whole safety steps on each path of the tick, and OSQP alone on the same rows.
 
     Args:
-        kernels: The paths to time, `python` (the reference) and `c` (the compiled kernel);
-            None: both, or `python` alone when the kernel is not built.
+        steps: Ticks of the trace (the worst case needs many: 10^5 by default).
+        python_steps: Ticks the Python kernel is timed on (the trace's first ones).
+        kernels: The paths to time, `c` (the compiled kernel; OSQP is timed on its ticks)
+            and `python` (the reference); None: both, or `python` alone when the kernel is
+            not built.
 
     Returns:
         `step_us` (one `SafetyLayer.step`: nominal input, filter, intention modules,
@@ -98,15 +104,16 @@ def bench_safety(
         was not safe), and the share of ticks where the filter changed u_no.
     """
     if kernels is None:
-        available: tuple[KernelChoice, ...] = ("python", "c") if KERNEL_AVAILABLE else ("python",)
+        available: tuple[KernelChoice, ...] = ("c", "python") if KERNEL_AVAILABLE else ("python",)
         kernels = available
     trace = safety_trace(n_boundaries, steps=steps)
     config = SafetyConfig(method=method)
     osqp = SafetyQP(n_boundaries, eps=config.qp_eps, fast_path=False)
     by_kernel, osqp_times, active = {}, [], 0
     for i, kernel in enumerate(kernels):  # the same trace on each path, OSQP on the first
+        limit = python_steps if kernel == "python" else steps
         step_times, osqp_times_k, active_k = _time_steps(trace, config, kernel,
-                                                         osqp if i == 0 else None)  # fmt: skip
+                                                         osqp if i == 0 else None, limit)  # fmt: skip
         by_kernel[kernel] = _stats(step_times)
         if i == 0:
             osqp_times, active = osqp_times_k, active_k
@@ -127,16 +134,18 @@ def bench_safety(
 
 
 def _time_steps(
-    trace: SafetyTrace, config: SafetyConfig, kernel: KernelChoice, osqp: SafetyQP | None
-) -> tuple[list[float], list[float], int]:
-    """Step times [s] over the trace; with `osqp`: also OSQP's on the active ticks' rows."""
+    trace: SafetyTrace, config: SafetyConfig, kernel: KernelChoice, osqp: SafetyQP | None,
+    limit: int,
+) -> tuple[list[float], list[float], int]:  # fmt: skip
+    """Step times [s] over the trace's first `limit` ticks; with `osqp`: also OSQP's on the
+    active ticks' rows."""
     n_boundaries = len(trace.boundaries)
     layer = SafetyLayer(config, trace.boundaries, trace.references[0], dt=trace.dt,
                         kernel=kernel)  # fmt: skip
     step_times, osqp_times, active = [], [], 0
     clock = time.perf_counter
     zeros = [(0.0, 0.0, 0.0)] * n_boundaries
-    for p_ref in trace.references:
+    for p_ref in trace.references[:limit]:
         if osqp is not None:
             p, v = layer.position.tolist(), layer.velocity.tolist()
             radii = layer.radii.tolist()
@@ -159,23 +168,23 @@ def _time_steps(
     return step_times, osqp_times, active
 
 
-def run_safety_benchmarks(counts: tuple[int, ...] = (1, 4, 16)) -> list[dict]:
+def run_safety_benchmarks(counts: tuple[int, ...] = (1, 4, 16, 64)) -> list[dict]:
     return [bench_safety(n) for n in counts]
 
 
 def format_safety(results: list[dict]) -> str:
     lines = [
         "safety step (nominal input, filter, intention, integration) and OSQP alone [us]",
-        f"{'boundaries':>10} {'active':>7} {'kernel':>7} {'step median':>12} {'step p99':>9} "
-        f"{'osqp median':>12} {'osqp p99':>9} {'osqp/step':>10}",
+        f"{'boundaries':>10} {'active':>7} {'kernel':>7} {'ticks':>7} {'median':>8} "
+        f"{'p99':>8} {'p99.9':>8} {'max':>8} {'osqp median':>12} {'osqp p99':>9}",
     ]
     for r in results:
         o = r["osqp_us"] or {"median": math.nan, "p99": math.nan}
         for kernel, step in r["step_us_by_kernel"].items():
             lines.append(
                 f"{r['boundaries']:>10} {r['filter_active_share']:>7.0%} {kernel:>7} "
-                f"{step['median']:>12.1f} {step['p99']:>9.1f} "
-                f"{o['median']:>12.1f} {o['p99']:>9.1f} {o['median'] / step['median']:>10.2f}"
+                f"{step['n']:>7} {step['median']:>8.1f} {step['p99']:>8.1f} "
+                f"{step['p99.9']:>8.1f} {step['max']:>8.1f} {o['median']:>12.1f} {o['p99']:>9.1f}"
             )
     ratios = [f"{r['boundaries']}: {r['python_over_c']:.1f}x" for r in results
               if r["python_over_c"] is not None]  # fmt: skip
@@ -210,7 +219,23 @@ def bench_scene(trace: SafetyTrace) -> Scene:
     return scene_from_dict(data, "bench tick")
 
 
-def bench_tick(*, steps: int = 3000, block: int = 100) -> dict:
+def _reachable_trace(steps: int) -> tuple[SafetyTrace, Scene]:
+    """A 4-boundary trace (and its bench scene) whose waypoints the Panda reaches: the
+    first seed from 7 on that gives one (a long trace may draw a point out of reach)."""
+    from sandbox.session import check_scene
+
+    for seed in range(7, 57):
+        trace = safety_trace(4, steps=steps, seed=seed)
+        scene = bench_scene(trace)
+        try:
+            check_scene(scene)
+        except SceneError:
+            continue
+        return trace, scene
+    raise SandboxError(f"bench tick: no seed in 7..56 gives a reachable trace of {steps} ticks")
+
+
+def bench_tick(*, steps: int = 100_000, block: int = 100) -> dict:
     """Time one full Panda tick with 4 boundaries against the PyBullet floor, interleaved.
 
     A full tick is what a run's tick is (`Session.loop.tick`, without the trace and the
@@ -223,8 +248,8 @@ def bench_tick(*, steps: int = 3000, block: int = 100) -> dict:
     from sandbox.follower.panda import ARM_JOINTS, JOINTS
     from sandbox.session import PANDA_SUBSTEPS, Session
 
-    trace = safety_trace(4, steps=steps)
-    with Session.from_scene(bench_scene(trace), judge=False) as session:
+    trace, scene = _reachable_trace(steps)
+    with Session.from_scene(scene, judge=False) as session:
         loop, robot, world = session.loop, session.follower.body, session.world
         assert robot is not None and world is not None
         body, cid = robot.body_id, world.client_id
@@ -262,8 +287,11 @@ def format_tick(result: dict) -> str:
     return "\n".join([
         f"full Panda tick (leader, safety with 4 boundaries, IK, torque, {result['physics_steps']}"
         " physics step per tick) [us]",
-        f"  tick            median {t['median']:7.1f}   p99 {t['p99']:7.1f}",
-        f"  PyBullet floor  median {f['median']:7.1f}   p99 {f['p99']:7.1f}",
+        f"  tick            median {t['median']:7.1f}   p99 {t['p99']:7.1f}   p99.9 "
+        f"{t['p99.9']:7.1f}   max {t['max']:8.1f}   ({t['n']} ticks)",
+        f"  PyBullet floor  median {f['median']:7.1f}   p99 {f['p99']:7.1f}   p99.9 "
+        f"{f['p99.9']:7.1f}   max {f['max']:8.1f}",
+        f"  tick p99 / median {t['p99'] / t['median']:.2f}",
         f"  ratio tick / floor (medians) {result['ratio_median']:.2f}; "
         f"{result['realtime_factor']:.1f}x real time at 500 Hz",
     ])  # fmt: skip
