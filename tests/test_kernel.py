@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import event, given, settings
+from hypothesis import strategies as st
 
 from sandbox._extensions import PURE_PYTHON_ENV, pure_python
 from sandbox.bench import safety_trace
@@ -270,8 +272,39 @@ def test_c_and_python_agree_on_every_tick(n_boundaries, method, recovery, intent
         assert held > 10  # the hysteresis acted
     if method in ("ia-acbf", "cbf"):  # every way of solving the QP was taken
         assert paths.get("free", 0) and paths.get("closed-form", 0) and paths.get("osqp", 0)
+        if n_boundaries == 16:  # three or more active rows, without OSQP
+            assert paths.get("active-set", 0)
     if method == "ia-acbf":  # the adaptation happened
         assert max_delta_h > 0.004  # 50+ ticks of shrinking
+
+
+@needs_kernel
+@settings(max_examples=60)
+@given(
+    offsets=st.lists(st.tuples(*[st.floats(-0.06, 0.06)] * 3), min_size=3, max_size=8),
+    radii=st.lists(st.floats(0.02, 0.06), min_size=8, max_size=8),
+    u_max=st.sampled_from([None, 40.0]),
+    method=st.sampled_from(["ia-acbf", "cbf"]),
+)
+def test_c_and_python_agree_in_a_cluster_of_spheres(offsets, radii, u_max, method):
+    """The proxy driven through the middle of overlapping (and nested) spheres, where three
+    rows are often active at once: the active set, OSQP when it gives up or leaves the box,
+    and the braking fallback when the rows are infeasible, alike in both kernels."""
+    center = np.array([0.0, 0.0, 0.2])
+    boundaries = [Boundary(f"b{i}", center + np.array(o), r)
+                  for i, (o, r) in enumerate(zip(offsets, radii, strict=False))]  # fmt: skip
+    start = center + np.array([0.0, 0.0, 0.25])
+    py, c = pair(SafetyConfig(method=method, u_max=u_max), boundaries, start)
+    paths = set()
+    for k in range(300):
+        s = min(1.0, k / 150.0)  # into the cluster and held there
+        p_ref = start + s * (center - start) + 0.02 * math.sin(0.1 * k) * np.array([1, 0, 0])
+        out_py, out_c = py.step(p_ref), c.step(p_ref)
+        assert_same_result(out_py, out_c, k, public=False)
+        paths.add(out_c.solve_path)
+    for path in sorted(paths):
+        event(path)
+    assert_same_state(py, c)
 
 
 @needs_kernel

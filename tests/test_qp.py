@@ -1,13 +1,17 @@
-"""The safety QP against closed forms, and the closed-form fast path against OSQP."""
+"""The safety QP against closed forms, and the closed form and the active set against OSQP."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
+from hypothesis import assume, event, given, settings
+from hypothesis import strategies as st
 
 from sandbox.bench import safety_trace
 from sandbox.safety import SafetyConfig, SafetyLayer, barrier_rows
-from sandbox.safety.qp import QPFailure, SafetyQP, project_few
+from sandbox.safety.qp import QPFailure, SafetyQP, project_few, solve_active_set
 
 
 def as_rows(A):
@@ -44,13 +48,39 @@ def test_a_safe_nominal_input_is_returned_untouched():
     assert solution.u == (3.0, 1.0, -2.0)
 
 
-def test_three_active_rows_go_to_osqp():
+def test_three_active_rows_take_the_active_set():
     qp = SafetyQP(3)
     A = as_rows(np.eye(3))
     solution = qp.solve([0.0, 0.0, 0.0], A, [1.0, 2.0, 3.0])
-    assert solution.path == "osqp"
-    assert solution.u == pytest.approx((1.0, 2.0, 3.0), abs=1e-7)
+    assert solution.path == "active-set"
+    assert solution.u == (1.0, 2.0, 3.0)
     assert project_few([0.0, 0.0, 0.0], A, [1.0, 2.0, 3.0]) is None
+    osqp = qp.solve([0.0, 0.0, 0.0], A, [1.0, 2.0, 3.0], force_osqp=True)
+    assert osqp.path == "osqp"
+    assert osqp.u == pytest.approx((1.0, 2.0, 3.0), abs=1e-7)
+
+
+def test_the_active_set_drops_a_row_that_stops_binding():
+    """Row 0 is the most violated at u_no but not active at the answer: a partial step drops
+    it once rows 1 to 3 (a corner) hold."""
+    A = as_rows([[1, 1, 1], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    b = [3.0, 2.0, 2.0, 2.0]
+    status, u = solve_active_set([0.0, 0.0, 0.0], A, b)
+    assert status == "solved"
+    assert u == pytest.approx((2.0, 2.0, 2.0), abs=1e-12)
+
+
+def test_the_active_set_reports_infeasible_and_dependent_rows():
+    # opposite half-spaces with a gap between them
+    assert solve_active_set([0.0, 0.0, 0.0], as_rows([[1, 0, 0], [-1, 0, 0]]), [1.0, 1.0]) == (
+        "infeasible", None)  # fmt: skip
+    # three rows in a plane bounding nothing around the origin, and a fourth outside them
+    A = as_rows([[1, 0, 0], [0, 1, 0], [-1, -1, 0]])
+    assert solve_active_set([0.0, 0.0, 0.0], A, [1.0, 1.0, -1.0])[0] == "infeasible"
+    # a row repeated: dependent but consistent
+    status, u = solve_active_set([0.0, 0.0, 0.0], as_rows([[1, 0, 0], [2, 0, 0]]), [1.0, 2.0])
+    assert status == "solved"
+    assert u == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
 
 
 def test_disabled_rows_do_not_constrain():
@@ -115,3 +145,72 @@ def test_fast_path_equals_osqp_on_every_tick_of_the_benchmark_trace(n_boundaries
         exact = reference_qp.solve(out.u_nominal.tolist(), rows.A, rows.b, force_osqp=True).u
         assert out.u_safe == pytest.approx(np.array(exact), abs=1e-6)
     assert 0.3 < active / len(trace.references) < 0.8
+
+
+def assert_agrees_with_osqp(u_no, A, b):
+    """solve_active_set against OSQP on the rows A u >= b: the same answer within 1e-6 with
+    floors (1 N, or the bounds' size), and infeasible exactly when OSQP finds no solution."""
+    status, u = solve_active_set(u_no, A, b)
+    event(status)
+    event(f"{project_few(u_no, A, b) is None and 'not ' or ''}in closed form")
+    try:
+        exact = SafetyQP(len(A), fast_path=False).solve(u_no, A, b, force_osqp=True).u
+    except QPFailure as failure:
+        if status == "solved":  # OSQP ran out of iterations on a hard but feasible set
+            assert u is not None
+            assert "infeasible" not in failure.status
+            scale = max(1.0, max(abs(bi) for bi in b))
+            assert min(np.asarray(A) @ np.asarray(u) - np.asarray(b)) >= -1e-9 * scale
+        return status
+    assert status != "infeasible", exact
+    if status == "solved":
+        assert u is not None
+        floor = max(1.0, float(np.max(np.abs(exact))), float(np.max(np.abs(b))))
+        assert np.asarray(u) == pytest.approx(np.asarray(exact), abs=1e-6 * floor)
+    return status
+
+
+@settings(max_examples=300)
+@given(
+    n=st.integers(1, 16),
+    seed=st.integers(0, 2**32 - 1),
+    feasible=st.booleans(),
+)
+def test_active_set_equals_osqp_on_random_rows(n, seed, feasible):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, 3))
+    # feasible: a point satisfies every row
+    b = A @ rng.normal(size=3) - rng.uniform(0.0, 1.0, n) if feasible else rng.normal(size=n) * 3
+    assert_agrees_with_osqp((rng.normal(size=3) * 3).tolist(), as_rows(A), b.tolist())
+
+
+unit = st.tuples(*[st.floats(-1.0, 1.0)] * 3).filter(lambda v: math.hypot(*v) > 0.1)
+
+
+@settings(max_examples=300)
+@given(
+    spheres=st.lists(
+        st.tuples(unit, st.floats(0.0, 1.2), st.floats(0.02, 0.1)), min_size=1, max_size=16
+    ),
+    nested=st.booleans(),
+    velocity=st.tuples(*[st.floats(-0.5, 0.5)] * 3),
+    u_no=st.tuples(*[st.floats(-200.0, 200.0)] * 3),
+)
+def test_active_set_equals_osqp_on_barrier_rows(spheres, nested, velocity, u_no):
+    """Barrier rows of spheres around the proxy at the origin, which is on (distance factor
+    1), inside (< 1) or outside (> 1) each of them; overlapping, and nested when asked (every
+    sphere's centre at the first's, inside it)."""
+    centers, radii = [], []
+    for direction, factor, radius in spheres:
+        d = np.asarray(direction) / math.hypot(*direction)
+        if nested and centers:
+            centers.append(centers[0])
+            radii.append(radius * 0.5)
+        else:
+            centers.append((d * factor * radius).tolist())
+            radii.append(radius)
+    assume(all(math.dist(c, (0.0, 0.0, 0.0)) > 1e-3 for c in centers))  # a defined normal
+    zeros = [(0.0, 0.0, 0.0)] * len(centers)
+    rows = barrier_rows([0.0, 0.0, 0.0], list(velocity), centers, zeros, zeros, radii,
+                        mass=1.0, alpha1=30.0, alpha2=30.0, dt=0.001)  # fmt: skip
+    assert_agrees_with_osqp(list(u_no), list(rows.A), list(rows.b))

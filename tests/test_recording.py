@@ -75,7 +75,7 @@ def test_the_recording_is_plain_mcap_with_json_schemas(tmp_path):
     last_loop = [m for topic, _, m in messages if topic == "/loop"][-1]
     assert last_leader["t"] == pytest.approx(0.198) and last_leader["stale"] is False
     np.testing.assert_array_equal(last_loop["p_follower"], result.trace.p_follower[99])
-    assert last_loop["solve_path"] in ("free", "closed-form", "osqp", "fallback")
+    assert last_loop["solve_path"] in ("free", "closed-form", "active-set", "osqp", "fallback")
     times = [t for _, t, _ in messages]
     assert times == sorted(times) and times[-1] - times[0] == 198_000_000  # ns, tick times
     rec = read_recording(recording)

@@ -7,9 +7,9 @@
  * code on plain doubles, with the same variable names and the same order of operations and
  * no fused multiply-add (../_floats.h), so that both give the same floats to the bit
  * (tests/test_kernel.py compares them on every tick): update_reference
- * (PyKernel._update_reference), barrier_rows (barrier.py), solve_without_osqp and
- * project_few (qp.py), repulsion (apf.py), update_intention (IntentionState.update in
- * intention.py), finish_tick (PyKernel._finish with intention.detect). What needs a general
+ * (PyKernel._update_reference), barrier_rows (barrier.py), solve_without_osqp,
+ * project_few and solve_active_set (qp.py), repulsion (apf.py), update_intention
+ * (IntentionState.update in intention.py), finish_tick (PyKernel._finish with intention.detect). What needs a general
  * solver stays in Python (SafetyLayer): OSQP and the braking fallback.
  *
  * One tick, from Python:
@@ -47,6 +47,8 @@
 
 #define APF_MIN_DISTANCE 1e-3  /* apf._MIN_DISTANCE [m] */
 #define FEASIBILITY_TOL 1e-9   /* qp._FEASIBILITY_TOL [m/s^2] */
+#define DEPENDENT_TOL 1e-12    /* qp._DEPENDENT_TOL */
+#define ACTIVE_SET_MAX_STEPS 50 /* qp.ACTIVE_SET_MAX_STEPS */
 
 enum { METHOD_IA_ACBF, METHOD_CBF, METHOD_APF, METHOD_NONE };
 static const char *const METHOD_NAMES[] = {"ia-acbf", "cbf", "apf", "none"};
@@ -57,7 +59,7 @@ static const char *const INTENTION_FILTER_NAMES[] = {"none", "lowpass-hysteresis
 enum { RECOVERY_SAFE, RECOVERY_PAPER };
 static const char *const RECOVERY_NAMES[] = {"safe", "paper"};
 #define N_RECOVERIES 2
-enum { PATH_FREE, PATH_CLOSED_FORM, PATH_SOLVER };  /* PATH_SOLVER: Python takes over */
+enum { PATH_FREE, PATH_CLOSED_FORM, PATH_ACTIVE_SET, PATH_SOLVER };  /* PATH_SOLVER: Python takes over */
 
 /* The items of the result tuple of a tick, in order; their names are RESULT_FIELDS. */
 enum Result {
@@ -188,7 +190,7 @@ typedef struct {
     double u_nominal[3];
     int has_follower;
     double p_follower[3];
-    PyObject *path_free, *path_closed_form; /* interned "free", "closed-form" */
+    PyObject *path_free, *path_closed_form, *path_active_set; /* interned path names */
 } KernelObject;
 
 /* -- reading arguments ------------------------------------------------------------------- */
@@ -428,8 +430,157 @@ project_few(const double u_nominal[3], Row *rows, Py_ssize_t m, double u[3])
     return 0;
 }
 
-/* qp.solve_without_osqp, eq. (5): PATH_FREE (u_no is safe) or PATH_CLOSED_FORM with u
- * set, or PATH_SOLVER when OSQP must decide. Only the enabled rows are in force. */
+/* qp._triple: a . (b x c). */
+static double
+triple3(const double a[3], const double b[3], const double c[3])
+{
+    return a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2]) +
+           a[2] * (b[0] * c[1] - b[1] * c[0]);
+}
+
+/* qp._directions: a = N r + z over the q active rows; 0 when they are dependent. */
+static int
+directions(const Row *rows, const Py_ssize_t *active, int q, const double a[3], double r[3],
+           double z[3])
+{
+    if (q == 0) {
+        memcpy(z, a, 3 * sizeof(double));
+        return 1;
+    }
+    if (q == 1) {
+        const double *n = rows[active[0]].a;
+        const double r1 = dot3(n, a) / dot3(n, n);
+        r[0] = r1;
+        for (int j = 0; j < 3; j++)
+            z[j] = a[j] - r1 * n[j];
+        return 1;
+    }
+    if (q == 2) {
+        const double *n1 = rows[active[0]].a, *n2 = rows[active[1]].a;
+        const double g11 = dot3(n1, n1), g12 = dot3(n1, n2), g22 = dot3(n2, n2);
+        const double c1 = dot3(n1, a), c2 = dot3(n2, a);
+        const double det = g11 * g22 - g12 * g12;
+        if (det <= 1e-12 * g11 * g22)
+            return 0;
+        const double r1 = (g22 * c1 - g12 * c2) / det;
+        const double r2 = (g11 * c2 - g12 * c1) / det;
+        r[0] = r1;
+        r[1] = r2;
+        for (int j = 0; j < 3; j++)
+            z[j] = a[j] - r1 * n1[j] - r2 * n2[j];
+        return 1;
+    }
+    const double *n1 = rows[active[0]].a, *n2 = rows[active[1]].a, *n3 = rows[active[2]].a;
+    const double det = triple3(n1, n2, n3);
+    if (det * det <= 1e-24 * dot3(n1, n1) * dot3(n2, n2) * dot3(n3, n3))
+        return 0;
+    r[0] = triple3(a, n2, n3) / det;
+    r[1] = triple3(n1, a, n3) / det;
+    r[2] = triple3(n1, n2, a) / det;
+    z[0] = z[1] = z[2] = 0.0;
+    return 1;
+}
+
+enum { AS_SOLVED, AS_INFEASIBLE, AS_DEGENERATE };
+
+/* qp.solve_active_set: Goldfarb and Idnani's dual method on the m rows; AS_SOLVED with u set,
+ * or AS_INFEASIBLE / AS_DEGENERATE. */
+static int
+solve_active_set(const double u_nominal[3], const Row *rows, Py_ssize_t m, double u[3])
+{
+    double x0 = u_nominal[0], x1 = u_nominal[1], x2 = u_nominal[2];
+    Py_ssize_t active[3];
+    double lam[3];
+    int q = 0, steps = 0;
+    for (;;) {
+        Py_ssize_t p = -1;
+        double worst = -FEASIBILITY_TOL;
+        for (Py_ssize_t i = 0; i < m; i++) {
+            int is_active = 0;
+            for (int j = 0; j < q; j++)
+                is_active |= active[j] == i;
+            if (is_active)
+                continue;
+            const double *a = rows[i].a;
+            const double s = a[0] * x0 + a[1] * x1 + a[2] * x2 - rows[i].b;
+            if (s < worst) {
+                p = i;
+                worst = s;
+            }
+        }
+        if (p < 0) { /* the active rows hold too, unless rounding spoilt an ill-conditioned set */
+            for (int j = 0; j < q; j++) {
+                const double *a = rows[active[j]].a;
+                if (a[0] * x0 + a[1] * x1 + a[2] * x2 - rows[active[j]].b < -FEASIBILITY_TOL)
+                    return AS_DEGENERATE;
+            }
+            u[0] = x0;
+            u[1] = x1;
+            u[2] = x2;
+            return AS_SOLVED;
+        }
+        const double *ap = rows[p].a;
+        double lam_p = 0.0;
+        for (;;) { /* until row p is added */
+            double r[3], z[3], t;
+            if (++steps > ACTIVE_SET_MAX_STEPS)
+                return AS_DEGENERATE;
+            if (!directions(rows, active, q, ap, r, z))
+                return AS_DEGENERATE;
+            double t_dual = INFINITY;
+            int k = -1;
+            for (int j = 0; j < q; j++) {
+                if (r[j] > 0.0) {
+                    const double tj = lam[j] / r[j];
+                    if (tj < t_dual) {
+                        t_dual = tj;
+                        k = j;
+                    }
+                }
+            }
+            const double zz = z[0] * ap[0] + z[1] * ap[1] + z[2] * ap[2];
+            double size = dot3(ap, ap); /* |a_p|^2 + sum |r_j n_j|^2 */
+            for (int j = 0; j < q; j++) {
+                const double *n = rows[active[j]].a;
+                size += r[j] * r[j] * dot3(n, n);
+            }
+            if (zz <= DEPENDENT_TOL * size) { /* a_p in the active rows' span, up to rounding */
+                if (k < 0)
+                    return AS_INFEASIBLE;
+                t = t_dual;
+            } else {
+                const double t_full = -(ap[0] * x0 + ap[1] * x1 + ap[2] * x2 - rows[p].b) / zz;
+                if (t_full <= t_dual) { /* full step: row p holds, and joins */
+                    x0 = x0 + t_full * z[0];
+                    x1 = x1 + t_full * z[1];
+                    x2 = x2 + t_full * z[2];
+                    for (int j = 0; j < q; j++)
+                        lam[j] = lam[j] - t_full * r[j];
+                    active[q] = p;
+                    lam[q] = lam_p + t_full;
+                    q++;
+                    break;
+                }
+                t = t_dual;
+                x0 = x0 + t * z[0];
+                x1 = x1 + t * z[1];
+                x2 = x2 + t * z[2];
+            }
+            /* partial step: active row k's multiplier reaches 0, and it leaves */
+            for (int j = 0; j < q; j++)
+                lam[j] = lam[j] - t * r[j];
+            lam_p += t;
+            for (int j = k; j + 1 < q; j++) {
+                active[j] = active[j + 1];
+                lam[j] = lam[j + 1];
+            }
+            q--;
+        }
+    }
+}
+
+/* qp.solve_without_osqp, eq. (5): PATH_FREE (u_no is safe), PATH_CLOSED_FORM or
+ * PATH_ACTIVE_SET with u set, or PATH_SOLVER when OSQP must decide. Only the enabled rows are in force. */
 static int
 solve_without_osqp(KernelObject *k, double u[3])
 {
@@ -447,8 +598,12 @@ solve_without_osqp(KernelObject *k, double u[3])
         memcpy(u, u_no, 3 * sizeof(double));
         return PATH_FREE;
     }
-    if (k->cfg.fast_path && m > 0 && project_few(u_no, k->rows, m, u) && in_box(k, u))
-        return PATH_CLOSED_FORM;
+    if (k->cfg.fast_path && m > 0) {
+        if (project_few(u_no, k->rows, m, u))
+            return in_box(k, u) ? PATH_CLOSED_FORM : PATH_SOLVER;
+        if (solve_active_set(u_no, k->rows, m, u) == AS_SOLVED && in_box(k, u))
+            return PATH_ACTIVE_SET;
+    }
     return PATH_SOLVER;
 }
 
@@ -647,8 +802,9 @@ Kernel_new(PyTypeObject *type, PyObject *args, PyObject *kwds)
     self->rows = PyMem_Calloc(n > 0 ? n : 1, sizeof(Row));
     self->path_free = PyUnicode_InternFromString("free");
     self->path_closed_form = PyUnicode_InternFromString("closed-form");
+    self->path_active_set = PyUnicode_InternFromString("active-set");
     if (self->bd == NULL || self->rows == NULL || self->path_free == NULL ||
-        self->path_closed_form == NULL) {
+        self->path_closed_form == NULL || self->path_active_set == NULL) {
         PyMem_Free(r0);
         Py_DECREF(self); /* Kernel_dealloc frees what was allocated */
         return PyErr_Occurred() ? NULL : PyErr_NoMemory();
@@ -669,6 +825,7 @@ Kernel_dealloc(KernelObject *self)
     PyMem_Free(self->rows);
     Py_XDECREF(self->path_free);
     Py_XDECREF(self->path_closed_form);
+    Py_XDECREF(self->path_active_set);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -1048,10 +1205,11 @@ PyDoc_STRVAR(step_doc,
 "step(p_reference, p_follower=None)\n"
 "--\n\n"
 "One tick: the reference filter, the nominal input (eq. 10), the barrier\n"
-"rows, and the safe input by method (ia-acbf / cbf: free check and closed-form projection;\n"
-"apf: repulsion; none: u_no), then finish().\n\n"
+"rows, and the safe input by method (ia-acbf / cbf: free check, closed-form projection and\n"
+"active set; apf: repulsion; none: u_no), then finish().\n\n"
 "Returns the tick's result tuple, or None when the filter needs OSQP or the braking fallback\n"
-"(u_no unsafe and no closed form, or non-finite inputs): read pending() and call finish().");
+"(u_no unsafe and the active set reports infeasible or degenerate rows or leaves the box, or\n"
+"non-finite inputs): read pending() and call finish().");
 
 static PyObject *
 Kernel_step(KernelObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -1096,7 +1254,10 @@ Kernel_step(KernelObject *self, PyObject *const *args, Py_ssize_t nargs)
             Py_RETURN_NONE;
         }
         return finish_tick(self, u_safe,
-                           path == PATH_FREE ? self->path_free : self->path_closed_form, 1);
+                           path == PATH_FREE          ? self->path_free
+                           : path == PATH_CLOSED_FORM ? self->path_closed_form
+                                                      : self->path_active_set,
+                           1);
     }
     case METHOD_APF: {
         double force[3];

@@ -1,13 +1,14 @@
 """The per-tick state and arithmetic of the safety layer, behind one interface, in two kernels.
 
 `PyKernel` here is the readable definition, on plain Python floats: the reference filter,
-the nominal input (eq. 10), the barrier rows (`barrier.barrier_rows`), the free check and
-the closed-form projection (`qp.solve_without_osqp`), the APF and `none` methods
-(`apf.repulsion`), the integration (eq. 9), Events 1-4 (`intention.detect`), confidence and
-Delta h (`intention.IntentionState`). `_kernel.c` (type `Kernel`) transcribes it operation
+the nominal input (eq. 10), the barrier rows (`barrier.barrier_rows`), the free check, the
+closed-form projection and the exact active set (`qp.solve_without_osqp`), the APF and
+`none` methods (`apf.repulsion`), the integration (eq. 9), Events 1-4 (`intention.detect`),
+confidence and Delta h (`intention.IntentionState`). `_kernel.c` (type `Kernel`) transcribes it operation
 for operation, with no fused multiply-add (`sandbox/_floats.h`), so both give the same
 floats to the bit (`tests/test_kernel.py`). What needs a general solver is left to the
-caller (`SafetyLayer`): OSQP and the braking fallback.
+caller (`SafetyLayer`): OSQP (when the active set reports infeasible or degenerate rows, or
+its answer leaves the box) and the braking fallback.
 
 `Kernel` is chosen once, at import: the C type when the extension is built and the
 environment variable `SANDBOX_PURE_PYTHON` is not set (`sandbox/_extensions.py`), else
@@ -343,8 +344,8 @@ class PyKernel:
         """One tick up to the safe input, then `finish`'s part when no solver is needed.
 
         The reference filter, the nominal input (eq. 10), the barrier rows, and the safe input
-        by method: `ia-acbf` / `cbf` the free check and closed-form projection, `apf` the
-        repulsion, `none` u_no.
+        by method: `ia-acbf` / `cbf` the free check, the closed-form projection and the
+        active set, `apf` the repulsion, `none` u_no.
 
         Args:
             p_reference: (3,) operator reference p_r [m].

@@ -121,7 +121,8 @@ class StepResult:
         interaction: (n,) transient intention, True = object interaction.
         events: Events 1-4 of this tick.
         qp_ok: False when the braking fallback was used.
-        solve_path: `free` (u_no was safe or no filter), `closed-form`, `osqp` or `fallback`.
+        solve_path: `free` (u_no was safe or no filter), `closed-form`, `active-set`, `osqp`
+            or `fallback`.
 
     Every field is kept in one tuple `_raw`, the kernel's result as it returns it (its items
     named by `RESULT_FIELDS`), and converted when first read.

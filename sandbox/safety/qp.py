@@ -9,16 +9,22 @@ Three ways to solve it, cheapest first:
    a violated row and one other row, accepted only when it satisfies the KKT conditions
    (multipliers >= 0 and every row satisfied), which for this convex QP makes it *the*
    solution.
-3. OSQP, set up once with a fixed sparsity pattern, updated in place and warm started every
-   call, at tolerance `eps` with polishing (exact to ~1e-8).
+3. Exact active set (`solve_active_set`): Goldfarb and Idnani's dual method, which with the
+   identity Hessian and 3 variables works on at most 3 active rows (KKT systems of at most
+   3x3). It reports a dependent row it cannot drop (infeasible rows) or a degenerate active
+   set instead of guessing.
+4. OSQP, set up once with a fixed sparsity pattern, updated in place and warm started every
+   call, at tolerance `eps` with polishing (exact to ~1e-8): when way 3 reports infeasible
+   or degenerate, or its answer leaves the box |u_j| <= u_max.
 
-Ways 1 and 2 are `solve_without_osqp`, which the Python kernel (`kernel.py`) calls on every
-tick and `_kernel.c` transcribes; `SafetyQP.solve` runs all three. OSQP's setup takes its
+Ways 1 to 3 are `solve_without_osqp`, which the Python kernel (`kernel.py`) calls on every
+tick and `_kernel.c` transcribes operation for operation; `SafetyQP.solve` runs all four. OSQP's setup takes its
 matrices only as scipy.sparse CSC matrices: that constructor is all that is used of scipy.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -28,9 +34,14 @@ import osqp
 import scipy.sparse as sp
 
 #: How a tick's safe input was obtained.
-SolvePath = Literal["free", "closed-form", "osqp", "fallback"]
+SolvePath = Literal["free", "closed-form", "osqp", "fallback", "active-set"]
 
 _FEASIBILITY_TOL = 1e-9  # [m/s^2] slack accepted on a row by the closed form's KKT check
+_DEPENDENT_TOL = 1e-12  # a row is in the active rows' span when |z|^2 <= this (|a|^2 + |N r|^2)
+ACTIVE_SET_MAX_STEPS = 50  # steps of `solve_active_set` before it calls the set degenerate
+
+#: What `solve_active_set` found.
+ActiveSetStatus = Literal["solved", "infeasible", "degenerate"]
 
 
 class QPFailure(RuntimeError):
@@ -127,21 +138,161 @@ def project_few(
     return None
 
 
+def _directions(
+    A: Sequence[Sequence[float]], active: Sequence[int], a: Sequence[float]
+) -> tuple[list[float], tuple[float, float, float]] | None:
+    """Split row `a` over the active rows N (columns): a = N r + z with z orthogonal to them.
+
+    Args:
+        A: All rows (3,) [1/kg].
+        active: Indices of the 0 to 3 active rows, linearly independent.
+        a: The row to split (3,) [1/kg].
+
+    Returns:
+        (r, z): r the dual direction [-], one per active row; z the primal direction
+        [1/kg] (zero with 3 active rows, which span R^3). None when the active rows' Gram
+        determinant says they are (numerically) dependent.
+    """
+    q = len(active)
+    if q == 0:
+        return [], (a[0], a[1], a[2])
+    if q == 1:
+        n = A[active[0]]
+        r1 = _dot(n, a) / _dot(n, n)
+        return [r1], (a[0] - r1 * n[0], a[1] - r1 * n[1], a[2] - r1 * n[2])
+    if q == 2:
+        n1, n2 = A[active[0]], A[active[1]]
+        g11, g12, g22 = _dot(n1, n1), _dot(n1, n2), _dot(n2, n2)
+        c1, c2 = _dot(n1, a), _dot(n2, a)
+        det = g11 * g22 - g12 * g12
+        if det <= 1e-12 * g11 * g22:
+            return None
+        r1 = (g22 * c1 - g12 * c2) / det
+        r2 = (g11 * c2 - g12 * c1) / det
+        return [r1, r2], (
+            a[0] - r1 * n1[0] - r2 * n2[0],
+            a[1] - r1 * n1[1] - r2 * n2[1],
+            a[2] - r1 * n1[2] - r2 * n2[2],
+        )
+    n1, n2, n3 = A[active[0]], A[active[1]], A[active[2]]
+    det = _triple(n1, n2, n3)
+    if det * det <= 1e-24 * _dot(n1, n1) * _dot(n2, n2) * _dot(n3, n3):
+        return None
+    r = [_triple(a, n2, n3) / det, _triple(n1, a, n3) / det, _triple(n1, n2, a) / det]
+    return r, (0.0, 0.0, 0.0)
+
+
+def _triple(a: Sequence[float], b: Sequence[float], c: Sequence[float]) -> float:
+    """a . (b x c), the determinant of the columns a, b, c."""
+    return (
+        a[0] * (b[1] * c[2] - b[2] * c[1])
+        + a[1] * (b[2] * c[0] - b[0] * c[2])
+        + a[2] * (b[0] * c[1] - b[1] * c[0])
+    )
+
+
+def solve_active_set(
+    u_nominal: Sequence[float], A: Sequence[Sequence[float]], b: Sequence[float]
+) -> tuple[ActiveSetStatus, tuple[float, float, float] | None]:
+    """The exact projection of u_nominal on {u : A u >= b} by Goldfarb and Idnani's dual method.
+
+    It starts at the unconstrained minimum u_nominal with no active row and, while a row is
+    violated by more than the closed form's slack (the most violated inactive row p, the
+    first of equals), moves along z (a_p's part orthogonal to the active rows) and the dual
+    direction r until row p holds (full step: p joins the active set) or an active row's
+    multiplier reaches 0 first (partial step: that row leaves, and p is tried again). The
+    multipliers stay >= 0 and the active rows independent, so at most 3 are active and every
+    system is at most 3x3; the answer satisfies the KKT conditions.
+
+    Args:
+        u_nominal: (3,) point to project [N].
+        A: n rows (3,), all nonzero [1/kg].
+        b: n bounds [m/s^2].
+
+    Returns:
+        (status, u): `solved` with the solution u [N]; `infeasible` when a violated row
+        depends on the active rows and no active multiplier can give way (no u satisfies
+        every row), or `degenerate` (numerically dependent active rows, or more than
+        ACTIVE_SET_MAX_STEPS steps), both with u None: then ask a general solver.
+    """
+    x0, x1, x2 = u_nominal
+    active: list[int] = []
+    lam: list[float] = []  # the active rows' multipliers, >= 0
+    steps = 0
+    while True:
+        p, worst = -1, -_FEASIBILITY_TOL
+        for i, ((ax, ay, az), bi) in enumerate(zip(A, b, strict=True)):
+            if i in active:
+                continue
+            s = ax * x0 + ay * x1 + az * x2 - bi
+            if s < worst:
+                p, worst = i, s
+        if p < 0:  # the active rows hold too, unless rounding spoilt an ill-conditioned set
+            for i in active:
+                (ax, ay, az), bi = A[i], b[i]
+                if ax * x0 + ay * x1 + az * x2 - bi < -_FEASIBILITY_TOL:
+                    return "degenerate", None
+            return "solved", (x0, x1, x2)
+        ap = A[p]
+        lam_p = 0.0
+        while True:  # until row p is added
+            steps += 1
+            if steps > ACTIVE_SET_MAX_STEPS:
+                return "degenerate", None
+            split = _directions(A, active, ap)
+            if split is None:
+                return "degenerate", None
+            r, z = split
+            t_dual, k = math.inf, -1  # the largest step keeping the multipliers >= 0
+            for j, rj in enumerate(r):
+                if rj > 0.0:
+                    t = lam[j] / rj
+                    if t < t_dual:
+                        t_dual, k = t, j
+            zz = z[0] * ap[0] + z[1] * ap[1] + z[2] * ap[2]
+            size = _dot(ap, ap)  # |a_p|^2 + sum |r_j n_j|^2: the terms z was computed from
+            for j, rj in enumerate(r):
+                n = A[active[j]]
+                size += rj * rj * _dot(n, n)
+            if zz <= _DEPENDENT_TOL * size:  # a_p in the active rows' span, up to rounding
+                if k < 0:
+                    return "infeasible", None
+                t = t_dual
+            else:
+                t_full = -(ap[0] * x0 + ap[1] * x1 + ap[2] * x2 - b[p]) / zz
+                if t_full <= t_dual:  # full step: row p holds, and joins
+                    x0, x1, x2 = x0 + t_full * z[0], x1 + t_full * z[1], x2 + t_full * z[2]
+                    lam = [lj - t_full * rj for lj, rj in zip(lam, r, strict=True)]
+                    active.append(p)
+                    lam.append(lam_p + t_full)
+                    break
+                t = t_dual
+                x0, x1, x2 = x0 + t * z[0], x1 + t * z[1], x2 + t * z[2]
+            # partial step: active row k's multiplier reaches 0, and it leaves
+            lam = [lj - t * rj for lj, rj in zip(lam, r, strict=True)]
+            lam_p += t
+            del active[k], lam[k]
+
+
 def solve_without_osqp(
     u_nominal: Sequence[float], A: Sequence[Sequence[float]], b: Sequence[float], *,
     u_max: float | None, fast_path: bool,
 ) -> QPSolution | None:  # fmt: skip
-    """Ways 1 and 2 of the module docstring: u_no when it is safe, else the closed form.
+    """Ways 1 to 3 of the module docstring: u_no when it is safe, the closed form, the
+    active set.
 
     Args:
         u_nominal: (3,) nominal input u_no [N].
         A: The rows in force (3,) [1/kg].
         b: Their bounds [m/s^2].
         u_max: Optional bound on each component of u [N].
-        fast_path: Try the closed form (`project_few`).
+        fast_path: Try the closed form (`project_few`), then the active set
+            (`solve_active_set`).
 
     Returns:
-        The solution (path `free` or `closed-form`), or None when OSQP must decide.
+        The solution (path `free`, `closed-form` or `active-set`), or None when OSQP must
+        decide (the active set reported infeasible or degenerate rows, or a solution is
+        outside the box).
     """
     in_box = u_max is None or max(map(abs, u_nominal)) <= u_max
     if in_box and _feasible(u_nominal, A, b, tol=0.0):
@@ -151,6 +302,10 @@ def solve_without_osqp(
         u = project_few(u_nominal, A, b)
         if u is not None and (u_max is None or max(map(abs, u)) <= u_max):
             return QPSolution(u, "closed-form")
+        if u is None:
+            _status, u = solve_active_set(u_nominal, A, b)
+            if u is not None and (u_max is None or max(map(abs, u)) <= u_max):
+                return QPSolution(u, "active-set")
     return None
 
 
