@@ -48,6 +48,7 @@
 #define APF_MIN_DISTANCE 1e-3  /* apf._MIN_DISTANCE [m] */
 #define FEASIBILITY_TOL 1e-9   /* qp._FEASIBILITY_TOL [m/s^2] */
 #define DEPENDENT_TOL 1e-12    /* qp._DEPENDENT_TOL */
+#define STATIONARITY_TOL 1e-20 /* qp._STATIONARITY_TOL */
 #define ACTIVE_SET_MAX_STEPS 50 /* qp.ACTIVE_SET_MAX_STEPS */
 
 enum { METHOD_IA_ACBF, METHOD_CBF, METHOD_APF, METHOD_NONE };
@@ -508,12 +509,24 @@ solve_active_set(const double u_nominal[3], const Row *rows, Py_ssize_t m, doubl
                 worst = s;
             }
         }
-        if (p < 0) { /* the active rows hold too, unless rounding spoilt an ill-conditioned set */
+        if (p < 0) { /* the active rows hold with equality, unless rounding spoilt them */
             for (int j = 0; j < q; j++) {
                 const double *a = rows[active[j]].a;
-                if (a[0] * x0 + a[1] * x1 + a[2] * x2 - rows[active[j]].b < -FEASIBILITY_TOL)
+                if (fabs(a[0] * x0 + a[1] * x1 + a[2] * x2 - rows[active[j]].b) > FEASIBILITY_TOL)
                     return AS_DEGENERATE;
             }
+            /* and x - u_nominal = sum lambda_j a_j (stationarity), up to rounding */
+            double d0 = x0 - u_nominal[0], d1 = x1 - u_nominal[1], d2 = x2 - u_nominal[2];
+            double size = d0 * d0 + d1 * d1 + d2 * d2;
+            for (int j = 0; j < q; j++) {
+                const double *a = rows[active[j]].a;
+                d0 = d0 - lam[j] * a[0];
+                d1 = d1 - lam[j] * a[1];
+                d2 = d2 - lam[j] * a[2];
+                size += lam[j] * lam[j] * dot3(a, a);
+            }
+            if (d0 * d0 + d1 * d1 + d2 * d2 > STATIONARITY_TOL * size)
+                return AS_DEGENERATE;
             u[0] = x0;
             u[1] = x1;
             u[2] = x2;

@@ -38,6 +38,7 @@ SolvePath = Literal["free", "closed-form", "osqp", "fallback", "active-set"]
 
 _FEASIBILITY_TOL = 1e-9  # [m/s^2] slack accepted on a row by the closed form's KKT check
 _DEPENDENT_TOL = 1e-12  # a row is in the active rows' span when |z|^2 <= this (|a|^2 + |N r|^2)
+_STATIONARITY_TOL = 1e-20  # |x - u_no - N lambda|^2 accepted, relative to its terms' sizes
 ACTIVE_SET_MAX_STEPS = 50  # steps of `solve_active_set` before it calls the set degenerate
 
 #: What `solve_active_set` found.
@@ -227,11 +228,20 @@ def solve_active_set(
             s = ax * x0 + ay * x1 + az * x2 - bi
             if s < worst:
                 p, worst = i, s
-        if p < 0:  # the active rows hold too, unless rounding spoilt an ill-conditioned set
+        if p < 0:  # the active rows hold with equality, unless rounding spoilt them
             for i in active:
                 (ax, ay, az), bi = A[i], b[i]
-                if ax * x0 + ay * x1 + az * x2 - bi < -_FEASIBILITY_TOL:
+                if abs(ax * x0 + ay * x1 + az * x2 - bi) > _FEASIBILITY_TOL:
                     return "degenerate", None
+            # and x - u_nominal = sum lambda_j a_j (stationarity), up to rounding
+            d0, d1, d2 = x0 - u_nominal[0], x1 - u_nominal[1], x2 - u_nominal[2]
+            size = d0 * d0 + d1 * d1 + d2 * d2
+            for i, lj in zip(active, lam, strict=True):
+                a = A[i]
+                d0, d1, d2 = d0 - lj * a[0], d1 - lj * a[1], d2 - lj * a[2]
+                size += lj * lj * _dot(a, a)
+            if d0 * d0 + d1 * d1 + d2 * d2 > _STATIONARITY_TOL * size:
+                return "degenerate", None
             return "solved", (x0, x1, x2)
         ap = A[p]
         lam_p = 0.0
