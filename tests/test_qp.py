@@ -155,10 +155,11 @@ def assert_agrees_with_osqp(u_no, A, b):
     event(f"{project_few(u_no, A, b) is None and 'not ' or ''}in closed form")
     try:
         exact = SafetyQP(len(A), fast_path=False).solve(u_no, A, b, force_osqp=True).u
-    except QPFailure as failure:
-        if status == "solved":  # OSQP ran out of iterations on a hard but feasible set
+    except QPFailure:
+        # OSQP ran out of iterations, or called a set infeasible that holds within its
+        # tolerance (nearly parallel rows): the active set's answer must satisfy every row
+        if status == "solved":
             assert u is not None
-            assert "infeasible" not in failure.status
             scale = max(1.0, max(abs(bi) for bi in b))
             assert min(np.asarray(A) @ np.asarray(u) - np.asarray(b)) >= -1e-9 * scale
         return status
@@ -182,6 +183,29 @@ def test_active_set_equals_osqp_on_random_rows(n, seed, feasible):
     # feasible: a point satisfies every row
     b = A @ rng.normal(size=3) - rng.uniform(0.0, 1.0, n) if feasible else rng.normal(size=n) * 3
     assert_agrees_with_osqp((rng.normal(size=3) * 3).tolist(), as_rows(A), b.tolist())
+
+
+@settings(max_examples=300)
+@given(
+    n=st.integers(2, 9),
+    n_directions=st.integers(1, 3),
+    log_noise=st.floats(-9.0, -2.0),
+    flip=st.booleans(),
+    feasible=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_active_set_on_nearly_dependent_rows(n, n_directions, log_noise, flip, feasible, seed):
+    """Rows that are small perturbations of one to three directions (and their opposites):
+    the dependent and nearly dependent active sets the method must detect."""
+    rng = np.random.default_rng(seed)
+    directions = rng.normal(size=(n_directions, 3))
+    A = directions[rng.integers(0, n_directions, n)] + rng.normal(size=(n, 3)) * 10.0**log_noise
+    if flip:
+        A[rng.random(n) < 0.3] *= -1.0
+    b = A @ rng.normal(size=3) - rng.uniform(0.0, 1.0, n) if feasible else rng.normal(size=n) * 3
+    status = assert_agrees_with_osqp((rng.normal(size=3) * 3).tolist(), as_rows(A), b.tolist())
+    if feasible:
+        assert status != "infeasible"
 
 
 unit = st.tuples(*[st.floats(-1.0, 1.0)] * 3).filter(lambda v: math.hypot(*v) > 0.1)
