@@ -142,7 +142,9 @@ class SafetyConfig:
         qp_eps: Absolute and relative tolerance of OSQP. 1e-8 makes it exact enough that the
             barrier is not violated by the solver (DESIGN.md).
         fast_path: Solve the QP in closed form when at most two rows are active, checked by
-            the KKT conditions, and call OSQP only otherwise. Same result within 1e-6.
+            the KKT conditions, else by the exact active set (`qp.solve_active_set`), and
+            call OSQP only when that reports infeasible or degenerate rows or an answer
+            leaves the box. Same result within 1e-6. False: OSQP on every unsafe u_no.
     """
 
     method: Method = "ia-acbf"
