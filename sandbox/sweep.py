@@ -314,9 +314,6 @@ def _check_against_scene(spec: SweepSpec) -> None:
             raise _fail(spec.source, f"random.{d.key}", f"rejected by the scene: {e}") from None
 
 
-_SESSIONS: dict[str, Any] = {}  # per worker process: reused across its runs
-
-
 def execute(task: Task) -> dict[str, Any]:
     """Run one task and return its row; a run that raises is a row with its error.
 

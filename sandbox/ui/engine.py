@@ -27,7 +27,7 @@ from sandbox.errors import SandboxError
 from sandbox.leader.base import LeaderSample, leader_faults
 from sandbox.mailbox import Mailbox
 from sandbox.scene import Scene, load_scene
-from sandbox.session import Session, start_point, with_operator
+from sandbox.session import Session, with_operator
 from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, Snapshot, SnapshotLayout
 
 SNAPSHOT_HZ = 30.0
@@ -86,10 +86,15 @@ class Engine:
         self.scene = scene
         self.snapshots = snapshots
         self.generation = generation
-        hand = self.gizmo = GizmoLeader(gizmo, start_point(scene)) if gizmo_drives(scene) else None
+        self.gizmo: GizmoLeader | None = None  # the hand the panel's tremor applies to
+
+        def hand(start: np.ndarray) -> GizmoLeader:
+            self.gizmo = GizmoLeader(gizmo, start)
+            return self.gizmo
+
         self.session = Session.from_scene(
             scene, clock="wall", perception="process", judge=False, record=record,
-            leader=(lambda start: hand) if hand is not None else None,
+            leader=hand if gizmo_drives(scene) else None,
         )  # fmt: skip
         session = self.session
         self.safety, self.follower, self.leader = session.safety, session.follower, session.leader
