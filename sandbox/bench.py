@@ -257,20 +257,24 @@ def bench_tick(*, steps: int = 100_000, block: int = 100) -> dict:
         full: list[float] = []
         floor: list[float] = []
         clock = time.perf_counter
-        while len(full) < steps:
-            for _ in range(min(block, steps - len(full))):
-                t0 = clock()
-                loop.tick()
-                full.append(clock() - t0)
-            hold = [s[3] for s in pybullet.getJointStates(body, ARM_JOINTS, physicsClientId=cid)]
-            for _ in range(block):
-                t0 = clock()
-                for _ in range(PANDA_SUBSTEPS):
-                    pybullet.getJointStates(body, JOINTS, physicsClientId=cid)
-                    pybullet.setJointMotorControlArray(body, ARM_JOINTS, pybullet.TORQUE_CONTROL,
-                                                       forces=hold, physicsClientId=cid)  # fmt: skip
-                    pybullet.stepSimulation(physicsClientId=cid)
-                floor.append(clock() - t0)
+        with loop.quiet_collector() as collector:  # as in a run: passes between ticks
+            while len(full) < steps:
+                for _ in range(min(block, steps - len(full))):
+                    t0 = clock()
+                    loop.tick()
+                    full.append(clock() - t0)
+                    collector.between_ticks()
+                hold = [
+                    s[3] for s in pybullet.getJointStates(body, ARM_JOINTS, physicsClientId=cid)
+                ]
+                for _ in range(block):
+                    t0 = clock()
+                    for _ in range(PANDA_SUBSTEPS):
+                        pybullet.getJointStates(body, JOINTS, physicsClientId=cid)
+                        pybullet.setJointMotorControlArray(body, ARM_JOINTS, pybullet.TORQUE_CONTROL,
+                                                           forces=hold, physicsClientId=cid)  # fmt: skip
+                        pybullet.stepSimulation(physicsClientId=cid)
+                    floor.append(clock() - t0)
     full_stats, floor_stats = _stats(full), _stats(floor)
     return {
         "boundaries": 4,

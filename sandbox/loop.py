@@ -14,10 +14,16 @@ Faults never reach the safety layer: while the leader is stale the reference (an
 gripper command) are held, and a reference that is not three finite numbers is rejected,
 counted and replaced by the held one. Every tick the loop computes the haptic feedback force
 (`sandbox.leader.feedback`) and hands it to a leader that renders forces.
+
+While ticks run, Python's cyclic garbage collector is kept off them (`QuietCollector`): what
+exists at the start is frozen out of its scans, automatic passes are off, and a pass over what
+was made since runs between two ticks once a second. An automatic pass starts on whichever
+allocation crosses its threshold, inside a tick, and a pass over a grown heap took 15-30 ms.
 """
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -33,6 +39,52 @@ from sandbox.tick import Tick, Trace, Vec3
 
 #: Called with every tick's record once the tick is done (trace, recorder, judges, ...).
 Listener = Callable[[Tick], object]
+
+COLLECT_EVERY_S = 1.0  # the collector's pass between ticks, at most this far apart [s]
+
+
+class QuietCollector:
+    """Keeps the garbage collector's passes out of the ticks, as a context manager.
+
+    On entry everything alive is frozen (`gc.freeze`: never scanned again) and automatic
+    collection is switched off; `between_ticks()`, called after each
+    tick, collects what was made since, every `every` calls. On exit the frozen objects are
+    handed back to the collector and automatic collection is restored as it was. Nesting is
+    allowed (a run inside a run keeps the outer one's state). Reference counting still frees
+    acyclic garbage at once; the tick allocates no cycles, so the passes find little.
+
+    Args:
+        every: Ticks between two passes (>= 1).
+    """
+
+    _depth = 0  # open contexts in this process
+
+    def __init__(self, every: int) -> None:
+        self.every = max(int(every), 1)
+        self._count = 0
+        self._enabled = False
+
+    def __enter__(self) -> QuietCollector:
+        if QuietCollector._depth == 0:
+            self._enabled = gc.isenabled()
+            gc.disable()
+            gc.freeze()
+        QuietCollector._depth += 1
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        QuietCollector._depth -= 1
+        if QuietCollector._depth == 0:
+            gc.unfreeze()
+            if self._enabled:
+                gc.enable()
+
+    def between_ticks(self) -> None:
+        """Count a tick; collect once every `every` of them."""
+        self._count += 1
+        if self._count >= self.every:
+            self._count = 0
+            gc.collect()
 
 
 def _finite_number(value: object) -> bool:
@@ -151,12 +203,19 @@ class ControlLoop:
         trace = Trace(self.safety.names, steps)
         self.listeners.insert(0, trace)
         try:
-            for i in range(steps):
-                if pace is not None:
-                    pace()
-                self.tick()
-                if progress is not None:
-                    progress(i + 1, steps)
+            with self.quiet_collector() as collector:
+                for i in range(steps):
+                    if pace is not None:
+                        pace()
+                    self.tick()
+                    collector.between_ticks()
+                    if progress is not None:
+                        progress(i + 1, steps)
         finally:
             self.listeners.remove(trace)
         return trace
+
+    def quiet_collector(self) -> QuietCollector:
+        """The garbage collector kept off this loop's ticks (`QuietCollector`), with a pass
+        every `COLLECT_EVERY_S` of ticks."""
+        return QuietCollector(round(COLLECT_EVERY_S / self.dt))

@@ -3,8 +3,10 @@ counted; the feedback force; pacing to the wall clock."""
 
 from __future__ import annotations
 
+import gc
 import math
 import time
+import weakref
 
 import numpy as np
 import pytest
@@ -139,3 +141,64 @@ def test_pacer_keeps_the_period_and_counts_a_stall():
     start = pacer.wait()
     assert pacer.deadline == pytest.approx(start + period, abs=1e-9)
     assert pacer.late_ticks >= 2
+
+
+class CycleMaker:
+    """A listener that leaves cyclic garbage behind on every tick, enough to trigger the
+    collector's automatic passes inside it, and notes every pass that starts meanwhile."""
+
+    def __init__(self) -> None:
+        self.inside = False
+        self.passes_inside = 0
+        self.passes_between = 0
+        self.last_cycle = None
+
+    def __call__(self, tick) -> None:
+        self.inside = True
+        for _ in range(1000):
+            a: list = []
+            a.append(a)
+        self.last_cycle = weakref.ref(CycleNode())
+        self.inside = False
+
+    def on_gc(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            if self.inside:
+                self.passes_inside += 1
+            else:
+                self.passes_between += 1
+
+
+class CycleNode:
+    def __init__(self) -> None:
+        self.me = self
+
+
+def test_collector_passes_run_between_ticks_only_and_free_the_cycles():
+    loop = loop_of(FaultyLeader())
+    maker = CycleMaker()
+    loop.listeners.append(maker)
+    was_enabled = gc.isenabled()
+    gc.callbacks.append(maker.on_gc)
+    try:
+        loop.run(1200)  # 2.4 s of ticks: a pass every 500 ticks
+    finally:
+        gc.callbacks.remove(maker.on_gc)
+    assert maker.passes_inside == 0
+    assert maker.passes_between >= 2  # one a second; automatic ones may follow the run
+    assert gc.isenabled() == was_enabled and gc.get_freeze_count() == 0
+    gc.collect()
+    assert maker.last_cycle is not None and maker.last_cycle() is None
+
+
+def test_collector_automatic_passes_would_fall_inside_the_ticks():
+    # The same listener with the collector left as Python has it: passes start inside it.
+    loop = loop_of(FaultyLeader())
+    maker = CycleMaker()
+    gc.callbacks.append(maker.on_gc)
+    try:
+        for _ in range(50):
+            maker(loop.tick())
+    finally:
+        gc.callbacks.remove(maker.on_gc)
+    assert not gc.isenabled() or maker.passes_inside > 0

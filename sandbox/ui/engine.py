@@ -253,25 +253,27 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
     try:
         engine = Engine(load(scene_path), gizmo, snapshots, generation, record)
         publish_every = max(1, int(round(1.0 / (SNAPSHOT_HZ * engine.scene.dt))))
-        k = 0
-        while not stop.is_set():
-            if k % COMMAND_EVERY == 0:
-                for kind, value in _drain(commands):
-                    if kind in ("reset", "load"):
-                        engine.close()
-                        engine = None
-                        if kind == "load":  # a new layout; a reset keeps the viewer's
-                            generation += 1
-                            scene_path = value
-                        engine = Engine(load(scene_path), gizmo, snapshots, generation)
-                    else:
-                        engine.apply((kind, value))
-            start = engine.pacer.wait()
-            if not engine.paused:
-                engine.tick(start)
-            if k % publish_every == 0:
-                engine.publish()
-            k += 1
+        with engine.loop.quiet_collector() as collector:
+            k = 0
+            while not stop.is_set():
+                if k % COMMAND_EVERY == 0:
+                    for kind, value in _drain(commands):
+                        if kind in ("reset", "load"):
+                            engine.close()
+                            engine = None
+                            if kind == "load":  # a new layout; a reset keeps the viewer's
+                                generation += 1
+                                scene_path = value
+                            engine = Engine(load(scene_path), gizmo, snapshots, generation)
+                        else:
+                            engine.apply((kind, value))
+                start = engine.pacer.wait()
+                if not engine.paused:
+                    engine.tick(start)
+                if k % publish_every == 0:
+                    engine.publish()
+                collector.between_ticks()
+                k += 1
     except KeyboardInterrupt:  # Ctrl-C reaches the whole process group; the parent stops us
         pass
     except SandboxError as e:
