@@ -15,15 +15,14 @@ Optional capabilities, each looked up once by the loop:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
 
-@dataclass(frozen=True)
-class LeaderSample:
-    """The operator's command at one instant.
+class LeaderSample(NamedTuple):
+    """The operator's command at one instant (immutable; a NamedTuple, built every tick,
+    costs a quarter of a frozen dataclass).
 
     Attributes:
         position: (3,) reference p_r in the world frame [m]: an array or a tuple of floats.
