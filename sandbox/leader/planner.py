@@ -5,7 +5,9 @@ in Experiment 2 (Fig. 10): go above the ball, descend into it and hold the gripp
 (under IA-ACBF its boundary shrinks after about a second), close, lift, carry it low over the
 other ball (its boundary is crossed for under half a second, so it never shrinks: the proxy
 goes over it) and put it down `PLACE_BEYOND` past it, on the line from the ball through it,
-open, lift. The path is planned from the objects' positions in the scene as loaded, so a
+open, lift. The grasp and the put-down go no lower than keeps the open hand `HAND_CLEARANCE`
+above every other ball (`grasp_height`): a person watching the hand does not push it into the
+neighbouring ball. The path is planned from the objects' positions in the scene as loaded, so a
 layout moved by `--set` or a sweep's jitter gets an operator that aims at it, as a person
 looking at the table would.
 
@@ -34,6 +36,13 @@ LIFT_S = 0.8  # [s]
 SETTLE_S = 0.4  # [s] after putting down, before opening
 OPEN_S = 0.5  # [s] the fingers opening
 START = (0.45, 0.0, 0.25)  # [m] the tool point at t = 0 unless the scene gives a waypoint
+
+#: The hand the operator keeps clear of the other balls: the Panda hand's collision box about
+#: the tool point (gripper pointing down, fingers along world y), measured in PyBullet.
+HAND_HALF_X = 0.036  # [m]
+HAND_HALF_Y = 0.105  # [m]
+HAND_ABOVE_TOOL = 0.038  # [m] the hand's underside above the tool point
+HAND_CLEARANCE = 0.003  # [m]
 
 
 @dataclass(frozen=True)
@@ -81,6 +90,24 @@ def place_point(ball: Ball, over: Ball) -> np.ndarray:
     return b + PLACE_BEYOND * direction
 
 
+def grasp_height(x: float, y: float, z: float, others: Sequence[Ball]) -> float:
+    """The tool-point height for a grasp or put-down at (x, y): `z`, or higher where the open
+    hand over (x, y) would come closer than `HAND_CLEARANCE` to one of `others` [m].
+
+    The hand is the box `HAND_HALF_X` x `HAND_HALF_Y` about the tool point, its underside
+    `HAND_ABOVE_TOOL` above it; a ball (resting on the table, centre at its radius) reaches
+    up to `radius + sqrt(radius^2 - d^2)` at horizontal distance d from its centre.
+    """
+    for other in others:
+        dx = max(abs(other.x - x) - HAND_HALF_X, 0.0)
+        dy = max(abs(other.y - y) - HAND_HALF_Y, 0.0)
+        d2 = dx * dx + dy * dy
+        if d2 < other.radius**2:
+            top = other.radius + (other.radius**2 - d2) ** 0.5
+            z = max(z, top + HAND_CLEARANCE - HAND_ABOVE_TOOL)
+    return z
+
+
 def plan(balls: Sequence[Ball], moves: Sequence[tuple[str, str]],
          start: Sequence[float] = START) -> Plan:  # fmt: skip
     """The operator's script for a layout (module docstring).
@@ -93,18 +120,20 @@ def plan(balls: Sequence[Ball], moves: Sequence[tuple[str, str]],
     Returns:
         Its waypoints, gripper events and duration.
     """
-    by_name = {b.name: b for b in balls}
+    by_name = {b.name: b for b in balls}  # where each ball is as the moves go on
     points: list = [{"t": 0.0, "p": [float(x) for x in start]}]
     gripper: list = []
     t = 0.0
     for ball_name, over_name in moves:
         ball, over = by_name[ball_name], by_name[over_name]
+        others = [b for name, b in by_name.items() if name != ball_name]
+        z_grasp = grasp_height(ball.x, ball.y, ball.radius, others)
         t = _go(points, t, (ball.x, ball.y, TRAVEL_Z), TRAVEL_SPEED)
-        t = _go(points, t, (ball.x, ball.y, ball.radius), (TRAVEL_Z - ball.radius) / DESCEND_S)
+        t = _go(points, t, (ball.x, ball.y, z_grasp), (TRAVEL_Z - z_grasp) / DESCEND_S)
         t = _add(points, t + HOLD_S)
         gripper.append({"t": round(t, 3), "action": "close"})
         t = _add(points, t + CLOSE_S)
-        t = _go(points, t, (ball.x, ball.y, TRAVEL_Z), (TRAVEL_Z - ball.radius) / LIFT_S)
+        t = _go(points, t, (ball.x, ball.y, TRAVEL_Z), (TRAVEL_Z - z_grasp) / LIFT_S)
         a, b = np.array([ball.x, ball.y]), np.array([over.x, over.y])
         direction = (b - a) / np.linalg.norm(b - a)
         z_pass = over.radius + PASS_ABOVE
@@ -112,10 +141,13 @@ def plan(balls: Sequence[Ball], moves: Sequence[tuple[str, str]],
         t = _go(points, t, (*lead_in, z_pass), TRAVEL_SPEED)
         target = place_point(ball, over)
         t = _go(points, t, (*target, z_pass), PASS_SPEED)
-        t = _go(points, t, (*target, ball.radius + 0.002), TRAVEL_SPEED / 2)
+        # the held ball hangs z_grasp - radius below the tool point; it is set down 2 mm high
+        z_place = grasp_height(float(target[0]), float(target[1]), z_grasp + 0.002, others)
+        t = _go(points, t, (*target, z_place), TRAVEL_SPEED / 2)
         t = _add(points, t + SETTLE_S)
         gripper.append({"t": round(t, 3), "action": "open"})
         t = _add(points, t + OPEN_S)
         t = _go(points, t, (*target, TRAVEL_Z), TRAVEL_SPEED)
+        by_name[ball_name] = Ball(ball.name, float(target[0]), float(target[1]), ball.radius)
     t = _add(points, t + 1.0)
     return Plan(points, gripper, round(t + 0.5, 1))
