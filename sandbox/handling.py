@@ -20,8 +20,11 @@ boundaries in step with the PyBullet world:
   held, every other boundary grows by the object's extent from the tool point: its radius
   plus the distance of its centre from the tool point at the grasp (`set_boundary_margin`).
   The proxy then keeps the object's surface as far from the obstacles as it keeps the tool
-  point without it. The margin is set at once on grasp (a boundary the proxy is then inside
-  pushes it out at once: grasp away from other balls) and removed at once on release.
+  point without it. A margin never swallows the proxy: on grasp each grows at once as far as
+  the proxy is outside that boundary, and on every tick after as far as the proxy has moved
+  away, up to the extent (a grasp next to another ball, or a hand shaking at the grasp,
+  would otherwise put the proxy inside a grown boundary, which then pushes it out with a
+  jolt). The margins are removed at once on release.
 """
 
 from __future__ import annotations
@@ -75,6 +78,8 @@ class ObjectHandling:
         self.grasps = 0  # objects grasped over the run
         self._last_centers: list | None = None  # as last given to the safety layer
         self._force_update = True
+        self._extent = 0.0  # how far the held object reaches from the tool point [m]
+        self._growing = False  # a margin below the extent while an object is held
 
     def __call__(self, tick: Tick) -> None:
         closed = self.follower.gripper_closed
@@ -83,6 +88,8 @@ class ObjectHandling:
         elif self.held is None and closed:
             self._try_grasp()
         self._update_centers(tick.k)
+        if self._growing:
+            self._grow_margins()
         if self._returning:
             self._reenable()
 
@@ -104,15 +111,17 @@ class ObjectHandling:
             safety.set_boundary_enabled(name, False)
         # The held ball reaches this far from the tool point (= the proxy, synchronised).
         centre = np.array(self.world.object_positions((name,))[0])
-        extent = self.radius[name] + float(np.linalg.norm(centre - self.follower.tool_point()))
-        for other in self.boundary_names:
-            if other != name:
-                safety.set_boundary_margin(other, extent)
+        self._extent = self.radius[name] + float(
+            np.linalg.norm(centre - self.follower.tool_point())
+        )
+        self._growing = True
+        self._grow_margins()
 
     def _release(self) -> None:
         assert self._constraint is not None and self.held is not None
         self.world.detach(self._constraint)
         name, self.held, self._constraint = self.held, None, None
+        self._growing = False
         for other in self.boundary_names:
             self.safety.set_boundary_margin(other, 0.0)
         if name in self.boundary_names:
@@ -143,6 +152,25 @@ class ObjectHandling:
         velocities = self.world.object_velocities(names)
         self.safety.set_boundary_centers(centers, velocities)
         self._last_centers, self._force_update = centers, False
+
+    def _grow_margins(self) -> None:
+        """Grow every other boundary's margin towards the held object's extent, as far as
+        the proxy is outside the boundary without it (its h~ at the margin then >= 0)."""
+        safety, extent = self.safety, self._extent
+        p = safety.position
+        centers, radii, margins = safety.centers, safety.radii, safety.margins
+        growing = False
+        for i, other in enumerate(self.boundary_names):
+            margin = float(margins[i])
+            if other == self.held or margin >= extent:
+                continue
+            room = float(np.linalg.norm(p - centers[i])) - (float(radii[i]) - margin)
+            grown = min(extent, room)
+            if grown > margin:
+                safety.set_boundary_margin(other, grown)
+                margin = grown
+            growing = growing or margin < extent
+        self._growing = growing
 
     def _reenable(self) -> None:
         safety = self.safety
