@@ -157,6 +157,7 @@ typedef struct {
     double h_tilde;    /* h~ at the current state [m] */
     double normal[3];  /* n_c, centre to proxy after a coasting step */
     double h_new;      /* h~ at the new position, with the new Delta h [m] */
+    double h_lowpass;  /* the intention filter's h~ low-passed [m] */
     int e2, interaction; /* e2 is also last tick's, for the hysteresis */
 } BoundaryState;
 
@@ -179,8 +180,10 @@ typedef struct {
     double filter_gain; /* of the reference filter, 1 - exp(-2 pi f dt) */
     double event_gain;  /* of the intention filter, intention.lowpass_gain */
     double h_release;   /* h_ref + h_ref_hysteresis [m] */
-    /* the intention filter: u_no and u_p low-passed [N] */
+    /* the intention filter: u_no and u_p low-passed [N]; h_lowpass of each boundary is
+     * started at h~ on the first tick after a reset */
     double u_no_lowpass[3], u_p_lowpass[3];
+    int h_lowpass_started;
     /* the proxy */
     double p[3], v[3];
     /* the reference filter: last sample, filtered velocity and acceleration */
@@ -699,6 +702,12 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
         k->u_no_lowpass[j] = k->u_no_lowpass[j] + g * (u_no[j] - k->u_no_lowpass[j]);
         k->u_p_lowpass[j] = k->u_p_lowpass[j] + g * (u_safe[j] - k->u_p_lowpass[j]);
     }
+    for (Py_ssize_t i = 0; i < k->n; i++) {
+        BoundaryState *bd = &k->bd[i];
+        bd->h_lowpass = k->h_lowpass_started ? bd->h_lowpass + g * (bd->h_new - bd->h_lowpass)
+                                             : bd->h_new;
+    }
+    k->h_lowpass_started = 1;
     const int filtered = k->cfg.intention_filter == FILTER_LOWPASS_HYSTERESIS;
     const double *u_n = filtered ? k->u_no_lowpass : u_no;
     const double *u_s = filtered ? k->u_p_lowpass : u_safe;
@@ -720,8 +729,8 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
     }
     const int e4 = rho <= k->cfg.u_ref2;
 
-    /* E2 (15), held while h~ <= h_release with lowpass-hysteresis, and the transient
-     * intention per boundary; a disabled boundary is never interacted with. Then the
+    /* E2 (15), held while h~ or h~ low-passed <= h_release with lowpass-hysteresis, and the
+     * transient intention per boundary; a disabled boundary is never interacted with. Then the
      * quantification and adaptation. */
     const int adapt = k->cfg.method == METHOD_IA_ACBF;
     const double k_room = 1.0 / (k->cfg.alpha1 * dt);
@@ -729,7 +738,8 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
     for (Py_ssize_t i = 0; i < k->n; i++) {
         BoundaryState *bd = &k->bd[i];
         if (filtered)
-            bd->e2 = bd->h_new <= k->cfg.h_ref || (bd->e2 && bd->h_new <= k->h_release);
+            bd->e2 = bd->h_new <= k->cfg.h_ref ||
+                     (bd->e2 && (bd->h_new <= k->h_release || bd->h_lowpass <= k->h_release));
         else
             bd->e2 = bd->h_new <= k->cfg.h_ref;
         bd->interaction = e1 && e3 && e4 && bd->e2 && bd->enabled;
@@ -1140,6 +1150,7 @@ Kernel_reset(KernelObject *self, PyObject *position)
     memset(self->a_ref, 0, sizeof self->a_ref);
     memset(self->u_no_lowpass, 0, sizeof self->u_no_lowpass);
     memset(self->u_p_lowpass, 0, sizeof self->u_p_lowpass);
+    self->h_lowpass_started = 0;
     for (Py_ssize_t i = 0; i < self->n; i++)
         self->bd[i].e2 = 0;
     self->pending = 0;

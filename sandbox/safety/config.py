@@ -164,7 +164,7 @@ class SafetyConfig:
     u_ref2: float = 0.4
     intention_filter: IntentionFilter = "none"
     intention_filter_hz: float = 1.0
-    h_ref_hysteresis: float = 0.005
+    h_ref_hysteresis: float = 0.01
     recovery: Recovery = "safe"
     growth_rate: float = 5.0
     decay_rate: float = 2.3

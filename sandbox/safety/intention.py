@@ -55,12 +55,15 @@ def detect(
     e2_held: Sequence[bool] | None = None,
     h_release: float = 0.0,
     u_effective: Sequence[float] | None = None,
+    h_lowpass: Sequence[float] | None = None,
 ) -> Events:
     """Evaluate Events 1-4 (eqs. 14-17).
 
     With `e2_held`, Event 2 has hysteresis: it holds when h~_i <= h_ref, and stays held while
     h~_i <= h_release (a tremor that pulls the proxy out by less than h_release - h_ref does
-    not end it). Without, it is eq. (15).
+    not end it), or, with `h_lowpass`, while h~_i low-passed is (it ends only when both are
+    above: a tremor's excursions past h_release are filtered out, a departure is not).
+    Without, it is eq. (15).
 
     With `u_effective`, Event 3 needs both ||u_nominal|| and ||u_effective|| >= u_ref1: for
     `lowpass-hysteresis`, u_nominal low-passed and u_effective this tick's, so that Event 3
@@ -80,6 +83,7 @@ def detect(
         e2_held: n values of Event 2 at the previous tick; None: no hysteresis.
         h_release: With `e2_held`: the threshold at which a held Event 2 ends [m], >= h_ref.
         u_effective: (3,) a second input Event 3 requires above u_ref1 [N]; None: none.
+        h_lowpass: With `e2_held`: n values of h~ low-passed [m]; None: release on h~ alone.
 
     Returns:
         The events.
@@ -94,9 +98,13 @@ def detect(
     rho = (u_safe[0] * nx + u_safe[1] * ny + u_safe[2] * nz) / norm2 if norm2 > 0.0 else 1.0
     if e2_held is None:
         e2 = tuple(h <= h_ref for h in h_tilde)
-    else:
+    elif h_lowpass is None:
         pairs = zip(h_tilde, e2_held, strict=True)
         e2 = tuple(h <= h_ref or (held and h <= h_release) for h, held in pairs)
+    else:
+        triples = zip(h_tilde, e2_held, h_lowpass, strict=True)
+        e2 = tuple(h <= h_ref or (held and (h <= h_release or low <= h_release))
+                   for h, held, low in triples)  # fmt: skip
     e3 = norm2 >= u_ref1 * u_ref1
     if u_effective is not None:
         ex, ey, ez = u_effective

@@ -158,8 +158,10 @@ class PyKernel:
         self._p, self._v = _ZERO3, _ZERO3
         self._p_ref_prev: tuple[float, float, float] | None = None
         self._v_ref, self._a_ref = _ZERO3, _ZERO3
-        # `intention_filter`: u_no and u_p low-passed [N], and each boundary's last Event 2
+        # `intention_filter`: u_no and u_p low-passed [N], each boundary's h~ low-passed [m]
+        # (None until the first tick after a reset starts it at h~) and its last Event 2
         self._u_lowpass: tuple[_Vec3, _Vec3] = (_ZERO3, _ZERO3)
+        self._h_lowpass: list[float] | None = None
         self._e2 = [False] * n
         self._pending: _Tick | None = None
 
@@ -262,11 +264,12 @@ class PyKernel:
 
     def reset(self, position: Sequence[float]) -> None:
         """Put the proxy at rest at `position` [m] and forget the reference history and the
-        intention filter's (its low-passed inputs and Event 2's hysteresis)."""
+        intention filter's (its low-passed inputs and h~, and Event 2's hysteresis)."""
         self._p = _vec3(position, "position")
         self._v = _ZERO3
         self._p_ref_prev, self._v_ref, self._a_ref = None, _ZERO3, _ZERO3
         self._u_lowpass = (_ZERO3, _ZERO3)
+        self._h_lowpass = None
         self._e2 = [False] * self._n
         self._pending = None
 
@@ -465,14 +468,19 @@ class PyKernel:
         g = self._event_gain  # filters updated every tick, so that a switch finds them settled
         u_no_f, u_p_f = self._u_lowpass = (lowpass3(self._u_lowpass[0], u_no, g),
                                            lowpass3(self._u_lowpass[1], u_safe, g))  # fmt: skip
+        h_low = self._h_lowpass
+        h_low = self._h_lowpass = (
+            list(h_new) if h_low is None
+            else [y + g * (h - y) for y, h in zip(h_low, h_new, strict=True)]
+        )  # fmt: skip
         if self._filtered_events:  # Events 3-4 below the tremor band (Event 3 also on this
             # tick's u_no: it ends with the operator's pull, not a filter lag later), Event 2
-            # with hysteresis
+            # with hysteresis, released when h~ and h~ low-passed are both past it
             events = detect(
                 p_proxy=self._p, p_follower=tick.p_follower, h_tilde=h_new, u_nominal=u_no_f,
                 u_safe=u_p_f, p_ref=self._p_ref, h_ref=self._h_ref, u_ref1=self._u_ref1,
                 u_ref2=self._u_ref2, e2_held=self._e2, h_release=self._h_release,
-                u_effective=u_no,
+                u_effective=u_no, h_lowpass=h_low,
             )  # fmt: skip
         else:  # the paper's eqs. (14)-(17)
             events = detect(
