@@ -93,6 +93,63 @@ def test_event_2_is_held_through_an_excursion_and_ends_past_the_release():
     assert e2_of(h, h_release=0.0075) == [False, True, True, True, False, False, True]
 
 
+def e2_lowpass_machine(h_values, lows, h_ref, h_release):
+    """Event 2 released only when h and its low-passed value are both above h_release."""
+    held, out = False, []
+    for h, low in zip(h_values, lows, strict=True):
+        held = h <= h_ref or (held and (h <= h_release or low <= h_release))
+        out.append(held)
+    return out
+
+
+@settings(max_examples=80, deadline=None)
+@given(h_values=st.lists(st.floats(-0.002, 0.02), min_size=1, max_size=80),
+       lows=st.lists(st.floats(-0.002, 0.02), min_size=80, max_size=80),
+       band=st.floats(0.0, 0.012))  # fmt: skip
+def test_event_2_release_on_the_low_passed_h_is_its_state_machine(h_values, lows, band):
+    h_ref = THRESHOLDS["h_ref"]
+    lows = lows[: len(h_values)]
+    held, got = [False], []
+    for h, low in zip(h_values, lows, strict=True):
+        events = detect(p_proxy=(0, 0, 0), p_follower=None, h_tilde=(h,),
+                        u_nominal=(1.0, 0, 0), u_safe=(0.1, 0, 0), **THRESHOLDS,
+                        e2_held=held, h_release=h_ref + band, h_lowpass=(low,))  # fmt: skip
+        held = list(events.e2)
+        got.append(events.e2[0])
+    assert got == e2_lowpass_machine(h_values, lows, h_ref, h_ref + band)
+
+
+@pytest.mark.parametrize("kernel", ["python", "c"] if KERNEL_AVAILABLE else ["python"])
+def test_event_2_outlasts_a_tremor_excursion_and_ends_with_a_departure(kernel):
+    """A proxy held at a boundary (E2 on) and then shaken outward past h_release at 9 Hz
+    keeps Event 2, its low-passed h~ staying below; released from there to move away, Event
+    2 ends once the low-passed h~ has followed it out, after the raw h~ (the filter's lag)."""
+    config = SafetyConfig(method="cbf", intention_filter="lowpass-hysteresis")
+    h_release = config.h_ref + config.h_ref_hysteresis
+    layer = SafetyLayer(config, [Boundary(name="b", center=(0.0, 0.0, 0.0), radius=0.05)],
+                        (0.0502, 0.0, 0.0), dt=0.002, kernel=kernel)  # fmt: skip
+    for _ in range(250):  # rest against the boundary: h~ 0.2 mm
+        layer.step((0.0502, 0.0, 0.0))
+    assert layer.step((0.0502, 0.0, 0.0)).events.e2[0]
+    shaken_past, held = False, []
+    for k in range(500):  # 9-Hz excursions of the reference (the proxy resonates: ~2x)
+        x = 0.0502 + 0.25 * h_release * (1.0 - math.cos(2 * math.pi * 9.0 * k * 0.002))
+        out = layer.step((x, 0.0, 0.0))
+        shaken_past = shaken_past or float(out.h_tilde[0]) > h_release
+        held.append(out.events.e2[0])
+    assert shaken_past and all(held)
+    raw_out = ended = None
+    for k in range(500):  # away to 5 cm outside
+        out = layer.step((0.1, 0.0, 0.0))
+        if raw_out is None and float(out.h_tilde[0]) > h_release:
+            raw_out = k
+        if not out.events.e2[0]:
+            ended = k
+            break
+    assert raw_out is not None and ended is not None and ended > raw_out
+    assert ended * 0.002 < 0.5  # a lag of the 1-Hz filter's order, not a hold
+
+
 def test_event_3_with_u_effective_needs_both_inputs():
     def e3(u_nominal, u_effective):
         return detect(p_proxy=(0, 0, 0), p_follower=None, h_tilde=(0.0,), u_nominal=u_nominal,
