@@ -19,7 +19,13 @@ Topics, one message of each per tick, log time = recording start + tick time:
 Metadata `sandbox.recording`: `format_version`, `scene`, `scene_file`, `robot`, `rate_hz`,
 `start` (the run's start point, JSON) and `boundaries` (JSON list of names).
 
-`leader.kind: replay` plays the `/leader` topic back through the same loop (`ReplayLeader`).
+With the live session at hand (`Session.from_scene(record=...)`), 50 times a second it also
+writes `/tf` (`foxglove.FrameTransforms`) and `/scene` (`foxglove.SceneUpdate`), Foxglove's
+well-known schemas, so Foxglove's 3-D panel draws the run (`sandbox.foxglove`); the metadata
+then has `frames` (JSON list of the `/tf` child frames).
+
+`leader.kind: replay` plays the `/leader` topic back through the same loop (`ReplayLeader`);
+`serve --replay` shows a recording as it was recorded (`sandbox.ui.replay`).
 """
 
 from __future__ import annotations
@@ -31,12 +37,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import msgspec
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
 from mcap.writer import Writer
 
 from sandbox.errors import SandboxError
+from sandbox.foxglove import (
+    FRAME_TRANSFORMS_SCHEMA,
+    SCENE_TOPIC,
+    SCENE_UPDATE_SCHEMA,
+    TF_TOPIC,
+    SceneWriter,
+)
 from sandbox.tick import QUANTITIES, Tick, json_schema, json_value
 
 if TYPE_CHECKING:
@@ -81,13 +95,16 @@ class Recorder:
         scene: The scene that runs.
         start: (3,) the run's start point [m].
         boundaries: Boundary names, in the safety layer's order.
+        scene_writer: Writes the 3-D topics from the live session; None: only `/leader`
+            and `/loop`.
 
     Raises:
         RecordingError: The file cannot be created.
     """
 
     def __init__(self, path: str | Path, scene: Scene, start: np.ndarray,
-                 boundaries: tuple[str, ...]) -> None:  # fmt: skip
+                 boundaries: tuple[str, ...], scene_writer: SceneWriter | None = None
+                 ) -> None:  # fmt: skip
         self.path = Path(path)
         try:
             self._file = self.path.open("wb")
@@ -95,17 +112,24 @@ class Recorder:
             raise RecordingError(f"--record {path}: cannot write it ({e.strerror or e})") from e
         self._writer = writer = Writer(self._file)
         writer.start(profile="", library="ia-acbf-sandbox")
-        writer.add_metadata(METADATA, {
+        self._scene_writer = scene_writer
+        metadata = {
             "format_version": FORMAT_VERSION, "scene": scene.name, "scene_file": scene.source,
             "robot": scene.robot, "rate_hz": repr(scene.rate_hz),
             "start": json.dumps([float(v) for v in start]), "boundaries": json.dumps(boundaries),
-        })  # fmt: skip
+        }  # fmt: skip
+        topics = [(LEADER_TOPIC, LEADER_SCHEMA), (LOOP_TOPIC, LOOP_SCHEMA)]
+        if scene_writer is not None:
+            metadata["frames"] = json.dumps(scene_writer.frames)
+            topics += [(TF_TOPIC, FRAME_TRANSFORMS_SCHEMA), (SCENE_TOPIC, SCENE_UPDATE_SCHEMA)]
+        writer.add_metadata(METADATA, metadata)
         channels = []
-        for topic, schema in ((LEADER_TOPIC, LEADER_SCHEMA), (LOOP_TOPIC, LOOP_SCHEMA)):
+        for topic, schema in topics:
             schema_id = writer.register_schema(schema["title"], "jsonschema",
                                                json.dumps(schema).encode())  # fmt: skip
             channels.append(writer.register_channel(topic, "json", schema_id))
-        self._leader_channel, self._loop_channel = channels
+        self._leader_channel, self._loop_channel = channels[:2]
+        self._3d_channels = channels[2:]
         self._start_ns = time.time_ns()
         self._sequence = 0
         self._closed = False
@@ -120,9 +144,17 @@ class Recorder:
         }  # fmt: skip
         state = {q.name: json_value(q, q.value(tick)) for q in _RECORDED}
         for channel, message in ((self._leader_channel, leader), (self._loop_channel, state)):
-            self._writer.add_message(channel, log_time, json.dumps(message).encode(), now,
+            # msgspec: the same JSON as json.dumps in a third of the time
+            self._writer.add_message(channel, log_time, msgspec.json.encode(message), now,
                                      self._sequence)  # fmt: skip
         self._sequence += 1
+        scene_writer = self._scene_writer
+        if scene_writer is not None and tick.k % scene_writer.every == 0:
+            stamp = {"sec": log_time // 1_000_000_000, "nsec": log_time % 1_000_000_000}
+            for channel, data in zip(self._3d_channels, scene_writer.messages(tick, stamp),
+                                     strict=True):  # fmt: skip
+                self._writer.add_message(channel, log_time, data, now, self._sequence)
+                self._sequence += 1
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent)."""

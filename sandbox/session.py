@@ -386,9 +386,11 @@ class Session:
                 listeners.append(self.judge)
         self.follower.reset(start)
         if record is not None:
+            from sandbox.foxglove import SceneWriter
             from sandbox.recording import Recorder
 
-            self.recorder = Recorder(record, scene, start, self.safety.names)
+            scene_writer = SceneWriter(scene, self.safety, self.follower, self.world)
+            self.recorder = Recorder(record, scene, start, self.safety.names, scene_writer)
             listeners.append(self.recorder)
         self.loop = ControlLoop(safety=self.safety, follower=self.follower, leader=self._leader,
                                 dt=scene.dt, listeners=listeners,

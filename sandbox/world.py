@@ -161,6 +161,43 @@ class World:
             self._check_names(names)
             raise
 
+    def link_names(self, robot_body_id: int) -> tuple[str, ...]:
+        """Names of a robot's base and links, in PyBullet's order (the base first)."""
+        cid = self._cid
+        base = pybullet.getBodyInfo(robot_body_id, physicsClientId=cid)[0].decode()
+        joints = pybullet.getNumJoints(robot_body_id, physicsClientId=cid)
+        return (base, *(pybullet.getJointInfo(robot_body_id, j, physicsClientId=cid)[12].decode()
+                        for j in range(joints)))  # fmt: skip
+
+    def poses(self, robot_body_id: int, links: int, objects: Sequence[ObjectSpec]
+              ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """Where a robot's base and links and the scene's objects are: (links, 7) and
+        (len(objects), 7), position [m] and quaternion (x, y, z, w); row 0 is the base, row
+        i + 1 PyBullet link i; a zone where the scene puts it. About 40 us for the Panda's
+        13 rows and a few objects.
+        """
+        cid = self._cid
+        out = np.zeros((links, 7))
+        # the base's reported pose is its inertial frame's: back to its URDF frame
+        inertial = pybullet.getBasePositionAndOrientation(robot_body_id, physicsClientId=cid)
+        local = pybullet.getDynamicsInfo(robot_body_id, -1, physicsClientId=cid)[3:5]
+        out[0, :3], out[0, 3:] = pybullet.multiplyTransforms(*inertial,
+                                                             *pybullet.invertTransform(*local))  # fmt: skip
+        states = pybullet.getLinkStates(robot_body_id, list(range(links - 1)),
+                                        computeForwardKinematics=1, physicsClientId=cid)  # fmt: skip
+        for i, state in enumerate(states):
+            out[i + 1, :3], out[i + 1, 3:] = state[4], state[5]
+        poses = np.zeros((len(objects), 7))
+        poses[:, 6] = 1.0
+        get = pybullet.getBasePositionAndOrientation
+        for i, o in enumerate(objects):
+            if o.shape == "zone":  # no body: where the scene puts it
+                poses[i, :3] = o.position
+                continue
+            position, orientation = get(self._bodies[o.name], physicsClientId=cid)
+            poses[i, :3], poses[i, 3:] = position, orientation
+        return out, poses
+
     def attach(self, name: str, robot_body_id: int, link: int) -> int:
         """Hold object `name` rigidly to a robot link where it is now (a fixed constraint).
 

@@ -67,16 +67,16 @@ def test_the_recording_is_plain_mcap_with_json_schemas(tmp_path):
         counts = summary.statistics.channel_message_counts
         messages = [(c.topic, m.log_time, json.loads(m.data))
                     for _, c, m in reader.iter_messages()]  # fmt: skip
-    assert topics == {"/leader": "json", "/loop": "json"}
+    assert topics == {"/leader": "json", "/loop": "json", "/tf": "json", "/scene": "json"}
     assert schemas["sandbox.LeaderSample"][0] == schemas["sandbox.LoopState"][0] == "jsonschema"
     assert set(schemas["sandbox.LoopState"][1]["properties"]) >= {"p_proxy", "f_feedback"}
-    assert sorted(counts.values()) == [100, 100]
+    assert sorted(counts.values()) == [10, 10, 100, 100]  # the 3-D topics at 50 Hz
     last_leader = [m for topic, _, m in messages if topic == "/leader"][-1]
     last_loop = [m for topic, _, m in messages if topic == "/loop"][-1]
     assert last_leader["t"] == pytest.approx(0.198) and last_leader["stale"] is False
     np.testing.assert_array_equal(last_loop["p_follower"], result.trace.p_follower[99])
     assert last_loop["solve_path"] in ("free", "closed-form", "active-set", "osqp", "fallback")
-    times = [t for _, t, _ in messages]
+    times = [t for topic, t, _ in messages if topic == "/loop"]
     assert times == sorted(times) and times[-1] - times[0] == 198_000_000  # ns, tick times
     rec = read_recording(recording)
     np.testing.assert_array_equal(rec.start, PANDA["leader"]["waypoints"][0]["p"])

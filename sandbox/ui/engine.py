@@ -201,28 +201,14 @@ class Engine:
         return {"camera_hz": hz, **counts}
 
     def _poses(self) -> tuple[np.ndarray, np.ndarray]:
-        links = np.zeros((LINKS, 7))
-        links[:, 6] = 1.0
-        objects = np.zeros((len(self.scene.objects), 7))
-        objects[:, 6] = 1.0
         robot = self.follower.body
         if self.world is None or robot is None:
+            links = np.zeros((LINKS, 7))
+            links[:, 6] = 1.0
+            objects = np.zeros((len(self.scene.objects), 7))
+            objects[:, 6] = 1.0
             return links, objects
-        from sandbox._pybullet import pybullet
-
-        cid = self.world.client_id
-        states = pybullet.getLinkStates(robot.body_id, list(range(robot.links - 1)),
-                                        computeForwardKinematics=1, physicsClientId=cid)  # fmt: skip
-        for i, state in enumerate(states):
-            links[i + 1, :3], links[i + 1, 3:] = state[4], state[5]
-        for i, o in enumerate(self.scene.objects):
-            if o.shape == "zone":  # no body: where the scene puts it
-                objects[i, :3] = o.position
-                continue
-            position, orientation = pybullet.getBasePositionAndOrientation(
-                self.world.body_of(o.name), physicsClientId=cid)  # fmt: skip
-            objects[i, :3], objects[i, 3:] = position, orientation
-        return links, objects
+        return self.world.poses(robot.body_id, LINKS, self.scene.objects)
 
 
 def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: Any,
