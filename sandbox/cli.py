@@ -53,6 +53,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="record every tick to FILE (MCAP), from the start to Ctrl-C")  # fmt: skip
     serve.add_argument("--set", dest="overrides", action="append", default=[],
                        metavar="KEY=VALUE", help="override a key of the scene by its dotted path")  # fmt: skip
+    serve.add_argument("--replay", metavar="FILE", default=None,
+                       help="play the recording FILE back with play/pause, speed and a timeline "
+                       "(drawn with SCENE, default: the scene it was recorded with)")  # fmt: skip
 
     sweep = sub.add_parser("sweep", help="many runs of a scene over a grid and random draws")
     sweep.add_argument("spec", help="sweep spec file (YAML, CONTRACT section 6)")
@@ -173,16 +176,17 @@ def _cmd_schema(args: argparse.Namespace) -> int:
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
-    from sandbox.paths import DEFAULT_SCENE, SCENES_DIR
+    from sandbox.paths import SCENES_DIR
     from sandbox.ui.app import serve
 
     serve(
-        args.scene or DEFAULT_SCENE,
+        args.scene,
         scenes_dir=SCENES_DIR,
         host=args.host,
         port=args.port,
         record=args.record,
         overrides=args.overrides,
+        replay=args.replay,
     )
     return 0
 

@@ -307,9 +307,10 @@ def _pose_of(p: dict[str, Any]) -> list[float]:
 
 
 def decode_frames(tf: list[dict[str, Any]], scene_messages: list[dict[str, Any]],
-                  times: list[float], links: Sequence[str], scene: Scene) -> SceneFrames:  # fmt: skip
-    """The arrays of `SceneFrames` from the decoded `/tf` and `/scene` messages (in time
-    order, `times` their tick times) of a recording of `scene`."""
+                  links: Sequence[str], scene: Scene) -> SceneFrames:  # fmt: skip
+    """The arrays of `SceneFrames` from the decoded `/tf` and `/scene` messages of a
+    recording of `scene`, in time order (the first one is tick 0's); `links` the child
+    frames of `/tf` but the tool."""
     k, m = len(scene_messages), len(scene.objects)
     bounded = [o.name for o in scene.objects if o.boundary_radius is not None]
     link_poses = np.zeros((k, len(links), 7))
@@ -337,4 +338,7 @@ def decode_frames(tf: list[dict[str, Any]], scene_messages: list[dict[str, Any]]
             elif (row := row_of_boundary.get(entity["id"])) is not None:
                 centers[j, row] = _pose_of(solid["pose"])[:3]
                 radii[j, row] = 0.5 * solid["size"]["x"]
-    return SceneFrames(np.array(times), link_poses, objects, centers, radii)
+    stamps = [m["transforms"][0]["timestamp"] for m in tf]
+    ns = np.array([s["sec"] * 1_000_000_000 + s["nsec"] for s in stamps], dtype=np.int64)
+    times = (ns - ns[0]) * 1e-9 if len(ns) else np.zeros(0)
+    return SceneFrames(times, link_poses, objects, centers, radii)

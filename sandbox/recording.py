@@ -13,8 +13,9 @@ Topics, one message of each per tick, log time = recording start + tick time:
 - `/loop` (`sandbox.LoopState`): the tick's recorded quantities (`sandbox.tick.QUANTITIES`
   with `recorded`): `t`, `p_reference` (the reference used, held while stale), `p_proxy`,
   `v_proxy`, `p_follower`, `u_nominal`, `u_safe`, per boundary `h_tilde`, `confidence`,
-  `delta_h`, `interaction` (in the order of the metadata's `boundaries`), `qp_ok`,
-  `solve_path`, `gripper_closed`, `stale`, `rejected`, `f_feedback`.
+  `delta_h`, `interaction`, `e2` (in the order of the metadata's `boundaries`), the events
+  `e1`, `e3`, `e4`, `qp_ok`, `solve_path`, `gripper_closed`, `stale`, `rejected`,
+  `f_feedback`.
 
 Metadata `sandbox.recording`: `format_version`, `scene`, `scene_file`, `robot`, `rate_hz`,
 `start` (the run's start point, JSON) and `boundaries` (JSON list of names).
@@ -214,30 +215,45 @@ def _nan(values: list[float | None]) -> list[float]:
     return [math.nan if v is None else v for v in values]
 
 
-def read_recording(path: str | Path) -> Recording:
-    """Read a recording written by `Recorder`.
+def read_messages(path: str | Path, topics: list[str]
+                  ) -> tuple[dict[str, str], dict[str, list[dict[str, Any]]]]:  # fmt: skip
+    """The metadata and the decoded messages of some topics of a recording, each topic's in
+    time order.
 
     Raises:
         RecordingError: Not a readable MCAP file of this sandbox, or it has no ticks.
     """
-    leader: list[dict[str, Any]] = []
-    loop: list[dict[str, Any]] = []
+    messages: dict[str, list[dict[str, Any]]] = {topic: [] for topic in topics}
+    decode = msgspec.json.decode  # a third of json.loads's time
     try:
         with open(path, "rb") as f:
             reader = make_reader(f)
             metadata = _metadata(reader)
             # in file order: the recorder writes the ticks in time order, and mcap's merge by
             # log time costs a fifth of the read (4.9 s against 3.9 s for 2 minutes)
-            for _, channel, message in reader.iter_messages(
-                topics=[LEADER_TOPIC, LOOP_TOPIC], log_time_order=False
-            ):
-                (leader if channel.topic == LEADER_TOPIC else loop).append(json.loads(message.data))
-    except (OSError, ValueError, KeyError, McapError) as e:
+            for _, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
+                messages[channel.topic].append(decode(message.data))
+    except (OSError, ValueError, KeyError, McapError, msgspec.DecodeError) as e:
         raise RecordingError(f"{path}: not a readable MCAP recording ({e})") from e
-    if metadata is None or not leader or len(leader) != len(loop):
+    ticks = [messages[t] for t in (LEADER_TOPIC, LOOP_TOPIC) if t in messages]
+    if metadata is None or not all(ticks):
         raise RecordingError(f"{path}: not a sandbox recording (no {METADATA} metadata or ticks)")
-    leader.sort(key=lambda m: m["t"])  # a file another tool rewrote out of order (stable)
-    loop.sort(key=lambda m: m["t"])
+    for topic in (LEADER_TOPIC, LOOP_TOPIC):  # a file another tool rewrote out of order
+        if topic in messages:
+            messages[topic].sort(key=lambda m: m["t"])  # stable
+    return metadata, messages
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Read a recording written by `Recorder`.
+
+    Raises:
+        RecordingError: Not a readable MCAP file of this sandbox, or it has no ticks.
+    """
+    metadata, messages = read_messages(path, [LEADER_TOPIC, LOOP_TOPIC])
+    leader, loop = messages[LEADER_TOPIC], messages[LOOP_TOPIC]
+    if len(leader) != len(loop):
+        raise RecordingError(f"{path}: not a sandbox recording (no {METADATA} metadata or ticks)")
     return Recording(
         metadata=metadata,
         t=np.array([m["t"] for m in leader]),

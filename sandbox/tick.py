@@ -165,11 +165,8 @@ QUANTITIES: tuple[Quantity, ...] = (
         "-",
         "Event 1, proxy and follower synchronised",
         _event(0),
-        recorded=False,
     ),  # fmt: skip
-    Quantity(
-        "e2", "boundaries", "bool", "-", "Event 2, near the boundary", _event(1), recorded=False
-    ),  # fmt: skip
+    Quantity("e2", "boundaries", "bool", "-", "Event 2, near the boundary", _event(1)),  # fmt: skip
     Quantity(
         "e3",
         "scalar",
@@ -177,7 +174,6 @@ QUANTITIES: tuple[Quantity, ...] = (
         "-",
         "Event 3, a large enough nominal input",
         _event(2),
-        recorded=False,
     ),  # fmt: skip
     Quantity(
         "e4",
@@ -186,7 +182,6 @@ QUANTITIES: tuple[Quantity, ...] = (
         "-",
         "Event 4, the filter blocks the input",
         _event(3),
-        recorded=False,
     ),  # fmt: skip
     Quantity(
         "qp_ok", "scalar", "bool", "-", "false when the braking fallback was used", _step("qp_ok")

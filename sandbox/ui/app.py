@@ -180,18 +180,33 @@ class SandboxApp:
             self.server.stop()
 
 
-def serve(scene_path: str | Path, *, scenes_dir: Path, host: str = "127.0.0.1",
-          port: int = 8080, record: str | None = None,
-          overrides: Sequence[str] = ()) -> None:  # fmt: skip
+def serve(scene_path: str | Path | None, *, scenes_dir: Path, host: str = "127.0.0.1",
+          port: int = 8080, record: str | None = None, overrides: Sequence[str] = (),
+          replay: str | None = None) -> None:  # fmt: skip
     """Open the sandbox page on http://host:port and run until Ctrl-C.
 
+    Args:
+        scene_path: The scene; None: the default one, or with `replay` the recorded one.
+        replay: Play this recording back (`sandbox.ui.replay`); a scene whose leader is
+            `replay` plays its recording back too.
+
     Raises:
-        SandboxError: The scene or an override is invalid, or its device fails to open in
-            the loop process.
+        SandboxError: The scene or an override is invalid, its device fails to open in the
+            loop process, or the recording cannot be read.
     """
-    app = SandboxApp(
-        Path(scene_path), scenes_dir, host=host, port=port, record=record, overrides=overrides
-    )
+    from sandbox.paths import DEFAULT_SCENE
+    from sandbox.ui.replay import ReplayApp, replayed
+
+    source = replayed(scene_path, replay, overrides)
+    app: SandboxApp | ReplayApp
+    if source is not None:
+        if record is not None:
+            raise SandboxError("serve --record: a recording plays back as it was recorded, "
+                               "there is nothing new to record (record with `run --record`)")  # fmt: skip
+        app = ReplayApp(*source, host=host, port=port)
+    else:
+        app = SandboxApp(Path(scene_path or DEFAULT_SCENE), scenes_dir, host=host, port=port,
+                         record=record, overrides=overrides)  # fmt: skip
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops as cleanly as Ctrl-C
     try:
         assert app.server is not None  # SandboxApp raises when the server does not start
