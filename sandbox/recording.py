@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -196,14 +197,28 @@ def recording_start(path: str | Path) -> np.ndarray:
     Raises:
         RecordingError: As `read_recording`.
     """
+    return _start(read_metadata(path))
+
+
+def read_metadata(path: str | Path) -> dict[str, str]:
+    """The `sandbox.recording` metadata of a recording (its ticks are not read).
+
+    Raises:
+        RecordingError: As `read_recording`.
+    """
     try:
         with open(path, "rb") as f:
             metadata = _metadata(make_reader(f))
-    except (OSError, ValueError, KeyError, McapError) as e:
+    except _UNREADABLE as e:
         raise RecordingError(f"{path}: not a readable MCAP recording ({e})") from e
     if metadata is None:
         raise RecordingError(f"{path}: not a sandbox recording (no {METADATA} metadata or ticks)")
-    return _start(metadata)
+    return metadata
+
+
+#: What reading a file that is not a whole MCAP file raises (struct.error: shorter than
+#: MCAP's magic bytes).
+_UNREADABLE = (OSError, ValueError, KeyError, McapError, msgspec.DecodeError, struct.error)
 
 
 def _metadata(reader: McapReader) -> dict[str, str] | None:
@@ -233,7 +248,7 @@ def read_messages(path: str | Path, topics: list[str]
             # log time costs a fifth of the read (4.9 s against 3.9 s for 2 minutes)
             for _, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
                 messages[channel.topic].append(decode(message.data))
-    except (OSError, ValueError, KeyError, McapError, msgspec.DecodeError) as e:
+    except _UNREADABLE as e:
         raise RecordingError(f"{path}: not a readable MCAP recording ({e})") from e
     ticks = [messages[t] for t in (LEADER_TOPIC, LOOP_TOPIC) if t in messages]
     if metadata is None or not all(ticks):

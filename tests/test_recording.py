@@ -12,7 +12,7 @@ import pytest
 from mcap.reader import make_reader
 
 from sandbox.errors import SandboxError
-from sandbox.recording import read_recording, recording_start
+from sandbox.recording import read_metadata, read_recording, recording_start
 from sandbox.runner import run_scene
 from sandbox.scene import load_scene, scene_from_dict
 
@@ -113,8 +113,9 @@ def test_cli_records_and_replays(tmp_path):
 
 def test_a_file_that_is_not_a_recording_is_a_user_error(tmp_path):
     junk = tmp_path / "run.mcap"
-    junk.write_text("not mcap")
-    for read in (read_recording, recording_start):
-        with pytest.raises(SandboxError) as info:
-            read(junk)
-        assert str(info.value).startswith(f"{junk}: not a readable MCAP recording (")
+    for text in ("not mcap", "junk"):  # shorter than MCAP's 8 magic bytes, too
+        junk.write_text(text)
+        for read in (read_recording, recording_start, read_metadata):
+            with pytest.raises(SandboxError) as info:
+                read(junk)
+            assert str(info.value).startswith(f"{junk}: not a readable MCAP recording (")

@@ -28,7 +28,7 @@ import viser
 
 from sandbox.errors import SandboxError
 from sandbox.foxglove import SCENE_TOPIC, TF_TOPIC, SceneFrames, decode_frames
-from sandbox.recording import LOOP_TOPIC, RecordingError, read_messages
+from sandbox.recording import LOOP_TOPIC, RecordingError, read_messages, read_metadata
 from sandbox.scene import ReplayLeaderSpec, Scene, load_scene
 from sandbox.session import check_scene, start_point
 from sandbox.ui.panel import PLOT_SECONDS, Panel, leader_status
@@ -309,7 +309,7 @@ def replayed(scene_path: str | Path | None, replay: str | Path | None,
         return Path(scene.leader.file), scene
     recording = Path(replay)
     if scene_path is None:
-        metadata, _ = read_messages(recording, [])
+        metadata = read_metadata(recording)
         named = Path(metadata.get("scene_file", ""))
         candidates = [named, recording.parent / named.name]
         scene_path = next((p for p in candidates if named.name and p.is_file()), None)
