@@ -11,8 +11,8 @@ Topics, at `SCENE_HZ` (every `every` ticks of the loop, from tick 0), frame `wor
 simulation's, z up, metres):
 
 - `/tf` (`foxglove.FrameTransforms`): the Panda's base and links (`panda_link0`, ... as the
-  URDF names them, parent `world`, the PyBullet link frames) and `tool` (the tool point, the
-  loop's `p_follower`).
+  URDF names them, parent `world`, the PyBullet link frames after the tick's physics step)
+  and `tool` (the tool point, the loop's `p_follower`: at the start of the tick).
 - `/scene` (`foxglove.SceneUpdate`): one entity per object (`object/NAME`: a sphere or a
   box where PyBullet has it; a zone has none), per safety boundary (`boundary/NAME`: a
   translucent sphere of the boundary's current radius r0 + margin - Delta h at its current
