@@ -3,7 +3,8 @@
 It never waits for the viewer. The leader is the browser's gizmo, unless the scene names a
 device (serial, haption) or a recording to replay: then that source drives the loop and the
 gizmo is hidden (`serve` of a replay scene plays the recording back without a loop,
-`sandbox.ui.replay`; one picked in the panel runs here). The gizmo pose and gripper arrive in a `Mailbox` (latest value wins);
+`sandbox.ui.replay`; one picked in the panel runs here). The gizmo pose and gripper arrive
+in a `Mailbox` (latest value wins);
 settings and commands arrive on a queue drained every few ticks without blocking; a
 `Snapshot` goes out in another mailbox at the viewer's rate. `serve --record FILE` records
 the first scene from its start until Ctrl-C, or until it is reset or another scene is opened.
