@@ -13,30 +13,46 @@ Topics, one message of each per tick, log time = recording start + tick time:
 - `/loop` (`sandbox.LoopState`): the tick's recorded quantities (`sandbox.tick.QUANTITIES`
   with `recorded`): `t`, `p_reference` (the reference used, held while stale), `p_proxy`,
   `v_proxy`, `p_follower`, `u_nominal`, `u_safe`, per boundary `h_tilde`, `confidence`,
-  `delta_h`, `interaction` (in the order of the metadata's `boundaries`), `qp_ok`,
-  `solve_path`, `gripper_closed`, `stale`, `rejected`, `f_feedback`.
+  `delta_h`, `interaction`, `e2` (in the order of the metadata's `boundaries`), the events
+  `e1`, `e3`, `e4`, `qp_ok`, `solve_path`, `gripper_closed`, `stale`, `rejected`,
+  `f_feedback`.
 
 Metadata `sandbox.recording`: `format_version`, `scene`, `scene_file`, `robot`, `rate_hz`,
 `start` (the run's start point, JSON) and `boundaries` (JSON list of names).
 
-`leader.kind: replay` plays the `/leader` topic back through the same loop (`ReplayLeader`).
+With the live session at hand (`Session.from_scene(record=...)`), 50 times a second it also
+writes `/tf` (`foxglove.FrameTransforms`) and `/scene` (`foxglove.SceneUpdate`), Foxglove's
+well-known schemas, so Foxglove's 3-D panel draws the run (`sandbox.foxglove`); the metadata
+then has `frames` (JSON list of the `/tf` child frames).
+
+`leader.kind: replay` plays the `/leader` topic back through the same loop (`ReplayLeader`);
+`serve --replay` shows a recording as it was recorded (`sandbox.ui.replay`).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import msgspec
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
 from mcap.writer import Writer
 
 from sandbox.errors import SandboxError
+from sandbox.foxglove import (
+    FRAME_TRANSFORMS_SCHEMA,
+    SCENE_TOPIC,
+    SCENE_UPDATE_SCHEMA,
+    TF_TOPIC,
+    SceneWriter,
+)
 from sandbox.tick import QUANTITIES, Tick, json_schema, json_value
 
 if TYPE_CHECKING:
@@ -81,13 +97,16 @@ class Recorder:
         scene: The scene that runs.
         start: (3,) the run's start point [m].
         boundaries: Boundary names, in the safety layer's order.
+        scene_writer: Writes the 3-D topics from the live session; None: only `/leader`
+            and `/loop`.
 
     Raises:
         RecordingError: The file cannot be created.
     """
 
     def __init__(self, path: str | Path, scene: Scene, start: np.ndarray,
-                 boundaries: tuple[str, ...]) -> None:  # fmt: skip
+                 boundaries: tuple[str, ...], scene_writer: SceneWriter | None = None
+                 ) -> None:  # fmt: skip
         self.path = Path(path)
         try:
             self._file = self.path.open("wb")
@@ -95,17 +114,24 @@ class Recorder:
             raise RecordingError(f"--record {path}: cannot write it ({e.strerror or e})") from e
         self._writer = writer = Writer(self._file)
         writer.start(profile="", library="ia-acbf-sandbox")
-        writer.add_metadata(METADATA, {
+        self._scene_writer = scene_writer
+        metadata = {
             "format_version": FORMAT_VERSION, "scene": scene.name, "scene_file": scene.source,
             "robot": scene.robot, "rate_hz": repr(scene.rate_hz),
             "start": json.dumps([float(v) for v in start]), "boundaries": json.dumps(boundaries),
-        })  # fmt: skip
+        }  # fmt: skip
+        topics = [(LEADER_TOPIC, LEADER_SCHEMA), (LOOP_TOPIC, LOOP_SCHEMA)]
+        if scene_writer is not None:
+            metadata["frames"] = json.dumps(scene_writer.frames)
+            topics += [(TF_TOPIC, FRAME_TRANSFORMS_SCHEMA), (SCENE_TOPIC, SCENE_UPDATE_SCHEMA)]
+        writer.add_metadata(METADATA, metadata)
         channels = []
-        for topic, schema in ((LEADER_TOPIC, LEADER_SCHEMA), (LOOP_TOPIC, LOOP_SCHEMA)):
+        for topic, schema in topics:
             schema_id = writer.register_schema(schema["title"], "jsonschema",
                                                json.dumps(schema).encode())  # fmt: skip
             channels.append(writer.register_channel(topic, "json", schema_id))
-        self._leader_channel, self._loop_channel = channels
+        self._leader_channel, self._loop_channel = channels[:2]
+        self._3d_channels = channels[2:]
         self._start_ns = time.time_ns()
         self._sequence = 0
         self._closed = False
@@ -120,9 +146,17 @@ class Recorder:
         }  # fmt: skip
         state = {q.name: json_value(q, q.value(tick)) for q in _RECORDED}
         for channel, message in ((self._leader_channel, leader), (self._loop_channel, state)):
-            self._writer.add_message(channel, log_time, json.dumps(message).encode(), now,
+            # msgspec: the same JSON as json.dumps in a third of the time
+            self._writer.add_message(channel, log_time, msgspec.json.encode(message), now,
                                      self._sequence)  # fmt: skip
         self._sequence += 1
+        scene_writer = self._scene_writer
+        if scene_writer is not None and tick.k % scene_writer.every == 0:
+            stamp = {"sec": log_time // 1_000_000_000, "nsec": log_time % 1_000_000_000}
+            for channel, data in zip(self._3d_channels, scene_writer.messages(tick, stamp),
+                                     strict=True):  # fmt: skip
+                self._writer.add_message(channel, log_time, data, now, self._sequence)
+                self._sequence += 1
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent)."""
@@ -163,14 +197,28 @@ def recording_start(path: str | Path) -> np.ndarray:
     Raises:
         RecordingError: As `read_recording`.
     """
+    return _start(read_metadata(path))
+
+
+def read_metadata(path: str | Path) -> dict[str, str]:
+    """The `sandbox.recording` metadata of a recording (its ticks are not read).
+
+    Raises:
+        RecordingError: As `read_recording`.
+    """
     try:
         with open(path, "rb") as f:
             metadata = _metadata(make_reader(f))
-    except (OSError, ValueError, KeyError, McapError) as e:
+    except _UNREADABLE as e:
         raise RecordingError(f"{path}: not a readable MCAP recording ({e})") from e
     if metadata is None:
         raise RecordingError(f"{path}: not a sandbox recording (no {METADATA} metadata or ticks)")
-    return _start(metadata)
+    return metadata
+
+
+#: What reading a file that is not a whole MCAP file raises (struct.error: shorter than
+#: MCAP's magic bytes).
+_UNREADABLE = (OSError, ValueError, KeyError, McapError, msgspec.DecodeError, struct.error)
 
 
 def _metadata(reader: McapReader) -> dict[str, str] | None:
@@ -182,30 +230,45 @@ def _nan(values: list[float | None]) -> list[float]:
     return [math.nan if v is None else v for v in values]
 
 
-def read_recording(path: str | Path) -> Recording:
-    """Read a recording written by `Recorder`.
+def read_messages(path: str | Path, topics: list[str]
+                  ) -> tuple[dict[str, str], dict[str, list[dict[str, Any]]]]:  # fmt: skip
+    """The metadata and the decoded messages of some topics of a recording, each topic's in
+    time order.
 
     Raises:
         RecordingError: Not a readable MCAP file of this sandbox, or it has no ticks.
     """
-    leader: list[dict[str, Any]] = []
-    loop: list[dict[str, Any]] = []
+    messages: dict[str, list[dict[str, Any]]] = {topic: [] for topic in topics}
+    decode = msgspec.json.decode  # a third of json.loads's time
     try:
         with open(path, "rb") as f:
             reader = make_reader(f)
             metadata = _metadata(reader)
             # in file order: the recorder writes the ticks in time order, and mcap's merge by
             # log time costs a fifth of the read (4.9 s against 3.9 s for 2 minutes)
-            for _, channel, message in reader.iter_messages(
-                topics=[LEADER_TOPIC, LOOP_TOPIC], log_time_order=False
-            ):
-                (leader if channel.topic == LEADER_TOPIC else loop).append(json.loads(message.data))
-    except (OSError, ValueError, KeyError, McapError) as e:
+            for _, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
+                messages[channel.topic].append(decode(message.data))
+    except _UNREADABLE as e:
         raise RecordingError(f"{path}: not a readable MCAP recording ({e})") from e
-    if metadata is None or not leader or len(leader) != len(loop):
+    ticks = [messages[t] for t in (LEADER_TOPIC, LOOP_TOPIC) if t in messages]
+    if metadata is None or not all(ticks):
         raise RecordingError(f"{path}: not a sandbox recording (no {METADATA} metadata or ticks)")
-    leader.sort(key=lambda m: m["t"])  # a file another tool rewrote out of order (stable)
-    loop.sort(key=lambda m: m["t"])
+    for topic in (LEADER_TOPIC, LOOP_TOPIC):  # a file another tool rewrote out of order
+        if topic in messages:
+            messages[topic].sort(key=lambda m: m["t"])  # stable
+    return metadata, messages
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Read a recording written by `Recorder`.
+
+    Raises:
+        RecordingError: Not a readable MCAP file of this sandbox, or it has no ticks.
+    """
+    metadata, messages = read_messages(path, [LEADER_TOPIC, LOOP_TOPIC])
+    leader, loop = messages[LEADER_TOPIC], messages[LOOP_TOPIC]
+    if len(leader) != len(loop):
+        raise RecordingError(f"{path}: not a sandbox recording (no {METADATA} metadata or ticks)")
     return Recording(
         metadata=metadata,
         t=np.array([m["t"] for m in leader]),

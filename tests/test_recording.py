@@ -12,7 +12,7 @@ import pytest
 from mcap.reader import make_reader
 
 from sandbox.errors import SandboxError
-from sandbox.recording import read_recording, recording_start
+from sandbox.recording import read_metadata, read_recording, recording_start
 from sandbox.runner import run_scene
 from sandbox.scene import load_scene, scene_from_dict
 
@@ -67,16 +67,16 @@ def test_the_recording_is_plain_mcap_with_json_schemas(tmp_path):
         counts = summary.statistics.channel_message_counts
         messages = [(c.topic, m.log_time, json.loads(m.data))
                     for _, c, m in reader.iter_messages()]  # fmt: skip
-    assert topics == {"/leader": "json", "/loop": "json"}
+    assert topics == {"/leader": "json", "/loop": "json", "/tf": "json", "/scene": "json"}
     assert schemas["sandbox.LeaderSample"][0] == schemas["sandbox.LoopState"][0] == "jsonschema"
     assert set(schemas["sandbox.LoopState"][1]["properties"]) >= {"p_proxy", "f_feedback"}
-    assert sorted(counts.values()) == [100, 100]
+    assert sorted(counts.values()) == [10, 10, 100, 100]  # the 3-D topics at 50 Hz
     last_leader = [m for topic, _, m in messages if topic == "/leader"][-1]
     last_loop = [m for topic, _, m in messages if topic == "/loop"][-1]
     assert last_leader["t"] == pytest.approx(0.198) and last_leader["stale"] is False
     np.testing.assert_array_equal(last_loop["p_follower"], result.trace.p_follower[99])
     assert last_loop["solve_path"] in ("free", "closed-form", "active-set", "osqp", "fallback")
-    times = [t for _, t, _ in messages]
+    times = [t for topic, t, _ in messages if topic == "/loop"]
     assert times == sorted(times) and times[-1] - times[0] == 198_000_000  # ns, tick times
     rec = read_recording(recording)
     np.testing.assert_array_equal(rec.start, PANDA["leader"]["waypoints"][0]["p"])
@@ -113,8 +113,9 @@ def test_cli_records_and_replays(tmp_path):
 
 def test_a_file_that_is_not_a_recording_is_a_user_error(tmp_path):
     junk = tmp_path / "run.mcap"
-    junk.write_text("not mcap")
-    for read in (read_recording, recording_start):
-        with pytest.raises(SandboxError) as info:
-            read(junk)
-        assert str(info.value).startswith(f"{junk}: not a readable MCAP recording (")
+    for text in ("not mcap", "junk"):  # shorter than MCAP's 8 magic bytes, too
+        junk.write_text(text)
+        for read in (read_recording, recording_start, read_metadata):
+            with pytest.raises(SandboxError) as info:
+                read(junk)
+            assert str(info.value).startswith(f"{junk}: not a readable MCAP recording (")
