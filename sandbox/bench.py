@@ -301,11 +301,15 @@ def format_tick(result: dict) -> str:
     ])  # fmt: skip
 
 
-def bench_serve(*, seconds: float = 30.0, port: int = 0) -> dict:
+def bench_serve(*, seconds: float = 30.0, port: int = 0, browser: bool = False,
+                pin: bool = True) -> dict:  # fmt: skip
     """The loop's timing with the viser server running and one websocket client watching.
 
     The client is a `ViewerProbe` (viser's own protocol, like a browser tab); it drags the
-    gizmo round a 5 cm circle at 30 Hz so the robot, and so the page, keep moving.
+    gizmo round a 5 cm circle at 30 Hz so the robot, and so the page, keep moving. With
+    `browser`, a headless Chromium page (`sandbox.ui.chromium`, software rendering) shows the
+    page as well, kept off the loop's core when `pin`. `pin`: the loop keeps a core
+    (`SandboxApp(pin_loop=...)`).
 
     Returns:
         The share of ticks on time (started within one period of their deadline), the tick
@@ -323,13 +327,19 @@ def bench_serve(*, seconds: float = 30.0, port: int = 0) -> dict:
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
-    app = SandboxApp(DEFAULT_SCENE, SCENES_DIR, host="127.0.0.1", port=port)
+    app = SandboxApp(DEFAULT_SCENE, SCENES_DIR, host="127.0.0.1", port=port, pin_loop=pin)
     viewer = threading.Thread(target=app.serve_forever, name="viewer", daemon=True)
     viewer.start()
-    probe = None
+    probe = page = None
     try:
         while app.last_snapshot is None:  # the loop process is up and publishing
             time.sleep(0.1)
+        if browser:
+            from sandbox.ui.chromium import Browser
+
+            page = Browser(cpus=app.cpus[1] if app.cpus is not None else None)
+            page.goto(f"http://127.0.0.1:{port}")
+            page.wait_for("document.querySelectorAll('canvas').length > 0")
         probe = ViewerProbe(f"ws://127.0.0.1:{port}")
         start = app.last_snapshot.status
         center = np.array([0.45, 0.0, 0.25])
@@ -350,9 +360,13 @@ def bench_serve(*, seconds: float = 30.0, port: int = 0) -> dict:
     finally:
         if probe is not None:
             probe.close()
+        if page is not None:
+            page.close()
         app.close()
     return {
         "seconds": seconds,
+        "browser": browser,
+        "pinned": app.cpus is not None,
         "ticks": int(ticks),
         "on_time_share": 1.0 - late / max(ticks, 1),
         "tick_p99_us": {"median": float(np.median(p99s)), "max": float(np.max(p99s))},
@@ -364,7 +378,9 @@ def bench_serve(*, seconds: float = 30.0, port: int = 0) -> dict:
 def format_serve(result: dict) -> str:
     p99 = result["tick_p99_us"]
     return "\n".join([
-        f"serve: {result['seconds']:.0f} s with the viser server and one websocket client",
+        f"serve: {result['seconds']:.0f} s with the viser server and one websocket client"
+        + (", a Chromium page attached" if result["browser"] else "")
+        + ("; the loop on a core of its own" if result["pinned"] else "; no pinning"),
         f"  ticks on time {result['on_time_share']:.2%} of {result['ticks']} (target 99.9%)",
         f"  tick median {result['tick_median_us']:.0f} us; p99 per second: median "
         f"{p99['median']:.0f} us, worst {p99['max']:.0f} us",

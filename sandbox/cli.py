@@ -74,6 +74,12 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("which", nargs="?", default="all",
                        choices=("safety", "tick", "serve", "sweep", "all"))  # fmt: skip
     bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    bench.add_argument("--browser", action="store_true",
+                       help="serve: a headless Chromium page attached too (Debian's chromium)")  # fmt: skip
+    bench.add_argument("--no-pin", dest="pin", action="store_false",
+                       help="serve: no core kept for the loop (to compare)")  # fmt: skip
+    bench.add_argument("--seconds", type=float, default=30.0,
+                       help="serve: how long to measure (default 30 s)")  # fmt: skip
 
     check = sub.add_parser("check", help="validate a scene file")
     check.add_argument("scene")
@@ -142,7 +148,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.which in ("tick", "all"):
         results["tick"] = bench.bench_tick()
     if args.which in ("serve", "all"):
-        results["serve"] = bench.bench_serve()
+        results["serve"] = bench.bench_serve(seconds=args.seconds, browser=args.browser,
+                                             pin=args.pin)  # fmt: skip
     if args.which in ("sweep", "all"):
         results["sweep"] = bench.bench_sweep()
     if args.json:

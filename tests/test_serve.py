@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cdp import Browser, chromium_path
 
+from sandbox.ui.chromium import Browser, chromium_path
 from sandbox.ui.probe import ViewerProbe
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -29,6 +29,7 @@ import numpy as np
 
 from sandbox.follower.base import RobotBody
 from sandbox.mailbox import Mailbox
+from sandbox.pacing import pin_off_loop
 from sandbox.perception.camera import CameraRig, PoseSnapshot, snapshot_size
 from sandbox.perception.detect import BallDetector
 from sandbox.perception.tracking import STATUSES, BallTracker, TrackerConfig, TrackStatus
@@ -267,6 +268,7 @@ class PerceptionProcess(_Pipeline):
 
 def _serve(setup: _Setup, poses: Mailbox, results: Mailbox, stop: Any) -> None:
     """The child process: render every new snapshot until `stop` is set."""
+    pin_off_loop()  # started by `serve`'s loop: off its core
     with Perception(
         setup.objects, setup.camera, robot=setup.robot, t0=setup.t0, tracker=setup.tracker
     ) as perception:

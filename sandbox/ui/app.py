@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
 import queue
 import signal
 import time
@@ -22,6 +23,7 @@ import viser
 
 from sandbox.errors import SandboxError
 from sandbox.mailbox import Mailbox
+from sandbox.pacing import loop_cpus, pin
 from sandbox.scene import Scene, load_scene
 from sandbox.session import check_scene, start_point
 from sandbox.ui.engine import gizmo_drives, run_engine
@@ -45,10 +47,13 @@ class SandboxApp:
         record: Record the first scene's ticks to this MCAP file (`sandbox.recording`).
         overrides: `--set` overrides (KEY=VALUE) of the first scene; they apply to it each
             time it is opened, not to the other scenes of the picker.
+        pin_loop: Keep a core for the loop process (`sandbox.pacing.loop_cpus`) where there
+            are two or more; False: let the OS place every process (to compare).
     """
 
     def __init__(self, scene_path: Path, scenes_dir: Path, *, host: str, port: int,
-                 record: str | None = None, overrides: Sequence[str] = ()) -> None:  # fmt: skip
+                 record: str | None = None, overrides: Sequence[str] = (),
+                 pin_loop: bool = True) -> None:  # fmt: skip
         self.scenes = {p.name: p for p in sorted(scenes_dir.glob("*.yaml"))}
         self.scene_path = scene_path
         self._first, self._overrides = scene_path.resolve(), tuple(overrides)
@@ -61,10 +66,14 @@ class SandboxApp:
         self.errors = ctx.Queue()  # a SandboxError of the loop process (a device that fails)
         # Not a daemon: the loop process starts the perception process of a scene with
         # `perception.source: camera`, and daemons may not have children. `close` stops it.
+        # The loop keeps a core to itself where there are two (`sandbox.pacing`); this
+        # process, its viser threads and the browser it serves keep to the others.
+        cpus = self.cpus = loop_cpus() if pin_loop else None
+        self._affinity = os.sched_getaffinity(0) if cpus is not None else None
         self.process = ctx.Process(
             target=run_engine, name="sandbox-loop", daemon=False,
             args=(str(scene_path), self.gizmo_box, self.snapshot_box, self.commands,
-                  self.stop_event, self.errors, record, self._overrides),
+                  self.stop_event, self.errors, record, self._overrides, cpus),
         )  # fmt: skip
         self.generation = 1
         self.gripper_closed = False
@@ -75,6 +84,8 @@ class SandboxApp:
         self._closed = False
         self.server: viser.ViserServer | None = None
         self.process.start()
+        if cpus is not None:
+            pin(cpus[1])  # before viser starts its threads, which inherit it
         try:
             self.server = viser.ViserServer(host=host, port=port, label="IA-ACBF sandbox")
             self._build()
@@ -178,6 +189,8 @@ class SandboxApp:
             self.process.join(timeout=2.0)
         if self.server is not None:
             self.server.stop()
+        if self._affinity is not None:  # the calling thread runs where it did before
+            pin(self._affinity)
 
 
 def serve(scene_path: str | Path | None, *, scenes_dir: Path, host: str = "127.0.0.1",

@@ -28,6 +28,7 @@ import numpy as np
 from sandbox.errors import SandboxError
 from sandbox.leader.base import LeaderSample, leader_faults
 from sandbox.mailbox import Mailbox
+from sandbox.pacing import OFF_LOOP_ENV, pin
 from sandbox.scene import Scene, load_scene
 from sandbox.session import Session, with_operator
 from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, Snapshot, SnapshotLayout
@@ -215,7 +216,8 @@ class Engine:
 
 def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: Any,
                stop: Any, errors: Any, record: str | None = None,
-               overrides: Sequence[str] = ()) -> None:  # fmt: skip
+               overrides: Sequence[str] = (),
+               cpus: tuple[int, frozenset[int]] | None = None) -> None:  # fmt: skip
     """Entry point of the loop process: run the scene until `stop` is set.
 
     Args:
@@ -229,7 +231,13 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
             not open) before the process ends.
         record: Record the first scene to this MCAP file.
         overrides: `--set` overrides of the first scene, applied whenever it is (re)loaded.
+        cpus: (the loop's CPU, the others) from `pacing.loop_cpus`: this process keeps to
+            the first, the processes it starts (the camera's) to the others; None: no pinning.
     """
+    if cpus is not None:
+        loop_cpu, others = cpus
+        pin({loop_cpu})
+        os.environ[OFF_LOOP_ENV] = ",".join(map(str, sorted(others)))
     _raise_priority()
     generation = 1
     engine = None

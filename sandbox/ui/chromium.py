@@ -1,7 +1,8 @@
-"""A minimal Chrome DevTools Protocol driver for the browser tests (Debian's chromium).
+"""A minimal Chrome DevTools Protocol driver: `bench serve --browser` and the browser tests.
 
-Launches headless Chromium on a fresh profile, opens one page and talks to it over the
-DevTools websocket: navigate, evaluate JavaScript, take a screenshot.
+Launches headless Chromium (Debian's `chromium`) on a fresh profile, opens one page and talks
+to it over the DevTools websocket: navigate, evaluate JavaScript, take a screenshot. The page
+renders in software (SwiftShader), as on a machine without a GPU.
 """
 
 from __future__ import annotations
@@ -9,10 +10,12 @@ from __future__ import annotations
 import base64
 import itertools
 import json
+import os
 import re
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
 import urllib.request
 
@@ -30,23 +33,36 @@ def chromium_path() -> str | None:
 
 
 class Browser:
-    """One headless Chromium with one page."""
+    """One headless Chromium with one page.
 
-    def __init__(self, width: int = 1500, height: int = 950) -> None:
+    Args:
+        width, height: The page's size [px].
+        cpus: Keep the browser's processes to these CPUs (`sandbox.pacing`); None: anywhere.
+    """
+
+    def __init__(self, width: int = 1500, height: int = 950,
+                 cpus: frozenset[int] | None = None) -> None:  # fmt: skip
+        path = chromium_path()
+        if path is None:
+            raise RuntimeError("no chromium on PATH (Debian: apt-get install chromium)")
         self.profile = tempfile.TemporaryDirectory(prefix="sandbox-chromium-")
         self.process = subprocess.Popen(
-            [chromium_path(), *CHROMIUM_FLAGS, f"--user-data-dir={self.profile.name}",
+            [path, *CHROMIUM_FLAGS, f"--user-data-dir={self.profile.name}",
              f"--window-size={width},{height}", "--remote-debugging-port=0", "about:blank"],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            preexec_fn=None if cpus is None else (lambda: os.sched_setaffinity(0, cpus)),
         )  # fmt: skip
-        port = None
+        port, stderr = None, self.process.stderr
+        assert stderr is not None
         deadline = time.monotonic() + 60
         while port is None and time.monotonic() < deadline:
-            line = self.process.stderr.readline()
+            line = stderr.readline()
             match = re.search(r"DevTools listening on ws://[^:]+:(\d+)/", line)
             port = int(match.group(1)) if match else None
         if port is None:
             raise RuntimeError("chromium did not start its DevTools server")
+        # what it logs from now on is read and dropped: a full pipe would stall it
+        threading.Thread(target=stderr.read, name="chromium-stderr", daemon=True).start()
         targets = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list"))
         page = next(t for t in targets if t["type"] == "page")
         self.socket = connect(page["webSocketDebuggerUrl"], max_size=None)
