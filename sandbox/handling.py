@@ -13,6 +13,11 @@ boundaries in step with the PyBullet world:
 - **Moving boundaries.** Every tick the boundary centres are set to the objects' true
   centres and velocities (`SafetyLayer.set_boundary_centers`), or, with `perception.source:
   camera`, to what the perception pipeline last reported (`centers_source`).
+- **Moving obstacles** (`sandbox.motion`). An object with `waypoints` follows them, and in
+  `serve` an object dragged by its gizmo follows the drag (`drag`): every tick its body is
+  put where its path is on the next tick, and its boundary gets the centre's velocity and
+  acceleration as finite differences of the path, which the barrier's prediction of the
+  centre then matches.
 - **A held object is not an obstacle to the hand that holds it.** Its boundary is switched
   off while held (`set_boundary_enabled`). After release it comes back only once the proxy
   is outside it (h~ >= 0), so re-enabling never pushes the proxy: no jolt.
@@ -26,17 +31,20 @@ boundaries in step with the PyBullet world:
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from sandbox.follower.base import Follower, RobotBody
+from sandbox.motion import DragPath, ObjectPath, Vec3, finite_differences
 from sandbox.safety import SafetyLayer
 from sandbox.scene import Scene
 from sandbox.tick import Tick
 from sandbox.world import World
 
 MOVE_TOLERANCE = 1e-5  # [m] a ball that moved less keeps its boundary where it was
+UPRIGHT = (0.0, 0.0, 0.0, 1.0)  # the orientation objects are created with (x, y, z, w)
+ZERO3 = (0.0, 0.0, 0.0)
 
 #: A source of boundary centres other than the world's truth: called with the tick index,
 #: returns (centres (n, 3), velocities (n, 3)) in boundary order, or None to keep the last.
@@ -66,14 +74,50 @@ class ObjectHandling:
         self.radius = {o.name: float(o.radius) if o.radius is not None else 0.0
                        for o in scene.objects}  # fmt: skip
         self.centers_source = centers_source
+        self.dt = scene.dt
+        self.paths = {o.name: ObjectPath.of(o, scene.dt) for o in scene.objects if o.waypoints}
+        self.drags: dict[str, DragPath] = {}  # objects dragged by their gizmo (`serve`)
+        self._centre: dict[str, Vec3] = {}  # each dragged object's centre on the last tick
+        self._orientation: dict[str, tuple[float, float, float, float]] = {}
+        self._index = {name: i for i, name in enumerate(self.boundary_names)}
+        self._moving: dict[str, tuple[Vec3, Vec3, Vec3]] = {}  # this tick's (c, c', c'')
+        self._moved: dict[str, tuple[Vec3, Vec3, Vec3]] = {}  # the last tick's
         # Static objects never move: with no movable one among the boundaries, the centres
         # are set once, on the first tick.
-        self._static = not self.movable.intersection(self.boundary_names)
+        self._static = not (self.movable | set(self.paths)).intersection(self.boundary_names)
         self.held: str | None = None
         self._constraint: int | None = None
         self._returning: set[str] = set()  # released, boundary off until the proxy is out
         self.grasps = 0  # objects grasped over the run
         self._last_centers: list | None = None  # as last given to the safety layer
+        self._force_update = True
+        for name, path in self.paths.items():  # tick 0 predicts the centre of tick 1
+            self._drive(name, path.at(-1), path.at(0), path.at(1))
+        if not self._moving.keys().isdisjoint(self._index) and centers_source is None:
+            self._set_centers(self.world.object_positions(self.boundary_names))
+
+    def drag(self, name: str, target: Sequence[float]) -> None:
+        """Drag object `name` (one with a body) towards `target` [m]: from now on it follows
+        the drag, not its waypoints or the physics, until `release_drags`. The object in the
+        hand is left to the hand."""
+        if name == self.held:
+            return
+        drag = self.drags.get(name)
+        if drag is None:
+            self.paths.pop(name, None)
+            start = self.world.object_positions((name,))[0]
+            drag = self.drags[name] = DragPath(start, self.dt)
+            self._centre[name] = start
+            self._orientation[name] = self.world.orientation(name)
+            self._static = False
+        drag.target = (float(target[0]), float(target[1]), float(target[2]))
+
+    def release_drags(self) -> None:
+        """Let go of every dragged object, at rest where it is: the physics moves it again."""
+        for name in self.drags:
+            self.world.move(name, self._centre[name], ZERO3, self._orientation[name])
+        self.drags.clear()
+        self._moving.clear()
         self._force_update = True
 
     def __call__(self, tick: Tick) -> None:
@@ -82,6 +126,8 @@ class ObjectHandling:
             self._release()
         elif self.held is None and closed:
             self._try_grasp()
+        if self.paths or self.drags:
+            self._move(tick.k)
         self._update_centers(tick.k)
         if self._returning:
             self._reenable()
@@ -98,6 +144,7 @@ class ObjectHandling:
         self._constraint = world.attach(name, body, self.robot.hand_link)
         self.held = name
         self.grasps += 1
+        self.drags.pop(name, None)  # the hand has it now
         self._returning.discard(name)
         safety = self.safety
         if name in self.boundary_names:
@@ -119,6 +166,39 @@ class ObjectHandling:
             self._returning.add(name)
         self._force_update = True  # the held ball's boundary is up to date when it returns
 
+    def _move(self, k: int) -> None:
+        """Put every object with a path where it is on tick k + 1 (set after tick k)."""
+        self._moving, self._moved = self._moved, self._moving
+        self._moving.clear()
+        for name, path in self.paths.items():
+            if k <= path.end:  # after it, at rest at its last point
+                self._drive(name, path.at(k), path.at(k + 1), path.at(k + 2))
+        for name, drag in self.drags.items():
+            previous = self._centre[name]
+            centre, after = drag.step()
+            self._drive(name, previous, centre, after)
+            self._centre[name] = centre
+
+    def _drive(self, name: str, previous: Vec3, centre: Vec3, after: Vec3) -> None:
+        velocity, acceleration = finite_differences(previous, centre, after, self.dt)
+        if velocity == ZERO3 and acceleration == ZERO3 and name not in self._moved and \
+                name not in self.movable:  # fmt: skip
+            return  # at rest, its boundary already told so, and no gravity to hold it against
+        self.world.move(name, centre, velocity, self._orientation.get(name, UPRIGHT))
+        self._moving[name] = (centre, velocity, acceleration)
+
+    def _set_centers(self, centers: list) -> None:
+        """All boundary centres: the world's truth, with the moving obstacles' own."""
+        velocities = self.world.object_velocities(self.boundary_names)
+        accelerations = [ZERO3] * len(centers)
+        index = self._index
+        for name, (centre, velocity, acceleration) in self._moving.items():
+            i = index.get(name)
+            if i is not None:
+                centers[i], velocities[i], accelerations[i] = centre, velocity, acceleration
+        self.safety.set_boundary_centers(centers, velocities, accelerations)
+        self._last_centers = centers
+
     def _update_centers(self, k: int) -> None:
         names = self.boundary_names
         if not names:
@@ -127,6 +207,10 @@ class ObjectHandling:
             perceived = self.centers_source(k)
             if perceived is not None:
                 self.safety.set_boundary_centers(*perceived)
+            return
+        if self._moving and not self._moving.keys().isdisjoint(self._index):
+            self._set_centers(self.world.object_positions(names))
+            self._force_update = True  # once they stop, the rest is set from the truth
             return
         # The truth: re-set the boundaries only when a ball other than the held one (whose
         # boundary is off) moved by more than MOVE_TOLERANCE, ~10 us a tick when all rest.

@@ -161,6 +161,26 @@ class World:
             self._check_names(names)
             raise
 
+    def move(self, name: str, position: Sequence[float], velocity: Sequence[float],
+             orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> None:  # fmt: skip
+        """Put object `name` at `position` [m] with linear `velocity` [m/s] and no spin (a
+        moving obstacle, `sandbox.motion`: the next physics step starts from there).
+
+        Args:
+            name: An object with a body (not a zone; unchecked, for the tick).
+            position: (3,) its centre [m].
+            velocity: (3,) its linear velocity [m/s].
+            orientation: Quaternion (x, y, z, w).
+        """
+        body, cid = self._bodies[name], self._cid
+        pybullet.resetBasePositionAndOrientation(body, position, orientation, physicsClientId=cid)
+        pybullet.resetBaseVelocity(body, velocity, (0.0, 0.0, 0.0), physicsClientId=cid)
+
+    def orientation(self, name: str) -> tuple[float, float, float, float]:
+        """Quaternion (x, y, z, w) of object `name`'s body."""
+        return pybullet.getBasePositionAndOrientation(self.body_of(name),
+                                                      physicsClientId=self._cid)[1]  # fmt: skip
+
     def attach(self, name: str, robot_body_id: int, link: int) -> int:
         """Hold object `name` rigidly to a robot link where it is now (a fixed constraint).
 

@@ -346,6 +346,14 @@ DEVICE_KINDS: tuple[str, ...] = tuple(
 
 
 @dataclass(frozen=True, kw_only=True)
+class ObjectWaypoint:
+    """One point of an object's path."""
+
+    t: float = key(non_negative("s"), doc="Time; strictly after the previous waypoint's")
+    p: np.ndarray = key(POINT, doc="Centre of the object, world frame")
+
+
+@dataclass(frozen=True, kw_only=True)
 class ObjectSpec:
     """One object on the table; with a `boundary_radius`, inside a safety sphere. A `zone`
     has no body in the simulation: it is a keep-out sphere, its safety boundary alone
@@ -384,6 +392,31 @@ class ObjectSpec:
         only_with=("boundary_radius", "objects with a safety boundary"),
         doc="This boundary's own intention and adaptation parameters (safety keys)",
     )  # fmt: skip
+    waypoints: tuple[ObjectWaypoint, ...] = key(
+        Items(ObjectWaypoint, non_empty=True, times="t"), default=(),
+        only_for={"shape": ("box", "sphere"), "robot": ("panda",)},
+        doc="A moving obstacle: from `position` at t = 0 its centre goes through these, "
+        "piecewise-linear in time, held after the last; it needs movable: false",
+    )  # fmt: skip
+
+    def __post_init__(self) -> None:
+        if self.waypoints and not self.waypoints[0].t > 0.0:
+            raise ConfigError(
+                "waypoints must start after t = 0 s: the object is at its `position` at t = 0, "
+                f"got a first waypoint at t = {show(self.waypoints[0].t)}"
+            )
+        if self.waypoints and self.movable:
+            raise ConfigError(
+                "movable must be false for an object that follows waypoints: its path moves "
+                "it, the physics does not (set movable: false)"
+            )
+
+    @functools.cached_property
+    def path(self) -> tuple[np.ndarray, np.ndarray]:
+        """The centre's path: (k,) times [s] and (k, 3) points [m], from `position` at t = 0
+        through the waypoints; one point for an object that stays put."""
+        times = frozen([0.0, *(w.t for w in self.waypoints)])
+        return times, frozen([self.position, *(w.p for w in self.waypoints)])
 
 
 @dataclass(frozen=True, kw_only=True)

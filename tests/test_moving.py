@@ -1,0 +1,194 @@
+"""Moving obstacles: boundaries on a path or a drag, kept by the barrier; the scene keys."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sandbox.errors import SceneError
+from sandbox.motion import DRAG_SPEED_MAX, DragPath, ObjectPath, finite_differences
+from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
+from sandbox.scene import load_scene, scene_from_dict
+from sandbox.session import Session
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
+DT = 0.002
+RADIUS = 0.06
+KEPT = -1e-3  # [m] h~ on every tick, SPEC section 3
+
+
+def run_layer(method: str, proxy_start: np.ndarray, reference: ObjectPath,
+              centre: Any, ticks: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """A safety layer with one boundary whose centre is `centre(j)` on tick j (given its
+    finite-difference velocity and acceleration, as `ObjectHandling` gives them), the
+    reference on `reference`. Returns per tick the h~ the layer reports and h~ measured
+    from the proxy to the centre on the next tick, at the radius of the step."""
+    layer = SafetyLayer(SafetyConfig(method=method), [Boundary("b", centre(0), RADIUS)],
+                        proxy_start, dt=DT)  # fmt: skip
+    reported, measured = np.empty(ticks), np.empty(ticks)
+    for k in range(ticks):
+        v, a = finite_differences(centre(k - 1), centre(k), centre(k + 1), DT)
+        layer.set_boundary_centers([centre(k)], [v], [a])
+        radius = float(layer.radii[0])
+        out = layer.step(reference.at(k))
+        reported[k] = out.h_tilde[0]
+        measured[k] = np.linalg.norm(out.position - np.asarray(centre(k + 1))) - radius
+    return reported, measured
+
+
+unit = st.tuples(*[st.floats(-1.0, 1.0)] * 3).map(np.array).filter(
+    lambda v: np.linalg.norm(v) > 0.1).map(lambda v: v / np.linalg.norm(v))  # fmt: skip
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(
+    method=st.sampled_from(["ia-acbf", "cbf"]),
+    towards=unit,
+    speed=st.floats(0.05, 0.3),
+    miss=st.floats(0.0, 0.05),  # [m] how far the centre's line passes from the proxy's start
+    proxy_speed=st.one_of(st.just(0.0), st.floats(0.01, 0.3)),  # 0: a resting proxy
+    heading=unit,
+    toward_boundary=st.floats(0.0, 1.0),  # the proxy's heading: sideways (0) .. at it (1)
+)
+def test_a_boundary_moving_at_up_to_0_3_m_s_towards_the_proxy_is_kept(
+    method: str, towards: np.ndarray, speed: float, miss: float, proxy_speed: float,
+    heading: np.ndarray, toward_boundary: float,
+) -> None:  # fmt: skip
+    start = np.array([0.4, 0.0, 0.2])
+    side = np.cross(towards, [0.0, 0.0, 1.0] if abs(towards[2]) < 0.9 else [1.0, 0.0, 0.0])
+    side /= np.linalg.norm(side)
+    c0 = start - 0.15 * towards + miss * side  # outside, heading at the proxy
+    back_at = 0.2 / speed  # it turns back (an acceleration) 5 cm past the proxy's start
+    centre_path = ObjectPath([0.0, back_at, 2.0 * back_at], [c0, c0 + 0.2 * towards, c0], DT)
+    across = heading - (heading @ towards) * towards
+    norm = np.linalg.norm(across)
+    across = across / norm if norm > 1e-6 else side
+    course = (1.0 - toward_boundary) * across - toward_boundary * towards
+    course /= np.linalg.norm(course)
+    reference = ObjectPath([0.0, 2.0], [start, start + 2.0 * proxy_speed * course], DT)
+    ticks = int(2.0 * back_at / DT) + 50
+    reported, measured = run_layer(method, start, reference, centre_path.at, ticks)
+    assert reported.min() >= KEPT
+    assert measured.min() >= KEPT
+    if proxy_speed == 0.0:  # the boundary did reach the resting proxy and pushed it
+        assert reported.min() < 0.005
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(
+    targets=st.lists(st.tuples(*[st.floats(-0.3, 0.3)] * 3), min_size=2, max_size=8),
+    every=st.integers(5, 40),  # ticks between two gizmo poses (a browser at 12-100 Hz)
+)
+def test_a_dragged_boundary_is_kept_and_its_speed_capped(
+    targets: list[tuple[float, float, float]], every: int
+) -> None:
+    start = np.array([0.4, 0.0, 0.2])
+    drag = DragPath(start + [0.12, 0.0, 0.0], DT)
+    centres = [drag.target]  # centres[j]: tick j; the drag is a tick ahead of the layer
+    after = [drag.target]
+    poses = [start + np.array(t) for t in targets]
+
+    def centre(j: int) -> Any:
+        while len(centres) <= j + 1:
+            i = len(centres)
+            if i % every == 0 and i // every < len(poses):
+                drag.target = tuple(poses[i // every])
+            c, nxt = drag.step()
+            centres.append(c)
+            after.append(nxt)
+        return centres[max(j, 0)]
+
+    ticks = every * len(poses) + 2500  # the farthest pose is ~1 m away: 3.5 s at 0.3 m/s
+    reference = ObjectPath([0.0], [start], DT)
+    reported, measured = run_layer("ia-acbf", start, reference, centre, ticks)
+    assert reported.min() >= KEPT
+    assert measured.min() >= KEPT
+    steps = np.linalg.norm(np.diff(np.array(centres), axis=0), axis=1) / DT
+    assert steps.max() <= DRAG_SPEED_MAX * (1.0 + 1e-9) + 1e-12
+    # it got to the last pose and came to rest there
+    assert np.allclose(centres[-1], poses[-1], atol=1e-4)
+
+
+def test_a_path_is_piecewise_linear_and_held_at_its_ends() -> None:
+    path = ObjectPath([0.0, 1.0, 2.0], [[0, 0, 0], [1, 0, 0], [1, 2, 0]], 0.5)
+    assert [path.at(j) for j in (-1, 0, 1, 2, 3, 4, 9)] == [
+        (0, 0, 0), (0, 0, 0), (0.5, 0, 0), (1, 0, 0), (1, 1, 0), (1, 2, 0), (1, 2, 0),
+    ]  # fmt: skip
+    v, a = finite_differences(path.at(1), path.at(2), path.at(3), 0.5)
+    assert v == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
+    assert a == pytest.approx((-2.0, 4.0, 0.0), abs=1e-12)  # (1, 1) - 2 (1, 0) + (0.5, 0) / 0.25
+
+
+def test_the_sweeping_ball_keeps_clear_of_the_arm() -> None:
+    scene = load_scene(SCENES / "moving_obstacle.yaml")
+    ball = scene.objects[0]
+    path = ObjectPath.of(ball, scene.dt)
+    with Session.from_scene(scene) as session:
+        result = session.run()
+        world = session.world
+        assert world is not None
+        final = world.object_position(ball.name)
+    arrays = result.trace.arrays()
+    h = arrays["h_tilde"][:, 0]
+    assert h.min() >= KEPT
+    # the trace's h~ is the proxy against the ball's centre on the next tick
+    centres = np.array([path.at(k + 1) for k in range(len(h))])
+    true_h = np.linalg.norm(arrays["p_proxy"] - centres, axis=1) - (
+        ball.boundary_radius - arrays["delta_h"][:, 0])  # fmt: skip
+    assert np.abs(true_h - h).max() <= 1e-9
+    # the ball went where its waypoints say, and crossed the operator's line at y = 0
+    assert np.allclose(final, ball.waypoints[-1].p, atol=1e-9)
+    assert h.min() < 0.005  # it did push the proxy aside
+    assert result.metrics["collisions"] == 0
+    assert result.clearance[ball.name].min() > 0.002  # the whole arm, not only the tool
+    assert result.metrics["reached_goal"]
+
+
+def obj(**keys: Any) -> dict[str, Any]:
+    return {"name": "b", "shape": "sphere", "radius": 0.02, "position": [0.5, 0.0, 0.2],
+            "movable": False, "waypoints": [{"t": 1.0, "p": [0.3, 0.0, 0.2]}], **keys}  # fmt: skip
+
+
+def error_of(**scene: Any) -> str:
+    data = {"version": 1, "name": "t", "leader": {"waypoints": [{"t": 0.0, "p": [0.4, 0, 0.2]}]},
+            **scene}  # fmt: skip
+    with pytest.raises(SceneError) as info:
+        scene_from_dict(data, "s.yaml")
+    return str(info.value)
+
+
+@pytest.mark.parametrize(("scene", "message"), [
+    ({"objects": [obj(movable=True)]},
+     "objects[0].movable: must be false for an object that follows waypoints: its path "
+     "moves it, the physics does not (set movable: false)"),
+    ({"objects": [{k: v for k, v in obj().items() if k != "movable"}]},
+     "objects[0].movable: must be false for an object that follows waypoints: its path "
+     "moves it, the physics does not (set movable: false)"),
+    ({"objects": [obj(waypoints=[{"t": 0.0, "p": [0.3, 0, 0.2]}])]},
+     "objects[0].waypoints: must start after t = 0 s: the object is at its `position` at "
+     "t = 0, got a first waypoint at t = 0.0"),
+    ({"objects": [obj(waypoints=[{"t": 2.0, "p": [0.3, 0, 0.2]},
+                                 {"t": 1.0, "p": [0.3, 0, 0.2]}])]},
+     "objects[0].waypoints[1].t: times must be strictly increasing, got 1.0 after 2.0"),
+    ({"objects": [{k: v for k, v in obj(shape="zone", boundary_radius=0.05).items()
+                   if k not in ("radius", "movable")}]},
+     "objects[0].waypoints: not allowed for shape 'zone'; only for shape 'box' or 'sphere'"),
+    ({"robot": "point3d", "objects": [obj()]},
+     "objects[0].waypoints: not allowed for robot 'point3d'; only for robot 'panda'"),
+])  # fmt: skip
+def test_bad_object_waypoints(scene: dict[str, Any], message: str) -> None:
+    assert error_of(**scene) == f"s.yaml: {message}"
+
+
+def test_object_waypoints_load() -> None:
+    data = {"version": 1, "name": "t", "leader": {"waypoints": [{"t": 0.0, "p": [0.4, 0, 0.2]}]},
+            "objects": [obj()]}  # fmt: skip
+    ball = scene_from_dict(data, "s.yaml").objects[0]
+    times, points = ball.path
+    assert times.tolist() == [0.0, 1.0]
+    assert points.tolist() == [[0.5, 0.0, 0.2], [0.3, 0.0, 0.2]]
