@@ -14,8 +14,9 @@ import multiprocessing as mp
 import queue
 import signal
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import viser
@@ -27,6 +28,7 @@ from sandbox.session import check_scene, start_point
 from sandbox.ui.engine import gizmo_drives, run_engine
 from sandbox.ui.panel import Panel
 from sandbox.ui.snapshot import Snapshot, SnapshotLayout
+from sandbox.ui.tabs import Control
 from sandbox.ui.view import SceneView
 
 VIEW_HZ = 30.0
@@ -77,6 +79,7 @@ class SandboxApp:
         self.process.start()
         try:
             self.server = viser.ViserServer(host=host, port=port, label="IA-ACBF sandbox")
+            self.control = Control(self.server)
             self._build()
         except BaseException:  # never leave the loop process running behind a failed start
             self.close()
@@ -94,18 +97,62 @@ class SandboxApp:
         self.layout = SnapshotLayout(len(scene.objects),
                                      sum(o.boundary_radius is not None for o in scene.objects))  # fmt: skip
         self.view = SceneView(self.server, scene, start)
-        self.view.gizmo.on_update(lambda _: self._send_gizmo())
+        self._gizmo_at = tuple(start)  # where the driving tab last put the gizmo
+        self.view.gizmo.on_update(self._on_gizmo)
+        self.objects_shown = False
+        self._object_at: dict[str, tuple[float, float, float]] = {}
+        for name, gizmo in self.view.object_gizmos.items():
+            gizmo.on_update(self._on_object_gizmo(name))
         names = tuple(o.name for o in scene.objects if o.boundary_radius is not None)
         current = self.scene_path.name if self.scene_path.name in self.scenes else ""
         self.panel = Panel(
             self.server, names=names, config=scene.safety,
             scenes=list(self.scenes) or [current], current_scene=current or next(iter(self.scenes), ""),
-            send=self.commands.put, on_gripper=self._set_gripper, on_home=self._gizmo_home,
+            send=self._command, on_gripper=self._set_gripper, on_home=self._gizmo_home,
             on_scene=self._switch_scene,
             leader="gizmo" if gizmo_drives(scene) else scene.leader.kind,
             tremor_mm=scene.leader.operator.tremor_mm,
+            on_objects=self._show_objects if self.view.object_gizmos else None,
+            allowed=self.control.allowed,
         )  # fmt: skip
         self._send_gizmo()
+
+    def _command(self, command: tuple[str, Any]) -> None:
+        """A panel command to the loop; a reset also puts the object gizmos back."""
+        self.commands.put(command)
+        if command[0] == "reset" and self.objects_shown and self.view is not None:
+            self.view.show_object_gizmos(True, None)  # on the objects where the scene puts them
+
+    def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
+        assert self.view is not None
+        if not self.control.allowed(event.client_id):  # another tab's: put it back
+            self.view.gizmo.position = self._gizmo_at
+            return
+        self._gizmo_at = tuple(self.view.gizmo.position)
+        self._send_gizmo()
+
+    def _on_object_gizmo(self, name: str) -> Callable[[viser.TransformControlsEvent], None]:
+        def dragged(event: viser.TransformControlsEvent) -> None:
+            gizmo = event.target
+            if not self.objects_shown:
+                return
+            if not self.control.allowed(event.client_id):  # another tab's: put it back
+                gizmo.position = self._object_at.get(name, gizmo.position)
+                return
+            x, y, z = gizmo.position
+            self._object_at[name] = (x, y, z)
+            self.commands.put(("drag", (name, (float(x), float(y), float(z)))))
+
+        return dragged
+
+    def _show_objects(self, shown: bool) -> None:
+        """The "move objects" toggle: a gizmo on every object, or none (the objects let go)."""
+        assert self.view is not None
+        self.objects_shown = shown
+        self._object_at.clear()
+        self.view.show_object_gizmos(shown, self.last_snapshot)
+        if not shown:
+            self.commands.put(("release", None))
 
     def _send_gizmo(self) -> None:
         assert self.view is not None

@@ -125,6 +125,11 @@ class Engine:
                     print(f"sandbox: setting not applied: {e}", file=sys.stderr, flush=True)
         elif kind == "pause":
             self.paused = bool(value)
+        elif kind == "drag" and self.handling is not None:  # an object's gizmo
+            name, target = value
+            self.handling.drag(name, target)
+        elif kind == "release" and self.handling is not None:
+            self.handling.release_drags()
         elif kind == "tremor_mm" and self.gizmo is not None:  # the hand on the gizmo
             scene = self.scene
             hand = dataclasses.replace(scene.leader.operator, tremor_mm=max(float(value), 0.0))
@@ -205,6 +210,8 @@ class Engine:
         links[:, 6] = 1.0
         objects = np.zeros((len(self.scene.objects), 7))
         objects[:, 6] = 1.0
+        for i, o in enumerate(self.scene.objects):  # where the scene puts them: no world
+            objects[i, :3] = o.position
         robot = self.follower.body
         if self.world is None or robot is None:
             return links, objects
@@ -217,7 +224,6 @@ class Engine:
             links[i + 1, :3], links[i + 1, 3:] = state[4], state[5]
         for i, o in enumerate(self.scene.objects):
             if o.shape == "zone":  # no body: where the scene puts it
-                objects[i, :3] = o.position
                 continue
             position, orientation = pybullet.getBasePositionAndOrientation(
                 self.world.body_of(o.name), physicsClientId=cid)  # fmt: skip
@@ -235,7 +241,8 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
         gizmo: Mailbox of [x, y, z, gripper] from the viewer.
         snapshots: Mailbox for the snapshots to the viewer.
         commands: Queue of (kind, value) from the viewer: ("config", {field: value}),
-            ("pause", bool), ("reset", None), ("load", path).
+            ("pause", bool), ("reset", None), ("load", path), ("drag", (object, (x, y, z)))
+            from an object's gizmo, ("release", None) to let the dragged objects go.
         stop: Event that ends the process.
         errors: Queue that gets the message of a `SandboxError` (e.g. a device that does
             not open) before the process ends.

@@ -54,6 +54,10 @@ class Panel:
         on_scene: Called with a display name from the scene picker.
         leader: What drives the scene: `gizmo`, or the scene's device or `replay`.
         tremor_mm: The hand's tremor on the gizmo at the start (`leader.operator`) [mm].
+        on_objects: Called with the "move objects" toggle (every object gets a gizmo);
+            None: no toggle (no object to move).
+        allowed: Whether a change from this tab id may reach the loop (`sandbox.ui.tabs`);
+            a refused change is put back.
     """
 
     def __init__(
@@ -61,6 +65,8 @@ class Panel:
         scenes: list[str], current_scene: str, send: Callable[[tuple[str, Any]], None],
         on_gripper: Callable[[bool], None], on_home: Callable[[], None],
         on_scene: Callable[[str], None], leader: str = "gizmo", tremor_mm: float = 0.0,
+        on_objects: Callable[[bool], None] | None = None,
+        allowed: Callable[[int | None], bool] = lambda _: True,
     ) -> None:  # fmt: skip
         gui = server.gui
         self.names = names
@@ -69,35 +75,41 @@ class Panel:
         self.config = config
         self.notice = ""  # one line of news for the status text (a refused setting, ...)
         self.handles: list[Any] = []
+        self.allowed = allowed
         add = self._keep
+        on = self._gated
 
         with gui.add_folder("Leader") as folder:
             self.handles.append(folder)
             gripper = add(gui.add_button_group("gripper", ("open", "close")))
-            gripper.on_click(lambda event: on_gripper(event.target.value == "close"))
+            on(gripper, lambda event: on_gripper(event.target.value == "close"), click=True)
             home = add(gui.add_button("gizmo to tool point", hint="Put the gizmo on the tool"))
-            home.on_click(lambda _: on_home())
+            on(home, lambda _: on_home(), click=True)
             if leader == "gizmo":  # a human hand on the gizmo: 9 Hz band-limited tremor
                 tremor = add(gui.add_slider("hand tremor [mm RMS]", 0.0, 5.0, 0.1,
                                             float(np.clip(tremor_mm, 0.0, 5.0)),
                                             hint="added to the gizmo's reference, per axis"))  # fmt: skip
-                tremor.on_update(lambda event: send(("tremor_mm", float(event.target.value))))
+                on(tremor, lambda event: send(("tremor_mm", float(event.target.value))))
         with gui.add_folder("Safety") as folder:
             self.handles.append(folder)
             method = add(gui.add_dropdown("method", METHODS, initial_value=config.method))
-            method.on_update(lambda event: self._change("method", event.target.value))
+            on(method, lambda event: self._change("method", event.target.value))
             pause = add(gui.add_checkbox("paused", False))
-            pause.on_update(lambda event: send(("pause", event.target.value)))
+            on(pause, lambda event: send(("pause", event.target.value)))
             reset = add(gui.add_button("reset scene"))
-            reset.on_click(lambda _: send(("reset", None)))
+            on(reset, lambda _: send(("reset", None)), click=True)
             picker = add(gui.add_dropdown("scene", scenes, initial_value=current_scene))
-            picker.on_update(lambda event: on_scene(event.target.value))
+            on(picker, lambda event: on_scene(event.target.value))
+            if on_objects is not None:
+                movers = add(gui.add_checkbox("move objects", False,
+                                              hint="A gizmo on every object: drag it"))  # fmt: skip
+                on(movers, lambda event: on_objects(bool(event.target.value)))
         with gui.add_folder("Parameters", expand_by_default=False) as folder:
             self.handles.append(folder)
             for field, label, low, high, step in SLIDERS:
                 value = float(np.clip(getattr(config, field), low, high))
                 slider = add(gui.add_slider(label, low, high, step, value))
-                slider.on_update(self._on_slider(field))
+                on(slider, self._on_slider(field))
         self.status = add(gui.add_markdown("starting..."))
         self.history: deque[tuple[float, np.ndarray, np.ndarray, tuple]] = deque()
         self.plots = self._make_plots(gui)
@@ -105,6 +117,23 @@ class Panel:
     def _keep(self, handle: Any) -> Any:
         self.handles.append(handle)
         return handle
+
+    def _gated(self, handle: Any, handler: Callable[[Any], None], *, click: bool = False
+               ) -> None:  # fmt: skip
+        """Attach `handler` to a control, run only for a change from the driving tab; another
+        tab's change is refused with a notice and the control put back as it was."""
+        state = {"value": getattr(handle, "value", None)}
+
+        def gated(event: Any) -> None:
+            if self.allowed(event.client_id):
+                state["value"] = getattr(handle, "value", None)
+                handler(event)
+                return
+            self.notice = "another tab drives: press take control first"
+            if not click and handle.value != state["value"]:
+                handle.value = state["value"]
+
+        (handle.on_click if click else handle.on_update)(gated)
 
     def _on_slider(self, field: str) -> Callable[[Any], None]:
         return lambda event: self._change(field, float(event.target.value))

@@ -34,10 +34,19 @@ class ViewerProbe:
         self.updates: Counter[str] = Counter()  # position updates per watched node
         self.update_times: list[float] = []  # arrival of windows that moved a watched node
         self.windows = 0
+        self.gui: dict[str, str] = {}  # label -> uuid of the panel's controls this tab has
+        self.gui_props: dict[str, dict] = {}  # uuid -> the element's props, updates merged
         self._zstd = zstandard.ZstdDecompressor()
         self._closed = False
         self._thread = threading.Thread(target=self._receive, name="viewer-probe", daemon=True)
         self._thread.start()
+        # A page reports its camera first; only then does the server count it as a tab
+        # (its connect callbacks run: `sandbox.ui.tabs`).
+        camera = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0],
+                  "position": [1.0, -0.7, 0.6], "fov": 1.0, "near": 0.01, "far": 100.0,
+                  "image_height": 600, "image_width": 800, "look_at": [0.4, 0.0, 0.2],
+                  "up_direction": [0.0, 0.0, 1.0]}  # fmt: skip
+        self.socket.send(msgspec.msgpack.encode(camera))
 
     def _receive(self) -> None:
         while not self._closed:
@@ -56,6 +65,7 @@ class ViewerProbe:
             self.windows += 1
             moved = False
             for message in window.get("messages", ()):
+                self._gui(message)
                 name = message.get("name")
                 if name in self.watch and "position" in message:
                     self.positions[name] = tuple(message["position"])
@@ -63,6 +73,31 @@ class ViewerProbe:
                     moved = True
             if moved:
                 self.update_times.append(time.monotonic())
+
+    def _gui(self, message: dict) -> None:
+        kind, uuid = message.get("type", ""), message.get("uuid")
+        if uuid is None or not kind.startswith("Gui"):
+            return
+        if kind == "GuiUpdateMessage":
+            self.gui_props.setdefault(uuid, {}).update(message.get("updates", {}))
+        elif kind == "GuiRemoveMessage":
+            self.gui_props.pop(uuid, None)
+        elif "props" in message:
+            self.gui_props[uuid] = dict(message["props"])
+            if "value" in message:
+                self.gui_props[uuid]["value"] = message["value"]
+            if "label" in message["props"]:
+                self.gui[message["props"]["label"]] = uuid
+
+    def texts(self) -> list[str]:
+        """The markdown this tab shows."""
+        return [p["_markdown"] for p in list(self.gui_props.values()) if "_markdown" in p]
+
+    def set_gui(self, label: str, value: object) -> None:
+        """Send what the page sends when the control `label` is changed (a button: True)."""
+        message = {"type": "GuiUpdateMessage", "uuid": self.gui[label],
+                   "updates": {"value": value}}  # fmt: skip
+        self.socket.send(msgspec.msgpack.encode(message))
 
     def drag_gizmo(self, position: tuple[float, float, float], name: str = "/gizmo") -> None:
         """Send what the page sends while its transform gizmo is dragged."""

@@ -4,7 +4,8 @@ The viewer never runs physics: every pose comes from the loop's snapshots. The P
 from pybullet_data's own visual meshes, one frame per link posed from the snapshot, so the
 page shows exactly the robot the loop simulates. An orange arrow at the tool shows the haptic
 feedback force (what the safety layer takes from the operator, `sandbox.leader.feedback`);
-the gizmo is hidden when a device or a recording drives the scene.
+the gizmo is hidden when a device or a recording drives the scene. Every object with a body
+has a gizmo of its own too, shown by the panel's "move objects" toggle (`sandbox.motion`).
 """
 
 from __future__ import annotations
@@ -137,6 +138,16 @@ class SceneView:
             "/gizmo", scale=0.15, disable_rotations=True, position=tuple(gizmo_start),
             depth_test=False, visible=gizmo_drives(scene),
         )  # fmt: skip
+        # One gizmo per object with a body, shown by the panel's "move objects" toggle.
+        self.object_gizmos = {
+            o.name: api.add_transform_controls(
+                f"/object_gizmos/{o.name}", scale=0.09, disable_rotations=True,
+                position=tuple(o.position), depth_test=False, visible=False,
+            )
+            for o in scene.objects
+            if o.shape != "zone" and scene.robot == "panda"  # bodies the loop can move
+        }  # fmt: skip
+        self._drawn = np.full((len(scene.objects), 7), np.nan)  # the object poses on the page
         self.feedback = api.add_arrows(
             "/feedback", np.zeros((1, 2, 3)), FEEDBACK_COLOR, shaft_radius=0.002,
             head_radius=0.005, head_length=0.012, visible=False,
@@ -148,11 +159,12 @@ class SceneView:
             for row, frame in self.links.items():
                 pose = snap.links[row]
                 frame.position, frame.wxyz = tuple(pose[:3]), _wxyz(pose[3:])
-            for i, o in enumerate(self.scene.objects):
-                if o.movable:
-                    pose = snap.objects[i]
+            for i, o in enumerate(self.scene.objects):  # pushed, carried, dragged, on a path
+                pose = snap.objects[i]
+                if o.name in self.objects and not np.array_equal(pose, self._drawn[i]):
                     self.objects[o.name].position = tuple(pose[:3])
                     self.objects[o.name].wxyz = _wxyz(pose[3:])
+                    self._drawn[i] = pose
             delta_h = snap.boundary("delta_h")
             for i, sphere in enumerate(self.spheres):
                 sphere.position = tuple(snap.boundaries[i, 0:3])
@@ -167,6 +179,18 @@ class SceneView:
             self.tool.position = tuple(snap.vectors["p_tool"])
             self.reference.position = tuple(snap.vectors["p_reference"])
             self._draw_feedback(snap.vectors["p_tool"], snap.vectors["f_feedback"])
+
+    def show_object_gizmos(self, shown: bool, snap: Snapshot | None) -> None:
+        """Show or hide the objects' gizmos; shown, each is put on its object (`snap`'s pose,
+        else where the scene puts it)."""
+        with self.server.atomic():
+            for i, o in enumerate(self.scene.objects):
+                gizmo = self.object_gizmos.get(o.name)
+                if gizmo is None:
+                    continue
+                if shown:
+                    gizmo.position = tuple(snap.objects[i, :3] if snap is not None else o.position)
+                gizmo.visible = shown
 
     def _draw_feedback(self, p_tool: np.ndarray, force: np.ndarray) -> None:
         """The feedback force as an arrow from the tool point, FEEDBACK_M_PER_N long per N."""

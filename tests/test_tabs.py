@@ -1,0 +1,113 @@
+"""`serve` with several tabs and with the objects' gizmos: a real viser server, the loop
+process, and websocket clients speaking the page's protocol (`ViewerProbe`)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import numpy as np
+import pytest
+from test_serve import free_port
+
+from sandbox.paths import DEFAULT_SCENE, SCENES_DIR
+from sandbox.ui.app import SandboxApp
+from sandbox.ui.probe import ViewerProbe
+from sandbox.ui.tabs import DRIVING, WATCHING
+
+DEADLINE = 60.0  # [s] generous: the machine may be busy
+
+
+def until(condition: Callable[[], object], what: str, timeout: float = DEADLINE) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+@pytest.fixture()
+def app() -> Iterator[SandboxApp]:
+    app = SandboxApp(DEFAULT_SCENE, SCENES_DIR, host="127.0.0.1", port=free_port())
+    threading.Thread(target=app.serve_forever, daemon=True).start()
+    until(lambda: app.views_drawn > 3, "the first snapshots")
+    yield app
+    app.close()
+
+
+def tab(app: SandboxApp, watch: tuple[str, ...] = ("/tool", "/gizmo")) -> ViewerProbe:
+    assert app.server is not None
+    probe = ViewerProbe(f"ws://127.0.0.1:{app.server.get_port()}", watch=watch)
+    until(lambda: "take control" in probe.gui and probe.texts(), "the tab's controls")
+    return probe
+
+
+def tool(app: SandboxApp) -> np.ndarray:
+    assert app.last_snapshot is not None
+    return app.last_snapshot.vectors["p_tool"].copy()
+
+
+def test_one_tab_drives_others_take_control_and_a_closed_driver_hands_it_back(app):
+    first = tab(app)
+    second = tab(app)
+    try:
+        until(lambda: DRIVING in first.texts() and WATCHING in second.texts(), "the roles")
+        start = tool(app)
+        # the watching tab's drag is refused: the gizmo is put back, the tool stays
+        second.drag_gizmo(tuple(start + [0.0, 0.12, 0.0]))
+        until(lambda: np.allclose(second.positions.get("/gizmo", (0, 0, 0)), app._gizmo_at),
+              "the refused drag put back")  # fmt: skip
+        time.sleep(1.0)  # the tool would move ~0.1 m in this time if the drag went through
+        assert np.linalg.norm(tool(app) - start) < 0.01
+        # the driving tab's drag goes through; both tabs see the tool move
+        target = start + np.array([0.0, -0.1, 0.05])
+        first.drag_gizmo(tuple(target))
+        until(lambda: np.linalg.norm(tool(app) - target) < 0.01, "the tool at the gizmo")
+        until(lambda: all(np.linalg.norm(np.array(p.positions["/tool"]) - target) < 0.01
+                          for p in (first, second)), "both tabs showing it")  # fmt: skip
+        # the watching tab takes control; the first one now watches, and is refused
+        second.set_gui("take control", True)
+        until(lambda: DRIVING in second.texts() and WATCHING in first.texts(), "the hand-over")
+        first.set_gui("paused", True)
+        until(lambda: "take control first" in app.panel.notice, "the refusal")
+        assert not app.last_snapshot.status["paused"]
+        second.drag_gizmo(tuple(start))
+        until(lambda: np.linalg.norm(tool(app) - start) < 0.01, "the second tab driving")
+        # the driving tab closes: control goes back to the one still open
+        second.close()
+        until(lambda: DRIVING in first.texts(), "control handed back")
+        first.drag_gizmo(tuple(target))
+        until(lambda: np.linalg.norm(tool(app) - target) < 0.01, "the first tab driving again")
+    finally:
+        first.close()
+        second.close()
+
+
+def test_the_object_gizmos_drag_a_ball_and_its_boundary(app):
+    names = [o.name for o in app.scene.objects]
+    i = names.index("red1")
+    probe = tab(app, watch=("/objects/red1", "/object_gizmos/red1"))
+    try:
+        probe.set_gui("move objects", True)
+        until(lambda: app.objects_shown, "the toggle")
+        start = app.last_snapshot.objects[i, :3].copy()
+        target = start + np.array([0.0, -0.05, 0.15])  # lifted off the table
+        probe.drag_gizmo(tuple(target), name="/object_gizmos/red1")
+
+        def there() -> bool:
+            snap = app.last_snapshot
+            return bool(np.linalg.norm(snap.objects[i, :3] - target) < 1e-3
+                        and np.linalg.norm(snap.boundaries[i, 0:3] - target) < 1e-3)  # fmt: skip
+
+        until(there, "the ball and its boundary at the gizmo")
+        # the page draws it there too
+        until(lambda: np.linalg.norm(np.array(probe.positions["/objects/red1"]) - target)
+              < 1e-3, "the page's ball at the gizmo")  # fmt: skip
+        time.sleep(0.5)  # held in the air while dragged: not falling
+        assert np.linalg.norm(app.last_snapshot.objects[i, :3] - target) < 1e-3
+        # toggled off, the ball is let go and falls back onto the table
+        probe.set_gui("move objects", False)
+        radius = app.scene.objects[i].radius
+        until(lambda: abs(app.last_snapshot.objects[i, 2] - radius) < 2e-3, "the ball fallen")
+    finally:
+        probe.close()
