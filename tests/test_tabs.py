@@ -3,13 +3,16 @@ process, and websocket clients speaking the page's protocol (`ViewerProbe`)."""
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
-from test_serve import free_port
+from cdp import Browser, chromium_path
+from test_serve import ARTIFACTS, drawn_fractions, free_port
 
 from sandbox.paths import DEFAULT_SCENE, SCENES_DIR
 from sandbox.ui.app import SandboxApp
@@ -111,3 +114,56 @@ def test_the_object_gizmos_drag_a_ball_and_its_boundary(app):
         until(lambda: abs(app.last_snapshot.objects[i, 2] - radius) < 2e-3, "the ball fallen")
     finally:
         probe.close()
+
+
+def gizmo_pixels(png: Path) -> int:
+    """Pixels of the gizmos' blue (z) arrows in the 3-D view."""
+    import matplotlib.image
+
+    image = matplotlib.image.imread(png)[..., :3]
+    view = image[:, : int(image.shape[1] * 0.75)]  # left of the panel
+    return int(np.sum((view[..., 2] > 0.75) & (view[..., 0] < 0.35)
+                      & (view[..., 2] - view[..., 1] > 0.2)))  # fmt: skip
+
+
+def settled_shot(browser: Browser, path: Path, ready: Callable[[Path], bool]) -> None:
+    """Screenshots until `ready` (software WebGL on a busy machine is slow to draw)."""
+    deadline = time.monotonic() + 120
+    while True:
+        path.write_bytes(browser.screenshot())
+        if ready(path) or time.monotonic() > deadline:
+            return
+        time.sleep(2.0)
+
+
+def test_the_page_shows_a_gizmo_on_every_object(app):
+    if chromium_path() is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI must install Debian's chromium for the browser test")
+        pytest.skip("no chromium on this machine (apt-get install chromium)")
+    ARTIFACTS.mkdir(exist_ok=True)
+    before, after = ARTIFACTS / "serve_objects_off.png", ARTIFACTS / "serve_moving.png"
+    driver = tab(app)  # the first tab drives; the browser's tab watches
+    browser = Browser(1500, 950)
+    try:
+        browser.goto(f"http://127.0.0.1:{app.server.get_port()}/")
+        browser.wait_for("document.querySelectorAll('canvas').length > 0 && "
+                         "document.body.innerText.includes('take control')")  # fmt: skip
+        settled_shot(browser, before, lambda p: drawn_fractions(p)[2] > 2000)
+        gizmos_off = gizmo_pixels(before)
+        driver.set_gui("move objects", True)
+        until(lambda: app.objects_shown, "the toggle")
+        i = [o.name for o in app.scene.objects].index("red1")
+        target = app.last_snapshot.objects[i, :3] + np.array([0.0, -0.05, 0.15])
+        driver.drag_gizmo(tuple(target), name="/object_gizmos/red1")
+        until(lambda: np.linalg.norm(app.last_snapshot.objects[i, :3] - target) < 1e-3,
+              "the ball lifted")  # fmt: skip
+        settled_shot(browser, after, lambda p: gizmo_pixels(p) > gizmos_off + 400)
+        text = browser.evaluate("document.body.innerText")
+    finally:
+        browser.close()
+        driver.close()
+    assert "move objects" in text and "take control" in text
+    # four more gizmos (one per ball) than the leader's alone (measured: ~100 -> ~1100)
+    assert gizmo_pixels(after) > gizmos_off + 400
+    assert drawn_fractions(after)[1] > 200  # the red balls are drawn
