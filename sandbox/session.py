@@ -53,6 +53,7 @@ from sandbox.tick import Trace
 if TYPE_CHECKING:
     from sandbox.leader.haption import HaptionLeader
     from sandbox.leader.serial import SerialLeader
+    from sandbox.mailbox import Mailbox
     from sandbox.recording import Recorder
     from sandbox.world import World
 
@@ -276,7 +277,8 @@ def build_follower(scene: Scene) -> tuple[Follower, World | None]:
 
 
 def _camera_centers(scene: Scene, world: World, follower: Follower,
-                    perception: Literal["inline", "process"]) -> CameraCenters:  # fmt: skip
+                    perception: Literal["inline", "process"],
+                    view: Mailbox | None = None) -> CameraCenters:  # fmt: skip
     """Boundary centres from the camera pipeline at the camera's rate: synchronous on the
     tick (`inline`, a headless run's simulated clock hides its cost) or in a process of its
     own (`process`: PyBullet holds the GIL while it renders, which would stall a paced
@@ -285,8 +287,10 @@ def _camera_centers(scene: Scene, world: World, follower: Follower,
 
     robot = follower.body
     assert robot is not None
-    kind = Perception if perception == "inline" else PerceptionProcess
-    pipeline = kind.from_scene(scene, robot=robot)
+    if perception == "inline":
+        pipeline: Perception | PerceptionProcess = Perception.from_scene(scene, robot=robot)
+    else:
+        pipeline = PerceptionProcess.from_scene(scene, robot=robot, view=view)
     every = round(scene.rate_hz / scene.perception.camera.rate_hz)
     return CameraCenters(pipeline, world, robot, dt=scene.dt, every=every)
 
@@ -332,6 +336,7 @@ class Session:
         perception: Literal["inline", "process"] = "inline",
         judge: bool = True,
         record: str | Path | None = None,
+        camera_view: Mailbox | None = None,
     ) -> Session:
         """Build everything a run of `scene` needs (module docstring).
 
@@ -345,6 +350,8 @@ class Session:
             judge: Judge contacts and clearances every tick (Panda scenes; `serve` does
                 not).
             record: Record every tick to this MCAP file.
+            camera_view: With `perception="process"`, where the camera's annotated frames
+                go (`sandbox.perception.pipeline`; `serve`'s panel); None: nowhere.
 
         Raises:
             SandboxError: A device that cannot be opened, a recording that cannot be read or
@@ -353,7 +360,7 @@ class Session:
         self = cls(scene)
         try:
             self._build(clock=clock, leader=leader, perception=perception, judge=judge,
-                        record=record)  # fmt: skip
+                        record=record, camera_view=camera_view)  # fmt: skip
         except BaseException:  # a device that fails, a bad recording path, Ctrl-C
             self.close()
             raise
@@ -361,7 +368,7 @@ class Session:
 
     def _build(self, *, clock: Clock, leader: Callable[[np.ndarray], Leader] | None,
                perception: Literal["inline", "process"], judge: bool,
-               record: str | Path | None) -> None:  # fmt: skip
+               record: str | Path | None, camera_view: Mailbox | None) -> None:  # fmt: skip
         scene, start = self.scene, self.start
         planned = isinstance(scene.leader, ScriptedLeaderSpec | PickPlaceLeaderSpec)
         self.reference_path = scripted_path(scene)[1] if planned else scene.leader.points
@@ -375,7 +382,8 @@ class Session:
         listeners: list[Listener] = []
         if self.world is not None:
             if scene.perception.source == "camera" and self.safety.names:
-                self.camera = _camera_centers(scene, self.world, self.follower, perception)
+                self.camera = _camera_centers(scene, self.world, self.follower, perception,
+                                              camera_view)  # fmt: skip
             self.handling = ObjectHandling(scene, self.world, self.follower, self.safety,
                                            centers_source=self.camera)  # fmt: skip
             listeners.append(self.handling)

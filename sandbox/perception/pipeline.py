@@ -14,6 +14,9 @@ exchange only the latest value through shared memory (`sandbox.mailbox.Mailbox`)
 wait for each other. A result describes the world at its snapshot's time `t`, ~60 ms (one
 capture and detection) before it arrives; `Perceived.centers_at(t_now)` extrapolates over
 that latency. A process serves one run: its tracker skips snapshots older than the last.
+Given a `view` mailbox, the process also publishes its newest frame at `VIEW_HZ` with the
+detections drawn on it, a circle and the name of the ball it was matched to (`annotated`;
+`serve`'s panel shows it, `pack_image`/`unpack_image`).
 """
 
 from __future__ import annotations
@@ -35,6 +38,9 @@ from sandbox.perception.tracking import STATUSES, BallTracker, TrackerConfig, Tr
 from sandbox.scene import CameraSpec, ObjectSpec, Scene
 
 _HEADER = 5  # t, detections, capture_s, detect_s, track_s
+VIEW_HZ = 4.0  # annotated frames per second for a `view` mailbox
+#: Floats of a view mailbox: a 640 x 480 RGB image and its size (larger ones are halved).
+VIEW_CAPACITY = 2 + 640 * 480 * 3 // 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,6 +104,7 @@ class _Setup:
     robot: RobotBody | None
     t0: float
     tracker: TrackerConfig | None
+    view: Mailbox | None = None
 
 
 class _Pipeline(ABC):
@@ -110,6 +117,8 @@ class _Pipeline(ABC):
         robot: The robot to mirror in the camera's world (`Follower.body`); None: none.
         t0: Time of the objects' scene positions [s].
         tracker: Tracker parameters; None: `TrackerConfig()`.
+        view: `PerceptionProcess` only: where to publish annotated frames (module
+            docstring); None: nowhere.
     """
 
     _names: tuple[str, ...]  # set by `_open`
@@ -122,8 +131,9 @@ class _Pipeline(ABC):
         robot: RobotBody | None,
         t0: float = 0.0,
         tracker: TrackerConfig | None = None,
+        view: Mailbox | None = None,
     ) -> None:
-        self._open(_Setup(tuple(objects), camera, robot, t0, tracker))
+        self._open(_Setup(tuple(objects), camera, robot, t0, tracker, view))
 
     @abstractmethod
     def _open(self, setup: _Setup) -> None:
@@ -179,6 +189,7 @@ class Perception(_Pipeline):
         t2 = time.perf_counter()
         self.tracker.update(detections, poses.t)
         t3 = time.perf_counter()
+        self.frame, self.detections = frame, detections  # the newest, for `annotated`
         return Perceived(
             t=poses.t,
             names=self.tracker.names,
@@ -265,8 +276,45 @@ class PerceptionProcess(_Pipeline):
             )
 
 
+def annotated(perception: Perception) -> np.ndarray:
+    """The newest frame with its detections drawn: a circle as large as each blob and above
+    it the name of the track nearest to it, (h, w, 3) uint8."""
+    import cv2
+
+    image = np.ascontiguousarray(perception.frame.rgb)
+    centers, names = perception.tracker.centers(), perception.tracker.names
+    for d in perception.detections:
+        x, y = int(round(d.pixel[0])), int(round(d.pixel[1]))
+        radius = max(int(round(np.sqrt(d.pixels / np.pi))), 3) + 2
+        cv2.circle(image, (x, y), radius, (255, 255, 0), 1, cv2.LINE_AA)
+        if len(names):
+            name = names[int(np.argmin(np.linalg.norm(centers - d.center, axis=1)))]
+            cv2.putText(image, name, (x - radius, y - radius - 3), cv2.FONT_HERSHEY_SIMPLEX,
+                        0.35, (255, 255, 0), 1, cv2.LINE_AA)  # fmt: skip
+    return image
+
+
+def pack_image(rgb: np.ndarray, capacity: int = VIEW_CAPACITY) -> np.ndarray:
+    """An (h, w, 3) uint8 image as floats for a mailbox: [h, w, the bytes]; halved until it
+    fits `capacity`."""
+    import cv2
+
+    while 2 + (rgb.size + 7) // 8 > capacity:
+        rgb = cv2.resize(rgb, (rgb.shape[1] // 2, rgb.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    data = np.zeros(((rgb.size + 7) // 8) * 8, dtype=np.uint8)
+    data[: rgb.size] = rgb.ravel()
+    return np.concatenate([[rgb.shape[0], rgb.shape[1]], data.view(np.float64)])
+
+
+def unpack_image(vector: np.ndarray) -> np.ndarray:
+    """The inverse of `pack_image`: (h, w, 3) uint8."""
+    h, w = int(vector[0]), int(vector[1])
+    return np.ascontiguousarray(vector[2:]).view(np.uint8)[: h * w * 3].reshape(h, w, 3)
+
+
 def _serve(setup: _Setup, poses: Mailbox, results: Mailbox, stop: Any) -> None:
     """The child process: render every new snapshot until `stop` is set."""
+    next_view = 0.0
     with Perception(
         setup.objects, setup.camera, robot=setup.robot, t0=setup.t0, tracker=setup.tracker
     ) as perception:
@@ -279,3 +327,6 @@ def _serve(setup: _Setup, poses: Mailbox, results: Mailbox, stop: Any) -> None:
             if snapshot.t < perception.tracker.t:
                 continue  # the loop restarted its clock or sent an old state: skip it
             results.write(perception.step(snapshot).to_vector())
+            if setup.view is not None and time.monotonic() >= next_view:
+                setup.view.write(pack_image(annotated(perception), setup.view.capacity))
+                next_view = time.monotonic() + 1.0 / VIEW_HZ

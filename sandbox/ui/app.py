@@ -23,6 +23,7 @@ import viser
 
 from sandbox.errors import SandboxError
 from sandbox.mailbox import Mailbox
+from sandbox.perception.pipeline import VIEW_CAPACITY, unpack_image
 from sandbox.scene import Scene, load_scene
 from sandbox.session import check_scene, start_point
 from sandbox.ui.engine import gizmo_drives, run_engine
@@ -58,6 +59,7 @@ class SandboxApp:
         ctx = mp.get_context("spawn")  # no forked PyBullet or viser threads in the child
         self.gizmo_box = Mailbox(4, ctx)
         self.snapshot_box = Mailbox(SNAPSHOT_CAPACITY, ctx)
+        self.camera_box = Mailbox(VIEW_CAPACITY, ctx)  # annotated camera frames
         self.commands = ctx.Queue()
         self.stop_event = ctx.Event()
         self.errors = ctx.Queue()  # a SandboxError of the loop process (a device that fails)
@@ -67,6 +69,7 @@ class SandboxApp:
             target=run_engine, name="sandbox-loop", daemon=False,
             args=(str(scene_path), self.gizmo_box, self.snapshot_box, self.commands,
                   self.stop_event, self.errors, record, self._overrides),
+            kwargs={"camera_view": self.camera_box},
         )  # fmt: skip
         self.generation = 1
         self.gripper_closed = False
@@ -74,6 +77,7 @@ class SandboxApp:
         self.panel: Panel | None = None
         self.last_snapshot: Snapshot | None = None
         self.views_drawn = 0
+        self.camera_frames = 0  # annotated camera frames shown
         self._closed = False
         self.server: viser.ViserServer | None = None
         self.process.start()
@@ -113,7 +117,7 @@ class SandboxApp:
             leader="gizmo" if gizmo_drives(scene) else scene.leader.kind,
             tremor_mm=scene.leader.operator.tremor_mm,
             on_objects=self._show_objects if self.view.object_gizmos else None,
-            allowed=self.control.allowed,
+            allowed=self.control.allowed, camera=scene.perception.source == "camera",
         )  # fmt: skip
         self._send_gizmo()
 
@@ -187,6 +191,13 @@ class SandboxApp:
         self.commands.put(("load", str(path)))
         self._build()
 
+    def _show_camera(self) -> None:
+        """The camera's newest annotated frame in the panel, if a new one came."""
+        values = self.camera_box.read()
+        if values is not None and self.panel is not None and self.panel.camera is not None:
+            self.panel.camera.image = unpack_image(values)
+            self.camera_frames += 1
+
     def serve_forever(self) -> None:
         """Draw snapshots until interrupted (Ctrl-C), then stop the loop and free the port."""
         next_plot = 0.0
@@ -205,6 +216,7 @@ class SandboxApp:
                         if now >= next_plot:
                             self.panel.refresh(snap)
                             next_plot = now + 1.0 / PLOT_HZ
+                            self._show_camera()
                 time.sleep(1.0 / VIEW_HZ)
             if not self._closed:  # the loop process ended by itself: say why, if it can
                 with contextlib.suppress(queue.Empty):

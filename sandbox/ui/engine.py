@@ -76,13 +76,15 @@ class Engine:
         snapshots: Mailbox for the snapshots.
         generation: Scene generation, published in every snapshot.
         record: If given, record every tick to this MCAP file until `close`.
+        camera_view: Where the camera's annotated frames go (`perception.source: camera`).
 
     Raises:
         SandboxError: The scene's device cannot be opened, or the recording written.
     """
 
     def __init__(self, scene: Scene, gizmo: Mailbox, snapshots: Mailbox, generation: int,
-                 record: str | None = None) -> None:  # fmt: skip
+                 record: str | None = None, camera_view: Mailbox | None = None
+                 ) -> None:  # fmt: skip
         self.scene = scene
         self.snapshots = snapshots
         self.generation = generation
@@ -94,7 +96,7 @@ class Engine:
 
         self.session = Session.from_scene(
             scene, clock="wall", perception="process", judge=False, record=record,
-            leader=hand if gizmo_drives(scene) else None,
+            leader=hand if gizmo_drives(scene) else None, camera_view=camera_view,
         )  # fmt: skip
         session = self.session
         self.safety, self.follower, self.leader = session.safety, session.follower, session.leader
@@ -233,7 +235,8 @@ class Engine:
 
 def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: Any,
                stop: Any, errors: Any, record: str | None = None,
-               overrides: Sequence[str] = ()) -> None:  # fmt: skip
+               overrides: Sequence[str] = (), camera_view: Mailbox | None = None
+               ) -> None:  # fmt: skip
     """Entry point of the loop process: run the scene until `stop` is set.
 
     Args:
@@ -248,6 +251,7 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
             not open) before the process ends.
         record: Record the first scene to this MCAP file.
         overrides: `--set` overrides of the first scene, applied whenever it is (re)loaded.
+        camera_view: Mailbox for the camera's annotated frames, to the viewer.
     """
     _raise_priority()
     generation = 1
@@ -258,7 +262,7 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
         return load_scene(path, overrides if Path(path).resolve() == first else ())
 
     try:
-        engine = Engine(load(scene_path), gizmo, snapshots, generation, record)
+        engine = Engine(load(scene_path), gizmo, snapshots, generation, record, camera_view)
         publish_every = max(1, int(round(1.0 / (SNAPSHOT_HZ * engine.scene.dt))))
         k = 0
         while not stop.is_set():
@@ -270,7 +274,8 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
                         if kind == "load":  # a new layout; a reset keeps the viewer's
                             generation += 1
                             scene_path = value
-                        engine = Engine(load(scene_path), gizmo, snapshots, generation)
+                        engine = Engine(load(scene_path), gizmo, snapshots, generation,
+                                        camera_view=camera_view)  # fmt: skip
                     else:
                         engine.apply((kind, value))
             start = engine.pacer.wait()

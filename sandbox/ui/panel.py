@@ -58,6 +58,7 @@ class Panel:
             None: no toggle (no object to move).
         allowed: Whether a change from this tab id may reach the loop (`sandbox.ui.tabs`);
             a refused change is put back.
+        camera: Show the camera's image with its detections (`perception.source: camera`).
     """
 
     def __init__(
@@ -66,7 +67,7 @@ class Panel:
         on_gripper: Callable[[bool], None], on_home: Callable[[], None],
         on_scene: Callable[[str], None], leader: str = "gizmo", tremor_mm: float = 0.0,
         on_objects: Callable[[bool], None] | None = None,
-        allowed: Callable[[int | None], bool] = lambda _: True,
+        allowed: Callable[[int | None], bool] = lambda _: True, camera: bool = False,
     ) -> None:  # fmt: skip
         gui = server.gui
         self.names = names
@@ -110,6 +111,12 @@ class Panel:
                 value = float(np.clip(getattr(config, field), low, high))
                 slider = add(gui.add_slider(label, low, high, step, value))
                 on(slider, self._on_slider(field))
+        self.camera = None  # the camera's annotated image (`SandboxApp._show_camera`)
+        if camera:
+            with gui.add_folder("Camera") as folder:
+                self.handles.append(folder)
+                self.camera = add(gui.add_image(np.zeros((120, 160, 3), dtype=np.uint8),
+                                                label="detections", format="jpeg"))  # fmt: skip
         self.status = add(gui.add_markdown("starting..."))
         self.history: deque[tuple[float, np.ndarray, np.ndarray, tuple]] = deque()
         self.plots = self._make_plots(gui)
