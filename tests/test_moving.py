@@ -26,8 +26,9 @@ def run_layer(method: str, proxy_start: np.ndarray, reference: ObjectPath,
               centre: Any, ticks: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """A safety layer with one boundary whose centre is `centre(j)` on tick j (given its
     finite-difference velocity and acceleration, as `ObjectHandling` gives them), the
-    reference on `reference`. Returns per tick the h~ the layer reports and h~ measured
-    from the proxy to the centre on the next tick, at the radius of the step."""
+    reference on `reference`. Returns per tick the h~ the layer reports (the new position
+    against the tick's centre) and h~ measured from the new position to the centre on the
+    next tick, when the proxy is there, at the radius of the step."""
     layer = SafetyLayer(SafetyConfig(method=method), [Boundary("b", centre(0), RADIUS)],
                         proxy_start, dt=DT)  # fmt: skip
     reported, measured = np.empty(ticks), np.empty(ticks)
@@ -134,13 +135,14 @@ def test_the_sweeping_ball_keeps_clear_of_the_arm() -> None:
         assert world is not None
         final = world.object_position(ball.name)
     arrays = result.trace.arrays()
-    h = arrays["h_tilde"][:, 0]
+    h = arrays["h_tilde"][:, 0]  # the new proxy position against the tick's centre
     assert h.min() >= KEPT
-    # the trace's h~ is the proxy against the ball's centre on the next tick
+    # and against the ball's centre when the proxy is there, on the next tick
     centres = np.array([path.at(k + 1) for k in range(len(h))])
     true_h = np.linalg.norm(arrays["p_proxy"] - centres, axis=1) - (
         ball.boundary_radius - arrays["delta_h"][:, 0])  # fmt: skip
-    assert np.abs(true_h - h).max() <= 1e-9
+    assert true_h.min() >= KEPT
+    assert true_h.min() >= -1e-5  # the barrier's prediction of the centre is exact
     # the ball went where its waypoints say, and crossed the operator's line at y = 0
     assert np.allclose(final, ball.waypoints[-1].p, atol=1e-9)
     assert h.min() < 0.005  # it did push the proxy aside

@@ -685,14 +685,10 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
     }
     const double *p = k->p;
 
-    /* h~ at the new position, with this tick's radii, from the centre as the barrier
-       predicts it then: c + dt (c_dot + dt c_ddot) (c itself for a boundary at rest). */
+    /* h~ at the new position, with this tick's radii. */
     for (Py_ssize_t i = 0; i < k->n; i++) {
         BoundaryState *bd = &k->bd[i];
-        const double *c = bd->c, *cv = bd->c_dot, *ca = bd->c_ddot;
-        const double dx = p[0] - (c[0] + dt * (cv[0] + dt * ca[0]));
-        const double dy = p[1] - (c[1] + dt * (cv[1] + dt * ca[1]));
-        const double dz = p[2] - (c[2] + dt * (cv[2] + dt * ca[2]));
+        const double dx = p[0] - bd->c[0], dy = p[1] - bd->c[1], dz = p[2] - bd->c[2];
         bd->h_new = sqrt(dx * dx + dy * dy + dz * dz) - bd->radius;
     }
 

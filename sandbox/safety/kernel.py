@@ -69,7 +69,7 @@ RESULT_FIELDS: tuple[str, ...] = (
     "u_safe",  # (3,) [N]
     "position",  # (3,) after the step [m]
     "velocity",  # (3,) after the step [m/s]
-    "h_tilde",  # n, at the new position with the new Delta h, the centre predicted [m]
+    "h_tilde",  # n, at the new position with the new Delta h [m]
     "confidence",  # n [-]
     "delta_h",  # n [m]
     "interaction",  # n bools
@@ -458,15 +458,9 @@ class PyKernel:
         px, py, pz = px + dt * vx, py + dt * vy, pz + dt * vz
         self._p, self._v = (px, py, pz), (vx, vy, vz)
 
-        h_new = []  # h~ at the new position, with this tick's radii, from the centre as
-        # the barrier predicts it then: c + dt (c_dot + dt c_ddot) (c for one at rest)
-        for (cx, cy, cz), (vcx, vcy, vcz), (acx, acy, acz), r in zip(
-            self._centers, self._center_velocities, self._center_accelerations, tick.radii,
-            strict=True,
-        ):  # fmt: skip
-            dx = px - (cx + dt * (vcx + dt * acx))  # products, not ** 2 (libm pow: 1 ulp off)
-            dy = py - (cy + dt * (vcy + dt * acy))
-            dz = pz - (cz + dt * (vcz + dt * acz))
+        h_new = []  # h~ at the new position, with this tick's radii
+        for (cx, cy, cz), r in zip(self._centers, tick.radii, strict=True):
+            dx, dy, dz = px - cx, py - cy, pz - cz  # products, not ** 2 (libm pow: 1 ulp off)
             h_new.append(math.sqrt(dx * dx + dy * dy + dz * dz) - r)
         g = self._event_gain  # filters updated every tick, so that a switch finds them settled
         u_no_f, u_p_f = self._u_lowpass = (lowpass3(self._u_lowpass[0], u_no, g),

@@ -115,8 +115,7 @@ class StepResult:
         u_safe: (3,) input applied to the proxy u_p [N].
         position: (3,) proxy position after the step [m].
         velocity: (3,) proxy velocity after the step [m/s].
-        h_tilde: (n,) adaptive barrier h~ at the new position, with the new Delta h, from
-            the centre as the barrier predicts it then (a moving boundary's) [m].
+        h_tilde: (n,) adaptive barrier h~ at the new position, with the new Delta h [m].
         confidence: (n,) confidence c_t [-].
         delta_h: (n,) boundary adaptation Delta h [m] (radius r0 + margin - Delta h).
         interaction: (n,) transient intention, True = object interaction.
