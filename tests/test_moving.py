@@ -194,3 +194,39 @@ def test_object_waypoints_load() -> None:
     times, points = ball.path
     assert times.tolist() == [0.0, 1.0]
     assert points.tolist() == [[0.5, 0.0, 0.2], [0.3, 0.0, 0.2]]
+
+
+def test_a_ball_dragged_past_the_resting_tool_keeps_clear_of_the_arm() -> None:
+    """`serve`'s object gizmo, headless: a ball dragged at 0.3 m/s along x, its centre 4 cm
+    beside the resting tool point, new gizmo poses every 20 ms like a browser's; the proxy is
+    pushed aside and comes back behind it. (Along y, the fingers' axis, the hand is 20 cm
+    wide: an 8.5-cm sphere would let the ball graze it.)"""
+    start, goal = np.array([0.72, 0.04, 0.2]), np.array([0.22, 0.04, 0.2])
+    data = {
+        "version": 1, "name": "drag", "robot": "panda", "duration_s": 4.0,
+        "leader": {"kind": "scripted", "waypoints": [{"t": 0.0, "p": [0.45, 0.0, 0.2]}],
+                   "gripper": [{"t": 0.0, "action": "close"}]},
+        "objects": [{"name": "ball", "shape": "sphere", "radius": 0.03,
+                     "position": start.tolist(), "movable": False, "boundary_radius": 0.085}],
+    }  # fmt: skip
+    scene = scene_from_dict(data, "drag")
+    with Session.from_scene(scene) as session:
+        handling = session.handling
+        assert handling is not None
+
+        def hand(done: int, total: int) -> None:  # the gizmo, from t = 0.5 s
+            if done >= 250 and done % 10 == 0:
+                s = min((done - 250) * scene.dt * 0.3 / 0.5, 1.0)
+                handling.drag("ball", (1.0 - s) * start + s * goal)
+
+        result = session.run(progress=hand)
+        assert session.world is not None
+        final = session.world.object_position("ball")
+    arrays = result.trace.arrays()
+    h = arrays["h_tilde"][:, 0]
+    assert h.min() >= KEPT
+    assert h.min() < 0.005  # it did reach the proxy and push it
+    assert np.abs(arrays["p_proxy"][:, 1]).max() > 0.03  # aside
+    assert np.linalg.norm(final - goal) < 1e-3  # the ball got to the last gizmo pose
+    assert result.metrics["collisions"] == 0
+    assert result.clearance["ball"].min() > 0.002
