@@ -15,8 +15,9 @@ import os
 import queue
 import signal
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import viser
@@ -24,11 +25,13 @@ import viser
 from sandbox.errors import SandboxError
 from sandbox.mailbox import Mailbox
 from sandbox.pacing import loop_cpus, pin
+from sandbox.perception.pipeline import VIEW_CAPACITY, unpack_image
 from sandbox.scene import Scene, load_scene
 from sandbox.session import check_scene, start_point
 from sandbox.ui.engine import gizmo_drives, run_engine
 from sandbox.ui.panel import Panel
 from sandbox.ui.snapshot import Snapshot, SnapshotLayout
+from sandbox.ui.tabs import Control
 from sandbox.ui.view import SceneView
 
 VIEW_HZ = 30.0
@@ -61,6 +64,7 @@ class SandboxApp:
         ctx = mp.get_context("spawn")  # no forked PyBullet or viser threads in the child
         self.gizmo_box = Mailbox(4, ctx)
         self.snapshot_box = Mailbox(SNAPSHOT_CAPACITY, ctx)
+        self.camera_box = Mailbox(VIEW_CAPACITY, ctx)  # annotated camera frames
         self.commands = ctx.Queue()
         self.stop_event = ctx.Event()
         self.errors = ctx.Queue()  # a SandboxError of the loop process (a device that fails)
@@ -73,7 +77,8 @@ class SandboxApp:
         self.process = ctx.Process(
             target=run_engine, name="sandbox-loop", daemon=False,
             args=(str(scene_path), self.gizmo_box, self.snapshot_box, self.commands,
-                  self.stop_event, self.errors, record, self._overrides, cpus),
+                  self.stop_event, self.errors, record, self._overrides),
+            kwargs={"camera_view": self.camera_box, "cpus": cpus},
         )  # fmt: skip
         self.generation = 1
         self.gripper_closed = False
@@ -81,6 +86,7 @@ class SandboxApp:
         self.panel: Panel | None = None
         self.last_snapshot: Snapshot | None = None
         self.views_drawn = 0
+        self.camera_frames = 0  # annotated camera frames shown
         self._closed = False
         self.server: viser.ViserServer | None = None
         self.process.start()
@@ -88,6 +94,7 @@ class SandboxApp:
             pin(cpus[1])  # before viser starts its threads, which inherit it
         try:
             self.server = viser.ViserServer(host=host, port=port, label="IA-ACBF sandbox")
+            self.control = Control(self.server)
             self._build()
         except BaseException:  # never leave the loop process running behind a failed start
             self.close()
@@ -105,18 +112,62 @@ class SandboxApp:
         self.layout = SnapshotLayout(len(scene.objects),
                                      sum(o.boundary_radius is not None for o in scene.objects))  # fmt: skip
         self.view = SceneView(self.server, scene, start)
-        self.view.gizmo.on_update(lambda _: self._send_gizmo())
+        self._gizmo_at = tuple(start)  # where the driving tab last put the gizmo
+        self.view.gizmo.on_update(self._on_gizmo)
+        self.objects_shown = False
+        self._object_at: dict[str, tuple[float, float, float]] = {}
+        for name, gizmo in self.view.object_gizmos.items():
+            gizmo.on_update(self._on_object_gizmo(name))
         names = tuple(o.name for o in scene.objects if o.boundary_radius is not None)
         current = self.scene_path.name if self.scene_path.name in self.scenes else ""
         self.panel = Panel(
             self.server, names=names, config=scene.safety,
             scenes=list(self.scenes) or [current], current_scene=current or next(iter(self.scenes), ""),
-            send=self.commands.put, on_gripper=self._set_gripper, on_home=self._gizmo_home,
+            send=self._command, on_gripper=self._set_gripper, on_home=self._gizmo_home,
             on_scene=self._switch_scene,
             leader="gizmo" if gizmo_drives(scene) else scene.leader.kind,
             tremor_mm=scene.leader.operator.tremor_mm,
+            on_objects=self._show_objects if self.view.object_gizmos else None,
+            allowed=self.control.allowed, camera=scene.perception.source == "camera",
         )  # fmt: skip
         self._send_gizmo()
+
+    def _command(self, command: tuple[str, Any]) -> None:
+        """A panel command to the loop; a reset also puts the object gizmos back."""
+        self.commands.put(command)
+        if command[0] == "reset" and self.objects_shown and self.view is not None:
+            self.view.show_object_gizmos(True, None)  # on the objects where the scene puts them
+
+    def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
+        assert self.view is not None
+        if not self.control.allowed(event.client_id):  # another tab's: put it back
+            self.view.gizmo.position = self._gizmo_at
+            return
+        self._gizmo_at = tuple(self.view.gizmo.position)
+        self._send_gizmo()
+
+    def _on_object_gizmo(self, name: str) -> Callable[[viser.TransformControlsEvent], None]:
+        def dragged(event: viser.TransformControlsEvent) -> None:
+            gizmo = event.target
+            if not self.objects_shown:
+                return
+            if not self.control.allowed(event.client_id):  # another tab's: put it back
+                gizmo.position = self._object_at.get(name, gizmo.position)
+                return
+            x, y, z = gizmo.position
+            self._object_at[name] = (x, y, z)
+            self.commands.put(("drag", (name, (float(x), float(y), float(z)))))
+
+        return dragged
+
+    def _show_objects(self, shown: bool) -> None:
+        """The "move objects" toggle: a gizmo on every object, or none (the objects let go)."""
+        assert self.view is not None
+        self.objects_shown = shown
+        self._object_at.clear()
+        self.view.show_object_gizmos(shown, self.last_snapshot)
+        if not shown:
+            self.commands.put(("release", None))
 
     def _send_gizmo(self) -> None:
         assert self.view is not None
@@ -151,6 +202,13 @@ class SandboxApp:
         self.commands.put(("load", str(path)))
         self._build()
 
+    def _show_camera(self) -> None:
+        """The camera's newest annotated frame in the panel, if a new one came."""
+        values = self.camera_box.read()
+        if values is not None and self.panel is not None and self.panel.camera is not None:
+            self.panel.camera.image = unpack_image(values)
+            self.camera_frames += 1
+
     def serve_forever(self) -> None:
         """Draw snapshots until interrupted (Ctrl-C), then stop the loop and free the port."""
         next_plot = 0.0
@@ -169,6 +227,7 @@ class SandboxApp:
                         if now >= next_plot:
                             self.panel.refresh(snap)
                             next_plot = now + 1.0 / PLOT_HZ
+                            self._show_camera()
                 time.sleep(1.0 / VIEW_HZ)
             if not self._closed:  # the loop process ended by itself: say why, if it can
                 with contextlib.suppress(queue.Empty):

@@ -79,13 +79,15 @@ class Engine:
         snapshots: Mailbox for the snapshots.
         generation: Scene generation, published in every snapshot.
         record: If given, record every tick to this MCAP file until `close`.
+        camera_view: Where the camera's annotated frames go (`perception.source: camera`).
 
     Raises:
         SandboxError: The scene's device cannot be opened, or the recording written.
     """
 
     def __init__(self, scene: Scene, gizmo: Mailbox, snapshots: Mailbox, generation: int,
-                 record: str | None = None) -> None:  # fmt: skip
+                 record: str | None = None, camera_view: Mailbox | None = None
+                 ) -> None:  # fmt: skip
         self.scene = scene
         self.snapshots = snapshots
         self.generation = generation
@@ -97,7 +99,7 @@ class Engine:
 
         self.session = Session.from_scene(
             scene, clock="wall", perception="process", judge=False, record=record,
-            leader=hand if gizmo_drives(scene) else None,
+            leader=hand if gizmo_drives(scene) else None, camera_view=camera_view,
         )  # fmt: skip
         session = self.session
         self.safety, self.follower, self.leader = session.safety, session.follower, session.leader
@@ -128,6 +130,11 @@ class Engine:
                     print(f"sandbox: setting not applied: {e}", file=sys.stderr, flush=True)
         elif kind == "pause":
             self.paused = bool(value)
+        elif kind == "drag" and self.handling is not None:  # an object's gizmo
+            name, target = value
+            self.handling.drag(name, target)
+        elif kind == "release" and self.handling is not None:
+            self.handling.release_drags()
         elif kind == "tremor_mm" and self.gizmo is not None:  # the hand on the gizmo
             scene = self.scene
             hand = dataclasses.replace(scene.leader.operator, tremor_mm=max(float(value), 0.0))
@@ -210,13 +217,15 @@ class Engine:
             links[:, 6] = 1.0
             objects = np.zeros((len(self.scene.objects), 7))
             objects[:, 6] = 1.0
+            for i, o in enumerate(self.scene.objects):  # where the scene puts them: no world
+                objects[i, :3] = o.position
             return links, objects
         return self.world.poses(robot.body_id, LINKS, self.scene.objects)
 
 
 def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: Any,
                stop: Any, errors: Any, record: str | None = None,
-               overrides: Sequence[str] = (),
+               overrides: Sequence[str] = (), camera_view: Mailbox | None = None,
                cpus: tuple[int, frozenset[int]] | None = None) -> None:  # fmt: skip
     """Entry point of the loop process: run the scene until `stop` is set.
 
@@ -225,12 +234,14 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
         gizmo: Mailbox of [x, y, z, gripper] from the viewer.
         snapshots: Mailbox for the snapshots to the viewer.
         commands: Queue of (kind, value) from the viewer: ("config", {field: value}),
-            ("pause", bool), ("reset", None), ("load", path).
+            ("pause", bool), ("reset", None), ("load", path), ("drag", (object, (x, y, z)))
+            from an object's gizmo, ("release", None) to let the dragged objects go.
         stop: Event that ends the process.
         errors: Queue that gets the message of a `SandboxError` (e.g. a device that does
             not open) before the process ends.
         record: Record the first scene to this MCAP file.
         overrides: `--set` overrides of the first scene, applied whenever it is (re)loaded.
+        camera_view: Mailbox for the camera's annotated frames, to the viewer.
         cpus: (the loop's CPU, the others) from `pacing.loop_cpus`: this process keeps to
             the first, the processes it starts (the camera's) to the others; None: no pinning.
     """
@@ -247,7 +258,7 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
         return load_scene(path, overrides if Path(path).resolve() == first else ())
 
     try:
-        engine = Engine(load(scene_path), gizmo, snapshots, generation, record)
+        engine = Engine(load(scene_path), gizmo, snapshots, generation, record, camera_view)
         publish_every = max(1, int(round(1.0 / (SNAPSHOT_HZ * engine.scene.dt))))
         with engine.loop.quiet_collector() as collector:
             k = 0
@@ -260,7 +271,8 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
                             if kind == "load":  # a new layout; a reset keeps the viewer's
                                 generation += 1
                                 scene_path = value
-                            engine = Engine(load(scene_path), gizmo, snapshots, generation)
+                            engine = Engine(load(scene_path), gizmo, snapshots, generation,
+                                            camera_view=camera_view)  # fmt: skip
                         else:
                             engine.apply((kind, value))
                 start = engine.pacer.wait()
