@@ -743,6 +743,11 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
         else
             bd->e2 = bd->h_new <= k->cfg.h_ref;
         bd->interaction = e1 && e3 && e4 && bd->e2 && bd->enabled;
+        if (filtered && bd->interaction) { /* ours: and the reference inside the boundary */
+            const double *r = k->has_p_ref_prev ? k->p_ref_prev : p;
+            const double dx = r[0] - bd->c[0], dy = r[1] - bd->c[1], dz = r[2] - bd->c[2];
+            bd->interaction = dx * dx + dy * dy + dz * dz < bd->radius * bd->radius;
+        }
         double room = INFINITY; /* recovery `safe`: h~ >= 0 and psi / alpha1 >= 0 kept */
         if (k->cfg.recovery == RECOVERY_SAFE) {
             const double psi_room = bd->h_new + (bd->h_new - bd->h_tilde) * k_room;

@@ -490,6 +490,12 @@ class PyKernel:
             )  # fmt: skip
         self._e2 = list(events.e2)
         interaction = events.interaction
+        if self._filtered_events:  # ours: and the operator's reference inside the boundary
+            rx, ry, rz = self._p_ref_prev if self._p_ref_prev is not None else self._p
+            interaction = tuple(
+                i and (rx - cx) * (rx - cx) + (ry - cy) * (ry - cy) + (rz - cz) * (rz - cz) < r * r
+                for i, (cx, cy, cz), r in zip(interaction, self._centers, tick.radii, strict=True)
+            )  # fmt: skip
         if not all(self._enabled):  # a disabled boundary is never interacted with
             interaction = tuple(i and e for i, e in zip(interaction, self._enabled, strict=True))
         room = None  # recovery `safe`: how far each boundary may grow back this tick [m]
