@@ -23,6 +23,7 @@ from sandbox.scene import load_scene
 from sandbox.studies.report import scene_path
 
 THRESHOLDS = dict(p_ref=0.02, h_ref=0.0025, u_ref1=0.5, u_ref2=0.4)
+KERNELS = ["python", "c"] if KERNEL_AVAILABLE else ["python"]
 
 
 @settings(max_examples=60, deadline=None)
@@ -148,6 +149,35 @@ def test_event_2_outlasts_a_tremor_excursion_and_ends_with_a_departure(kernel):
             break
     assert raw_out is not None and ended is not None and ended > raw_out
     assert ended * 0.002 < 0.5  # a lag of the 1-Hz filter's order, not a hold
+
+
+@settings(max_examples=12, deadline=None)
+@given(depth=st.floats(0.005, 0.045), tremor=st.floats(0.0, 0.0028),  # 2 mm RMS
+       hz=st.floats(7.0, 12.0), kernel=st.sampled_from(KERNELS))  # fmt: skip
+def test_a_boundary_shrinks_only_while_the_reference_is_inside_it(depth, tremor, hz, kernel):
+    """With `lowpass-hysteresis`, the interaction holds on a tick only if the operator's
+    reference was inside the boundary at its start (|p_r - c| < r0 - Delta h), so Delta h
+    ends near r0 - |p_r - c|, however the reference shakes: past it by at most the steps k
+    taken while the confidence falls from 1 to c2 (ln(1 / c2) / D = 22 ms, 12 ticks)."""
+    r0, center = 0.05, (0.0, 0.0, 0.0)
+    config = SafetyConfig(intention_filter="lowpass-hysteresis")
+    layer = SafetyLayer(config, [Boundary(name="b", center=center, radius=r0)],
+                        (0.0, 0.0, 0.12), dt=0.002, kernel=kernel)  # fmt: skip
+    grew, delta_h = 0, 0.0
+    for k in range(2000):  # down onto the boundary in 0.6 s, then held `depth` inside it
+        t = k * 0.002
+        z = max(0.12 - (0.12 - (r0 - depth)) * t / 0.6, r0 - depth)
+        shake = tremor * math.sin(2 * math.pi * hz * t)
+        p_r = (shake, 0.7 * shake, z + shake)
+        out = layer.step(p_r)
+        if out.interaction[0]:
+            grew += 1
+            assert math.dist(p_r, center) < r0 - delta_h
+        delta_h = float(out.delta_h[0])
+    if tremor <= 0.001:  # (a shallow push shaken harder may not be taken for one)
+        assert grew > 0
+    reach = math.hypot(1.0, 0.7, 1.0) * tremor  # the reference's largest excursion
+    assert delta_h <= depth + reach + 12 * config.learning_gain
 
 
 def test_event_3_with_u_effective_needs_both_inputs():

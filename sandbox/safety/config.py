@@ -98,25 +98,27 @@ class SafetyConfig:
         u_ref1: Event 3 input threshold on ||u_no||, eq. (16) [N]. Paper: 0.5.
         u_ref2: Event 4 threshold on rho = u_p.u_no / ||u_no||^2, eq. (17) [-]. Paper: 0.4.
         intention_filter: How the events are evaluated. `none` (the default): the paper's
-            eqs. (14)-(17) on this tick's signals, exactly. `lowpass-hysteresis` (ours): Events
-            3 and 4 on u_no and u_p low-passed at `intention_filter_hz`, and Event 2 with
-            hysteresis (held until h~ > h_ref + `h_ref_hysteresis`), so that an operator's
-            tremor (8-12 Hz) neither makes Event 4 flicker nor ends Event 2 while the
-            boundary shrinks (`docs/safety.md`, "Intention detection under tremor"). On
-            jittered ball layouts it sorts 30/30 up to 2 mm of tremor (`none`: 0/30 at 2 mm)
-            and no obstacle shrinks; Event 3 also needs this tick's ||u_no|| >= u_ref1, so
-            the adaptation ends with the operator's pull. Not the default: the tool gets to
-            the ball's centre, and the open gripper's hand touches the ball beside more often
-            (collision-free 17/30 noise-free, `none`: 25/30).
-        intention_filter_hz: Cut-off of the first-order low-pass filters on u_no and u_p for
-            Events 3-4 with `lowpass-hysteresis` [Hz]. Ours: 1 Hz, a decade below the tremor
-            band (9 Hz attenuated 19 dB), and its 0.16-s lag is a quarter of the 0.6 s the
+            eqs. (14)-(17) on this tick's signals, exactly. `lowpass-hysteresis` (ours), so
+            that an operator's tremor (8-12 Hz) neither makes the events flicker nor ends
+            them while a boundary shrinks (`docs/safety.md`, "Intention detection under
+            tremor"): Events 3 and 4 on u_no and u_p low-passed at `intention_filter_hz`
+            (Event 3 also on this tick's ||u_no||); Event 2 held from h~ <= h_ref until
+            both h~ and h~ low-passed exceed h_ref + `h_ref_hysteresis`; and the interaction
+            with a boundary also needs the operator's reference inside it (a boundary
+            shrinks no further than where the operator points). On jittered ball layouts
+            with up to 2 mm RMS of tremor it sorts 30/30 (`none`: 0/30 at 2 mm), no
+            obstacle's boundary shrinks, and Delta h reaches 40 mm 4-9 % later than without
+            tremor.
+        intention_filter_hz: Cut-off of the first-order low-pass filters on u_no, u_p and h~
+            with `lowpass-hysteresis` [Hz]. Ours: 1 Hz, a decade below the tremor band
+            (9 Hz attenuated 19 dB), and its 0.16-s lag is a quarter of the 0.6 s the
             confidence needs to reach c2. Measured: 2 mm of tremor makes Event 4 flip
             32 times/s with `none`, 0 times/s with 1 Hz.
         h_ref_hysteresis: Width of Event 2's hysteresis with `lowpass-hysteresis` [m]: a held
-            Event 2 ends at h~ > h_ref + this. Ours: 0.005 (2 h_ref); with 2 mm of tremor
-            the ball task succeeded in 6 of 6 seeds at 0.005 and 6 of 6 at 0.0025, at 3 mm in
-            4 of 6 and 2 of 6, and the objects' boundaries shrank further with 0.005.
+            Event 2 ends when h~ and h~ low-passed are both > h_ref + this. Ours: 0.01;
+            with 2 mm of tremor, Event 2 ended 1.2 times/s in the holds at 0.005 (Delta h
+            reached 40 mm 0.5-1.0 s late), 0-0.4 times/s at 0.01 (4-9 % late); 0.02 (before
+            the reference rule) let an obstacle's boundary shrink in 2 of 30 jittered runs.
         recovery: How a shrunk boundary grows back (Delta h decreasing, eq. 20). `safe`
             (the default, ours): by at most k a tick and only as far as the proxy leaves
             room, so that h~ >= 0 and the barrier's psi = dh~/dt + alpha1 h~ >= 0 still hold
