@@ -195,6 +195,7 @@ typedef struct {
     int has_follower;
     double p_follower[3];
     PyObject *path_free, *path_closed_form, *path_active_set; /* interned path names */
+    PyObject *last_confidence, *last_delta_h; /* the last results' tuples, reused if equal */
 } KernelObject;
 
 /* -- reading arguments ------------------------------------------------------------------- */
@@ -282,7 +283,33 @@ boundary_flags(const KernelObject *k, size_t offset)
     return out;
 }
 
+/* boundary_doubles, or the tuple in *cache when it holds the same values to the bit (a
+ * tuple is immutable: the confidences and Delta h of boundaries left alone repeat tick after
+ * tick, and 64 boundaries' floats cost ~2 us to build); *cache then holds the new one. */
+static PyObject *
+cached_doubles(const KernelObject *k, size_t offset, PyObject **cache)
+{
+    PyObject *last = *cache;
+    if (last != NULL) {
+        Py_ssize_t i = 0;
+        for (; i < k->n; i++) {
+            const double v = *(const double *)((const char *)&k->bd[i] + offset);
+            const double w = PyFloat_AS_DOUBLE(PyTuple_GET_ITEM(last, i));
+            if (memcmp(&v, &w, sizeof v) != 0)
+                break;
+        }
+        if (i == k->n)
+            return Py_NewRef(last);
+    }
+    PyObject *out = boundary_doubles(k, offset);
+    if (out != NULL)
+        Py_XSETREF(*cache, Py_NewRef(out));
+    return out;
+}
+
 #define BOUNDARY_DOUBLES(k, field) boundary_doubles((k), offsetof(BoundaryState, field))
+#define CACHED_DOUBLES(k, field, cache) \
+    cached_doubles((k), offsetof(BoundaryState, field), (cache))
 #define BOUNDARY_FLAGS(k, field) boundary_flags((k), offsetof(BoundaryState, field))
 
 /* -- the tick ---------------------------------------------------------------------------- */
@@ -657,7 +684,8 @@ update_intention(BoundaryState *bd, double dt, int adapt, double room)
     if (now)
         c = bd->confidence = (1.0 - bd->c0) * (1.0 - exp(-bd->growth_rate * t)) + bd->c0; /* (18) */
     else
-        c = bd->confidence = bd->c0 * exp(-bd->decay_rate * t); /* (19) */
+        /* (19); 0 stays 0 (a boundary never interacted with): no exp */
+        c = bd->confidence = bd->c0 == 0.0 ? 0.0 : bd->c0 * exp(-bd->decay_rate * t);
     if (!adapt)
         return;
     double value;
@@ -781,8 +809,8 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
     PUT(R_POSITION, floats_of(k->p, 3, 0));
     PUT(R_VELOCITY, floats_of(k->v, 3, 0));
     PUT(R_H_TILDE, BOUNDARY_DOUBLES(k, h_new));
-    PUT(R_CONFIDENCE, BOUNDARY_DOUBLES(k, confidence));
-    PUT(R_DELTA_H, BOUNDARY_DOUBLES(k, delta_h));
+    PUT(R_CONFIDENCE, CACHED_DOUBLES(k, confidence, &k->last_confidence));
+    PUT(R_DELTA_H, CACHED_DOUBLES(k, delta_h, &k->last_delta_h));
     PUT(R_INTERACTION, BOUNDARY_FLAGS(k, interaction));
     PUT(R_E1, PyBool_FromLong(e1));
     PUT(R_E2, BOUNDARY_FLAGS(k, e2));
@@ -854,6 +882,8 @@ Kernel_dealloc(KernelObject *self)
     Py_XDECREF(self->path_free);
     Py_XDECREF(self->path_closed_form);
     Py_XDECREF(self->path_active_set);
+    Py_XDECREF(self->last_confidence);
+    Py_XDECREF(self->last_delta_h);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
