@@ -9,7 +9,14 @@ from __future__ import annotations
 
 
 class SandboxError(Exception):
-    """Base of every error the user can act on."""
+    """Base of every error the user can act on.
+
+    Attributes:
+        exit_status: The command line's exit status: 2 (invalid input) unless a subclass
+            says otherwise.
+    """
+
+    exit_status = 2
 
 
 class SceneError(SandboxError):

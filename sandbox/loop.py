@@ -138,7 +138,7 @@ class ControlLoop:
 
     def run(
         self, steps: int, progress: Callable[[int, int], None] | None = None,
-        pace: Callable[[], object] | None = None,
+        pace: Callable[[], object] | None = None, until: Callable[[], bool] | None = None,
     ) -> Trace:  # fmt: skip
         """Run `steps` ticks from the current state and return their trace.
 
@@ -147,6 +147,8 @@ class ControlLoop:
             progress: Called as progress(done, steps) after every tick.
             pace: Called before every tick, returning when it is due (e.g. `Pacer.wait`);
                 None: as fast as possible.
+            until: Called after every tick; True ends the run there (a real arm that
+                stopped): the trace then holds the ticks run.
         """
         trace = Trace(self.safety.names, steps)
         self.listeners.insert(0, trace)
@@ -157,6 +159,8 @@ class ControlLoop:
                 self.tick()
                 if progress is not None:
                     progress(i + 1, steps)
+                if until is not None and until():
+                    break
         finally:
             self.listeners.remove(trace)
         return trace

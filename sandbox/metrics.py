@@ -79,7 +79,7 @@ def compute_metrics(
     trace: Trace,
     *,
     clearance: dict[str, np.ndarray],
-    contact: dict[str, np.ndarray],
+    contact: dict[str, np.ndarray] | None,
     wall_time_s: float,
     task_success: bool | None = None,
     leader_faults: dict[str, int] | None = None,
@@ -93,7 +93,8 @@ def compute_metrics(
         trace: The run's trace.
         clearance: Per object, (k,) smallest distance robot - object per tick [m]
             (nan while the object is excluded, e.g. held).
-        contact: Per object, (k,) whether the robot touched it in that tick.
+        contact: Per object, (k,) whether the robot touched it in that tick; None when the
+            robot's geometry is unknown (a real arm): `collisions` is then null.
         wall_time_s: Wall-clock duration of the run [s].
         task_success: The `sort_halves` judgement, if the scene has that task.
         leader_faults: The leader device's fault counters (bad lines, gaps, disconnects).
@@ -136,7 +137,9 @@ def compute_metrics(
             name: float(np.nanmin(c)) if np.any(~np.isnan(c)) else None
             for name, c in clearance.items()
         },  # fmt: skip
-        "collisions": int(sum(episodes(contact[name]) for name in obstacles if name in contact)),
+        "collisions": None
+        if contact is None
+        else int(sum(episodes(contact[name]) for name in obstacles if name in contact)),
         "min_boundary_margin_m": float(np.min(h[np.isfinite(h)])) if h.size else None,
         "boundary_violations": int(np.count_nonzero(np.any(h < -VIOLATION_TOLERANCE, axis=1)))
         if h.size

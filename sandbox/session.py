@@ -11,11 +11,19 @@ PyBullet.
 
 The clock: scripted and replay runs go as fast as they can on the simulated clock; a run
 whose leader is a device (serial, haption) is paced to the wall clock at `rate_hz`, since the
-device streams in real time; `serve` is always paced.
+device streams in real time; so is every run of a real arm (`robot: franka`), whatever the
+clock asked; `serve` is always paced.
+
+A real arm has no PyBullet world: its boundaries come from the scene's objects (virtual
+obstacles), and the judges that need the robot's true geometry (link-object clearance,
+contacts) report null instead of inventing it; the tool point's clearance is reported as
+`tool_clearance_m`. A headless run ends early when the arm stops or is lost (`ArmError`, exit
+status 1), its trace and metrics written up to that tick.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -38,6 +46,7 @@ from sandbox.pacing import Pacer
 from sandbox.safety import Boundary, SafetyLayer
 from sandbox.scene import (
     DeviceLeaderSpec,
+    FrankaFollowerSpec,
     HaptionLeaderSpec,
     PandaFollowerSpec,
     PickPlaceLeaderSpec,
@@ -51,6 +60,7 @@ from sandbox.scene.model import PLANAR_ROBOTS
 from sandbox.tick import Trace
 
 if TYPE_CHECKING:
+    from sandbox.follower.franka import FrankaFollower
     from sandbox.leader.haption import HaptionLeader
     from sandbox.leader.serial import SerialLeader
     from sandbox.recording import Recorder
@@ -93,6 +103,18 @@ def boundaries_of(scene: Scene) -> list[Boundary]:
     ]
 
 
+def arm_halted(arm: FrankaFollower, *, auto_recover: bool) -> bool:
+    """Whether a headless run of a real arm ends here: the arm is lost, or stopped (a reflex)
+    and the scene does not ask to recover (then recovery is asked, and the run goes on)."""
+    if arm.status == "lost":
+        return True
+    if arm.status == "stopped":
+        if not auto_recover:
+            return True
+        arm.recover()
+    return False
+
+
 def start_point(scene: Scene) -> np.ndarray:
     """(3,) where a run starts [m]: the leader's first waypoint, else where a replayed
     recording started, else `DEFAULT_START`."""
@@ -112,13 +134,30 @@ def start_point(scene: Scene) -> np.ndarray:
 
 def check_scene(scene: Scene) -> None:
     """What a scene file cannot say for itself, checked before a run (`check`, `serve`):
-    every zone has its boundary, and a Panda's leader stays within reach.
+    every zone has its boundary, a Panda's leader stays within reach, a Franka's workspace
+    box is a box.
 
     Raises:
         SceneError: Naming the key.
     """
     boundaries_of(scene)
     check_reach(scene)
+    check_workspace(scene)
+
+
+def check_workspace(scene: Scene) -> None:
+    """Refuse a Franka workspace whose low corner is not below its high corner on every axis.
+
+    Raises:
+        SceneError: Naming `follower.workspace_high`.
+    """
+    spec = scene.follower
+    if isinstance(spec, FrankaFollowerSpec) and not np.all(
+        spec.workspace_low < spec.workspace_high
+    ):
+        raise SceneError(scene.source, "follower.workspace_high",
+                         f"{spec.workspace_high.tolist()} must exceed workspace_low "
+                         f"{spec.workspace_low.tolist()} on every axis")  # fmt: skip
 
 
 def check_reach(scene: Scene) -> None:
@@ -259,6 +298,14 @@ def build_follower(scene: Scene) -> tuple[Follower, World | None]:
                                  payload=spec.payload,
                                  yaw=math.radians(spec.gripper_yaw_deg))  # fmt: skip
         return follower, world
+    if isinstance(spec, FrankaFollowerSpec):
+        check_workspace(scene)
+        from sandbox.follower.franka import ArmLimits, FrankaFollower
+
+        limits = ArmLimits(low=spec.workspace_low, high=spec.workspace_high,
+                           max_speed=spec.max_speed, max_acceleration=spec.max_acceleration,
+                           gain=spec.gain)  # fmt: skip
+        return FrankaFollower(spec.host, dt=scene.dt, limits=limits), None
     from sandbox.follower.point import PointFollower
 
     assert isinstance(spec, Point2DFollowerSpec)  # the scene's robot picks its spec
@@ -394,8 +441,20 @@ class Session:
                                 dt=scene.dt, listeners=listeners,
                                 feedback_scale=scene.leader.feedback_scale,
                                 feedback_limit=scene.leader.feedback_limit)  # fmt: skip
-        paced = clock == "wall" or (clock == "auto" and isinstance(scene.leader, DeviceLeaderSpec))
+        arm = isinstance(scene.follower, FrankaFollowerSpec)  # a real arm: always the wall
+        paced = (
+            clock == "wall"
+            or arm
+            or (clock == "auto" and isinstance(scene.leader, DeviceLeaderSpec))
+        )
         self.pacer = Pacer(scene.dt) if paced else None
+
+    def _arm(self) -> FrankaFollower | None:
+        """The follower if it is a real arm."""
+        from sandbox.follower.franka import FrankaFollower
+
+        follower = getattr(self, "follower", None)
+        return follower if isinstance(follower, FrankaFollower) else None
 
     @property
     def leader(self) -> Leader:
@@ -415,21 +474,31 @@ class Session:
         """
         scene, world = self.scene, self.world
         pace = self.pacer.wait if self.pacer is not None else None
+        arm = self._arm()
+        until = None
+        if arm is not None:
+            auto = isinstance(scene.follower, FrankaFollowerSpec) and scene.follower.auto_recover
+            until = functools.partial(arm_halted, arm, auto_recover=auto)
         wall0 = time.perf_counter()
-        trace = self.loop.run(self.steps, progress, pace=pace)
+        trace = self.loop.run(self.steps, progress, pace=pace, until=until)
         wall = time.perf_counter() - wall0
         movable = [o.name for o in scene.objects if o.movable]
         if world is not None:
             final = dict(zip(movable, map(np.array, world.object_positions(movable)),
                              strict=True))  # fmt: skip
-        else:  # a point robot: nothing moves
+        else:  # a point robot or a real arm: nothing moves
             final = {o.name: o.position for o in scene.objects if o.movable}
+        p_f = trace.arrays()["p_follower"]
+        planar = scene.robot in PLANAR_ROBOTS  # point robots: judged on the tool point
+        tool = {o.name: point_clearance(p_f, o, planar=planar) for o in scene.objects}
+        contact: dict[str, np.ndarray] | None
         if self.judge is not None:
             clearance, contact = self.judge.clearance, self.judge.contact
+        elif arm is not None:  # no true geometry of a real arm's links
+            clearance = {name: np.full(trace.length, np.nan) for name in tool}
+            contact = None
         else:
-            p_f = trace.arrays()["p_follower"]
-            planar = scene.robot in PLANAR_ROBOTS  # point robots: judged on the tool point
-            clearance = {o.name: point_clearance(p_f, o, planar=planar) for o in scene.objects}
+            clearance = tool
             contact = {name: c < 0.0 for name, c in clearance.items()}
         task_success = None
         if scene.task is not None and scene.task.kind == "sort_halves":
@@ -439,11 +508,21 @@ class Session:
                                   leader_faults=leader_faults(self.leader),
                                   late_ticks=self.pacer.late_ticks if self.pacer else None,
                                   reference_path=self.reference_path)  # fmt: skip
+        if arm is not None:
+            metrics["tool_clearance_m"] = {
+                name: float(np.min(c)) if len(c) else None for name, c in tool.items()
+            }  # fmt: skip
+            metrics["follower"] = {"kind": "franka", "host": arm.host, **arm.link_stats()}
         if out_dir is not None:
             out = Path(out_dir)
             out.mkdir(parents=True, exist_ok=True)
             (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
             trace.save(out / "trace.npz")
+        if arm is not None and arm.status != "ok":
+            from sandbox.follower.franka import ArmError
+
+            raise ArmError(f"{scene.source}: franka at {arm.host} {arm.status} at "
+                           f"t = {trace.length * scene.dt:.3f} s: {arm.error}")  # fmt: skip
         return RunResult(scene=scene, trace=trace, metrics=metrics, clearance=clearance)
 
     def close(self) -> None:
@@ -454,6 +533,9 @@ class Session:
         self._closed = True
         if self._leader is not None:
             close_leader(self._leader)
+        arm = self._arm()
+        if arm is not None:  # stop the arm's motion first
+            arm.close()
         if self.recorder is not None:
             self.recorder.close()
         if self.camera is not None:

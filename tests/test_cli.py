@@ -51,7 +51,7 @@ def test_check_accepts_a_good_scene(tmp_path):
     [
         (
             ("robot: point2d", "robot: ur5"),
-            "robot: 'ur5' is not allowed; allowed: panda, point2d, point3d",
+            "robot: 'ur5' is not allowed; allowed: panda, point2d, point3d, franka",
         ),
         (
             ("duration_s: 1.0", "duration_s: 1.0\nspeed: 3"),

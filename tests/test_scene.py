@@ -391,7 +391,7 @@ BAD = [
         "version: must be 1 (the scene format this sandbox reads), got '1' (a string)",
     ),
     (scene(name=""), "name: must be a non-empty string, got '' (a string)"),
-    (scene(robot="ur5"), "robot: 'ur5' is not allowed; allowed: panda, point2d, point3d"),
+    (scene(robot="ur5"), "robot: 'ur5' is not allowed; allowed: panda, point2d, point3d, franka"),
     (scene(rate_hz=0), "rate_hz: must be a number > 0 [Hz], got 0"),
     (scene(duration_s="long"), "duration_s: must be a number > 0 [s], got 'long' (a string)"),
     (scene(duration_s=float("inf")), "duration_s: must be a finite number > 0 [s], got inf"),
@@ -472,7 +472,7 @@ BAD = [
     ),
     (
         scene(robot="point2d", leader={**waypoints(0), "gripper": []}),
-        "leader.gripper: not allowed for robot 'point2d'; only for robot 'panda'",
+        "leader.gripper: not allowed for robot 'point2d'; only for robot 'panda' or 'franka'",
     ),
     (
         scene(leader={**waypoints(0), "port": "/dev/ttyUSB0"}),

@@ -147,11 +147,48 @@ class Point3DFollowerSpec(Point2DFollowerSpec):
     planar: ClassVar[bool] = False
 
 
+@dataclass(frozen=True, kw_only=True)
+class FrankaFollowerSpec(FollowerSpec):
+    """A Franka arm over libfranka's network protocol (`sandbox.follower.franka`), tool point
+    at its end effector, orientation held downward. Its limits are applied before anything is
+    sent to the arm, and lie below Franka's own (1.7 m/s, 13 m/s^2)."""
+
+    host: str = key(
+        Text(), default="127.0.0.1",
+        doc="The arm's address (its FCI); the default 127.0.0.1 is a local franky-sim",
+    )  # fmt: skip
+    workspace_low: np.ndarray = key(
+        Vector(), default_factory=lambda: frozen([0.2, -0.5, 0.05]),
+        doc="Low corner of the box the tool point is kept in, arm base frame",
+    )  # fmt: skip
+    workspace_high: np.ndarray = key(
+        Vector(), default_factory=lambda: frozen([0.8, 0.5, 0.8]),
+        doc="High corner of the box the tool point is kept in, arm base frame",
+    )  # fmt: skip
+    max_speed: float = key(
+        Number(unit="m/s", low=0.0, low_open=True, high=1.0), default=0.5,
+        doc="Largest tool-point speed sent to the arm",
+    )  # fmt: skip
+    max_acceleration: float = key(
+        Number(unit="m/s^2", low=0.0, low_open=True, high=8.0), default=4.0,
+        doc="Largest change of the sent tool-point velocity per second",
+    )  # fmt: skip
+    gain: float = key(
+        Number(unit="1/s", low=0.0, low_open=True, high=80.0), default=40.0,
+        doc="Position feedback of the velocity sent: v = v_proxy + gain (p_proxy - p_f)",
+    )  # fmt: skip
+    auto_recover: bool = key(
+        Flag(), default=False,
+        doc="Headless runs: recover from the arm's reflex and go on, instead of ending the run",
+    )  # fmt: skip
+
+
 #: robot -> its follower spec; the `robot` key's allowed values.
 FOLLOWER_SPECS: dict[str, type[FollowerSpec]] = {
     "panda": PandaFollowerSpec,
     "point2d": Point2DFollowerSpec,
     "point3d": Point3DFollowerSpec,
+    "franka": FrankaFollowerSpec,
 }
 ROBOTS: tuple[str, ...] = tuple(FOLLOWER_SPECS)
 PLANAR_ROBOTS: tuple[str, ...] = tuple(r for r, spec in FOLLOWER_SPECS.items() if spec.planar)
@@ -246,7 +283,7 @@ class ScriptedLeaderSpec(LeaderSpec):
         WAYPOINTS, doc="The path: piecewise-linear in time, held after the last waypoint"
     )
     gripper: tuple[GripperEvent, ...] = key(
-        Items(GripperEvent, times="t"), default=(), only_for={"robot": ("panda",)},
+        Items(GripperEvent, times="t"), default=(), only_for={"robot": ("panda", "franka")},
         doc="Gripper events, in time order",
     )  # fmt: skip
 
@@ -464,7 +501,8 @@ class Scene:
     robot: str = key(
         Choice(ROBOTS), default="panda",
         doc="panda: the PyBullet Franka Panda; point2d: the 2-D double integrator (Sim 1); "
-        "point3d: a 3-D tool point (Sims 2-3 as the paper gives them)",
+        "point3d: a 3-D tool point (Sims 2-3 as the paper gives them); franka: a Franka arm "
+        "over libfranka's network protocol (follower.host)",
     )  # fmt: skip
     rate_hz: float = key(positive("Hz"), default=500.0, doc="Safety and follower rate")
     duration_s: float = key(positive("s"), default=8.0, doc="Length of a headless run")

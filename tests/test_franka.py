@@ -1,0 +1,159 @@
+"""`robot: franka` against a franky-sim server on 127.0.0.1: tracking and holding in free
+space, a fixed boundary and an IA-ACBF hold, the arm's limits, a server killed mid-run.
+
+Tolerances: on this (shared, noisy) machine the tool point followed a 0.1 m/s proxy within
+2.6-3.5 mm at worst over ten runs (median error 0.5-1.7 mm) and rested within 0.05 mm;
+TRACK_TOL and REST_TOL keep a margin of about 1.5x over those worst cases.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+import yaml
+from franky_sim import franky_sim
+
+from sandbox.follower.franka import DOWN, ArmLimits, limit_velocity, rotation_error
+from sandbox.scene import scene_from_dict
+from sandbox.session import Session
+
+pytest.importorskip("franky")
+
+TRACK_TOL = 0.005  # [m] the tool point's largest distance to a 0.1 m/s proxy
+REST_TOL = 0.001  # [m] its largest drift while the proxy rests
+X, Z = 0.5, 0.4  # the paths run along y at this x and height [m]
+
+
+@pytest.fixture(scope="module")
+def host():
+    with franky_sim() as (address, _):
+        yield address
+
+
+def franka_scene(host: str, waypoints: list, *, method: str = "none", objects: tuple = (),
+                 duration: float | None = None, **follower) -> dict:  # fmt: skip
+    return {
+        "version": 1, "name": "franka", "robot": "franka",
+        "duration_s": duration if duration is not None else waypoints[-1][0] + 0.6,
+        "safety": {"method": method}, "follower": {"host": host, **follower},
+        "objects": list(objects),
+        "leader": {"kind": "scripted", "waypoints": [{"t": t, "p": p} for t, p in waypoints]},
+    }  # fmt: skip
+
+
+def run(data: dict):
+    with Session.from_scene(scene_from_dict(data, "franka.yaml")) as session:
+        return session.run()
+
+
+def sweep(y0: float, y1: float, speed: float = 0.1) -> list:
+    """Rest 0.3 s at y0, go to y1 at `speed`, rest after."""
+    t = abs(y1 - y0) / speed
+    return [(0.0, [X, y0, Z]), (0.3, [X, y0, Z]), (0.3 + t, [X, y1, Z])]
+
+
+def test_the_tool_point_follows_a_proxy_at_0_1_m_s_and_holds_still_when_it_rests(host):
+    result = run(franka_scene(host, sweep(-0.1, 0.1)))
+    a = result.trace.arrays()
+    t, p_f, p_p = a["t"], a["p_follower"], a["p_proxy"]
+    error = np.linalg.norm(p_f - p_p, axis=1)
+    assert error.max() <= TRACK_TOL
+    moving = (t > 0.4) & (t < 2.2)
+    assert p_f[moving, 1].max() - p_f[moving, 1].min() > 0.15  # it did move along
+    rest = t > 2.6  # the proxy has rested 0.3 s
+    assert np.ptp(p_f[rest], axis=0).max() <= REST_TOL
+    assert np.linalg.norm(p_f[rest] - p_p[rest], axis=1).max() <= REST_TOL
+    link = result.metrics["follower"]
+    assert link["status"] == "ok" and link["command_rate_hz"] > 100.0
+    assert link["latency_ms"]["median"] is not None and link["latency_ms"]["median"] > 0.0
+    assert result.metrics["collisions"] is None  # no geometry of a real arm's links
+    assert result.metrics["late_ticks"] is not None  # a real arm runs on the wall clock
+
+
+def test_a_fixed_boundary_on_the_path_keeps_the_tool_point_out(host):
+    zone = {"name": "z", "shape": "zone", "position": [X, 0.0, Z], "boundary_radius": 0.06}
+    result = run(franka_scene(host, sweep(-0.15, 0.15), method="cbf", objects=(zone,)))
+    a = result.trace.arrays()
+    distance = np.linalg.norm(a["p_follower"] - zone["position"], axis=1)
+    assert distance.min() >= 0.06 - TRACK_TOL
+    assert result.metrics["boundary_violations"] == 0
+    assert a["p_follower"][:, 1].max() < 0.0  # held in front of the boundary
+
+
+def test_holding_against_an_object_shrinks_its_boundary_and_the_arm_reaches_it(host):
+    ball = {"name": "ball", "shape": "sphere", "radius": 0.02, "position": [X, 0.0, Z],
+            "role": "object", "boundary_radius": 0.06}  # fmt: skip
+    path = [(0.0, [X, -0.15, Z]), (1.5, [X, 0.0, Z])]  # to the ball's centre, then held
+    result = run(franka_scene(host, path, method="ia-acbf", objects=(ball,), duration=6.0))
+    m = result.metrics
+    assert m["max_delta_h_m"]["ball"] > 0.04
+    assert m["tool_clearance_m"]["ball"] <= 0.0  # the tool point got inside the ball's radius
+    assert m["min_clearance_m"]["ball"] is None  # link clearance: unknown without geometry
+
+
+def test_the_workspace_box_holds_a_proxy_that_leaves_it(host):
+    path = [(0.0, [X, 0.0, 0.15]), (1.5, [X, 0.0, -0.1])]  # down through the floor
+    result = run(franka_scene(host, path, workspace_low=[0.2, -0.5, 0.1]))
+    z = result.trace.arrays()["p_follower"][:, 2]
+    assert z.min() >= 0.1 - TRACK_TOL  # the arm's lag: 1.3 mm past the face measured here
+    assert abs(z[-100:] - 0.1).max() <= REST_TOL  # it came to rest on the box's floor
+
+
+LIMITS = ArmLimits(low=np.array([0.2, -0.5, 0.1]), high=np.array([0.8, 0.5, 0.8]),
+                   max_speed=0.5, max_acceleration=4.0, gain=40.0)  # fmt: skip
+
+
+def test_the_limits_clip_speed_acceleration_and_the_approach_to_the_box():
+    inside = np.array([0.5, 0.0, 0.4])
+    v = limit_velocity(np.array([3.0, 0.0, 0.0]), inside, np.array([3.0, 0.0, 0.0]) / 6,
+                       0.1, LIMITS)  # fmt: skip
+    assert np.linalg.norm(v) == pytest.approx(0.5, abs=1e-12)
+    v = limit_velocity(np.array([0.4, 0.0, 0.0]), inside, np.zeros(3), 0.002, LIMITS)
+    assert np.linalg.norm(v) == pytest.approx(4.0 * 0.002, abs=1e-12)
+    floor = np.array([0.5, 0.0, 0.1])  # on the floor: down is refused, sideways and up not
+    v = limit_velocity(np.array([0.1, 0.0, -0.2]), floor, np.array([0.1, 0.0, -0.2]), 0.1,
+                       LIMITS)  # fmt: skip
+    assert v[2] == 0.0 and v[0] == pytest.approx(0.1, abs=1e-12)
+    near = np.array([0.5, 0.0, 0.102])  # 2 mm above it: down at most gain * 2 mm
+    v = limit_velocity(np.array([0.0, 0.0, -0.2]), near, np.array([0.0, 0.0, -0.2]), 0.1, LIMITS)
+    assert v[2] == pytest.approx(-40.0 * 0.002, abs=1e-12)
+    v = limit_velocity(np.array([0.0, 0.0, 0.2]), floor, np.array([0.0, 0.0, 0.2]), 0.1, LIMITS)
+    assert v[2] == pytest.approx(0.2, abs=1e-12)
+
+
+def test_the_orientation_error_of_the_downward_tool_is_zero_and_turns_back_a_tilt():
+    assert np.linalg.norm(rotation_error(DOWN)) <= 1e-12
+    c, s = np.cos(0.1), np.sin(0.1)
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])  # 0.1 rad about x
+    error = rotation_error(tilt @ DOWN)
+    assert error == pytest.approx([-0.1, 0.0, 0.0], abs=1e-9)
+
+
+def test_a_server_killed_mid_run_ends_the_run_with_one_line_and_its_outputs(tmp_path):
+    with franky_sim() as (address, server):
+        scene = franka_scene(address, sweep(-0.1, 0.1), duration=20.0)
+        (tmp_path / "arm.yaml").write_text(yaml.safe_dump(scene))
+        out = tmp_path / "out"
+        run_ = subprocess.Popen(
+            [sys.executable, "-m", "sandbox", "run", str(tmp_path / "arm.yaml"), "--out", str(out)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        killer = threading.Timer(8.0, server.kill)  # well after the run started moving
+        killer.start()
+        try:
+            stdout, stderr = run_.communicate(timeout=120)
+        finally:
+            killer.cancel()
+    assert run_.returncode == 1, stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "lost" in lines[0], stderr
+    assert "Traceback" not in stdout + stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["follower"]["status"] == "lost"
+    assert 0 < metrics["steps"] < 20.0 * 500
+    assert (out / "trace.npz").exists()
