@@ -49,6 +49,9 @@ def _parser() -> argparse.ArgumentParser:
     serve.add_argument("--host", default="127.0.0.1",
                        help="interface to bind (default 127.0.0.1: this machine only)")  # fmt: skip
     serve.add_argument("--port", type=int, default=8080)
+    serve.add_argument("--allow-remote-arm", action="store_true",
+                       help="serve a real arm (robot: franka) on a host other than loopback: "
+                       "anyone who opens the page can drive it")  # fmt: skip
     serve.add_argument("--record", metavar="FILE", default=None,
                        help="record every tick to FILE (MCAP), from the start to Ctrl-C")  # fmt: skip
     serve.add_argument("--set", dest="overrides", action="append", default=[],
@@ -183,6 +186,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         port=args.port,
         record=args.record,
         overrides=args.overrides,
+        remote_arm=args.allow_remote_arm,
     )
     return 0
 

@@ -12,15 +12,21 @@ import json
 import subprocess
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
 import yaml
 from franky_sim import franky_sim
 
+from sandbox.cli import main
 from sandbox.follower.franka import DOWN, ArmLimits, limit_velocity, rotation_error
+from sandbox.mailbox import Mailbox
 from sandbox.scene import scene_from_dict
 from sandbox.session import Session
+from sandbox.ui.engine import Engine
+from sandbox.ui.panel import arm_status
+from sandbox.ui.snapshot import SnapshotLayout
 
 pytest.importorskip("franky")
 
@@ -157,3 +163,42 @@ def test_a_server_killed_mid_run_ends_the_run_with_one_line_and_its_outputs(tmp_
     assert metrics["follower"]["status"] == "lost"
     assert 0 < metrics["steps"] < 20.0 * 500
     assert (out / "trace.npz").exists()
+
+
+def test_the_page_draws_the_arm_from_its_joints_and_says_when_it_is_lost():
+    with franky_sim() as (address, server):
+        data = franka_scene(address, [(0.0, [X, 0.0, Z])])
+        data["leader"]["kind"] = "gizmo"
+        scene = scene_from_dict(data, "franka.yaml")
+        gizmo, snapshots = Mailbox(4), Mailbox(4096)
+        layout = SnapshotLayout(0, 0)
+        engine = Engine(scene, gizmo, snapshots, generation=1)
+        try:
+            target = np.array([X, 0.05, Z - 0.05])
+            gizmo.write(np.array([*target, 0.0]))
+            for _ in range(1500):  # 3 s on the wall clock
+                engine.tick(engine.pacer.wait())
+            engine.publish()
+            snap = layout.decode(snapshots.read())
+            server.kill()
+            deadline = time.monotonic() + 30.0
+            while not engine.held and time.monotonic() < deadline:
+                engine.tick(engine.pacer.wait())
+            engine.publish()
+            lost = layout.decode(snapshots.read())
+        finally:
+            engine.close()
+    assert snap.status["arm"] == 0.0 and snap.status["arm_hz"] > 100.0
+    assert np.linalg.norm(snap.vectors["p_tool"] - target) < TRACK_TOL
+    # the Panda's model at the arm's measured joints puts its tool link on the arm's tool point
+    assert np.linalg.norm(snap.links[12, :3] - snap.vectors["p_tool"]) < 0.005
+    assert "commands" in arm_status(snap.status)
+    assert lost.status["arm"] == 2.0 and "LOST" in arm_status(lost.status)
+
+
+def test_serving_a_real_arm_beyond_loopback_needs_the_explicit_flag(tmp_path, capsys):
+    (tmp_path / "arm.yaml").write_text(yaml.safe_dump(franka_scene("127.0.0.1", sweep(0, 0.1))))
+    status = main(["serve", str(tmp_path / "arm.yaml"), "--host", "0.0.0.0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1
+    assert "refusing to serve a real arm on 0.0.0.0" in err[0] and "--allow-remote-arm" in err[0]

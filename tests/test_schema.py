@@ -173,7 +173,10 @@ def test_every_key_the_loader_accepts_is_in_the_schema_and_back() -> None:
     # a few that the comparison covers, spelled out
     assert loader["leader.port"]["only_for"] == {"kind": {"serial"}}
     assert loader["leader.scale"]["only_for"] == {"kind": {"serial", "haption"}}
-    assert loader["leader.gripper"]["only_for"] == {"robot": {"panda", "franka"}, "kind": {"scripted"}}
+    assert loader["leader.gripper"]["only_for"] == {
+        "robot": {"panda", "franka"},
+        "kind": {"scripted"},
+    }
     assert loader["leader.waypoints"]["required_for"] == {"scripted"}
     assert loader["follower.mass_error"]["only_for"] == {"robot": {"point2d", "point3d"}}
     assert loader["objects[].radius"]["only_for"] == {"shape": {"sphere"}}

@@ -170,7 +170,7 @@ class FrankaFollower:
         self._handoffs: deque[tuple[int, float]] = deque(maxlen=WINDOW)
         self._latencies: deque[float] = deque(maxlen=WINDOW)
         self._sends: deque[float] = deque(maxlen=WINDOW)
-        self.status = "connected"
+        self.status = "ok"  # ok | stopped (a reflex, a control exception) | lost
         self.error: str | None = None  # why the arm stopped, while it is stopped
         self.faults = {"reflexes": 0, "recoveries": 0, "lost": 0}
         self._thread: threading.Thread | None = None
@@ -431,3 +431,31 @@ class FrankaFollower:
         self._command, self._v_direct = None, None
         self.faults["recoveries"] += 1
         self.status, self.error = "ok", None
+
+
+class ArmPoses:
+    """The link poses the page draws, from the arm's measured joint positions: the Panda's
+    model, kinematic only (a PyBullet client of its own, no world, nothing simulated)."""
+
+    def __init__(self) -> None:
+        from sandbox._pybullet import connect
+        from sandbox.follower.panda import _load_panda
+
+        self._client = connect()
+        self._body = _load_panda(self._client)
+
+    def links(self, q: np.ndarray, out: np.ndarray) -> None:
+        """Fill `out` (LINKS, 7), rows 1.. with the links' world poses (position, xyzw) at
+        joint positions `q` (7,); row 0, the base, stays at the origin."""
+        from sandbox.follower.panda import ARM_JOINTS, LINKS
+
+        client = self._client
+        for joint, angle in zip(ARM_JOINTS, q, strict=True):
+            client.resetJointState(self._body, joint, float(angle))
+        states = client.getLinkStates(self._body, list(range(LINKS - 1)),
+                                      computeForwardKinematics=1)  # fmt: skip
+        for i, state in enumerate(states):
+            out[i + 1, :3], out[i + 1, 3:] = state[4], state[5]
+
+    def close(self) -> None:
+        self._client.disconnect()

@@ -10,6 +10,7 @@ browser tab only slows this process, never the loop.
 from __future__ import annotations
 
 import contextlib
+import ipaddress
 import multiprocessing as mp
 import queue
 import signal
@@ -45,10 +46,19 @@ class SandboxApp:
         record: Record the first scene's ticks to this MCAP file (`sandbox.recording`).
         overrides: `--set` overrides (KEY=VALUE) of the first scene; they apply to it each
             time it is opened, not to the other scenes of the picker.
+        remote_arm: The user allows a real arm (`robot: franka`) to be driven from a page
+            served beyond this machine (`--allow-remote-arm`); without it such a scene is
+            refused on any host but loopback.
+
+    Raises:
+        SandboxError: An invalid scene, or a real arm's scene served beyond loopback without
+            `remote_arm`.
     """
 
     def __init__(self, scene_path: Path, scenes_dir: Path, *, host: str, port: int,
-                 record: str | None = None, overrides: Sequence[str] = ()) -> None:  # fmt: skip
+                 record: str | None = None, overrides: Sequence[str] = (),
+                 remote_arm: bool = False) -> None:  # fmt: skip
+        self.host, self.remote_arm = host, remote_arm
         self.scenes = {p.name: p for p in sorted(scenes_dir.glob("*.yaml"))}
         self.scene_path = scene_path
         self._first, self._overrides = scene_path.resolve(), tuple(overrides)
@@ -85,6 +95,12 @@ class SandboxApp:
     def _load(self, path: Path) -> Scene:
         scene = load_scene(path, self._overrides if path.resolve() == self._first else ())
         check_scene(scene)
+        if scene.robot == "franka" and not loopback(self.host) and not self.remote_arm:
+            raise SandboxError(
+                f"{path}: robot: franka: refusing to serve a real arm on {self.host}, where "
+                "anyone who opens the page can drive it; serve it on 127.0.0.1, or pass "
+                "--allow-remote-arm to allow it"
+            )
         return scene
 
     def _build(self) -> None:
@@ -103,9 +119,14 @@ class SandboxApp:
             send=self.commands.put, on_gripper=self._set_gripper, on_home=self._gizmo_home,
             on_scene=self._switch_scene,
             leader="gizmo" if gizmo_drives(scene) else scene.leader.kind,
-            tremor_mm=scene.leader.operator.tremor_mm,
+            tremor_mm=scene.leader.operator.tremor_mm, arm=scene.robot == "franka",
+            clients=self._clients if scene.robot == "franka" and not loopback(self.host) else None,
         )  # fmt: skip
         self._send_gizmo()
+
+    def _clients(self) -> list[int]:
+        assert self.server is not None
+        return sorted(self.server.get_clients())
 
     def _send_gizmo(self) -> None:
         assert self.view is not None
@@ -180,18 +201,27 @@ class SandboxApp:
             self.server.stop()
 
 
+def loopback(host: str) -> bool:
+    """Whether `host` is this machine only (localhost, 127.x.y.z, ::1)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a name: not known to stay on this machine
+        return False
+
+
 def serve(scene_path: str | Path, *, scenes_dir: Path, host: str = "127.0.0.1",
-          port: int = 8080, record: str | None = None,
-          overrides: Sequence[str] = ()) -> None:  # fmt: skip
+          port: int = 8080, record: str | None = None, overrides: Sequence[str] = (),
+          remote_arm: bool = False) -> None:  # fmt: skip
     """Open the sandbox page on http://host:port and run until Ctrl-C.
 
     Raises:
         SandboxError: The scene or an override is invalid, or its device fails to open in
             the loop process.
     """
-    app = SandboxApp(
-        Path(scene_path), scenes_dir, host=host, port=port, record=record, overrides=overrides
-    )
+    app = SandboxApp(Path(scene_path), scenes_dir, host=host, port=port, record=record,
+                     overrides=overrides, remote_arm=remote_arm)  # fmt: skip
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops as cleanly as Ctrl-C
     try:
         assert app.server is not None  # SandboxApp raises when the server does not start

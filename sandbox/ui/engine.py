@@ -33,6 +33,8 @@ from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, Snapshot, SnapshotLayout
 SNAPSHOT_HZ = 30.0
 COMMAND_EVERY = 10  # ticks between two looks at the command queue (20 ms at 500 Hz)
 LOOP_NICENESS = -10  # the loop process's priority, if the OS allows raising it
+#: A real arm's link states, as the snapshot's `arm` field counts them.
+ARM_STATES = ("ok", "stopped", "lost")
 STATS_WINDOW = 500  # ticks behind the status medians (1 s at 500 Hz)
 BAD_LINES = ("bad_checksum", "bad_format", "non_finite")  # device counters shown as "bad"
 
@@ -108,10 +110,24 @@ class Engine:
         self.safety_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.tick_starts: deque[float] = deque(maxlen=STATS_WINDOW)
         self.camera_counts: deque[tuple[float, int]] = deque()  # (wall time, frames)
+        self.arm = session._arm()  # a real arm: drawn from its measured joint positions
+        self.arm_poses = None
+        if self.arm is not None:
+            from sandbox.follower.franka import ArmPoses
+
+            self.arm_poses = ArmPoses()
 
     def close(self) -> None:
-        """Release the device, finish the recording, close the world."""
+        """Stop the arm, release the device, finish the recording, close the world."""
         self.session.close()
+        if self.arm_poses is not None:
+            self.arm_poses.close()
+
+    @property
+    def held(self) -> bool:
+        """No ticks now: paused, or a real arm stopped or lost (the proxy holds until the
+        arm recovers; the page still shows why)."""
+        return self.paused or (self.arm is not None and self.arm.status != "ok")
 
     def apply(self, command: tuple[str, Any]) -> None:
         """A command from the viewer (the queue's latest values, in order)."""
@@ -125,6 +141,8 @@ class Engine:
                     print(f"sandbox: setting not applied: {e}", file=sys.stderr, flush=True)
         elif kind == "pause":
             self.paused = bool(value)
+        elif kind == "recover" and self.arm is not None:
+            self.arm.recover()
         elif kind == "tremor_mm" and self.gizmo is not None:  # the hand on the gizmo
             scene = self.scene
             hand = dataclasses.replace(scene.leader.operator, tremor_mm=max(float(value), 0.0))
@@ -160,7 +178,7 @@ class Engine:
             "gripper_closed": float(loop.gripper_closed),
             "e1": float(out.events.e1) if out else 0.0, "e3": float(out.events.e3) if out else 0.0,
             "e4": float(out.events.e4) if out else 0.0, "rho": out.events.rho if out else 1.0,
-            **self._camera_status(),
+            **self._camera_status(), **self._arm_status(),
         }  # fmt: skip
         zeros = np.zeros(3)
         vectors = {
@@ -200,11 +218,29 @@ class Engine:
                     counts[status] += 1.0
         return {"camera_hz": hz, **counts}
 
+    def _arm_status(self) -> dict[str, float]:
+        """The real arm's link: its state, command rate, latency and state age."""
+        if self.arm is None:
+            return {"arm": -1.0, "arm_hz": 0.0, "arm_latency_ms": 0.0, "arm_latency_p99_ms": 0.0,
+                    "arm_age_ms": 0.0}  # fmt: skip
+        link = self.arm.link_stats()
+        latency = link["latency_ms"]
+        return {
+            "arm": float(ARM_STATES.index(link["status"])), "arm_hz": link["command_rate_hz"],
+            "arm_latency_ms": latency["median"] or 0.0, "arm_latency_p99_ms": latency["p99"] or 0.0,
+            "arm_age_ms": link["state_age_ms"],
+        }  # fmt: skip
+
     def _poses(self) -> tuple[np.ndarray, np.ndarray]:
         links = np.zeros((LINKS, 7))
         links[:, 6] = 1.0
         objects = np.zeros((len(self.scene.objects), 7))
         objects[:, 6] = 1.0
+        if self.arm is not None and self.arm_poses is not None:  # a real arm: no world
+            self.arm_poses.links(self.arm.joint_positions(), links)
+            for i, o in enumerate(self.scene.objects):
+                objects[i, :3] = o.position
+            return links, objects
         robot = self.follower.body
         if self.world is None or robot is None:
             return links, objects
@@ -267,7 +303,7 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
                     else:
                         engine.apply((kind, value))
             start = engine.pacer.wait()
-            if not engine.paused:
+            if not engine.held:
                 engine.tick(start)
             if k % publish_every == 0:
                 engine.publish()

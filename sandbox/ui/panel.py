@@ -54,6 +54,9 @@ class Panel:
         on_scene: Called with a display name from the scene picker.
         leader: What drives the scene: `gizmo`, or the scene's device or `replay`.
         tremor_mm: The hand's tremor on the gizmo at the start (`leader.operator`) [mm].
+        arm: The scene drives a real arm: a recover button, and its link's status line.
+        clients: With a real arm served beyond this machine: the pages connected now (ids),
+            shown in the status so that everyone sees who else can drive the arm.
     """
 
     def __init__(
@@ -61,6 +64,7 @@ class Panel:
         scenes: list[str], current_scene: str, send: Callable[[tuple[str, Any]], None],
         on_gripper: Callable[[bool], None], on_home: Callable[[], None],
         on_scene: Callable[[str], None], leader: str = "gizmo", tremor_mm: float = 0.0,
+        arm: bool = False, clients: Callable[[], list[int]] | None = None,
     ) -> None:  # fmt: skip
         gui = server.gui
         self.names = names
@@ -68,6 +72,7 @@ class Panel:
         self.send = send
         self.config = config
         self.notice = ""  # one line of news for the status text (a refused setting, ...)
+        self.clients = clients
         self.handles: list[Any] = []
         add = self._keep
 
@@ -92,6 +97,12 @@ class Panel:
             reset.on_click(lambda _: send(("reset", None)))
             picker = add(gui.add_dropdown("scene", scenes, initial_value=current_scene))
             picker.on_update(lambda event: on_scene(event.target.value))
+        if arm:
+            with gui.add_folder("Arm") as folder:
+                self.handles.append(folder)
+                recover = add(gui.add_button("recover arm",
+                                             hint="the arm's error recovery after a reflex"))  # fmt: skip
+                recover.on_click(lambda _: send(("recover", None)))
         with gui.add_folder("Parameters", expand_by_default=False) as folder:
             self.handles.append(folder)
             for field, label, low, high, step in SLIDERS:
@@ -193,6 +204,8 @@ class Panel:
             f"tool {lag * 1e3:.0f} mm from the proxy {' '.join(flags)}",
             leader_status(s, self.leader),
             perception_status(s),
+            *([arm_status(s)] if s["arm"] >= 0.0 else []),
+            *([pages_status(self.clients())] if self.clients is not None else []),
             *([f"**{self.notice}**"] if self.notice else []),
         ])  # fmt: skip
 
@@ -210,6 +223,23 @@ def perception_status(status: dict[str, float]) -> str:
     counts = [f"{int(status[k])} {k}" for k in ("tracked", "coasting", "lost") if status[k]]
     return f"perception camera {status['camera_hz']:.0f} Hz" + (": " + ", ".join(counts)
                                                                  if counts else "")  # fmt: skip
+
+
+def arm_status(status: dict[str, float]) -> str:
+    """The status panel's arm line, e.g. `arm ok: 500 Hz, latency 2.0 / 2.1 ms, ...`."""
+    state = ("ok", "**STOPPED** (reflex): recover arm to go on", "**LOST**: no connection")
+    line = f"arm {state[int(status['arm'])]}"
+    if status["arm"] == 0.0:
+        line += (f": commands {status['arm_hz']:.0f} Hz, latency {status['arm_latency_ms']:.1f} "
+                 f"ms median / {status['arm_latency_p99_ms']:.1f} ms p99, state age "
+                 f"{status['arm_age_ms']:.0f} ms")  # fmt: skip
+    return line
+
+
+def pages_status(clients: list[int]) -> str:
+    """Who else can drive the arm: the pages connected to this server."""
+    return f"**{len(clients)} page{'' if len(clients) == 1 else 's'} connected** (ids " + \
+        ", ".join(map(str, clients)) + "): each one can drive the arm"  # fmt: skip
 
 
 def leader_status(status: dict[str, float], leader: str) -> str:

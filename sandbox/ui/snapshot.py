@@ -35,6 +35,11 @@ STATUS_FIELDS = (
     "tracked",  # in the camera's newest frame: balls seen,
     "coasting",  # ... unseen for a moment (extrapolated),
     "lost",  # ... unseen for longer (held where last seen)
+    "arm",  # a real arm's link: -1 none (a simulated robot), 0 ok, 1 stopped (reflex), 2 lost
+    "arm_hz",  # its measured command rate [Hz]
+    "arm_latency_ms",  # median command-to-state latency [ms]
+    "arm_latency_p99_ms",  # its 99th percentile [ms]
+    "arm_age_ms",  # age of the arm's newest state [ms]
 )
 VECTORS = ("p_reference", "p_proxy", "p_tool", "u_nominal", "u_safe", "f_feedback")
 PER_BOUNDARY = ("cx", "cy", "cz", "radius", "confidence", "delta_h", "interaction", "e2", "h_tilde")

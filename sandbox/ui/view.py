@@ -89,7 +89,7 @@ class SceneView:
         api.add_grid("/ground", width=1.6, height=1.6, cell_size=0.1, section_size=0.5,
                      position=(0.4, 0.0, 0.0))  # fmt: skip
         self.links: dict[int, viser.FrameHandle] = {}
-        if scene.robot == "panda":
+        if scene.robot in ("panda", "franka"):  # a Franka drawn with the Panda's meshes
             for row, path, transform in panda_visuals():
                 if row not in self.links:
                     self.links[row] = api.add_frame(f"/panda/link{row}", show_axes=False)
