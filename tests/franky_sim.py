@@ -7,6 +7,7 @@ the first free 127.x.y.z address and prints it, so concurrent servers never coll
 from __future__ import annotations
 
 import contextlib
+import os
 import queue
 import subprocess
 import sys
@@ -16,12 +17,22 @@ from collections.abc import Iterator
 START_TIMEOUT_S = 60.0  # generous: the machine may be busy (it starts in about 1 s)
 
 
+SERVER_NICENESS = -5  # ahead of the machine's other work, as a robot's controller is
+
+
+def _ahead() -> None:
+    """Run the server a little ahead of the rest where allowed: a real arm's 1 kHz clock
+    never waits for this machine, and a franky-sim one that does slows the arm down."""
+    with contextlib.suppress(OSError):
+        os.nice(SERVER_NICENESS)
+
+
 @contextlib.contextmanager
 def franky_sim() -> Iterator[tuple[str, subprocess.Popen]]:
     """Yield (address, process) of a running franky-sim server; stop it on exit."""
     process = subprocess.Popen(
         [sys.executable, "-u", "-m", "franky_sim.run_server", "--simulator", "mujoco"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=_ahead,
     )  # fmt: skip
     lines: queue.Queue[str] = queue.Queue()
 

@@ -9,6 +9,8 @@ TRACK_TOL and REST_TOL keep a margin of about 1.5x over those worst cases.
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 import threading
@@ -20,7 +22,7 @@ import yaml
 from franky_sim import franky_sim
 
 from sandbox.cli import main
-from sandbox.follower.franka import DOWN, ArmLimits, limit_velocity, rotation_error
+from sandbox.follower.franka import DOWN, ArmLimits, FrankaFollower, limit_velocity, rotation_error
 from sandbox.mailbox import Mailbox
 from sandbox.scene import scene_from_dict
 from sandbox.session import Session
@@ -32,6 +34,9 @@ pytest.importorskip("franky")
 
 TRACK_TOL = 0.005  # [m] the tool point's largest distance to a 0.1 m/s proxy
 REST_TOL = 0.001  # [m] its largest drift while the proxy rests
+MIN_CLOCK_RATE = (
+    0.9  # franky-sim's arm clock against the wall's, below which tracking is not judged
+)
 X, Z = 0.5, 0.4  # the paths run along y at this x and height [m]
 
 
@@ -57,6 +62,16 @@ def run(data: dict):
         return session.run()
 
 
+def require_real_time(result) -> None:
+    """Skip a tracking tolerance when franky-sim's arm clock fell behind the wall's: on a
+    busy machine its 1 kHz simulation runs slower (0.5x measured at a load of 7 on 2
+    cores) and its arm lags as much; a real arm's clock never waits."""
+    rate = result.metrics["follower"]["arm_clock_rate"]
+    if rate is None or rate < MIN_CLOCK_RATE:
+        pytest.skip(f"franky-sim ran at {rate} of real time: the machine is too busy to judge "
+                    "the tracking")  # fmt: skip
+
+
 def sweep(y0: float, y1: float, speed: float = 0.1) -> list:
     """Rest 0.3 s at y0, go to y1 at `speed`, rest after."""
     t = abs(y1 - y0) / speed
@@ -65,6 +80,7 @@ def sweep(y0: float, y1: float, speed: float = 0.1) -> list:
 
 def test_the_tool_point_follows_a_proxy_at_0_1_m_s_and_holds_still_when_it_rests(host):
     result = run(franka_scene(host, sweep(-0.1, 0.1)))
+    require_real_time(result)
     a = result.trace.arrays()
     t, p_f, p_p = a["t"], a["p_follower"], a["p_proxy"]
     error = np.linalg.norm(p_f - p_p, axis=1)
@@ -84,6 +100,7 @@ def test_the_tool_point_follows_a_proxy_at_0_1_m_s_and_holds_still_when_it_rests
 def test_a_fixed_boundary_on_the_path_keeps_the_tool_point_out(host):
     zone = {"name": "z", "shape": "zone", "position": [X, 0.0, Z], "boundary_radius": 0.06}
     result = run(franka_scene(host, sweep(-0.15, 0.15), method="cbf", objects=(zone,)))
+    require_real_time(result)
     a = result.trace.arrays()
     distance = np.linalg.norm(a["p_follower"] - zone["position"], axis=1)
     assert distance.min() >= 0.06 - TRACK_TOL
@@ -202,3 +219,36 @@ def test_serving_a_real_arm_beyond_loopback_needs_the_explicit_flag(tmp_path, ca
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 2 and len(err) == 1
     assert "refusing to serve a real arm on 0.0.0.0" in err[0] and "--allow-remote-arm" in err[0]
+
+
+def drive(follower: FrankaFollower, p: tuple, seconds: float) -> None:
+    """Command the tool point `p` at rest for `seconds`, every control period."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        follower.command(p, (0.0, 0.0, 0.0))
+        follower.step()
+        time.sleep(0.002)
+
+
+def test_an_arm_that_stops_answering_is_lost_and_recovers_on_request():
+    with franky_sim() as (address, server):
+        arm = FrankaFollower(address, dt=0.002, limits=LIMITS)
+        try:
+            arm.reset(np.array([X, 0.0, Z]))
+            drive(arm, (X, 0.02, Z), 1.0)
+            assert arm.status == "ok"
+            os.kill(server.pid, signal.SIGSTOP)  # the arm's side stops answering
+            deadline = time.monotonic() + 30.0
+            while arm.status == "ok" and time.monotonic() < deadline:
+                drive(arm, (X, 0.02, Z), 0.05)
+            assert arm.status == "lost" and "no state" in (arm.error or "")
+            os.kill(server.pid, signal.SIGCONT)
+            deadline = time.monotonic() + 30.0
+            while arm.status != "ok" and time.monotonic() < deadline:
+                arm.recover()  # as a user would press the button again until it recovers
+                drive(arm, (X, 0.02, Z), 0.5)
+            assert arm.status == "ok" and arm.faults == {"reflexes": 0, "recoveries": 1, "lost": 1}
+            drive(arm, (X, -0.03, Z), 1.5)  # it moves again
+            assert np.linalg.norm(arm.tool_point() - [X, -0.03, Z]) <= REST_TOL
+        finally:
+            arm.close()

@@ -12,6 +12,7 @@ position feedback,
 
     v = v_p + gain (p_p - p_f),
 
+the feedback no faster than the arm can brake from to stop on the proxy (`approach_speed`),
 each motion lasting `MOTION_MS`, so an arm whose link thread stalls comes to rest by itself.
 The orientation is held pointing down (tool z along world -z) by an angular-velocity
 feedback. In the `direct` framework the safe acceleration is integrated into the velocity
@@ -73,12 +74,20 @@ class ArmLimits:
     gain: float  # [1/s]
 
 
+def approach_speed(distance: np.ndarray | float, limits: ArmLimits) -> np.ndarray:
+    """The fastest approach to a point `distance` [m] away that can still stop on it:
+    `gain` times the distance, and no more than braking at half `max_acceleration` allows
+    (the other half is left to the arm's lag)."""
+    d = np.maximum(distance, 0.0)
+    return np.minimum(limits.gain * d, np.sqrt(limits.max_acceleration * d))
+
+
 def limit_velocity(
     v: np.ndarray, p_f: np.ndarray, v_last: np.ndarray, elapsed: float, limits: ArmLimits
 ) -> np.ndarray:
-    """The velocity to send: toward a face of the box no faster than `gain` times the
-    distance to it (none on or past it: the arm comes to a face without overshoot), speed and
-    acceleration clipped.
+    """The velocity to send: toward a face of the box no faster than `approach_speed` of
+    the distance to it (none on or past it: the arm comes to a face without overshoot), speed
+    and acceleration clipped.
 
     Args:
         v: (3,) the velocity asked for [m/s].
@@ -87,8 +96,8 @@ def limit_velocity(
         elapsed: Time since it was sent [s].
         limits: The arm's limits.
     """
-    v = np.clip(v, -limits.gain * np.maximum(p_f - limits.low, 0.0),
-                limits.gain * np.maximum(limits.high - p_f, 0.0))  # fmt: skip
+    v = np.clip(v, -approach_speed(p_f - limits.low, limits),
+                approach_speed(limits.high - p_f, limits))  # fmt: skip
     speed = float(np.linalg.norm(v))
     if speed > limits.max_speed:
         v *= limits.max_speed / speed
@@ -163,6 +172,7 @@ class FrankaFollower:
         self._gripper_request: bool | None = None
         # latest state: (p (3,), v (3,), q (7,), read time, id of the last command sent)
         self._arm_time = -1.0
+        self._clock: deque[tuple[float, float]] = deque(maxlen=WINDOW)  # (wall, arm) [s]
         self._rotation = DOWN
         self._state = (np.zeros(3), np.zeros(3), np.zeros(7), time.monotonic(), 0)
         self._state = self._read_state(0)
@@ -200,6 +210,8 @@ class FrankaFollower:
         arm_time = state.time.to_sec()
         now = time.monotonic()
         fresh = now if arm_time != self._arm_time else self._state[3]
+        if arm_time != self._arm_time:
+            self._clock.append((now, arm_time))
         self._arm_time = arm_time
         return (pose[:3, 3].copy(), np.array(velocity, dtype=float),
                 np.array(state.q, dtype=float), fresh, sent)  # fmt: skip
@@ -228,21 +240,24 @@ class FrankaFollower:
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name=f"franka {self.host}", daemon=True)
         self._thread.start()
-        # the pose motion ends near the point: track it until the arm rests on it
+        # the pose motion ends near the point: track it until the arm rests on it (after a
+        # control exception on the way, recovering: nobody is driving the arm yet)
         deadline = time.monotonic() + SETTLE_TIMEOUT_S
-        while time.monotonic() < deadline and self.status == "ok":
-            self.command(target.tolist(), (0.0, 0.0, 0.0))
-            p_f, v_f = self._state[0], self._state[1]
-            if np.linalg.norm(p_f - target) < SETTLED_M and np.linalg.norm(v_f) < SETTLED_M:
-                break
+        while time.monotonic() < deadline:
+            if self.status == "stopped":
+                self.recover()
+            elif self.status == "ok":
+                self.command(target.tolist(), (0.0, 0.0, 0.0))
+                p_f, v_f = self._state[0], self._state[1]
+                if np.linalg.norm(p_f - target) < SETTLED_M and np.linalg.norm(v_f) < SETTLED_M:
+                    break
             time.sleep(self.dt)
         if self.status != "ok":
-            raise ArmError(
-                f"franka at {self.host}: {self.status} at the start point ({self.error})"
-            )
-        self._handoffs.clear()
+            raise ArmError(f"franka at {self.host}: {self.status} at the start point ({self.error})")
+        self._handoffs.clear()  # a run's statistics start here
         self._latencies.clear()
         self._sends.clear()
+        self.faults = dict.fromkeys(self.faults, 0)
 
     # --- the loop side: never blocks ----------------------------------------------------------
 
@@ -304,10 +319,15 @@ class FrankaFollower:
             else 0.0
         )
         latencies = np.array(self._latencies) * 1e3
+        clock = list(self._clock)
+        wall = clock[-1][0] - clock[0][0] if len(clock) > 1 else 0.0
         return {
             "status": self.status,
             "error": self.error,
             "command_rate_hz": float(rate),
+            # the arm's clock against the wall's: 1 for a real arm; a franky-sim server on
+            # a busy machine runs slower, and its arm follows as much later
+            "arm_clock_rate": float((clock[-1][1] - clock[0][1]) / wall) if wall > 0.0 else None,
             "latency_ms": {
                 "median": float(np.median(latencies)) if len(latencies) else None,
                 "p99": float(np.percentile(latencies, 99)) if len(latencies) else None,
@@ -408,8 +428,11 @@ class FrankaFollower:
         kind, values = command[0], np.array(command[1])
         if kind == "velocity":
             return values
-        p = np.clip(values[:3], self.limits.low, self.limits.high)
-        return values[3:] + self.limits.gain * (p - p_f)
+        error = np.clip(values[:3], self.limits.low, self.limits.high) - p_f
+        distance = float(np.linalg.norm(error))
+        if distance < 1e-12:
+            return values[3:]
+        return values[3:] + error * (float(approach_speed(distance, self.limits)) / distance)
 
     def _move_gripper(self, closed: bool) -> None:
         if self._gripper is None:
