@@ -55,8 +55,10 @@ def summary(metrics: dict) -> str:
                       if v is not None)  # fmt: skip
     if clear:
         lines.append(f"  min clearance: {clear}")
+    collisions = metrics["collisions"]
     lines.append(
-        f"  obstacle collisions: {metrics['collisions']}, boundary violations: "
+        f"  obstacle collisions: {'not judged' if collisions is None else collisions}, "
+        f"boundary violations: "
         f"{metrics['boundary_violations']} ticks, solver fallbacks: {metrics['qp_failures']}"
     )
     margin = metrics["min_boundary_margin_m"]

@@ -1,9 +1,12 @@
 """`robot: franka` against a franky-sim server on 127.0.0.1: tracking and holding in free
 space, a fixed boundary and an IA-ACBF hold, the arm's limits, a server killed mid-run.
 
-Tolerances: on this (shared, noisy) machine the tool point followed a 0.1 m/s proxy within
-2.6-3.5 mm at worst over ten runs (median error 0.5-1.7 mm) and rested within 0.05 mm;
-TRACK_TOL and REST_TOL keep a margin of about 1.5x over those worst cases.
+Tolerances, measured on this shared 2-core machine (load 4-7): where franky-sim's arm clock
+kept up with the wall's to 0.83 or better, the tool point followed a 0.1 m/s proxy within
+2.2-3.2 mm at worst (0.4-1.1 mm median while moving) and drifted 0.004-0.02 mm while the proxy
+rested. TRACK_TOL (5 mm) and REST_TOL (1 mm) keep a margin of 1.5x and 50x over those. With the
+simulation's clock at 0.6 of the wall's the worst error was 5.8-6.3 mm, at 0.36 it was 38 mm:
+the tracking tests skip below MIN_CLOCK_RATE, where they would measure the machine.
 """
 
 from __future__ import annotations
@@ -252,3 +255,25 @@ def test_an_arm_that_stops_answering_is_lost_and_recovers_on_request():
             assert np.linalg.norm(arm.tool_point() - [X, -0.03, Z]) <= REST_TOL
         finally:
             arm.close()
+
+
+def test_ctrl_c_stops_the_arm_and_leaves_it_to_the_next_client(tmp_path):
+    import franky
+
+    with franky_sim() as (address, _):
+        scene = franka_scene(address, [(0.0, [X, -0.1, Z]), (30.0, [X, 0.1, Z])])
+        (tmp_path / "arm.yaml").write_text(yaml.safe_dump(scene))
+        run_ = subprocess.Popen(
+            [sys.executable, "-m", "sandbox", "run", str(tmp_path / "arm.yaml"),
+             "--out", str(tmp_path / "out")],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        threading.Timer(8.0, run_.send_signal, (signal.SIGINT,)).start()  # while it moves
+        _, stderr = run_.communicate(timeout=120)
+        assert run_.returncode == 130 and stderr.strip() == "interrupted", stderr
+        robot = franky.Robot(address, realtime_config=franky.RealtimeConfig.Ignore)
+        assert not robot.is_in_control  # no motion left running
+        y0 = robot.current_pose.end_effector_pose.translation[1]
+        assert -0.1 < y0 < 0.1  # it had moved along the path
+        time.sleep(0.5)  # not driven: the tool point stays where the run left it
+        assert abs(robot.current_pose.end_effector_pose.translation[1] - y0) < REST_TOL

@@ -172,7 +172,8 @@ class FrankaFollower:
         self._gripper_request: bool | None = None
         # latest state: (p (3,), v (3,), q (7,), read time, id of the last command sent)
         self._arm_time = -1.0
-        self._clock: deque[tuple[float, float]] = deque(maxlen=WINDOW)  # (wall, arm) [s]
+        # (wall, arm) clocks [s] when the run started and now; None: not yet
+        self._clock: tuple[tuple[float, float] | None, tuple[float, float] | None] = (None, None)
         self._rotation = DOWN
         self._state = (np.zeros(3), np.zeros(3), np.zeros(7), time.monotonic(), 0)
         self._state = self._read_state(0)
@@ -211,7 +212,7 @@ class FrankaFollower:
         now = time.monotonic()
         fresh = now if arm_time != self._arm_time else self._state[3]
         if arm_time != self._arm_time:
-            self._clock.append((now, arm_time))
+            self._clock = (self._clock[0] or (now, arm_time), (now, arm_time))
         self._arm_time = arm_time
         return (pose[:3, 3].copy(), np.array(velocity, dtype=float),
                 np.array(state.q, dtype=float), fresh, sent)  # fmt: skip
@@ -253,11 +254,14 @@ class FrankaFollower:
                     break
             time.sleep(self.dt)
         if self.status != "ok":
-            raise ArmError(f"franka at {self.host}: {self.status} at the start point ({self.error})")
+            raise ArmError(
+                f"franka at {self.host}: {self.status} at the start point ({self.error})"
+            )
         self._handoffs.clear()  # a run's statistics start here
         self._latencies.clear()
         self._sends.clear()
         self.faults = dict.fromkeys(self.faults, 0)
+        self._clock = (None, None)
 
     # --- the loop side: never blocks ----------------------------------------------------------
 
@@ -319,15 +323,17 @@ class FrankaFollower:
             else 0.0
         )
         latencies = np.array(self._latencies) * 1e3
-        clock = list(self._clock)
-        wall = clock[-1][0] - clock[0][0] if len(clock) > 1 else 0.0
+        first, last = self._clock
+        wall = last[0] - first[0] if first is not None and last is not None else 0.0
         return {
             "status": self.status,
             "error": self.error,
             "command_rate_hz": float(rate),
-            # the arm's clock against the wall's: 1 for a real arm; a franky-sim server on
-            # a busy machine runs slower, and its arm follows as much later
-            "arm_clock_rate": float((clock[-1][1] - clock[0][1]) / wall) if wall > 0.0 else None,
+            # the arm's clock against the wall's since the run started: 1 for a real arm; a
+            # franky-sim server on a busy machine runs slower, and its arm follows as much later
+            "arm_clock_rate": float((last[1] - first[1]) / wall)
+            if first is not None and last is not None and wall > 0.0
+            else None,
             "latency_ms": {
                 "median": float(np.median(latencies)) if len(latencies) else None,
                 "p99": float(np.percentile(latencies, 99)) if len(latencies) else None,
