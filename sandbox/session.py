@@ -282,10 +282,13 @@ def _device(scene: Scene, spec: SerialLeaderSpec | HaptionLeaderSpec, start: np.
 
 
 def build_follower(scene: Scene) -> tuple[Follower, World | None]:
-    """The scene's robot (and, for the Panda, the PyBullet world it lives in).
+    """The scene's robot (and, for the Panda, the PyBullet world it lives in; a real arm,
+    `franka`, has none).
 
     Raises:
-        SceneError: A Panda scene whose leader leaves the arm's reach.
+        SceneError: A Panda scene whose leader leaves the arm's reach; a Franka workspace
+            that is no box.
+        SandboxError: A Franka that does not answer, or franky not installed.
     """
     spec = scene.follower
     if isinstance(spec, PandaFollowerSpec):

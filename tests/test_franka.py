@@ -277,3 +277,22 @@ def test_ctrl_c_stops_the_arm_and_leaves_it_to_the_next_client(tmp_path):
         assert -0.1 < y0 < 0.1  # it had moved along the path
         time.sleep(0.5)  # not driven: the tool point stays where the run left it
         assert abs(robot.current_pose.end_effector_pose.translation[1] - y0) < REST_TOL
+
+
+def test_the_direct_framework_drives_the_arm_to_the_reference_and_the_gripper_closes(host):
+    data = franka_scene(host, sweep(-0.05, 0.05), duration=3.5)
+    data["safety"]["framework"] = "direct"
+    data["leader"]["gripper"] = [{"t": 0.5, "action": "close"}]
+    with Session.from_scene(scene_from_dict(data, "franka.yaml")) as session:
+        result = session.run()
+        arm = session.follower
+        assert isinstance(arm, FrankaFollower)
+        deadline = time.monotonic() + 30.0  # the fingers move at 0.05 m/s
+        while (arm.gripper_width() or 0.0) > 0.005 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert arm.gripper_width() is not None and arm.gripper_width() <= 0.005
+    assert result.metrics["follower"]["status"] == "ok"
+    require_real_time(result)
+    p_f = result.trace.arrays()["p_follower"]
+    assert np.linalg.norm(p_f[-1] - [X, 0.05, Z]) <= TRACK_TOL  # at the reference's end
+    assert p_f[:, 1].max() - p_f[:, 1].min() > 0.09

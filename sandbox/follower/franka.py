@@ -15,8 +15,9 @@ position feedback,
 the feedback no faster than the arm can brake from to stop on the proxy (`approach_speed`),
 each motion lasting `MOTION_MS`, so an arm whose link thread stalls comes to rest by itself.
 The orientation is held pointing down (tool z along world -z) by an angular-velocity
-feedback. In the `direct` framework the safe acceleration is integrated into the velocity
-sent.
+feedback. In the `direct` framework the velocity sent is the measured one plus the safe
+acceleration times the arm's velocity lag (a first-order model of the arm: it neither winds
+up nor needs the proxy).
 
 Limits applied before anything is sent (all below Franka's 1.7 m/s and 13 m/s^2): the
 proxy's target is clamped into the workspace box and the velocity toward a face is at most
@@ -43,6 +44,7 @@ import numpy as np
 
 from sandbox.errors import SandboxError
 
+VELOCITY_LAG_S = 0.02  # the arm's velocity follows the one sent about this late [s]
 MOTION_MS = 30  # each velocity motion lasts this long unless the next one preempts it [ms]
 LOST_S = 0.5  # no fresh arm state for this long: the arm is lost [s]
 ROTATION_GAIN = 5.0  # angular velocity per radian of orientation error [1/s]
@@ -122,7 +124,7 @@ def rotation_error(rotation: np.ndarray) -> np.ndarray:
 
 
 def _quaternion_xyzw(rotation: np.ndarray) -> np.ndarray:
-    """(4,) unit quaternion [x, y, z, w] of a rotation matrix whose trace is not -1 ... or is."""
+    """(4,) unit quaternion [x, y, z, w] of a rotation matrix (franky's `Affine` order)."""
     m = rotation
     w = math.sqrt(max(0.0, 1.0 + m[0, 0] + m[1, 1] + m[2, 2])) / 2.0
     x = math.copysign(
@@ -161,7 +163,7 @@ class FrankaFollower:
         self._franky: Any = franky
         self.host, self.dt, self.limits = host, dt, limits
         self._robot = self._connect()
-        self._gripper: Any = None
+        self._gripper = self._open_gripper()
         self.gripper_closed = False
         # (kind, values, command id, hand-off time): kind "track" (p, v) or "velocity" (v)
         self._command: tuple[str, tuple[float, ...], int, float] | None = None
@@ -177,7 +179,6 @@ class FrankaFollower:
         self._rotation = DOWN
         self._state = (np.zeros(3), np.zeros(3), np.zeros(7), time.monotonic(), 0)
         self._state = self._read_state(0)
-        self._v_direct: np.ndarray | None = None
         self._handoffs: deque[tuple[int, float]] = deque(maxlen=WINDOW)
         self._latencies: deque[float] = deque(maxlen=WINDOW)
         self._sends: deque[float] = deque(maxlen=WINDOW)
@@ -236,7 +237,6 @@ class FrankaFollower:
         except Exception as e:
             raise ArmError(f"franka at {self.host}: cannot move to the start point ({e})") from e
         self._command = None
-        self._v_direct = None
         self.status, self.error = "ok", None
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name=f"franka {self.host}", daemon=True)
@@ -276,11 +276,11 @@ class FrankaFollower:
         self._post("track", (*p_target, *v_target))
 
     def command_acceleration(self, a_tool: np.ndarray) -> None:
-        """Integrate the safe acceleration into the velocity sent (the direct framework)."""
-        if self._v_direct is None:
-            self._v_direct = self._state[1].copy()
-        self._v_direct = self._v_direct + np.asarray(a_tool, dtype=float) * self.dt
-        self._post("velocity", tuple(self._v_direct.tolist()))
+        """The direct framework: the velocity that gives the arm the safe acceleration, its
+        velocity following the one sent with a lag of about `VELOCITY_LAG_S`:
+        v = v_f + VELOCITY_LAG_S a."""
+        v = self._state[1] + VELOCITY_LAG_S * np.asarray(a_tool, dtype=float)
+        self._post("velocity", tuple(v.tolist()))
 
     def set_gripper(self, closed: bool) -> None:
         self.gripper_closed = closed
@@ -440,10 +440,22 @@ class FrankaFollower:
             return values[3:]
         return values[3:] + error * (float(approach_speed(distance, self.limits)) / distance)
 
+    def _open_gripper(self) -> Any:
+        """franky's `Gripper` at the arm's address, or None for an arm without one."""
+        try:
+            return self._franky.Gripper(self.host)
+        except Exception:  # no gripper server: the arm has no hand
+            return None
+
     def _move_gripper(self, closed: bool) -> None:
-        if self._gripper is None:
-            self._gripper = self._franky.Gripper(self.host)
-        self._gripper.move_async(0.0 if closed else GRIPPER_OPEN_M, GRIPPER_SPEED)
+        """Start the fingers moving (franky's asynchronous move: it never waits)."""
+        if self._gripper is not None:
+            self._gripper.move_async(0.0 if closed else GRIPPER_OPEN_M, GRIPPER_SPEED)
+
+    def gripper_width(self) -> float | None:
+        """The fingers' separation [m] (a blocking read: not for the loop), None without
+        a gripper."""
+        return None if self._gripper is None else float(self._gripper.width)
 
     def _try_recover(self) -> None:
         franky = self._franky
@@ -452,12 +464,12 @@ class FrankaFollower:
                 self._robot.recover_from_errors()
             except franky.NetworkException:
                 self._robot = self._connect()
-                self._gripper = None
+                self._gripper = self._open_gripper()
             self._state = self._read_state(self._state[4])
         except Exception as e:
             self.error = f"recovery failed ({e})"
             return
-        self._command, self._v_direct = None, None
+        self._command = None
         self.faults["recoveries"] += 1
         self.status, self.error = "ok", None
 
