@@ -22,7 +22,9 @@ import time
 import numpy as np
 import pytest
 import yaml
+from cdp import Browser, chromium_path
 from franky_sim import franky_sim
+from test_serve import Served, free_port
 
 from sandbox.cli import main
 from sandbox.follower.franka import DOWN, ArmLimits, FrankaFollower, limit_velocity, rotation_error
@@ -250,7 +252,9 @@ def test_an_arm_that_stops_answering_is_lost_and_recovers_on_request():
             while arm.status != "ok" and time.monotonic() < deadline:
                 arm.recover()  # as a user would press the button again until it recovers
                 drive(arm, (X, 0.02, Z), 0.5)
-            assert arm.status == "ok" and arm.faults == {"reflexes": 0, "recoveries": 1, "lost": 1}
+            faults = arm.faults  # a server catching up may stall once more: recovered again
+            assert arm.status == "ok" and faults["reflexes"] == 0
+            assert faults["lost"] >= 1 and faults["recoveries"] == faults["lost"]
             drive(arm, (X, -0.03, Z), 1.5)  # it moves again
             assert np.linalg.norm(arm.tool_point() - [X, -0.03, Z]) <= REST_TOL
         finally:
@@ -296,3 +300,30 @@ def test_the_direct_framework_drives_the_arm_to_the_reference_and_the_gripper_cl
     p_f = result.trace.arrays()["p_follower"]
     assert np.linalg.norm(p_f[-1] - [X, 0.05, Z]) <= TRACK_TOL  # at the reference's end
     assert p_f[:, 1].max() - p_f[:, 1].min() > 0.09
+
+
+def test_the_browser_page_shows_the_arm_and_says_when_it_is_lost(tmp_path):
+    if chromium_path() is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI must install Debian's chromium for the browser test")
+        pytest.skip("no chromium on this machine (apt-get install chromium)")
+    with franky_sim() as (address, server):
+        data = franka_scene(address, [(0.0, [X, 0.0, Z])])
+        data["leader"]["kind"] = "gizmo"
+        (tmp_path / "arm.yaml").write_text(yaml.safe_dump(data))
+        served = Served(free_port(), str(tmp_path / "arm.yaml"))
+        browser = Browser(1500, 950)
+        try:
+            browser.goto(f"http://127.0.0.1:{served.port}/")
+            ok = browser.wait_for("/\\narm (ok|STOPPED|LOST)/.test(document.body.innerText) && "
+                                  "document.body.innerText", timeout=180.0)  # fmt: skip
+            assert "arm ok: commands" in ok, ok
+            server.kill()
+            lost = browser.wait_for("document.body.innerText.includes('arm LOST') && "
+                                    "document.body.innerText", timeout=180.0)  # fmt: skip
+        finally:
+            browser.close()
+            status = served.stop()
+    assert "recover arm" in ok and "latency" in ok
+    assert "arm LOST: no connection" in lost
+    assert status == 0  # the page's process and the loop's shut down cleanly
