@@ -32,6 +32,7 @@ recovery (reconnecting when the connection was closed). A network error or no fr
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -54,6 +55,8 @@ SETTLE_TIMEOUT_S = 5.0  # longest wait for it [s]
 RESET_SPEED = 0.1  # relative dynamics factor of the move to the start point [-]
 GRIPPER_OPEN_M = 0.08  # finger separation when open [m]
 GRIPPER_SPEED = 0.05  # [m/s]
+PLANNER_FAILED = "Motion planner failed"  # franky's RuntimeError when Ruckig fails on a motion
+MAX_REPLANS = 3  # planner failures in a row that stop the follower
 WINDOW = 500  # commands the rate and latency statistics look back over
 #: Rotation of the tool pointing down: 180 degrees about world x (tool z along world -z).
 DOWN = np.diag([1.0, -1.0, -1.0])
@@ -184,7 +187,8 @@ class FrankaFollower:
         self._sends: deque[float] = deque(maxlen=WINDOW)
         self.status = "ok"  # ok | stopped (a reflex, a control exception) | lost
         self.error: str | None = None  # why the arm stopped, while it is stopped
-        self.faults = {"reflexes": 0, "recoveries": 0, "lost": 0}
+        self.faults = {"reflexes": 0, "recoveries": 0, "lost": 0, "replans": 0}
+        self._replans = 0  # planner failures since the last motion sent
         self._thread: threading.Thread | None = None
 
     # --- set-up ------------------------------------------------------------------------------
@@ -375,11 +379,9 @@ class FrankaFollower:
             self._wake.set()
             thread.join(timeout=3.0)
         self._thread = None
-        try:
+        with contextlib.suppress(Exception):  # an arm already stopped or gone: nothing to stop
             self._robot.stop()
             self._robot.join_motion(timeout=2.0)
-        except Exception:  # an arm already stopped or gone: nothing left to stop
-            pass
 
     def _fail(self, status: str, message: str) -> None:
         if status == "lost":
@@ -418,6 +420,7 @@ class FrankaFollower:
                     )  # fmt: skip
                     v_last, t_last, sent = v, now, command[2]
                     self._sends.append(now)
+                    self._replans = 0
                 self._state = self._read_state(sent)
                 request = self._gripper_request
                 if request is not None:
@@ -426,7 +429,23 @@ class FrankaFollower:
             except franky.NetworkException as e:
                 self._fail("lost", f"connection lost ({e})")
             except Exception as e:  # franky's ControlException, CommandException, ...
+                if self._replan(e):
+                    continue
                 self._fail("stopped", f"{type(e).__name__}: {e}")
+
+    def _replan(self, error: Exception) -> bool:
+        """Whether `error` is franky's motion planner failing on one motion (Ruckig, on the
+        arm's measured state; seen once in a few runs against a busy franky-sim), recovered
+        from here: the arm held still for that motion. A few in a row stop the follower."""
+        if not (isinstance(error, RuntimeError) and PLANNER_FAILED in str(error)):
+            return False
+        if self._replans >= MAX_REPLANS:
+            return False
+        self._replans += 1
+        self.faults["replans"] += 1
+        with contextlib.suppress(Exception):  # the arm gone as well: the next read says so
+            self._robot.recover_from_errors()
+        return True
 
     def _velocity(
         self, command: tuple[str, tuple[float, ...], int, float], p_f: np.ndarray
