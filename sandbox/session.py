@@ -308,7 +308,10 @@ def build_follower(scene: Scene) -> tuple[Follower, World | None]:
         limits = ArmLimits(low=spec.workspace_low, high=spec.workspace_high,
                            max_speed=spec.max_speed, max_acceleration=spec.max_acceleration,
                            gain=spec.gain)  # fmt: skip
-        return FrankaFollower(spec.host, dt=scene.dt, limits=limits), None
+        try:
+            return FrankaFollower(spec.host, dt=scene.dt, limits=limits), None
+        except SandboxError as e:  # the arm does not answer: name the file it came from
+            raise SandboxError(f"{scene.source}: {e}") from e
     from sandbox.follower.point import PointFollower
 
     assert isinstance(spec, Point2DFollowerSpec)  # the scene's robot picks its spec

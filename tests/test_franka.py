@@ -329,3 +329,12 @@ def test_the_browser_page_shows_the_arm_and_says_when_it_is_lost(tmp_path):
     assert "recover arm" in ok and "latency" in ok
     assert "arm LOST: no connection" in lost
     assert status == 0  # the page's process and the loop's shut down cleanly
+
+
+def test_an_arm_that_does_not_answer_exits_2_naming_the_file_and_key(tmp_path, capsys):
+    scene = franka_scene("127.255.255.254", sweep(0.0, 0.1))  # nothing listens there
+    (tmp_path / "arm.yaml").write_text(yaml.safe_dump(scene))
+    status = main(["run", str(tmp_path / "arm.yaml"), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1, err
+    assert err[0].startswith(f"error: {tmp_path / 'arm.yaml'}: follower.host: no Franka answers")
