@@ -313,7 +313,9 @@ def test_the_browser_page_shows_the_arm_and_says_when_it_is_lost(tmp_path):
         data = franka_scene(address, [(0.0, [X, 0.0, Z])])
         data["leader"]["kind"] = "gizmo"
         (tmp_path / "arm.yaml").write_text(yaml.safe_dump(data))
-        served = Served(free_port(), str(tmp_path / "arm.yaml"))
+        # served to every interface, as the explicit flag allows: the page lists who is on it
+        served = Served(free_port(), str(tmp_path / "arm.yaml"), "--host", "0.0.0.0",
+                        "--allow-remote-arm")  # fmt: skip
         browser = Browser(1500, 950)
         try:
             browser.goto(f"http://127.0.0.1:{served.port}/")
@@ -327,6 +329,7 @@ def test_the_browser_page_shows_the_arm_and_says_when_it_is_lost(tmp_path):
             browser.close()
             status = served.stop()
     assert "recover arm" in ok and "latency" in ok
+    assert "1 page connected" in ok
     assert "arm LOST: no connection" in lost
     assert status == 0  # the page's process and the loop's shut down cleanly
 
