@@ -40,9 +40,8 @@ pytest.importorskip("franky")
 
 TRACK_TOL = 0.005  # [m] the tool point's largest distance to a 0.1 m/s proxy
 REST_TOL = 0.001  # [m] its largest drift while the proxy rests
-MIN_CLOCK_RATE = (
-    0.9  # franky-sim's arm clock against the wall's, below which tracking is not judged
-)
+#: franky-sim's arm clock against the wall's, below which the tracking is not judged
+MIN_CLOCK_RATE = 0.8
 X, Z = 0.5, 0.4  # the paths run along y at this x and height [m]
 
 
