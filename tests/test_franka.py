@@ -3,9 +3,9 @@ space, a fixed boundary and an IA-ACBF hold, the arm's limits, a server killed m
 
 Tolerances, measured on this shared 2-core machine (load 3-7, docs/franka.md): where
 franky-sim's arm clock kept up with the wall's to 0.83 or better, the tool point followed a
-0.1 m/s proxy within 2.2-2.5 mm at worst (0.4-0.6 mm median while moving) and drifted
-0.004-0.005 mm while the proxy rested; TRACK_TOL (5 mm) and REST_TOL (1 mm) keep a margin of
-2x and 100x over those. With the simulation's clock at 0.63-0.69 of the wall's the worst
+0.1 m/s proxy within 2.1-2.9 mm at worst over 6 runs (0.4-0.6 mm median while moving) and
+drifted 0.004-0.005 mm while the proxy rested; TRACK_TOL (5 mm) and REST_TOL (1 mm) keep a
+margin of 1.7x and 100x over those. With the simulation's clock at 0.63-0.69 of the wall's the worst
 error was 3.2-6.1 mm, at 0.36 it was 38 mm: the tracking tolerance is judged only from
 MIN_CLOCK_RATE up, below it the test would measure the machine.
 """
