@@ -49,6 +49,9 @@ def _parser() -> argparse.ArgumentParser:
     serve.add_argument("--host", default="127.0.0.1",
                        help="interface to bind (default 127.0.0.1: this machine only)")  # fmt: skip
     serve.add_argument("--port", type=int, default=8080)
+    serve.add_argument("--allow-remote-arm", action="store_true",
+                       help="serve a real arm (robot: franka) on a host other than loopback: "
+                       "anyone who opens the page can drive it")  # fmt: skip
     serve.add_argument("--record", metavar="FILE", default=None,
                        help="record every tick to FILE (MCAP), from the start to Ctrl-C")  # fmt: skip
     serve.add_argument("--set", dest="overrides", action="append", default=[],
@@ -194,6 +197,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         record=args.record,
         overrides=args.overrides,
         replay=args.replay,
+        remote_arm=args.allow_remote_arm,
     )
     return 0
 
@@ -216,7 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return COMMANDS[args.command](args)
     except SandboxError as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
+        return e.exit_status
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -10,6 +10,7 @@ browser tab only slows this process, never the loop.
 from __future__ import annotations
 
 import contextlib
+import ipaddress
 import multiprocessing as mp
 import os
 import queue
@@ -52,11 +53,19 @@ class SandboxApp:
             time it is opened, not to the other scenes of the picker.
         pin_loop: Keep a core for the loop process (`sandbox.pacing.loop_cpus`) where there
             are two or more; False: let the OS place every process (to compare).
+        remote_arm: The user allows a real arm (`robot: franka`) to be driven from a page
+            served beyond this machine (`--allow-remote-arm`); without it such a scene is
+            refused on any host but loopback.
+
+    Raises:
+        SandboxError: An invalid scene, or a real arm's scene served beyond loopback without
+            `remote_arm`.
     """
 
     def __init__(self, scene_path: Path, scenes_dir: Path, *, host: str, port: int,
                  record: str | None = None, overrides: Sequence[str] = (),
-                 pin_loop: bool = True) -> None:  # fmt: skip
+                 pin_loop: bool = True, remote_arm: bool = False) -> None:  # fmt: skip
+        self.host, self.remote_arm = host, remote_arm
         self.scenes = {p.name: p for p in sorted(scenes_dir.glob("*.yaml"))}
         self.scene_path = scene_path
         self._first, self._overrides = scene_path.resolve(), tuple(overrides)
@@ -103,6 +112,12 @@ class SandboxApp:
     def _load(self, path: Path) -> Scene:
         scene = load_scene(path, self._overrides if path.resolve() == self._first else ())
         check_scene(scene)
+        if scene.robot == "franka" and not loopback(self.host) and not self.remote_arm:
+            raise SandboxError(
+                f"{path}: robot: franka: refusing to serve a real arm on {self.host}, where "
+                "anyone who opens the page can drive it; serve it on 127.0.0.1, or pass "
+                "--allow-remote-arm to allow it"
+            )
         return scene
 
     def _build(self) -> None:
@@ -129,6 +144,8 @@ class SandboxApp:
             tremor_mm=scene.leader.operator.tremor_mm,
             on_objects=self._show_objects if self.view.object_gizmos else None,
             allowed=self.control.allowed, camera=scene.perception.source == "camera",
+            arm=scene.robot == "franka",
+            clients=self._clients if scene.robot == "franka" and not loopback(self.host) else None,
         )  # fmt: skip
         self._send_gizmo()
 
@@ -168,6 +185,10 @@ class SandboxApp:
         self.view.show_object_gizmos(shown, self.last_snapshot)
         if not shown:
             self.commands.put(("release", None))
+
+    def _clients(self) -> list[int]:
+        assert self.server is not None
+        return sorted(self.server.get_clients())
 
     def _send_gizmo(self) -> None:
         assert self.view is not None
@@ -252,9 +273,19 @@ class SandboxApp:
             pin(self._affinity)
 
 
+def loopback(host: str) -> bool:
+    """Whether `host` is this machine only (localhost, 127.x.y.z, ::1)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a name: not known to stay on this machine
+        return False
+
+
 def serve(scene_path: str | Path | None, *, scenes_dir: Path, host: str = "127.0.0.1",
           port: int = 8080, record: str | None = None, overrides: Sequence[str] = (),
-          replay: str | None = None) -> None:  # fmt: skip
+          replay: str | None = None, remote_arm: bool = False) -> None:  # fmt: skip
     """Open the sandbox page on http://host:port and run until Ctrl-C.
 
     Args:
@@ -278,7 +309,7 @@ def serve(scene_path: str | Path | None, *, scenes_dir: Path, host: str = "127.0
         app = ReplayApp(*source, host=host, port=port)
     else:
         app = SandboxApp(Path(scene_path or DEFAULT_SCENE), scenes_dir, host=host, port=port,
-                         record=record, overrides=overrides)  # fmt: skip
+                         record=record, overrides=overrides, remote_arm=remote_arm)  # fmt: skip
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops as cleanly as Ctrl-C
     try:
         assert app.server is not None  # SandboxApp raises when the server does not start

@@ -59,6 +59,9 @@ class Panel:
         allowed: Whether a change from this tab id may reach the loop (`sandbox.ui.tabs`);
             a refused change is put back.
         camera: Show the camera's image with its detections (`perception.source: camera`).
+        arm: The scene drives a real arm: a recover button, and its link's status line.
+        clients: With a real arm served beyond this machine: the pages connected now (ids),
+            shown in the status so that everyone sees who else can drive the arm.
     """
 
     def __init__(
@@ -68,6 +71,7 @@ class Panel:
         on_scene: Callable[[str], None], leader: str = "gizmo", tremor_mm: float = 0.0,
         on_objects: Callable[[bool], None] | None = None,
         allowed: Callable[[int | None], bool] = lambda _: True, camera: bool = False,
+        arm: bool = False, clients: Callable[[], list[int]] | None = None,
     ) -> None:  # fmt: skip
         gui = server.gui
         self.names = names
@@ -75,6 +79,7 @@ class Panel:
         self.send = send
         self.config = config
         self.notice = ""  # one line of news for the status text (a refused setting, ...)
+        self.clients = clients
         self.handles: list[Any] = []
         self.allowed = allowed
         add = self._keep
@@ -105,6 +110,12 @@ class Panel:
                 movers = add(gui.add_checkbox("move objects", False,
                                               hint="A gizmo on every object: drag it"))  # fmt: skip
                 on(movers, lambda event: on_objects(bool(event.target.value)))
+        if arm:
+            with gui.add_folder("Arm") as folder:
+                self.handles.append(folder)
+                recover = add(gui.add_button("recover arm",
+                                             hint="the arm's error recovery after a reflex"))  # fmt: skip
+                on(recover, lambda _: send(("recover", None)), click=True)
         with gui.add_folder("Parameters", expand_by_default=False) as folder:
             self.handles.append(folder)
             for field, label, low, high, step in SLIDERS:
@@ -229,6 +240,8 @@ class Panel:
             f"tool {lag * 1e3:.0f} mm from the proxy {' '.join(flags)}",
             leader_status(s, self.leader),
             perception_status(s),
+            *([arm_status(s)] if s["arm"] >= 0.0 else []),
+            *([pages_status(self.clients())] if self.clients is not None else []),
             *([f"**{self.notice}**"] if self.notice else []),
         ])  # fmt: skip
 
@@ -246,6 +259,23 @@ def perception_status(status: dict[str, float]) -> str:
     counts = [f"{int(status[k])} {k}" for k in ("tracked", "coasting", "lost") if status[k]]
     return f"perception camera {status['camera_hz']:.0f} Hz" + (": " + ", ".join(counts)
                                                                  if counts else "")  # fmt: skip
+
+
+def arm_status(status: dict[str, float]) -> str:
+    """The status panel's arm line, e.g. `arm ok: 500 Hz, latency 2.0 / 2.1 ms, ...`."""
+    state = ("ok", "**STOPPED** (reflex): recover arm to go on", "**LOST**: no connection")
+    line = f"arm {state[int(status['arm'])]}"
+    if status["arm"] == 0.0:
+        line += (f": commands {status['arm_hz']:.0f} Hz, latency {status['arm_latency_ms']:.1f} "
+                 f"ms median / {status['arm_latency_p99_ms']:.1f} ms p99, state age "
+                 f"{status['arm_age_ms']:.0f} ms")  # fmt: skip
+    return line
+
+
+def pages_status(clients: list[int]) -> str:
+    """Who else can drive the arm: the pages connected to this server."""
+    return f"**{len(clients)} page{'' if len(clients) == 1 else 's'} connected** (ids " + \
+        ", ".join(map(str, clients)) + "): each one can drive the arm"  # fmt: skip
 
 
 def leader_status(status: dict[str, float], leader: str) -> str:
