@@ -23,7 +23,6 @@ import time
 import numpy as np
 import pytest
 import yaml
-from cdp import Browser, chromium_path
 from franky_sim import franky_sim
 from test_serve import Served, free_port
 
@@ -32,6 +31,7 @@ from sandbox.follower.franka import DOWN, ArmLimits, FrankaFollower, limit_veloc
 from sandbox.mailbox import Mailbox
 from sandbox.scene import scene_from_dict
 from sandbox.session import Session
+from sandbox.ui.chromium import Browser, chromium_path
 from sandbox.ui.engine import Engine
 from sandbox.ui.panel import arm_status
 from sandbox.ui.snapshot import SnapshotLayout

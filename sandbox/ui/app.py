@@ -52,7 +52,8 @@ class SandboxApp:
         overrides: `--set` overrides (KEY=VALUE) of the first scene; they apply to it each
             time it is opened, not to the other scenes of the picker.
         pin_loop: Keep a core for the loop process (`sandbox.pacing.loop_cpus`) where there
-            are two or more; False: let the OS place every process (to compare).
+            are two or more (not for a real arm's scene); False: let the OS place every
+            process (to compare).
         remote_arm: The user allows a real arm (`robot: franka`) to be driven from a page
             served beyond this machine (`--allow-remote-arm`); without it such a scene is
             refused on any host but loopback.
@@ -80,8 +81,10 @@ class SandboxApp:
         # Not a daemon: the loop process starts the perception process of a scene with
         # `perception.source: camera`, and daemons may not have children. `close` stops it.
         # The loop keeps a core to itself where there are two (`sandbox.pacing`); this
-        # process, its viser threads and the browser it serves keep to the others.
-        cpus = self.cpus = loop_cpus() if pin_loop else None
+        # process, its viser threads and the browser it serves keep to the others. Not with a
+        # real arm: the arm's link thread and libfranka's own run beside the loop.
+        keep_core = pin_loop and self.scene.robot != "franka"
+        cpus = self.cpus = loop_cpus() if keep_core else None
         self._affinity = os.sched_getaffinity(0) if cpus is not None else None
         self.process = ctx.Process(
             target=run_engine, name="sandbox-loop", daemon=False,
