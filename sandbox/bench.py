@@ -302,14 +302,15 @@ def format_tick(result: dict) -> str:
 
 
 def bench_serve(*, seconds: float = 30.0, port: int = 0, browser: bool = False,
-                pin: bool = True) -> dict:  # fmt: skip
+                pin: bool = True, realtime: bool = True) -> dict:  # fmt: skip
     """The loop's timing with the viser server running and one websocket client watching.
 
     The client is a `ViewerProbe` (viser's own protocol, like a browser tab); it drags the
     gizmo round a 5 cm circle at 30 Hz so the robot, and so the page, keep moving. With
     `browser`, a headless Chromium page (`sandbox.ui.chromium`, software rendering) shows the
     page as well, kept off the loop's core when `pin`. `pin`: the loop keeps a core
-    (`SandboxApp(pin_loop=...)`).
+    (`SandboxApp(pin_loop=...)`); `realtime`: it asks for a real-time priority (as root it
+    gets one; False measures what a user without the privilege gets).
 
     Returns:
         The share of ticks on time (started within one period of their deadline), the tick
@@ -327,7 +328,8 @@ def bench_serve(*, seconds: float = 30.0, port: int = 0, browser: bool = False,
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
-    app = SandboxApp(DEFAULT_SCENE, SCENES_DIR, host="127.0.0.1", port=port, pin_loop=pin)
+    app = SandboxApp(DEFAULT_SCENE, SCENES_DIR, host="127.0.0.1", port=port, pin_loop=pin,
+                     realtime=realtime)  # fmt: skip
     viewer = threading.Thread(target=app.serve_forever, name="viewer", daemon=True)
     viewer.start()
     probe = page = None
@@ -341,6 +343,16 @@ def bench_serve(*, seconds: float = 30.0, port: int = 0, browser: bool = False,
             page.goto(f"http://127.0.0.1:{port}")
             page.wait_for("document.querySelectorAll('canvas').length > 0")
         probe = ViewerProbe(f"ws://127.0.0.1:{port}")
+        if page is not None:  # the page connected first and drives: the probe takes over
+            from sandbox.ui.tabs import DRIVING, WATCHING
+
+            deadline = time.monotonic() + 30.0
+            while not any(t in (DRIVING, WATCHING) for t in probe.texts()):
+                if time.monotonic() > deadline:
+                    raise SandboxError("bench serve: the probe never learnt its tab's role")
+                time.sleep(0.05)
+            if WATCHING in probe.texts():
+                probe.set_gui("take control", True)
         start = app.last_snapshot.status
         center = np.array([0.45, 0.0, 0.25])
         p99s, t0 = [], time.monotonic()
@@ -367,6 +379,7 @@ def bench_serve(*, seconds: float = 30.0, port: int = 0, browser: bool = False,
         "seconds": seconds,
         "browser": browser,
         "pinned": app.cpus is not None,
+        "realtime": realtime,
         "ticks": int(ticks),
         "on_time_share": 1.0 - late / max(ticks, 1),
         "tick_p99_us": {"median": float(np.median(p99s)), "max": float(np.max(p99s))},
@@ -380,7 +393,8 @@ def format_serve(result: dict) -> str:
     return "\n".join([
         f"serve: {result['seconds']:.0f} s with the viser server and one websocket client"
         + (", a Chromium page attached" if result["browser"] else "")
-        + ("; the loop on a core of its own" if result["pinned"] else "; no pinning"),
+        + ("; the loop on a core of its own" if result["pinned"] else "; no pinning")
+        + ("" if result["realtime"] else "; no real-time priority"),
         f"  ticks on time {result['on_time_share']:.2%} of {result['ticks']} (target 99.9%)",
         f"  tick median {result['tick_median_us']:.0f} us; p99 per second: median "
         f"{p99['median']:.0f} us, worst {p99['max']:.0f} us",

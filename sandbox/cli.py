@@ -81,6 +81,8 @@ def _parser() -> argparse.ArgumentParser:
                        help="serve: a headless Chromium page attached too (Debian's chromium)")  # fmt: skip
     bench.add_argument("--no-pin", dest="pin", action="store_false",
                        help="serve: no core kept for the loop (to compare)")  # fmt: skip
+    bench.add_argument("--no-realtime", dest="realtime", action="store_false",
+                       help="serve: the loop without a real-time priority, as without root")  # fmt: skip
     bench.add_argument("--seconds", type=float, default=30.0,
                        help="serve: how long to measure (default 30 s)")  # fmt: skip
 
@@ -152,7 +154,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         results["tick"] = bench.bench_tick()
     if args.which in ("serve", "all"):
         results["serve"] = bench.bench_serve(seconds=args.seconds, browser=args.browser,
-                                             pin=args.pin)  # fmt: skip
+                                             pin=args.pin, realtime=args.realtime)  # fmt: skip
     if args.which in ("sweep", "all"):
         results["sweep"] = bench.bench_sweep()
     if args.json:

@@ -54,6 +54,8 @@ class SandboxApp:
         pin_loop: Keep a core for the loop process (`sandbox.pacing.loop_cpus`) where there
             are two or more (not for a real arm's scene); False: let the OS place every
             process (to compare).
+        realtime: The loop asks for a real-time priority where the OS grants it; False: it
+            runs as any process does (to measure a machine without the privilege).
         remote_arm: The user allows a real arm (`robot: franka`) to be driven from a page
             served beyond this machine (`--allow-remote-arm`); without it such a scene is
             refused on any host but loopback.
@@ -65,7 +67,8 @@ class SandboxApp:
 
     def __init__(self, scene_path: Path, scenes_dir: Path, *, host: str, port: int,
                  record: str | None = None, overrides: Sequence[str] = (),
-                 pin_loop: bool = True, remote_arm: bool = False) -> None:  # fmt: skip
+                 pin_loop: bool = True, remote_arm: bool = False,
+                 realtime: bool = True) -> None:  # fmt: skip
         self.host, self.remote_arm = host, remote_arm
         self.scenes = {p.name: p for p in sorted(scenes_dir.glob("*.yaml"))}
         self.scene_path = scene_path
@@ -90,7 +93,7 @@ class SandboxApp:
             target=run_engine, name="sandbox-loop", daemon=False,
             args=(str(scene_path), self.gizmo_box, self.snapshot_box, self.commands,
                   self.stop_event, self.errors, record, self._overrides),
-            kwargs={"camera_view": self.camera_box, "cpus": cpus},
+            kwargs={"camera_view": self.camera_box, "cpus": cpus, "realtime": realtime},
         )  # fmt: skip
         self.generation = 1
         self.gripper_closed = False

@@ -259,7 +259,8 @@ class Engine:
 def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: Any,
                stop: Any, errors: Any, record: str | None = None,
                overrides: Sequence[str] = (), camera_view: Mailbox | None = None,
-               cpus: tuple[int, frozenset[int]] | None = None) -> None:  # fmt: skip
+               cpus: tuple[int, frozenset[int]] | None = None,
+               realtime: bool = True) -> None:  # fmt: skip
     """Entry point of the loop process: run the scene until `stop` is set.
 
     Args:
@@ -277,12 +278,14 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
         camera_view: Mailbox for the camera's annotated frames, to the viewer.
         cpus: (the loop's CPU, the others) from `pacing.loop_cpus`: this process keeps to
             the first, the processes it starts (the camera's) to the others; None: no pinning.
+        realtime: Ask for a real-time priority (`_raise_priority`); False: as any process.
     """
     if cpus is not None:
         loop_cpu, others = cpus
         pin({loop_cpu})
         os.environ[OFF_LOOP_ENV] = ",".join(map(str, sorted(others)))
-    _raise_priority()
+    if realtime:
+        _raise_priority()
     generation = 1
     engine = None
     first = Path(scene_path).resolve()
