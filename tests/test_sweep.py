@@ -144,7 +144,7 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes(tmp_path):
         time.sleep(0.05)
     os.killpg(process.pid, signal.SIGINT)  # Ctrl-C, as a terminal sends it to the group
     _, stderr = process.communicate(timeout=60)
-    assert process.returncode == 130 and "Traceback" not in stderr
+    assert process.returncode == 130 and "Traceback" not in stderr, stderr
     kept = rows(runs)
     assert 2 <= len(kept) < 12
     resumed = sandbox("sweep", str(spec), "--workers", "2", "--resume", "--out", str(out))

@@ -37,7 +37,9 @@ class Browser:
 
     Args:
         width, height: The page's size [px].
-        cpus: Keep the browser's processes to these CPUs (`sandbox.pacing`); None: anywhere.
+        cpus: Keep the browser's processes to these CPUs (`sandbox.pacing`); None: any CPU
+            of the machine, whatever the launching thread is kept to (a `SandboxApp` in the
+            same process keeps its thread off the loop's core).
     """
 
     def __init__(self, width: int = 1500, height: int = 950,
@@ -50,7 +52,7 @@ class Browser:
             [path, *CHROMIUM_FLAGS, f"--user-data-dir={self.profile.name}",
              f"--window-size={width},{height}", "--remote-debugging-port=0", "about:blank"],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-            preexec_fn=None if cpus is None else (lambda: os.sched_setaffinity(0, cpus)),
+            preexec_fn=lambda: os.sched_setaffinity(0, cpus or range(os.cpu_count() or 1)),
         )  # fmt: skip
         port, stderr = None, self.process.stderr
         assert stderr is not None
