@@ -128,7 +128,9 @@ def test_a_sweep_is_deterministic_over_worker_counts_and_reruns_alone(tmp_path):
 
 
 def test_an_interrupted_sweep_keeps_its_rows_and_resumes(tmp_path):
-    spec = setup(tmp_path, runs=3, duration=2.0)
+    # runs long enough (10 s simulated, ~0.2 s each) that the interrupt lands before the
+    # last: with 2 s runs, a quiet machine finished all 12 before Ctrl-C reached the sweep
+    spec = setup(tmp_path, runs=3, duration=10.0)
     out = tmp_path / "out"
     done = sandbox("sweep", str(spec), "--workers", "2", "--out", str(tmp_path / "full"))
     assert done.returncode == 0, done.stderr

@@ -151,6 +151,7 @@ class ReplayPanel(Panel):
                  on_seek: Callable[[float], None]) -> None:  # fmt: skip
         gui = server.gui
         self.names, self.leader, self.notice = names, "replay", ""
+        self.clients = None  # no arm is driven from a recording
         self.playback = playback
         self.handles: list[Any] = []
         add = self._keep
