@@ -27,7 +27,14 @@ from franky_sim import franky_sim
 from test_serve import Served, free_port
 
 from sandbox.cli import main
-from sandbox.follower.franka import DOWN, ArmLimits, FrankaFollower, limit_velocity, rotation_error
+from sandbox.follower.franka import (
+    DOWN,
+    ArmLimits,
+    FrankaFollower,
+    keep_scheduling,
+    limit_velocity,
+    rotation_error,
+)
 from sandbox.mailbox import Mailbox
 from sandbox.scene import scene_from_dict
 from sandbox.session import Session
@@ -276,7 +283,8 @@ def test_ctrl_c_stops_the_arm_and_leaves_it_to_the_next_client(tmp_path):
         threading.Timer(8.0, run_.send_signal, (signal.SIGINT,)).start()  # while it moves
         _, stderr = run_.communicate(timeout=120)
         assert run_.returncode == 130 and stderr.strip() == "interrupted", stderr
-        robot = franky.Robot(address, realtime_config=franky.RealtimeConfig.Ignore)
+        with keep_scheduling():  # else this test process runs SCHED_FIFO 99 from here on
+            robot = franky.Robot(address, realtime_config=franky.RealtimeConfig.Ignore)
         assert not robot.is_in_control  # no motion left running
         y0 = robot.current_pose.end_effector_pose.translation[1]
         assert -0.1 < y0 < 0.1  # it had moved along the path

@@ -34,10 +34,11 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -60,6 +61,20 @@ MAX_REPLANS = 3  # planner failures in a row that stop the follower
 WINDOW = 500  # commands the rate and latency statistics look back over
 #: Rotation of the tool pointing down: 180 degrees about world x (tool z along world -z).
 DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+@contextlib.contextmanager
+def keep_scheduling() -> Iterator[None]:
+    """Around making a `franky.Robot`: libfranka raises the thread that makes one to
+    SCHED_FIFO 99 wherever the OS lets it (as root; `RealtimeConfig.Ignore` only keeps it
+    from failing where it may not). The thread, and every process it starts later, would
+    then run ahead of everything else on its core; this puts its scheduling back."""
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, policy, param)
 
 
 class ArmError(SandboxError):
@@ -196,7 +211,8 @@ class FrankaFollower:
     def _connect(self) -> Any:
         franky = self._franky
         try:
-            robot = franky.Robot(self.host, realtime_config=franky.RealtimeConfig.Ignore)
+            with keep_scheduling():
+                robot = franky.Robot(self.host, realtime_config=franky.RealtimeConfig.Ignore)
             robot.recover_from_errors()
         except Exception as e:  # franky raises its own classes, none derived from OSError
             raise SandboxError(
