@@ -18,10 +18,10 @@ changes in the next tick's centre second order in dt (a few micrometres).
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Sequence
 
+from sandbox.leader.scripted import interpolate
 from sandbox.scene import ObjectSpec
 
 #: Largest speed of a dragged object [m/s]; the barrier is tested up to this speed.
@@ -56,15 +56,7 @@ class ObjectPath:
 
     def at(self, j: int) -> Vec3:
         """The centre on tick j [m]."""
-        t, times, points = j * self.dt, self._t, self._p
-        if t <= times[0]:
-            return points[0]
-        if t >= times[-1]:
-            return points[-1]
-        i = bisect.bisect_right(times, t) - 1
-        s = (t - times[i]) / (times[i + 1] - times[i])
-        (ax, ay, az), (bx, by, bz) = points[i], points[i + 1]
-        return ax + s * (bx - ax), ay + s * (by - ay), az + s * (bz - az)
+        return interpolate(self._t, self._p, j * self.dt)
 
 
 class DragPath:

@@ -58,15 +58,7 @@ class ScriptedLeader:
 
     def position_tuple(self, t: float) -> tuple[float, float, float]:
         """The reference at time t as plain floats [m]."""
-        times, points = self._t, self._p
-        if t <= times[0]:
-            return points[0]
-        if t >= times[-1]:
-            return points[-1]
-        i = bisect.bisect_right(times, t) - 1
-        s = (t - times[i]) / (times[i + 1] - times[i])
-        (ax, ay, az), (bx, by, bz) = points[i], points[i + 1]
-        return ax + s * (bx - ax), ay + s * (by - ay), az + s * (bz - az)
+        return interpolate(self._t, self._p, t)
 
     def gripper_closed(self, t: float) -> bool:
         closed = False
@@ -80,3 +72,17 @@ class ScriptedLeader:
         # a tuple of floats, as the loop reads it (an array would be built and read back)
         return LeaderSample(position=self.position_tuple(t), gripper_closed=self.gripper_closed(t),
                             t=t)  # fmt: skip
+
+
+def interpolate(times: Sequence[float], points: Sequence[tuple[float, float, float]],
+                t: float) -> tuple[float, float, float]:  # fmt: skip
+    """The piecewise-linear path through `points` at `times` (strictly increasing) at time
+    t, held before the first and after the last; plain floats, cheap enough for the tick."""
+    if t <= times[0]:
+        return points[0]
+    if t >= times[-1]:
+        return points[-1]
+    i = bisect.bisect_right(times, t) - 1
+    s = (t - times[i]) / (times[i + 1] - times[i])
+    (ax, ay, az), (bx, by, bz) = points[i], points[i + 1]
+    return ax + s * (bx - ax), ay + s * (by - ay), az + s * (bz - az)
