@@ -24,9 +24,9 @@ allocation crosses its threshold, inside a tick, and a pass over a grown heap to
 from __future__ import annotations
 
 import gc
-import math
 import time
 from collections.abc import Callable, Sequence
+from math import isfinite
 
 import numpy as np
 
@@ -85,10 +85,6 @@ class QuietCollector:
         if self._count >= self.every:
             self._count = 0
             gc.collect()
-
-
-def _finite_number(value: object) -> bool:
-    return isinstance(value, int | float) and math.isfinite(value)
 
 
 class ControlLoop:
@@ -181,7 +177,12 @@ class ControlLoop:
             return self.p_reference
         p_r = sample.position
         values = p_r.tolist() if isinstance(p_r, np.ndarray) else p_r  # floats: ~10x cheaper
-        if len(values) != 3 or not all(map(_finite_number, values)):
+        try:
+            x, y, z = values
+            finite = isfinite(x) and isfinite(y) and isfinite(z)
+        except (TypeError, ValueError):  # not three numbers
+            finite = False
+        if not finite:
             self.rejected = True
             self.rejected_references += 1
             return self.p_reference

@@ -25,14 +25,19 @@ DT = 0.002
 
 
 class FaultyLeader:
-    """Moves along +x at 0.1 m/s; gives NaN, inf or a wrong shape at some ticks and is stale
-    (while still reporting a moving position) between 0.4 s and 0.8 s."""
+    """Moves along +x at 0.1 m/s; gives NaN, inf, a wrong shape or things that are not
+    numbers at some ticks and is stale (while still reporting a moving position) between
+    0.4 s and 0.8 s."""
 
-    BAD = {100: [math.nan, 0.0, 0.0], 101: [0.0, math.inf, 0.0], 150: [0.1, 0.0]}
+    BAD_ARRAYS = {100: [math.nan, 0.0, 0.0], 101: [0.0, math.inf, 0.0], 150: [0.1, 0.0]}
+    BAD_TUPLES = {120: ("0.1", 0.0, 0.0), 130: (0.0, None, 0.0), 140: (0.0, 0.0, 0.0, 0.0),
+                  141: (0.0, 1j, 0.0)}  # fmt: skip
 
     def sample(self, t: float) -> LeaderSample:
         k = round(t / DT)
-        position = np.array(self.BAD.get(k, [0.1 * t, 0.0, 0.0]), dtype=float)
+        if k in self.BAD_TUPLES:
+            return LeaderSample(position=self.BAD_TUPLES[k], t=t)  # type: ignore[arg-type]
+        position = np.array(self.BAD_ARRAYS.get(k, [0.1 * t, 0.0, 0.0]), dtype=float)
         return LeaderSample(position=position, gripper_closed=t > 0.5, stale=0.4 <= t < 0.8,
                             t=t)  # fmt: skip
 
@@ -60,8 +65,8 @@ def test_bad_references_are_rejected_and_counted_and_stale_ones_held():
     loop = loop_of(FaultyLeader())
     trace = loop.run(600)
     a = trace.arrays()
-    assert loop.rejected_references == 3
-    assert np.flatnonzero(a["rejected"]).tolist() == [100, 101, 150]
+    assert loop.rejected_references == 7
+    assert np.flatnonzero(a["rejected"]).tolist() == [100, 101, 120, 130, 140, 141, 150]
     assert np.all(np.isfinite(a["p_proxy"])) and a["qp_ok"].all()
     np.testing.assert_array_equal(a["p_reference"][100], a["p_reference"][99])  # held
     np.testing.assert_array_equal(a["p_reference"][150], a["p_reference"][149])
@@ -78,7 +83,7 @@ def test_bad_references_are_rejected_and_counted_and_stale_ones_held():
     metrics = compute_metrics(scene, trace, clearance={}, contact={}, wall_time_s=0.0,
                               leader_faults={"bad_checksum": 2})  # fmt: skip
     assert metrics["leader"] == {"kind": "gizmo", "stale_ticks": 200, "stale_episodes": 1,
-                                 "rejected_references": 3, "bad_checksum": 2}  # fmt: skip
+                                 "rejected_references": 7, "bad_checksum": 2}  # fmt: skip
 
 
 class ForceSink:

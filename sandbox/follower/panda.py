@@ -243,8 +243,8 @@ class PandaFollower:
         self._payload_body = None if payload is None else self._attach_payload(payload)
         self._gripper_closed = False
         self.set_gripper(closed=False)
-        self._q_target = HOME.tolist()  # q_p, 7 [rad]
-        self._qd_target = [0.0] * len(ARM_JOINTS)  # qdot_p, 7 [rad/s]
+        self._q_target: Sequence[float] = HOME.tolist()  # q_p, 7 [rad]
+        self._qd_target: Sequence[float] = [0.0] * len(ARM_JOINTS)  # qdot_p, 7 [rad/s]
         # Torque of `command_acceleration`, held over the period, 7 [N m]; None: joint PD.
         self._held_torque: list[float] | None = None
         self._jacobian_prev: np.ndarray | None = None  # (6, 7), for Jdot qdot
@@ -424,8 +424,8 @@ class PandaFollower:
         state = self._state_cache
         if state[0] != self._world.steps:  # -1 after a reset
             states = pybullet.getJointStates(self._body, JOINTS, physicsClientId=self._cid)
-            joints = [s[0] for s in states], [s[1] for s in states]
-            state = (self._world.steps, joints, self._chain.tool_state(*joints))
+            q, qd, _, _ = zip(*states, strict=True)  # positions, velocities, forces, torques
+            state = (self._world.steps, (q, qd), self._chain.tool_state(q, qd))
             self._state_cache = state
         return state
 
@@ -469,8 +469,8 @@ class PandaFollower:
                                self._qd_target, qd_all, bias, self._effort,
                                self._world.dt_physics)  # fmt: skip
 
-    def _joint_states(self) -> tuple[list[float], list[float]]:
-        """Positions and velocities of the 9 movable joints, as lists for PyBullet."""
+    def _joint_states(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Positions and velocities of the 9 movable joints."""
         return self._state()[1]
 
     def _attach_payload(self, payload: Payload) -> int:

@@ -70,8 +70,7 @@ class ScriptedLeader:
 
     def sample(self, t: float) -> LeaderSample:
         # a tuple of floats, as the loop reads it (an array would be built and read back)
-        return LeaderSample(position=self.position_tuple(t), gripper_closed=self.gripper_closed(t),
-                            t=t)  # fmt: skip
+        return LeaderSample(interpolate(self._t, self._p, t), self.gripper_closed(t), False, t)
 
 
 def interpolate(times: Sequence[float], points: Sequence[tuple[float, float, float]],
