@@ -3,7 +3,8 @@
 Both are optional: without a compiler the install goes on and the pure-Python code they
 transcribe runs instead (as it does, with them built, under SANDBOX_PURE_PYTHON=1).
 - `sandbox.safety._kernel`: the safety layer's tick (sandbox/safety/kernel.py, PyKernel).
-- `sandbox.follower._kernel`: the follower's kinematics and joint PD (sandbox/follower/kernel.py).
+- `sandbox.follower._kernel`: the follower's kinematics, dynamics and joint PD
+  (sandbox/follower/kernel.py).
 """
 
 from setuptools import Extension, setup
@@ -22,7 +23,9 @@ setup(
             ["sandbox/follower/_kernel.c"],
             depends=["sandbox/_floats.h"],
             optional=True,
-            extra_compile_args=["-O2"],
+            # -O3: the dynamics' 3-vector arithmetic runs in half the time of -O2's (same
+            # floats: no fast-math, no contraction, _floats.h)
+            extra_compile_args=["-O3"],
         ),
     ]
 )

@@ -125,7 +125,7 @@ typedef struct {
     double position[3], rotation[9], origin[MAX_JOINTS][3], z[MAX_JOINTS][3];
 } Frames;
 
-static void
+static inline void
 mat_mul(const double *a, const double *b, double *out)
 {
     double r[9];
@@ -135,7 +135,7 @@ mat_mul(const double *a, const double *b, double *out)
     memcpy(out, r, sizeof r);
 }
 
-static void
+static inline void
 mat_vec(const double *a, const double *v, double *out)
 {
     double r[3];
@@ -144,7 +144,7 @@ mat_vec(const double *a, const double *v, double *out)
     memcpy(out, r, sizeof r);
 }
 
-static void
+static inline void
 cross(const double *a, const double *b, double *out)
 {
     double r[3] = {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
@@ -441,6 +441,358 @@ static PyTypeObject ChainType = {
     .tp_getset = Chain_getset,
 };
 
+/* ---- Dynamics: PyDynamics's rigid-body dynamics ----------------------------------------- */
+
+typedef struct {
+    PyObject_HEAD
+    Py_ssize_t n;
+    int parent[MAX_JOINTS], prismatic[MAX_JOINTS];
+    /* rotation in the parent's frame: p_part + cos q q_part + sin q b_part (revolute) or
+     * p_part (prismatic); slide: the axis in the parent's frame */
+    double p_part[MAX_JOINTS][9], q_part[MAX_JOINTS][9], b_part[MAX_JOINTS][9];
+    double slide[MAX_JOINTS][3], translation[MAX_JOINTS][3], axis[MAX_JOINTS][3];
+    double mass[MAX_JOINTS], first_moment[MAX_JOINTS][3], inertia[MAX_JOINTS][9];
+    double gravity[3];
+} DynamicsObject;
+
+static inline void
+mat_t_vec(const double *a, const double *v, double *out)
+{
+    double r[3];
+    for (int i = 0; i < 3; i++)
+        r[i] = a[i] * v[0] + a[3 + i] * v[1] + a[6 + i] * v[2];
+    memcpy(out, r, sizeof r);
+}
+
+static inline void
+add3(const double *a, const double *b, double *out)
+{
+    for (int i = 0; i < 3; i++)
+        out[i] = a[i] + b[i];
+}
+
+static inline double
+dot3(const double *a, const double *b)
+{
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+/* _shifted_inertia: a body's first moment and inertia in the frame (rotation, r) is in. */
+static void
+shifted_inertia(const double *rotation, const double *r, double mass, const double *first_moment,
+                const double *inertia, double *moment_out, double *inertia_out)
+{
+    double h[3], turned[9];
+    mat_vec(rotation, first_moment, h);
+    mat_mul(rotation, inertia, turned);
+    double rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+    double rh = r[0] * h[0] + r[1] * h[1] + r[2] * h[2];
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b < 3; b++) {
+            double s = turned[3 * a] * rotation[3 * b] + turned[3 * a + 1] * rotation[3 * b + 1];
+            s += turned[3 * a + 2] * rotation[3 * b + 2];
+            if (a == b)
+                s += mass * rr + 2.0 * rh;
+            inertia_out[3 * a + b] = s - mass * r[a] * r[b] - r[a] * h[b] - h[a] * r[b];
+        }
+    for (int i = 0; i < 3; i++)
+        moment_out[i] = h[i] + mass * r[i];
+}
+
+/* PyDynamics._pose: body k's rotation and origin in its parent's frame. */
+static void
+dynamics_pose(const DynamicsObject *self, Py_ssize_t k, double q, double *rotation, double *origin)
+{
+    const double *t = self->translation[k];
+    if (self->prismatic[k]) {
+        const double *a = self->slide[k];
+        memcpy(rotation, self->p_part[k], 9 * sizeof(double));
+        for (int i = 0; i < 3; i++)
+            origin[i] = t[i] + q * a[i];
+        return;
+    }
+    double c = cos(q), s = sin(q);
+    const double *p = self->p_part[k], *qq = self->q_part[k], *b = self->b_part[k];
+    for (int i = 0; i < 9; i++)
+        rotation[i] = p[i] + c * qq[i] + s * b[i];
+    memcpy(origin, t, 3 * sizeof(double));
+}
+
+static int
+Dynamics_init(DynamicsObject *self, PyObject *args, PyObject *kwds)
+{
+    static char *keywords[] = {"bodies", "gravity", NULL};
+    static const char *shape = "a body is (parent, prismatic, rotation, translation, axis, mass, "
+                               "first_moment, inertia)";
+    PyObject *bodies, *gravity;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OO", keywords, &bodies, &gravity))
+        return -1;
+    if (read_doubles(gravity, 3, self->gravity, "gravity") < 0)
+        return -1;
+    PyObject *seq = PySequence_Fast(bodies, "bodies must be a sequence");
+    if (seq == NULL)
+        return -1;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    if (n > MAX_JOINTS) {
+        PyErr_Format(PyExc_ValueError, "a Dynamics has at most %d bodies, got %zd", MAX_JOINTS, n);
+        Py_DECREF(seq);
+        return -1;
+    }
+    for (Py_ssize_t k = 0; k < n; k++) {
+        PyObject *body = PySequence_Fast(PySequence_Fast_GET_ITEM(seq, k), shape);
+        double r0[9], skew[9];
+        const double *a = self->axis[k];
+        long parent = -2;
+        int prismatic = -1;
+        if (body != NULL && PySequence_Fast_GET_SIZE(body) == 8) {
+            PyObject **item = PySequence_Fast_ITEMS(body);
+            parent = PyLong_AsLong(item[0]);
+            prismatic = parent == -1 && PyErr_Occurred() ? -1 : PyObject_IsTrue(item[1]);
+            if (prismatic < 0 || read_doubles(item[2], 9, r0, "rotation") < 0
+                || read_doubles(item[3], 3, self->translation[k], "translation") < 0
+                || read_doubles(item[4], 3, self->axis[k], "axis") < 0
+                || (self->mass[k] = PyFloat_AsDouble(item[5]), self->mass[k] == -1.0 && PyErr_Occurred())
+                || read_doubles(item[6], 3, self->first_moment[k], "first_moment") < 0
+                || read_doubles(item[7], 9, self->inertia[k], "inertia") < 0)
+                prismatic = -1;
+        }
+        if (prismatic < 0) {
+            if (body != NULL && !PyErr_Occurred())
+                PyErr_SetString(PyExc_ValueError, shape);
+            Py_XDECREF(body);
+            Py_DECREF(seq);
+            return -1;
+        }
+        Py_DECREF(body);
+        if (parent < -1 || parent >= k) {
+            PyErr_Format(PyExc_ValueError,
+                         "body %zd's parent must be -1 or a body before it, got %ld", k, parent);
+            Py_DECREF(seq);
+            return -1;
+        }
+        self->parent[k] = (int)parent;
+        self->prismatic[k] = prismatic;
+        mat_vec(r0, a, self->slide[k]);
+        double p_part[9];
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++)
+                p_part[3 * i + j] = self->slide[k][i] * a[j];
+        double skew_values[9] = {0.0, -a[2], a[1], a[2], 0.0, -a[0], -a[1], a[0], 0.0};
+        memcpy(skew, skew_values, sizeof skew);
+        memcpy(self->p_part[k], prismatic ? r0 : p_part, sizeof p_part);
+        for (int i = 0; i < 9; i++)
+            self->q_part[k][i] = r0[i] - p_part[i];
+        mat_mul(r0, skew, self->b_part[k]);
+    }
+    Py_DECREF(seq);
+    self->n = n;
+    return 0;
+}
+
+PyDoc_STRVAR(bias_doc,
+"bias(q, qd)\n--\n\n"
+"Joint forces at zero acceleration, h(q, qdot), by recursive Newton-Euler: see\n"
+"sandbox.follower.kernel.PyDynamics.bias, which this transcribes.");
+
+static PyObject *
+Dynamics_bias(DynamicsObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    double q[MAX_JOINTS], qd[MAX_JOINTS], tau[MAX_JOINTS];
+    double rotation[MAX_JOINTS][9], origin[MAX_JOINTS][3];
+    double w[MAX_JOINTS][3], v[MAX_JOINTS][3], dw[MAX_JOINTS][3], dv[MAX_JOINTS][3];
+    double moment[MAX_JOINTS][3], force[MAX_JOINTS][3];
+    if (nargs != 2) {
+        PyErr_Format(PyExc_TypeError, "bias takes 2 arguments, got %zd", nargs);
+        return NULL;
+    }
+    if (read_leading_doubles(args[0], self->n, q, "q") < 0
+        || read_leading_doubles(args[1], self->n, qd, "qd") < 0)
+        return NULL;
+    const double zero[3] = {0.0, 0.0, 0.0};
+    const double base_dv[3] = {-self->gravity[0], -self->gravity[1], -self->gravity[2]};
+    for (Py_ssize_t k = 0; k < self->n; k++) {
+        const double *r = origin[k], *rot = rotation[k];
+        dynamics_pose(self, k, q[k], rotation[k], origin[k]);
+        int parent = self->parent[k];
+        const double *w0 = parent < 0 ? zero : w[parent], *v0 = parent < 0 ? zero : v[parent];
+        const double *dw0 = parent < 0 ? zero : dw[parent];
+        const double *dv0 = parent < 0 ? base_dv : dv[parent];
+        double t[3], rate[3];
+        mat_t_vec(rot, w0, w[k]);
+        cross(w0, r, t);
+        add3(v0, t, t);
+        mat_t_vec(rot, t, v[k]);
+        mat_t_vec(rot, dw0, dw[k]);
+        cross(dw0, r, t);
+        add3(dv0, t, t);
+        mat_t_vec(rot, t, dv[k]);
+        const double *a = self->axis[k];
+        for (int i = 0; i < 3; i++)
+            rate[i] = a[i] * qd[k];
+        if (self->prismatic[k]) {
+            add3(v[k], rate, v[k]);
+            cross(w[k], rate, t);
+            add3(dv[k], t, dv[k]);
+        }
+        else {
+            add3(w[k], rate, w[k]);
+            cross(w[k], rate, t);
+            add3(dw[k], t, dw[k]);
+            cross(v[k], rate, t);
+            add3(dv[k], t, dv[k]);
+        }
+        double m = self->mass[k];
+        const double *h = self->first_moment[k], *inertia = self->inertia[k];
+        double angular[3], linear[3], hw[3], u[3], x[3];
+        mat_vec(inertia, w[k], angular);
+        cross(h, v[k], t);
+        add3(angular, t, angular);
+        cross(h, w[k], hw);
+        for (int i = 0; i < 3; i++)
+            linear[i] = m * v[k][i] - hw[i];
+        mat_vec(inertia, dw[k], u);
+        cross(h, dv[k], t);
+        add3(u, t, u);
+        cross(w[k], angular, x);
+        cross(v[k], linear, t);
+        add3(x, t, x);
+        add3(u, x, moment[k]);
+        cross(h, dw[k], u);
+        cross(w[k], linear, x);
+        for (int i = 0; i < 3; i++)
+            force[k][i] = m * dv[k][i] - u[i] + x[i];
+    }
+    for (Py_ssize_t k = self->n - 1; k >= 0; k--) {
+        tau[k] = dot3(self->axis[k], self->prismatic[k] ? force[k] : moment[k]);
+        int parent = self->parent[k];
+        if (parent >= 0) {
+            double turned[3], t[3], u[3];
+            mat_vec(rotation[k], force[k], turned);
+            add3(force[parent], turned, force[parent]);
+            mat_vec(rotation[k], moment[k], t);
+            cross(origin[k], turned, u);
+            add3(t, u, t);
+            add3(moment[parent], t, moment[parent]);
+        }
+    }
+    return floats_of(tau, self->n, 1);
+}
+
+PyDoc_STRVAR(mass_matrix_doc,
+"mass_matrix(q)\n--\n\n"
+"The joint-space mass matrix M(q), n tuples of n, by the composite-rigid-body algorithm:\n"
+"see sandbox.follower.kernel.PyDynamics.mass_matrix, which this transcribes.");
+
+static PyObject *
+Dynamics_mass_matrix(DynamicsObject *self, PyObject *q_obj)
+{
+    Py_ssize_t n = self->n;
+    double q[MAX_JOINTS], rotation[MAX_JOINTS][9], origin[MAX_JOINTS][3];
+    double mass[MAX_JOINTS], moment[MAX_JOINTS][3], inertia[MAX_JOINTS][9];
+    double out[MAX_JOINTS][MAX_JOINTS];
+    if (read_leading_doubles(q_obj, n, q, "q") < 0)
+        return NULL;
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (Py_ssize_t j = 0; j < n; j++)
+            out[i][j] = 0.0; /* siblings' entries */
+    for (Py_ssize_t k = 0; k < n; k++)
+        dynamics_pose(self, k, q[k], rotation[k], origin[k]);
+    memcpy(mass, self->mass, sizeof mass);
+    memcpy(moment, self->first_moment, sizeof moment);
+    memcpy(inertia, self->inertia, sizeof inertia);
+    for (Py_ssize_t k = n - 1; k >= 0; k--) {
+        int parent = self->parent[k];
+        if (parent >= 0) {
+            double h[3], j[9];
+            shifted_inertia(rotation[k], origin[k], mass[k], moment[k], inertia[k], h, j);
+            mass[parent] += mass[k];
+            add3(moment[parent], h, moment[parent]);
+            for (int i = 0; i < 9; i++)
+                inertia[parent][i] = inertia[parent][i] + j[i];
+        }
+    }
+    for (Py_ssize_t k = 0; k < n; k++) {
+        const double *a = self->axis[k], *h = moment[k];
+        double m = mass[k], torque[3], force[3], t[3];
+        if (self->prismatic[k]) {
+            cross(h, a, torque);
+            for (int i = 0; i < 3; i++)
+                force[i] = m * a[i];
+        }
+        else {
+            mat_vec(inertia[k], a, torque);
+            cross(a, h, force);
+        }
+        out[k][k] = dot3(a, self->prismatic[k] ? force : torque);
+        Py_ssize_t body = k;
+        while (self->parent[body] >= 0) {
+            mat_vec(rotation[body], force, force);
+            mat_vec(rotation[body], torque, torque);
+            cross(origin[body], force, t);
+            add3(torque, t, torque);
+            body = self->parent[body];
+            out[k][body] = out[body][k]
+                = dot3(self->axis[body], self->prismatic[body] ? force : torque);
+        }
+    }
+    /* n rows, as tuples (allocated from their free list); M[i][j] and M[j][i] share a float */
+    PyObject *rows = PyTuple_New(n);
+    if (rows == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *row = PyTuple_New(n);
+        if (row == NULL) {
+            Py_DECREF(rows);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(rows, i, row);
+    }
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (Py_ssize_t j = 0; j <= i; j++) {
+            PyObject *item = PyFloat_FromDouble(out[i][j]);
+            if (item == NULL) {
+                Py_DECREF(rows);
+                return NULL;
+            }
+            PyTuple_SET_ITEM(PyTuple_GET_ITEM(rows, i), j, item);
+            if (j != i) {
+                Py_INCREF(item);
+                PyTuple_SET_ITEM(PyTuple_GET_ITEM(rows, j), i, item);
+            }
+        }
+    return rows;
+}
+
+static PyObject *
+Dynamics_get_n(DynamicsObject *self, void *Py_UNUSED(closure))
+{
+    return PyLong_FromSsize_t(self->n);
+}
+
+static PyMethodDef Dynamics_methods[] = {
+    {"bias", (PyCFunction)(void (*)(void))Dynamics_bias, METH_FASTCALL, bias_doc},
+    {"mass_matrix", (PyCFunction)Dynamics_mass_matrix, METH_O, mass_matrix_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyGetSetDef Dynamics_getset[] = {
+    {"n", (getter)Dynamics_get_n, NULL, "Number of bodies (joints).", NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+static PyTypeObject DynamicsType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "sandbox.follower._kernel.Dynamics",
+    .tp_doc = "Dynamics(bodies, gravity)\n--\n\nRigid-body dynamics of a tree of joints: see "
+              "sandbox.follower.kernel.PyDynamics, which this transcribes.",
+    .tp_basicsize = sizeof(DynamicsObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Dynamics_init,
+    .tp_methods = Dynamics_methods,
+    .tp_getset = Dynamics_getset,
+};
+
 static PyMethodDef methods[] = {
     {"stable_pd", (PyCFunction)(void (*)(void))stable_pd, METH_FASTCALL, stable_pd_doc},
     {NULL, NULL, 0, NULL},
@@ -449,12 +801,16 @@ static PyMethodDef methods[] = {
 static int
 module_exec(PyObject *mod)
 {
-    if (PyType_Ready(&ChainType) < 0)
-        return -1;
-    Py_INCREF(&ChainType);
-    if (PyModule_AddObject(mod, "Chain", (PyObject *)&ChainType) < 0) {
-        Py_DECREF(&ChainType);
-        return -1;
+    PyTypeObject *types[2] = {&ChainType, &DynamicsType};
+    const char *names[2] = {"Chain", "Dynamics"};
+    for (int i = 0; i < 2; i++) {
+        if (PyType_Ready(types[i]) < 0)
+            return -1;
+        Py_INCREF(types[i]);
+        if (PyModule_AddObject(mod, names[i], (PyObject *)types[i]) < 0) {
+            Py_DECREF(types[i]);
+            return -1;
+        }
     }
     return 0;
 }

@@ -46,9 +46,12 @@ import math
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Literal, Protocol, cast, overload
+from typing import TYPE_CHECKING, Literal, Protocol, cast, overload
 
 from sandbox._extensions import optional_extension
+
+if TYPE_CHECKING:
+    from sandbox._pybullet import BulletClient
 
 __all__ = ["KERNEL_AVAILABLE", "Chain", "Kinematics", "PyChain", "cholesky_solve", "load_chain",
            "py_stable_pd", "stable_pd"]  # fmt: skip
@@ -304,6 +307,230 @@ class PyChain:
         return out
 
 
+#: A body of `Dynamics`, one per joint (module docstring): (parent, prismatic, rotation,
+#: translation, axis, mass, first_moment, inertia). `parent` is the index of the parent
+#: body, -1 for the fixed base; (rotation, translation) the joint's frame in the parent's
+#: frame at zero displacement (row-major 3x3, 3 floats); `axis` the unit joint axis in the
+#: joint's frame, which is the body's; `mass` [kg], `first_moment` mass times the centre
+#: of mass [kg m] and `inertia` about the body frame's origin [kg m^2] (row-major 3x3),
+#: all in the body's frame.
+BodySpec = tuple[int, bool, _Floats, _Floats, _Floats, float, _Floats, _Floats]
+
+
+def _shifted_inertia(
+    rotation: Sequence[float], translation: Sequence[float], mass: float,
+    first_moment: Sequence[float], inertia: Sequence[float],
+) -> tuple[Vec3, Mat3]:  # fmt: skip
+    """First moment and inertia of a body in the frame (rotation, translation) is in.
+
+    With `h = R h_b` and `r` the translation: `h' = h + m r`,
+    `I' = R I_b R^T + (m r.r + 2 r.h) 1 - m r r^T - r h^T - h r^T` (parallel axes).
+    """
+    h = _mat_vec(rotation, first_moment)
+    turned = _mat_mul(rotation, inertia)
+    r = translation
+    rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+    rh = r[0] * h[0] + r[1] * h[1] + r[2] * h[2]
+    out = []
+    for a in range(3):
+        for b in range(3):
+            s = turned[3 * a] * rotation[3 * b] + turned[3 * a + 1] * rotation[3 * b + 1]
+            s += turned[3 * a + 2] * rotation[3 * b + 2]
+            if a == b:
+                s += mass * rr + 2.0 * rh
+            out.append(s - mass * r[a] * r[b] - r[a] * h[b] - h[a] * r[b])
+    moment = (h[0] + mass * r[0], h[1] + mass * r[1], h[2] + mass * r[2])
+    return moment, cast(Mat3, tuple(out))
+
+
+@overload
+def _floats(values: Sequence[float], n: Literal[3]) -> Vec3: ...
+@overload
+def _floats(values: Sequence[float], n: Literal[9]) -> Mat3: ...
+def _floats(values: Sequence[float], n: int) -> tuple[float, ...]:
+    """`values` as a tuple of n floats.
+
+    Raises:
+        ValueError: When there are not n of them.
+    """
+    out = tuple(map(float, values))
+    if len(out) != n:
+        raise ValueError(f"expected {n} numbers, got {len(out)}")
+    return out
+
+
+def _mat_t_vec(a: Sequence[float], v: Sequence[float]) -> Vec3:
+    """a^T v for a row-major 3x3 `a`: a parent frame's vector in a child's frame."""
+    return (a[0] * v[0] + a[3] * v[1] + a[6] * v[2],
+            a[1] * v[0] + a[4] * v[1] + a[7] * v[2],
+            a[2] * v[0] + a[5] * v[1] + a[8] * v[2])  # fmt: skip
+
+
+def _add(a: Sequence[float], b: Sequence[float]) -> Vec3:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _dot(a: Sequence[float], b: Sequence[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+class PyDynamics:
+    """Rigid-body dynamics of a tree of revolute and prismatic joints on a fixed base
+    (module docstring); pure Python.
+
+    Args:
+        bodies: One `BodySpec` per joint, in the joints' (the degrees of freedom's) order,
+            every parent before its children.
+        gravity: The gravitational acceleration in the base frame, 3 floats [m/s^2].
+    """
+
+    def __init__(self, bodies: Sequence[BodySpec], gravity: Sequence[float]) -> None:
+        self.n = len(bodies)
+        self.parent: list[int] = []
+        self.prismatic: list[bool] = []
+        self.mass: list[float] = []
+        self.axis: list[Vec3] = []
+        self.translation: list[Vec3] = []
+        self.first_moment: list[Vec3] = []
+        self.inertia: list[Mat3] = []
+        # The body's rotation in its parent's frame, R0 Rot(axis, q) by Rodrigues:
+        # P + cos(q) Q + sin(q) B, with P = (R0 a) a^T, Q = R0 - P and B = R0 [a]x
+        # (a prismatic joint's is R0: in P, Q and B are not used).
+        self.p_part: list[Mat3] = []
+        self.q_part: list[Mat3] = []
+        self.b_part: list[Mat3] = []
+        self.slide: list[Vec3] = []  # R0 a: the axis in the parent's frame
+        for k, (parent, prismatic, rotation, translation, axis, mass, moment, inertia) in enumerate(
+            bodies
+        ):
+            if not -1 <= parent < k:
+                raise ValueError(f"body {k}'s parent must be -1 or a body before it, got {parent}")
+            r0, a = _floats(rotation, 9), _floats(axis, 3)
+            slide = _mat_vec(r0, a)
+            p_part = tuple(slide[i] * a[j] for i in range(3) for j in range(3))
+            skew = (0.0, -a[2], a[1], a[2], 0.0, -a[0], -a[1], a[0], 0.0)
+            self.parent.append(int(parent))
+            self.prismatic.append(bool(prismatic))
+            self.translation.append(_floats(translation, 3))
+            self.axis.append(a)
+            self.mass.append(float(mass))
+            self.first_moment.append(_floats(moment, 3))
+            self.inertia.append(_floats(inertia, 9))
+            self.slide.append(slide)
+            self.p_part.append(r0 if prismatic else cast(Mat3, p_part))
+            self.q_part.append(cast(Mat3, tuple(r0[i] - p_part[i] for i in range(9))))
+            self.b_part.append(_mat_mul(r0, skew))
+        self.gravity = _floats(gravity, 3)
+
+    def _pose(self, k: int, q: float) -> tuple[Mat3, Vec3]:
+        """Body k's rotation and origin in its parent's frame at joint displacement q."""
+        t = self.translation[k]
+        if self.prismatic[k]:
+            a = self.slide[k]
+            return self.p_part[k], (t[0] + q * a[0], t[1] + q * a[1], t[2] + q * a[2])
+        c, s = math.cos(q), math.sin(q)
+        p, qq, b = self.p_part[k], self.q_part[k], self.b_part[k]
+        rotation = tuple(p[i] + c * qq[i] + s * b[i] for i in range(9))
+        return cast(Mat3, rotation), t
+
+    def bias(self, q: Sequence[float], qd: Sequence[float]) -> list[float]:
+        """Joint forces at zero acceleration, h(q, qdot): Coriolis, centrifugal, gravity.
+
+        Recursive Newton-Euler in the bodies' frames, on spatial vectors as pairs of
+        3-vectors: velocities (w, v) and accelerations (dw, dv) of the frame's origin as a
+        point of the body, forces (moment about the origin, force). The base accelerates at
+        -g, which stands for gravity on every body.
+
+        Args:
+            q, qd: Joint displacements [rad, m] and rates, at least n values each.
+
+        Returns:
+            n joint torques and forces [N m, N].
+        """
+        zero: Vec3 = (0.0, 0.0, 0.0)
+        g = self.gravity
+        base = (zero, zero, zero, (-g[0], -g[1], -g[2]))
+        motion: list[tuple[Vec3, Vec3, Vec3, Vec3]] = []  # (w, v, dw, dv) per body
+        poses, moments, forces = [], [], []
+        for k in range(self.n):
+            rotation, r = self._pose(k, q[k])
+            poses.append((rotation, r))
+            w0, v0, dw0, dv0 = base if self.parent[k] < 0 else motion[self.parent[k]]
+            w = _mat_t_vec(rotation, w0)
+            v = _mat_t_vec(rotation, _add(v0, _cross(w0, r)))
+            dw = _mat_t_vec(rotation, dw0)
+            dv = _mat_t_vec(rotation, _add(dv0, _cross(dw0, r)))
+            a = self.axis[k]
+            rate = (a[0] * qd[k], a[1] * qd[k], a[2] * qd[k])
+            if self.prismatic[k]:
+                v = _add(v, rate)
+                dv = _add(dv, _cross(w, rate))
+            else:
+                w = _add(w, rate)
+                dw = _add(dw, _cross(w, rate))
+                dv = _add(dv, _cross(v, rate))
+            motion.append((w, v, dw, dv))
+            m, h, inertia = self.mass[k], self.first_moment[k], self.inertia[k]
+            angular = _add(_mat_vec(inertia, w), _cross(h, v))  # momentum about the origin
+            hw = _cross(h, w)
+            linear = (m * v[0] - hw[0], m * v[1] - hw[1], m * v[2] - hw[2])
+            moment = _add(_add(_mat_vec(inertia, dw), _cross(h, dv)),
+                          _add(_cross(w, angular), _cross(v, linear)))  # fmt: skip
+            hdw, wl = _cross(h, dw), _cross(w, linear)
+            moments.append(moment)
+            forces.append(tuple(m * dv[i] - hdw[i] + wl[i] for i in range(3)))
+        tau = [0.0] * self.n
+        for k in reversed(range(self.n)):
+            moment, force = moments[k], forces[k]
+            tau[k] = _dot(self.axis[k], force if self.prismatic[k] else moment)
+            parent = self.parent[k]
+            if parent >= 0:
+                rotation, r = poses[k]
+                turned = _mat_vec(rotation, force)
+                forces[parent] = _add(forces[parent], turned)
+                moments[parent] = _add(moments[parent],
+                                       _add(_mat_vec(rotation, moment), _cross(r, turned)))  # fmt: skip
+        return tau
+
+    def mass_matrix(self, q: Sequence[float]) -> tuple[tuple[float, ...], ...]:
+        """The joint-space mass matrix M(q), n rows of n, by the composite-rigid-body algorithm.
+
+        Each body's composite inertia (its own and its descendants', in its frame) times its
+        joint's motion is a spatial force; carried to the root, its component along each
+        ancestor's joint is that row's entry.
+
+        Args:
+            q: Joint displacements [rad, m], at least n values.
+        """
+        n = self.n
+        poses = [self._pose(k, q[k]) for k in range(n)]
+        mass, moment, inertia = list(self.mass), list(self.first_moment), list(self.inertia)
+        for k in reversed(range(n)):
+            parent = self.parent[k]
+            if parent >= 0:
+                h, j = _shifted_inertia(*poses[k], mass[k], moment[k], inertia[k])
+                mass[parent] += mass[k]
+                moment[parent] = _add(moment[parent], h)
+                inertia[parent] = cast(Mat3, tuple(inertia[parent][i] + j[i] for i in range(9)))
+        out = [[0.0] * n for _ in range(n)]
+        for k in range(n):
+            a, m, h = self.axis[k], mass[k], moment[k]
+            if self.prismatic[k]:
+                torque, force = _cross(h, a), (m * a[0], m * a[1], m * a[2])
+            else:
+                torque, force = _mat_vec(inertia[k], a), _cross(a, h)
+            out[k][k] = _dot(a, force if self.prismatic[k] else torque)
+            body = k
+            while self.parent[body] >= 0:
+                rotation, r = poses[body]
+                force = _mat_vec(rotation, force)
+                torque = _add(_mat_vec(rotation, torque), _cross(r, force))
+                body = self.parent[body]
+                entry = _dot(self.axis[body], force if self.prismatic[body] else torque)
+                out[k][body] = out[body][k] = entry
+        return tuple(tuple(row) for row in out)
+
+
 def _rpy_matrix(roll: float, pitch: float, yaw: float) -> Mat3:
     """URDF's rpy: Rz(yaw) Ry(pitch) Rx(roll), row-major."""
     rx = _axis_rotation((1.0, 0.0, 0.0), roll)
@@ -377,6 +604,76 @@ def chain_parameters(
     return joints, (pending_r, pending_t)
 
 
+#: A link as the simulator has it, for `dynamics_parameters`: the name of the joint that
+#: moves it, its mass [kg], the diagonal of its inertia [kg m^2] in its inertial frame, and
+#: that frame's origin and rotation (row-major 3x3) in the link's frame.
+LinkInertial = tuple[str, float, _Floats, _Floats, _Floats]
+
+
+def dynamics_parameters(urdf: str | Path, links: Sequence[LinkInertial]) -> list[BodySpec]:
+    """The `bodies` argument of `Dynamics` for a URDF's joints, in a simulator's link order.
+
+    The tree and the joints' frames and axes are the URDF's; the masses and inertias are
+    `links`' (PyBullet, unless told otherwise, computes the inertias from the collision
+    shapes instead of reading the URDF's). A link on a fixed joint is folded into the body it
+    is fixed to (on the base: dropped, it moves with nothing), so that the bodies are the
+    movable joints, in their order in `links`.
+
+    Raises:
+        ValueError: When a joint of `links` is not in the URDF, its parent link comes after
+            it, or it is not revolute, continuous, prismatic or fixed.
+    """
+    robot = ET.parse(urdf).getroot()
+    by_name = {j.get("name"): j for j in robot.findall("joint")}
+    identity: Mat3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    # per link seen: (the body it belongs to, -1: the base; the link's frame in that body's)
+    frames: dict[str, tuple[int, Mat3, Vec3]] = {}
+    bodies: list[list] = []
+    for name, mass, diagonal, position, orientation in links:
+        if name not in by_name:
+            raise ValueError(f"{urdf}: no joint {name!r}")
+        joint = by_name[name]
+        parent_link = urdf_attribute(joint, "link", "parent")
+        if parent_link in frames:
+            body, r_parent, t_parent = frames[parent_link]
+        elif parent_link in {urdf_attribute(j, "link", "child") for j in by_name.values()}:
+            raise ValueError(f"{urdf}: joint {name!r} comes before its parent link's joint")
+        else:  # the root
+            body, r_parent, t_parent = -1, identity, (0.0, 0.0, 0.0)
+        r, t = _origin(joint)
+        r_joint = _mat_mul(r_parent, r)
+        t_joint = _add(t_parent, _mat_vec(r_parent, t))
+        # the link's inertia about its origin, in its frame
+        c = tuple(map(float, position))
+        turned = _mat_mul(orientation, (diagonal[0], 0.0, 0.0, 0.0, diagonal[1], 0.0,
+                                        0.0, 0.0, diagonal[2]))  # fmt: skip
+        central = [_dot(turned[3 * i: 3 * i + 3], orientation[3 * j: 3 * j + 3])
+                   for i in range(3) for j in range(3)]  # fmt: skip
+        moment, inertia = _shifted_inertia(identity, c, float(mass), (0.0, 0.0, 0.0), central)
+        kind = joint.get("type")
+        child = urdf_attribute(joint, "link", "child")
+        if kind == "fixed":
+            frames[child] = (body, r_joint, t_joint)
+            if body >= 0:
+                h, j = _shifted_inertia(r_joint, t_joint, float(mass), moment, inertia)
+                spec = bodies[body]
+                spec[5] += float(mass)
+                spec[6] = _add(spec[6], h)
+                spec[7] = tuple(spec[7][i] + j[i] for i in range(9))
+            continue
+        if kind not in ("revolute", "continuous", "prismatic"):
+            raise ValueError(f"{urdf}: joint {name!r} is {kind}, not revolute, prismatic or fixed")
+        axis_element = joint.find("axis")
+        axis = [1.0, 0.0, 0.0] if axis_element is None else [
+            float(v) for v in urdf_attribute(joint, "xyz", "axis").split()]  # fmt: skip
+        norm = math.sqrt(sum(v * v for v in axis))
+        frames[child] = (len(bodies), identity, (0.0, 0.0, 0.0))
+        bodies.append([body, kind == "prismatic", r_joint, t_joint,
+                       (axis[0] / norm, axis[1] / norm, axis[2] / norm), float(mass), moment,
+                       inertia])  # fmt: skip
+    return [cast(BodySpec, tuple(spec)) for spec in bodies]
+
+
 class Kinematics(Protocol):
     """What a `Chain` computes, in C or in Python: see `PyChain`'s methods."""
 
@@ -396,6 +693,17 @@ class Kinematics(Protocol):
     ) -> list[float]: ...  # fmt: skip
 
 
+class DynamicsModel(Protocol):
+    """What a `Dynamics` computes, in C or in Python: see `PyDynamics`'s methods."""
+
+    @property
+    def n(self) -> int: ...
+
+    def bias(self, q: Sequence[float], qd: Sequence[float], /) -> list[float]: ...
+
+    def mass_matrix(self, q: Sequence[float], /) -> tuple[tuple[float, ...], ...]: ...
+
+
 #: The C extension, None when it is not built or SANDBOX_PURE_PYTHON is set (sandbox._extensions).
 _kernel = optional_extension("sandbox.follower._kernel")
 KERNEL_AVAILABLE = _kernel is not None
@@ -408,10 +716,12 @@ stable_pd: Callable[
      float],
     list[float],
 ]  # fmt: skip
+#: The rigid-body dynamics, in C when the extension is built (same methods as `PyDynamics`).
+Dynamics: Callable[[Sequence[BodySpec], _Floats], DynamicsModel]
 if _kernel is None:
-    Chain, stable_pd = PyChain, py_stable_pd
+    Chain, stable_pd, Dynamics = PyChain, py_stable_pd, PyDynamics
 else:
-    Chain, stable_pd = _kernel.Chain, _kernel.stable_pd
+    Chain, stable_pd, Dynamics = _kernel.Chain, _kernel.stable_pd, _kernel.Dynamics
 
 
 @overload
@@ -424,3 +734,28 @@ def load_chain(urdf: str | Path, tool_link: str, *, python: bool = False) -> Kin
     if python:
         return PyChain(joints, tool)
     return Chain(joints, tool)
+
+
+def load_dynamics(
+    client: BulletClient, body: int, urdf: str | Path, gravity: Sequence[float], *,
+    python: bool = False,
+) -> DynamicsModel:  # fmt: skip
+    """The `Dynamics` (C when built, or `PyDynamics` when `python`) of a body PyBullet loaded
+    from `urdf` with a fixed base: the URDF's tree with PyBullet's masses and inertias
+    (`getDynamicsInfo`), so that `bias` is its `calculateInverseDynamics` at zero
+    acceleration and `mass_matrix` its `calculateMassMatrix`.
+
+    Args:
+        client: The PyBullet client holding the body.
+        body: Its body id.
+        urdf: The file it was loaded from.
+        gravity: The world's gravity, 3 floats [m/s^2]. PyBullet's inverse dynamics takes it
+            as it is in the base frame, whatever the base's orientation.
+    """
+    links: list[LinkInertial] = []
+    for j in range(client.getNumJoints(body)):
+        name = client.getJointInfo(body, j)[1].decode()
+        mass, _, diagonal, position, orientation = client.getDynamicsInfo(body, j)[:5]
+        links.append((name, mass, diagonal, position, client.getMatrixFromQuaternion(orientation)))
+    bodies = dynamics_parameters(urdf, links)
+    return PyDynamics(bodies, gravity) if python else Dynamics(bodies, gravity)

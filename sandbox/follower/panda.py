@@ -67,7 +67,7 @@ from sandbox.errors import ConfigError
 from sandbox.follower import kernel
 from sandbox.follower.base import RobotBody
 from sandbox.scene import Payload
-from sandbox.world import World
+from sandbox.world import GRAVITY, World
 
 PANDA_URDF = "franka_panda/panda.urdf"
 ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
@@ -103,10 +103,6 @@ _IK_STEP_DAMPING = 1e-3
 #: alone) towards HOME's with this time constant [s]. Without the pull, minimum-norm steps
 #: let the elbow wander: 2 rad in five 0.15-m circles, until joint 2 nears its limit.
 IK_POSTURE_TIME_CONSTANT = 1.0
-#: The joint PD re-reads the mass matrix every this many physics steps (10 ms at 500 Hz).
-#: It only weights the PD torque and its step-stable discretization; at the joints' speed
-#: limits (2.2-2.6 rad/s) the arm turns by at most 0.026 rad between two reads.
-MASS_REFRESH_STEPS = 5
 _RESET_ITERATIONS = 200
 #: `reset` settles PyBullet's solution with this many tracking IK steps, each asking for this
 #: share of the way to HOME's posture: (1 - 0.2)^100 = 2e-10 of the offset is left.
@@ -118,7 +114,6 @@ _NO_STEP_LIMIT = [math.inf] * len(ARM_JOINTS)
 #: or kg m^2 near a singularity. Its smallest in Experiment 1 is 0.084; a reference dragged
 #: out of reach drives it to 0, where the plain inverse spun the joints at 76 rad/s.
 _OSC_EIGENVALUE_FLOOR = 0.03
-_ZEROS = [0.0] * len(JOINTS)
 
 
 @dataclass(frozen=True)
@@ -213,7 +208,6 @@ class PandaFollower:
         self._cid = world.client_id
         # (world.steps, (q, qd) of the 9 joints, tool (position, velocity)): read once a step
         self._state_cache: tuple[int, tuple | None, tuple | None] = (-1, None, None)
-        self._mass: tuple[int, Sequence[Sequence[float]] | None] = (-MASS_REFRESH_STEPS, None)
         self._rate = float(rate_hz)
         self._substeps = substeps
         self._gains = PandaGains() if gains is None else gains
@@ -234,6 +228,7 @@ class PandaFollower:
         self._max_step = [v / (rate_hz * ik_iterations) for v in speed]
         self._speed = np.array(speed)  # [rad/s]
         self._chain = kernel.load_chain(urdf_path(), "panda_grasptarget")  # base at the origin
+        self._dynamics = kernel.load_dynamics(client, self._body, urdf_path(), (0.0, 0.0, GRAVITY))
         # The base stands on the ground: that permanent contact costs ~70 us per physics step.
         client.setCollisionFilterPair(self._body, world.ground_id, -1, -1, 0)
         client.setJointMotorControlArray(
@@ -347,13 +342,12 @@ class PandaFollower:
         Args:
             a_tool: Desired tool-point acceleration, (3,) [m/s^2].
         """
-        cid, body = self._cid, self._body
         q_all, qd_all = self._joint_states()
         q, qd = np.array(q_all[:7]), np.array(qd_all[:7])
         self._q_target, self._qd_target = q_all[:7], qd_all[:7]
-        mass = np.array(pybullet.calculateMassMatrix(body, q_all, physicsClientId=cid))[:7, :7]
+        mass = np.array(self._dynamics.mass_matrix(q_all))[:7, :7]
         jacobian = np.array(self._chain.jacobian(q_all))  # (6, 7)
-        bias = pybullet.calculateInverseDynamics(body, q_all, qd_all, _ZEROS, physicsClientId=cid)
+        bias = self._dynamics.bias(q_all, qd_all)
         rotation = np.array(self._chain.fk(q_all)[1]).reshape(3, 3)
         # Orientation error, a rotation vector for small errors [rad], (3,).
         e_orientation = 0.5 * np.cross(rotation.T, self._rotation.T).sum(axis=0)
@@ -444,7 +438,6 @@ class PandaFollower:
         self._jacobian_prev = None
         self._held_torque = None
         self._state_cache = (-1, None, None)
-        self._mass = (-MASS_REFRESH_STEPS, None)  # (world.steps when read, M)
         if self._payload is not None and self._payload_body is not None:
             below = self.tool_point() - [0.0, 0.0, self._payload.length]
             client.resetBasePositionAndOrientation(self._payload_body, below, [0, 0, 0, 1])
@@ -454,20 +447,15 @@ class PandaFollower:
         """Eq. (11) with SPEC's sign, plus Coriolis and gravity, step-stable, clipped.
 
         `sandbox.follower.kernel.stable_pd` gives the discretization; M and h are the plain
-        Panda's. h is computed at every step, M every `MASS_REFRESH_STEPS`.
+        Panda's (`kernel.Dynamics`), both computed at every step.
         Returns tau, 7 [N m].
         """
-        cid, body = self._cid, self._body
         q_all, qd_all = self._joint_states()
-        bias = pybullet.calculateInverseDynamics(body, q_all, qd_all, _ZEROS, physicsClientId=cid)
-        mass_step, mass = self._mass
-        if mass is None or self._world.steps - mass_step >= MASS_REFRESH_STEPS:
-            mass = pybullet.calculateMassMatrix(body, q_all, physicsClientId=cid)
-            self._mass = (self._world.steps, mass)
-        gains = self._gains
-        return kernel.stable_pd(mass, gains.joint_kp, gains.joint_kd, self._q_target, q_all,
-                               self._qd_target, qd_all, bias, self._effort,
-                               self._world.dt_physics)  # fmt: skip
+        dynamics, gains = self._dynamics, self._gains
+        return kernel.stable_pd(dynamics.mass_matrix(q_all), gains.joint_kp, gains.joint_kd,
+                               self._q_target, q_all,
+                               self._qd_target, qd_all, dynamics.bias(q_all, qd_all),
+                               self._effort, self._world.dt_physics)  # fmt: skip
 
     def _joint_states(self) -> tuple[list[float], list[float]]:
         """Positions and velocities of the 9 movable joints, as lists for PyBullet."""
