@@ -45,6 +45,30 @@ cholesky_solve(Py_ssize_t n, double a[][MAX_ROWS], const double *b, double *x)
     }
 }
 
+/* py_stable_pd's arithmetic: v holds kp, kd, q_target, q, qd_target, qd, bias, limit. */
+static void
+pd_torques(Py_ssize_t n, double mass[][MAX_JOINTS], double v[8][MAX_JOINTS], double dt,
+           double *tau)
+{
+    double a[MAX_ROWS][MAX_ROWS], pd[MAX_JOINTS], x[MAX_JOINTS];
+    const double *kp = v[0], *kd = v[1], *q_target = v[2], *q = v[3];
+    const double *qd_target = v[4], *qd = v[5], *bias = v[6], *limit = v[7];
+    for (Py_ssize_t i = 0; i < n; i++)
+        pd[i] = kp[i] * (q_target[i] - q[i] - dt * qd[i]) + kd[i] * (qd_target[i] - qd[i]);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        for (Py_ssize_t j = 0; j < n; j++)
+            a[i][j] = mass[i][j];
+        a[i][i] += dt * kd[i] + dt * dt * kp[i];
+    }
+    cholesky_solve(n, a, pd, x);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double s = bias[i];
+        for (Py_ssize_t k = 0; k < n; k++)
+            s += mass[i][k] * x[k];
+        tau[i] = s > limit[i] ? limit[i] : s < -limit[i] ? -limit[i] : s;
+    }
+}
+
 PyDoc_STRVAR(stable_pd_doc,
 "stable_pd(mass, kp, kd, q_target, q, qd_target, qd, bias, limit, dt)\n"
 "--\n\n"
@@ -56,8 +80,7 @@ stable_pd(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
 {
     static const char *names[8] = {"kp", "kd", "q_target", "q", "qd_target", "qd", "bias",
                                    "limit"};
-    double vec[8][MAX_JOINTS], mass[MAX_JOINTS][MAX_JOINTS], a[MAX_ROWS][MAX_ROWS];
-    double pd[MAX_JOINTS] = {0.0}, x[MAX_JOINTS];
+    double vec[8][MAX_JOINTS], mass[MAX_JOINTS][MAX_JOINTS];
     if (nargs != 10) {
         PyErr_Format(PyExc_TypeError, "stable_pd takes 10 arguments, got %zd", nargs);
         return NULL;
@@ -90,24 +113,8 @@ stable_pd(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
             return NULL;
         }
     Py_DECREF(rows);
-
-    const double *kp = vec[0], *kd = vec[1], *q_target = vec[2], *q = vec[3];
-    const double *qd_target = vec[4], *qd = vec[5], *bias = vec[6], *limit = vec[7];
-    for (Py_ssize_t i = 0; i < n; i++)
-        pd[i] = kp[i] * (q_target[i] - q[i] - dt * qd[i]) + kd[i] * (qd_target[i] - qd[i]);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        for (Py_ssize_t j = 0; j < n; j++)
-            a[i][j] = mass[i][j];
-        a[i][i] += dt * kd[i] + dt * dt * kp[i];
-    }
-    cholesky_solve(n, a, pd, x);
     double tau[MAX_JOINTS];
-    for (Py_ssize_t i = 0; i < n; i++) {
-        double s = bias[i];
-        for (Py_ssize_t k = 0; k < n; k++)
-            s += mass[i][k] * x[k];
-        tau[i] = s > limit[i] ? limit[i] : s < -limit[i] ? -limit[i] : s;
-    }
+    pd_torques(n, mass, vec, dt, tau);
     return floats_of(tau, n, 1);
 }
 
@@ -589,25 +596,13 @@ Dynamics_init(DynamicsObject *self, PyObject *args, PyObject *kwds)
     return 0;
 }
 
-PyDoc_STRVAR(bias_doc,
-"bias(q, qd)\n--\n\n"
-"Joint forces at zero acceleration, h(q, qdot), by recursive Newton-Euler: see\n"
-"sandbox.follower.kernel.PyDynamics.bias, which this transcribes.");
-
-static PyObject *
-Dynamics_bias(DynamicsObject *self, PyObject *const *args, Py_ssize_t nargs)
+/* PyDynamics.bias into tau[0..n). */
+static void
+dynamics_bias(const DynamicsObject *self, const double *q, const double *qd, double *tau)
 {
-    double q[MAX_JOINTS], qd[MAX_JOINTS], tau[MAX_JOINTS];
     double rotation[MAX_JOINTS][9], origin[MAX_JOINTS][3];
     double w[MAX_JOINTS][3], v[MAX_JOINTS][3], dw[MAX_JOINTS][3], dv[MAX_JOINTS][3];
     double moment[MAX_JOINTS][3], force[MAX_JOINTS][3];
-    if (nargs != 2) {
-        PyErr_Format(PyExc_TypeError, "bias takes 2 arguments, got %zd", nargs);
-        return NULL;
-    }
-    if (read_leading_doubles(args[0], self->n, q, "q") < 0
-        || read_leading_doubles(args[1], self->n, qd, "qd") < 0)
-        return NULL;
     const double zero[3] = {0.0, 0.0, 0.0};
     const double base_dv[3] = {-self->gravity[0], -self->gravity[1], -self->gravity[2]};
     for (Py_ssize_t k = 0; k < self->n; k++) {
@@ -675,23 +670,35 @@ Dynamics_bias(DynamicsObject *self, PyObject *const *args, Py_ssize_t nargs)
             add3(moment[parent], t, moment[parent]);
         }
     }
+}
+
+PyDoc_STRVAR(bias_doc,
+"bias(q, qd)\n--\n\n"
+"Joint forces at zero acceleration, h(q, qdot), by recursive Newton-Euler: see\n"
+"sandbox.follower.kernel.PyDynamics.bias, which this transcribes.");
+
+static PyObject *
+Dynamics_bias(DynamicsObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    double q[MAX_JOINTS], qd[MAX_JOINTS], tau[MAX_JOINTS];
+    if (nargs != 2) {
+        PyErr_Format(PyExc_TypeError, "bias takes 2 arguments, got %zd", nargs);
+        return NULL;
+    }
+    if (read_leading_doubles(args[0], self->n, q, "q") < 0
+        || read_leading_doubles(args[1], self->n, qd, "qd") < 0)
+        return NULL;
+    dynamics_bias(self, q, qd, tau);
     return floats_of(tau, self->n, 1);
 }
 
-PyDoc_STRVAR(mass_matrix_doc,
-"mass_matrix(q)\n--\n\n"
-"The joint-space mass matrix M(q), n tuples of n, by the composite-rigid-body algorithm:\n"
-"see sandbox.follower.kernel.PyDynamics.mass_matrix, which this transcribes.");
-
-static PyObject *
-Dynamics_mass_matrix(DynamicsObject *self, PyObject *q_obj)
+/* PyDynamics.mass_matrix into out[0..n)[0..n). */
+static void
+dynamics_mass_matrix(const DynamicsObject *self, const double *q, double out[][MAX_JOINTS])
 {
     Py_ssize_t n = self->n;
-    double q[MAX_JOINTS], rotation[MAX_JOINTS][9], origin[MAX_JOINTS][3];
+    double rotation[MAX_JOINTS][9], origin[MAX_JOINTS][3];
     double mass[MAX_JOINTS], moment[MAX_JOINTS][3], inertia[MAX_JOINTS][9];
-    double out[MAX_JOINTS][MAX_JOINTS];
-    if (read_leading_doubles(q_obj, n, q, "q") < 0)
-        return NULL;
     for (Py_ssize_t i = 0; i < n; i++)
         for (Py_ssize_t j = 0; j < n; j++)
             out[i][j] = 0.0; /* siblings' entries */
@@ -735,6 +742,21 @@ Dynamics_mass_matrix(DynamicsObject *self, PyObject *q_obj)
                 = dot3(self->axis[body], self->prismatic[body] ? force : torque);
         }
     }
+}
+
+PyDoc_STRVAR(mass_matrix_doc,
+"mass_matrix(q)\n--\n\n"
+"The joint-space mass matrix M(q), n tuples of n, by the composite-rigid-body algorithm:\n"
+"see sandbox.follower.kernel.PyDynamics.mass_matrix, which this transcribes.");
+
+static PyObject *
+Dynamics_mass_matrix(DynamicsObject *self, PyObject *q_obj)
+{
+    Py_ssize_t n = self->n;
+    double q[MAX_JOINTS], out[MAX_JOINTS][MAX_JOINTS];
+    if (read_leading_doubles(q_obj, n, q, "q") < 0)
+        return NULL;
+    dynamics_mass_matrix(self, q, out);
     /* n rows, as tuples (allocated from their free list); M[i][j] and M[j][i] share a float */
     PyObject *rows = PyTuple_New(n);
     if (rows == NULL)
@@ -763,6 +785,45 @@ Dynamics_mass_matrix(DynamicsObject *self, PyObject *q_obj)
     return rows;
 }
 
+PyDoc_STRVAR(dynamics_stable_pd_doc,
+"stable_pd(kp, kd, q_target, q, qd_target, qd, limit, dt)\n--\n\n"
+"stable_pd on this model's mass matrix and bias at (q, qd), without building them as\n"
+"Python objects: see sandbox.follower.kernel.PyDynamics.stable_pd.");
+
+static PyObject *
+Dynamics_stable_pd(DynamicsObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    /* stable_pd's inputs, in its order; bias (6) is this model's */
+    static const char *names[8] = {"kp", "kd", "q_target", "q", "qd_target", "qd", "", "limit"};
+    static const int slot[7] = {0, 1, 2, 3, 4, 5, 7};
+    double vec[8][MAX_JOINTS], mass[MAX_JOINTS][MAX_JOINTS], q[MAX_JOINTS], qd[MAX_JOINTS];
+    double tau[MAX_JOINTS];
+    if (nargs != 8) {
+        PyErr_Format(PyExc_TypeError, "stable_pd takes 8 arguments, got %zd", nargs);
+        return NULL;
+    }
+    Py_ssize_t n = PySequence_Size(args[0]);
+    if (n < 0)
+        return NULL;
+    if (n > self->n) {
+        PyErr_Format(PyExc_ValueError, "stable_pd takes at most %zd joints, got %zd", self->n, n);
+        return NULL;
+    }
+    double dt = PyFloat_AsDouble(args[7]);
+    if (dt == -1.0 && PyErr_Occurred())
+        return NULL;
+    for (int i = 0; i < 7; i++)
+        if (read_leading_doubles(args[i], n, vec[slot[i]], names[slot[i]]) < 0)
+            return NULL;
+    if (read_leading_doubles(args[3], self->n, q, "q") < 0
+        || read_leading_doubles(args[5], self->n, qd, "qd") < 0)
+        return NULL;
+    dynamics_mass_matrix(self, q, mass);
+    dynamics_bias(self, q, qd, vec[6]);
+    pd_torques(n, mass, vec, dt, tau);
+    return floats_of(tau, n, 1);
+}
+
 static PyObject *
 Dynamics_get_n(DynamicsObject *self, void *Py_UNUSED(closure))
 {
@@ -772,6 +833,8 @@ Dynamics_get_n(DynamicsObject *self, void *Py_UNUSED(closure))
 static PyMethodDef Dynamics_methods[] = {
     {"bias", (PyCFunction)(void (*)(void))Dynamics_bias, METH_FASTCALL, bias_doc},
     {"mass_matrix", (PyCFunction)Dynamics_mass_matrix, METH_O, mass_matrix_doc},
+    {"stable_pd", (PyCFunction)(void (*)(void))Dynamics_stable_pd, METH_FASTCALL,
+     dynamics_stable_pd_doc},
     {NULL, NULL, 0, NULL},
 };
 

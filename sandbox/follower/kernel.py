@@ -530,6 +530,18 @@ class PyDynamics:
                 out[k][body] = out[body][k] = entry
         return tuple(tuple(row) for row in out)
 
+    def stable_pd(
+        self, kp: Sequence[float], kd: Sequence[float], q_target: Sequence[float],
+        q: Sequence[float], qd_target: Sequence[float], qd: Sequence[float],
+        limit: Sequence[float], dt: float,
+    ) -> list[float]:  # fmt: skip
+        """`py_stable_pd` on this model's M(q) and h(q, qdot), for the first len(kp) joints.
+
+        The C version computes both without making them Python objects (~1 us less).
+        """
+        return py_stable_pd(self.mass_matrix(q), kp, kd, q_target, q, qd_target, qd,
+                            self.bias(q, qd), limit, dt)  # fmt: skip
+
 
 def _rpy_matrix(roll: float, pitch: float, yaw: float) -> Mat3:
     """URDF's rpy: Rz(yaw) Ry(pitch) Rx(roll), row-major."""
@@ -703,6 +715,12 @@ class DynamicsModel(Protocol):
 
     def mass_matrix(self, q: Sequence[float], /) -> tuple[tuple[float, ...], ...]: ...
 
+    def stable_pd(
+        self, kp: Sequence[float], kd: Sequence[float], q_target: Sequence[float],
+        q: Sequence[float], qd_target: Sequence[float], qd: Sequence[float],
+        limit: Sequence[float], dt: float, /,
+    ) -> list[float]: ...  # fmt: skip
+
 
 #: The C extension, None when it is not built or SANDBOX_PURE_PYTHON is set (sandbox._extensions).
 _kernel = optional_extension("sandbox.follower._kernel")
@@ -752,10 +770,16 @@ def load_dynamics(
         gravity: The world's gravity, 3 floats [m/s^2]. PyBullet's inverse dynamics takes it
             as it is in the base frame, whatever the base's orientation.
     """
+    bodies = dynamics_parameters(urdf, pybullet_links(client, body))
+    return PyDynamics(bodies, gravity) if python else Dynamics(bodies, gravity)
+
+
+def pybullet_links(client: BulletClient, body: int) -> list[LinkInertial]:
+    """The `links` argument of `dynamics_parameters` for a body PyBullet loaded: its links in
+    PyBullet's order (`getJointInfo`), with their masses and inertias (`getDynamicsInfo`)."""
     links: list[LinkInertial] = []
     for j in range(client.getNumJoints(body)):
         name = client.getJointInfo(body, j)[1].decode()
         mass, _, diagonal, position, orientation = client.getDynamicsInfo(body, j)[:5]
         links.append((name, mass, diagonal, position, client.getMatrixFromQuaternion(orientation)))
-    bodies = dynamics_parameters(urdf, links)
-    return PyDynamics(bodies, gravity) if python else Dynamics(bodies, gravity)
+    return links

@@ -447,15 +447,14 @@ class PandaFollower:
         """Eq. (11) with SPEC's sign, plus Coriolis and gravity, step-stable, clipped.
 
         `sandbox.follower.kernel.stable_pd` gives the discretization; M and h are the plain
-        Panda's (`kernel.Dynamics`), both computed at every step.
+        Panda's (`kernel.Dynamics`), both computed at every step, in one call.
         Returns tau, 7 [N m].
         """
         q_all, qd_all = self._joint_states()
-        dynamics, gains = self._dynamics, self._gains
-        return kernel.stable_pd(dynamics.mass_matrix(q_all), gains.joint_kp, gains.joint_kd,
-                               self._q_target, q_all,
-                               self._qd_target, qd_all, dynamics.bias(q_all, qd_all),
-                               self._effort, self._world.dt_physics)  # fmt: skip
+        gains = self._gains
+        return self._dynamics.stable_pd(gains.joint_kp, gains.joint_kd, self._q_target, q_all,
+                                        self._qd_target, qd_all, self._effort,
+                                        self._world.dt_physics)  # fmt: skip
 
     def _joint_states(self) -> tuple[list[float], list[float]]:
         """Positions and velocities of the 9 movable joints, as lists for PyBullet."""
