@@ -1,8 +1,9 @@
 """The package's optional C extensions, and the switch that turns them all off.
 
 Each extension transcribes a pure-Python module on the same floats (`sandbox.safety._kernel`
-the safety layer's tick, `sandbox.follower._kernel` the follower's kinematics and joint PD);
-it is optional in `setup.py`, so an install without a compiler runs the Python code instead.
+the safety layer's tick, `sandbox.follower._kernel` the follower's kinematics, dynamics and
+joint PD); it is optional in `setup.py`, so an install without a compiler runs the Python
+code instead.
 Setting the environment variable `SANDBOX_PURE_PYTHON=1` (any value but empty or `0`) makes
 every module of the package use the Python code even where the extensions are built: to
 debug the readable reference, or to check that a change works without them. It is read once,

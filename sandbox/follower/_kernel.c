@@ -2,10 +2,11 @@
  * sandbox.follower._kernel: the follower's per-tick arithmetic in C.
  *
  * A transcription of sandbox/follower/kernel.py (the reference, and the fallback when this
- * module is not built): cholesky_solve, py_stable_pd and PyChain, on plain doubles with the
- * same order of operations, so that both give the same floats
- * (tests/test_follower_kernel.py). stable_pd runs at every physics step and the chain at
- * every control period; in Python they cost ~45 and ~150 us per call here, in C ~2.
+ * module is not built): cholesky_solve, py_stable_pd, PyChain and PyDynamics, on plain
+ * doubles with the same order of operations, so that both give the same floats
+ * (tests/test_follower_kernel.py, tests/test_dynamics.py). The joint PD with the dynamics
+ * (Dynamics.stable_pd) runs at every physics step and the chain at every control period; in
+ * Python they cost ~200 and ~150 us per call here, in C ~1.5 and ~2.
  */
 
 #define PY_SSIZE_T_CLEAN
@@ -596,18 +597,29 @@ Dynamics_init(DynamicsObject *self, PyObject *args, PyObject *kwds)
     return 0;
 }
 
-/* PyDynamics.bias into tau[0..n). */
-static void
-dynamics_bias(const DynamicsObject *self, const double *q, const double *qd, double *tau)
-{
+/* Every body's pose in its parent's frame at q (dynamics_pose). */
+typedef struct {
     double rotation[MAX_JOINTS][9], origin[MAX_JOINTS][3];
+} Poses;
+
+static void
+dynamics_poses(const DynamicsObject *self, const double *q, Poses *poses)
+{
+    for (Py_ssize_t k = 0; k < self->n; k++)
+        dynamics_pose(self, k, q[k], poses->rotation[k], poses->origin[k]);
+}
+
+/* PyDynamics.bias into tau[0..n), at the poses of q. */
+static void
+dynamics_bias(const DynamicsObject *self, const Poses *poses, const double *qd, double *tau)
+{
+    const double (*rotation)[9] = poses->rotation, (*origin)[3] = poses->origin;
     double w[MAX_JOINTS][3], v[MAX_JOINTS][3], dw[MAX_JOINTS][3], dv[MAX_JOINTS][3];
     double moment[MAX_JOINTS][3], force[MAX_JOINTS][3];
     const double zero[3] = {0.0, 0.0, 0.0};
     const double base_dv[3] = {-self->gravity[0], -self->gravity[1], -self->gravity[2]};
     for (Py_ssize_t k = 0; k < self->n; k++) {
         const double *r = origin[k], *rot = rotation[k];
-        dynamics_pose(self, k, q[k], rotation[k], origin[k]);
         int parent = self->parent[k];
         const double *w0 = parent < 0 ? zero : w[parent], *v0 = parent < 0 ? zero : v[parent];
         const double *dw0 = parent < 0 ? zero : dw[parent];
@@ -688,22 +700,22 @@ Dynamics_bias(DynamicsObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (read_leading_doubles(args[0], self->n, q, "q") < 0
         || read_leading_doubles(args[1], self->n, qd, "qd") < 0)
         return NULL;
-    dynamics_bias(self, q, qd, tau);
+    Poses poses;
+    dynamics_poses(self, q, &poses);
+    dynamics_bias(self, &poses, qd, tau);
     return floats_of(tau, self->n, 1);
 }
 
-/* PyDynamics.mass_matrix into out[0..n)[0..n). */
+/* PyDynamics.mass_matrix into out[0..n)[0..n), at the poses of q. */
 static void
-dynamics_mass_matrix(const DynamicsObject *self, const double *q, double out[][MAX_JOINTS])
+dynamics_mass_matrix(const DynamicsObject *self, const Poses *poses, double out[][MAX_JOINTS])
 {
     Py_ssize_t n = self->n;
-    double rotation[MAX_JOINTS][9], origin[MAX_JOINTS][3];
+    const double (*rotation)[9] = poses->rotation, (*origin)[3] = poses->origin;
     double mass[MAX_JOINTS], moment[MAX_JOINTS][3], inertia[MAX_JOINTS][9];
     for (Py_ssize_t i = 0; i < n; i++)
         for (Py_ssize_t j = 0; j < n; j++)
             out[i][j] = 0.0; /* siblings' entries */
-    for (Py_ssize_t k = 0; k < n; k++)
-        dynamics_pose(self, k, q[k], rotation[k], origin[k]);
     memcpy(mass, self->mass, sizeof mass);
     memcpy(moment, self->first_moment, sizeof moment);
     memcpy(inertia, self->inertia, sizeof inertia);
@@ -756,7 +768,9 @@ Dynamics_mass_matrix(DynamicsObject *self, PyObject *q_obj)
     double q[MAX_JOINTS], out[MAX_JOINTS][MAX_JOINTS];
     if (read_leading_doubles(q_obj, n, q, "q") < 0)
         return NULL;
-    dynamics_mass_matrix(self, q, out);
+    Poses poses;
+    dynamics_poses(self, q, &poses);
+    dynamics_mass_matrix(self, &poses, out);
     /* n rows, as tuples (allocated from their free list); M[i][j] and M[j][i] share a float */
     PyObject *rows = PyTuple_New(n);
     if (rows == NULL)
@@ -818,8 +832,10 @@ Dynamics_stable_pd(DynamicsObject *self, PyObject *const *args, Py_ssize_t nargs
     if (read_leading_doubles(args[3], self->n, q, "q") < 0
         || read_leading_doubles(args[5], self->n, qd, "qd") < 0)
         return NULL;
-    dynamics_mass_matrix(self, q, mass);
-    dynamics_bias(self, q, qd, vec[6]);
+    Poses poses; /* shared by M and h, as they are at the same q */
+    dynamics_poses(self, q, &poses);
+    dynamics_mass_matrix(self, &poses, mass);
+    dynamics_bias(self, &poses, qd, vec[6]);
     pd_torques(n, mass, vec, dt, tau);
     return floats_of(tau, n, 1);
 }

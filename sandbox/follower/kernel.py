@@ -1,11 +1,12 @@
-"""The follower's per-tick arithmetic on plain floats: arm kinematics and the joint PD.
+"""The follower's per-tick arithmetic on plain floats: arm kinematics, dynamics, joint PD.
 
-Two pieces, each written here in pure Python as the reference, and transcribed operation for
-operation in the optional C extension `sandbox.follower._kernel` (`_kernel.c`), which gives
-the same floats (tests/test_follower_kernel.py) at a fraction of the cost. `Chain` and
-`stable_pd` are the C versions when the extension is built and the environment variable
-`SANDBOX_PURE_PYTHON` is not set (`KERNEL_AVAILABLE`, `sandbox/_extensions.py`); the
-pure-Python ones stay importable as `PyChain` and `py_stable_pd`.
+Three pieces, each written here in pure Python as the reference, and transcribed operation
+for operation in the optional C extension `sandbox.follower._kernel` (`_kernel.c`), which
+gives the same floats (tests/test_follower_kernel.py, tests/test_dynamics.py) at a fraction
+of the cost. `Chain`, `Dynamics` and `stable_pd` are the C versions when the extension is
+built and the environment variable `SANDBOX_PURE_PYTHON` is not set (`KERNEL_AVAILABLE`,
+`sandbox/_extensions.py`); the pure-Python ones stay importable as `PyChain`, `PyDynamics`
+and `py_stable_pd`.
 
 **Kinematics** (`Chain`): a serial chain of revolute joints from the base frame to a tool
 frame, read from the URDF (`load_chain`). Forward kinematics, the tool's velocity `J qdot`,
@@ -18,6 +19,17 @@ target, where the target has moved by a few millimetres: the step lands within ~
 null space, a damping that grows with the error, and a per-joint step limit.
 Replacing PyBullet's `getLinkState` and `calculateInverseKinematics` this way removed ~40 us
 of the ~135 us of a tick here (measured in the tick; isolated, they cost 6 and 11 us).
+
+**Dynamics** (`Dynamics`): the joint-space mass matrix M(q) (composite-rigid-body
+algorithm) and the bias h(q, qdot) = C(q, qdot) qdot + g(q) (recursive Newton-Euler at zero
+acceleration) of a tree of revolute and prismatic joints on a fixed base. `load_dynamics`
+builds it from a body PyBullet loaded: the URDF's tree and joint frames, PyBullet's masses
+and inertias (by default it computes them from the collision shapes, not the URDF's
+`<inertia>`), the links on fixed joints folded into the bodies they are fixed to. It gives
+PyBullet's `calculateMassMatrix` and `calculateInverseDynamics` (zero acceleration) to
+~3e-15 of their largest entry, in C in 1.1 and 0.6 us instead of 3.0 and 1.6 (measured
+here). `Dynamics.stable_pd` is the joint PD on the model's M and h in one call, without
+making them Python objects (1.5 us for all three).
 
 **Joint PD** (`stable_pd`): eq. (11), `tau = K_f (q_p - q_f) + D_f (qdot_p - qdot_f) +
 h(q_f, qdot_f)` (SPEC section 7; `h`: gravity and Coriolis), evaluated on the state at the

@@ -25,11 +25,13 @@ Joint-space tracking, eq. (11) with SPEC's sign fix:
   the IK's own trajectory, consistent with the orientation hold, and free (the Jacobian
   pseudo-inverse of the target velocity costs ~40 us more per period here).
 - At every physics step (`step`; one per control period in every run, `substeps`), the
-  joint PD with Coriolis and gravity (`calculateInverseDynamics` at zero acceleration) on
-  the period's `q_p`, `qdot_p`, discretized so that it is stable at the step
-  (`sandbox.follower.kernel.stable_pd`: evaluated explicitly, DESIGN.md's gains make joints
-  1 and 3 oscillate at 500 Hz), clipped to the URDF's effort limits. PyBullet clears
-  TORQUE_CONTROL forces after every `stepSimulation`, so a torque is sent before each step.
+  joint PD with Coriolis and gravity on the period's `q_p`, `qdot_p`, discretized so that it
+  is stable at the step (`sandbox.follower.kernel.stable_pd`: evaluated explicitly,
+  DESIGN.md's gains make joints 1 and 3 oscillate at 500 Hz), clipped to the URDF's effort
+  limits. M and h are the kernel's `Dynamics` of the loaded body (PyBullet's
+  `calculateMassMatrix` and `calculateInverseDynamics` to rounding, at a third of their
+  cost), both at every step, in one call. PyBullet clears TORQUE_CONTROL forces after every
+  `stepSimulation`, so a torque is sent before each step.
 
 `command_acceleration` is the `direct` framework (SPEC section 6): operational-space control
 of the tool point through the nominal model, its torque held over the period. Any payload
