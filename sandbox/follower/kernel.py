@@ -65,8 +65,9 @@ from sandbox._extensions import optional_extension
 if TYPE_CHECKING:
     from sandbox._pybullet import BulletClient
 
-__all__ = ["KERNEL_AVAILABLE", "Chain", "Kinematics", "PyChain", "cholesky_solve", "load_chain",
-           "py_stable_pd", "stable_pd"]  # fmt: skip
+__all__ = ["KERNEL_AVAILABLE", "BodySpec", "Chain", "Dynamics", "DynamicsModel", "Kinematics",
+           "LinkInertial", "PyChain", "PyDynamics", "cholesky_solve", "dynamics_parameters", "load_chain",
+           "load_dynamics", "py_stable_pd", "pybullet_links", "stable_pd"]  # fmt: skip
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[float, float, float, float, float, float, float, float, float]  # row-major
@@ -333,7 +334,8 @@ def _shifted_inertia(
     rotation: Sequence[float], translation: Sequence[float], mass: float,
     first_moment: Sequence[float], inertia: Sequence[float],
 ) -> tuple[Vec3, Mat3]:  # fmt: skip
-    """First moment and inertia of a body in the frame (rotation, translation) is in.
+    """A body's first moment and inertia (about its frame's origin, in its frame) expressed
+    in another frame, where the body's frame sits at (rotation, translation).
 
     With `h = R h_b` and `r` the translation: `h' = h + m r`,
     `I' = R I_b R^T + (m r.r + 2 r.h) 1 - m r r^T - r h^T - h r^T` (parallel axes).
@@ -407,14 +409,13 @@ class PyDynamics:
         self.inertia: list[Mat3] = []
         # The body's rotation in its parent's frame, R0 Rot(axis, q) by Rodrigues:
         # P + cos(q) Q + sin(q) B, with P = (R0 a) a^T, Q = R0 - P and B = R0 [a]x
-        # (a prismatic joint's is R0: in P, Q and B are not used).
+        # (a prismatic joint's is R0, kept as P; its Q and B are not used).
         self.p_part: list[Mat3] = []
         self.q_part: list[Mat3] = []
         self.b_part: list[Mat3] = []
         self.slide: list[Vec3] = []  # R0 a: the axis in the parent's frame
-        for k, (parent, prismatic, rotation, translation, axis, mass, moment, inertia) in enumerate(
-            bodies
-        ):
+        for k, body in enumerate(bodies):
+            parent, prismatic, rotation, translation, axis, mass, moment, inertia = body
             if not -1 <= parent < k:
                 raise ValueError(f"body {k}'s parent must be -1 or a body before it, got {parent}")
             r0, a = _floats(rotation, 9), _floats(axis, 3)
