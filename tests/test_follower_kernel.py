@@ -62,6 +62,19 @@ def test_the_extension_is_built():
     """`pip install` compiles it here: fail loudly if the build silently stopped."""
     module = importlib.import_module("sandbox.follower._kernel")
     assert kernel.Chain is module.Chain and kernel.stable_pd is module.stable_pd
+    assert kernel.rate is module.rate
+
+
+@given(st.lists(st.tuples(st.floats(-10.0, 10.0), st.floats(-10.0, 10.0)), max_size=16),
+       st.sampled_from([1.0, 500.0, 1000.0]))  # fmt: skip
+def test_the_rate_is_the_finite_difference(pairs, per_second):
+    """qdot_p = (q_p - q_p,prev) / dt, value by value; the C one gives the Python floats."""
+    q, q_prev = [a for a, _ in pairs], [b for _, b in pairs]
+    expected = [(a - b) * per_second for a, b in pairs]
+    assert kernel.py_rate(q, q_prev, per_second) == expected
+    assert kernel.rate(q, q_prev + [9.0], per_second) == expected  # extra values unread
+    with pytest.raises((ValueError, IndexError)):
+        kernel.rate(q + [1.0], q_prev, per_second)  # too few previous values
 
 
 def test_the_chain_is_pybullets_kinematics_of_the_urdf(panda):

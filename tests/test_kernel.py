@@ -62,7 +62,7 @@ def test_the_environment_variable_turns_every_extension_off():
         "assert kernel.Kernel is kernel.PyKernel and not kernel.KERNEL_AVAILABLE\n"
         "assert follower.Chain is follower.PyChain and not follower.KERNEL_AVAILABLE\n"
         "assert follower.stable_pd is follower.py_stable_pd\n"
-        "assert follower.Dynamics is follower.PyDynamics\n"
+        "assert follower.Dynamics is follower.PyDynamics and follower.rate is follower.py_rate\n"
         "assert SafetyLayer(SafetyConfig()).kernel == 'python'\n"
         "try:\n"
         "    SafetyLayer(SafetyConfig(), kernel='c')\n"

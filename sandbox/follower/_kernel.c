@@ -119,6 +119,37 @@ stable_pd(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
     return floats_of(tau, n, 1);
 }
 
+PyDoc_STRVAR(rate_doc,
+"rate(q, q_prev, per_second) -> list\n\n"
+"(q[i] - q_prev[i]) * per_second for each of q's values: sandbox.follower.kernel.py_rate,\n"
+"which this transcribes.");
+
+static PyObject *
+rate(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
+{
+    double q[MAX_JOINTS], q_prev[MAX_JOINTS];
+    if (nargs != 3) {
+        PyErr_Format(PyExc_TypeError, "rate takes 3 arguments, got %zd", nargs);
+        return NULL;
+    }
+    Py_ssize_t n = PySequence_Size(args[0]);
+    if (n < 0)
+        return NULL;
+    if (n > MAX_JOINTS) {
+        PyErr_Format(PyExc_ValueError, "rate takes at most %d values, got %zd", MAX_JOINTS, n);
+        return NULL;
+    }
+    double per_second = PyFloat_AsDouble(args[2]);
+    if (per_second == -1.0 && PyErr_Occurred())
+        return NULL;
+    if (read_leading_doubles(args[0], n, q, "q") < 0
+        || read_leading_doubles(args[1], n, q_prev, "q_prev") < 0)
+        return NULL;
+    for (Py_ssize_t i = 0; i < n; i++)
+        q[i] = (q[i] - q_prev[i]) * per_second;
+    return floats_of(q, n, 1);
+}
+
 /* ---- Chain: PyChain's kinematics ---------------------------------------------------- */
 
 typedef struct {
@@ -874,6 +905,7 @@ static PyTypeObject DynamicsType = {
 
 static PyMethodDef methods[] = {
     {"stable_pd", (PyCFunction)(void (*)(void))stable_pd, METH_FASTCALL, stable_pd_doc},
+    {"rate", (PyCFunction)(void (*)(void))rate, METH_FASTCALL, rate_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -25,6 +25,9 @@ def stable_pd(
 ) -> list[float]:
     """Joint torques of the step-stable PD, clipped to limit (n = len(kp))."""
 
+def rate(q: Iterable[float], q_prev: Iterable[float], per_second: float, /) -> list[float]:
+    """(q[i] - q_prev[i]) * per_second for each of q's values (at most 16)."""
+
 @final
 class Chain:
     """Kinematics of a serial chain of revolute joints: see PyChain."""

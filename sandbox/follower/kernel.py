@@ -101,6 +101,11 @@ def cholesky_solve(a: Sequence[Sequence[float]], b: Sequence[float]) -> list[flo
     return x
 
 
+def py_rate(q: Sequence[float], q_prev: Sequence[float], per_second: float) -> list[float]:
+    """(q[i] - q_prev[i]) * per_second for each of q's values: a finite-difference rate."""
+    return [(q[i] - q_prev[i]) * per_second for i in range(len(q))]
+
+
 def py_stable_pd(
     mass: Sequence[Sequence[float]],
     kp: Sequence[float],
@@ -749,10 +754,13 @@ stable_pd: Callable[
 ]  # fmt: skip
 #: The rigid-body dynamics, in C when the extension is built (same methods as `PyDynamics`).
 Dynamics: Callable[[Sequence[BodySpec], _Floats], DynamicsModel]
+#: `py_rate`, in C when the extension is built (positional arguments only).
+rate: Callable[[_Floats, _Floats, float], list[float]]
 if _kernel is None:
-    Chain, stable_pd, Dynamics = PyChain, py_stable_pd, PyDynamics
+    Chain, stable_pd, Dynamics, rate = PyChain, py_stable_pd, PyDynamics, py_rate
 else:
     Chain, stable_pd, Dynamics = _kernel.Chain, _kernel.stable_pd, _kernel.Dynamics
+    rate = _kernel.rate
 
 
 @overload

@@ -211,6 +211,7 @@ class PandaFollower:
         # (world.steps, (q, qd) of the 9 joints, tool (position, velocity)): read once a step
         self._state_cache: tuple[int, tuple | None, tuple | None] = (-1, None, None)
         self._rate = float(rate_hz)
+        self._dt_physics = dt_physics
         self._substeps = substeps
         self._gains = PandaGains() if gains is None else gains
         self._ik_iterations = ik_iterations
@@ -324,8 +325,7 @@ class PandaFollower:
                                            _IK_STEP_DAMPING, self._lower, self._upper,
                                            self._rest, self._posture_gain,
                                            self._max_step)  # fmt: skip
-        rate = self._rate
-        self._qd_target = [(q - p) * rate for q, p in zip(q_target, q_prev, strict=True)]
+        self._qd_target = kernel.rate(q_target, q_prev, self._rate)
         self._q_target = q_target
         self._held_torque = None
         self._jacobian_prev = None
@@ -452,11 +452,11 @@ class PandaFollower:
         Panda's (`kernel.Dynamics`), both computed at every step, in one call.
         Returns tau, 7 [N m].
         """
-        q_all, qd_all = self._joint_states()
+        q_all, qd_all = self._state()[1]
         gains = self._gains
         return self._dynamics.stable_pd(gains.joint_kp, gains.joint_kd, self._q_target, q_all,
                                         self._qd_target, qd_all, self._effort,
-                                        self._world.dt_physics)  # fmt: skip
+                                        self._dt_physics)  # fmt: skip
 
     def _joint_states(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """Positions and velocities of the 9 movable joints."""
