@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
 
 from sandbox.mailbox import Mailbox
 from sandbox.paths import DEFAULT_SCENE
 from sandbox.scene import load_scene
-from sandbox.ui.engine import Engine
+from sandbox.ui.engine import Engine, _quantile
 from sandbox.ui.panel import perception_status
 from sandbox.ui.snapshot import SnapshotLayout
 
@@ -172,3 +174,12 @@ def test_the_panels_hand_tremor_shakes_the_gizmos_reference_and_stops():
     rms = np.sqrt(np.mean((shaking - held) ** 2, axis=0)) * 1e3
     assert np.all((rms > 1.0) & (rms < 3.5)), rms  # 2 mm RMS per axis, 3 s of it
     np.testing.assert_array_equal(again, np.tile(held, (50, 1)))
+
+
+@given(
+    st.lists(st.floats(0.0, 1e4), min_size=1, max_size=600), st.sampled_from([0.0, 0.5, 0.99, 1.0])
+)
+def test_the_status_quantiles_are_numpys(values, q):
+    """The page's tick median and p99 (a sort and an index) equal numpy's linear quantile."""
+    expected = float(np.quantile(values, q))
+    assert abs(_quantile(sorted(values), q) - expected) <= 1e-12 * expected + 1e-12

@@ -174,12 +174,12 @@ class Engine:
         rate = (len(starts) - 1) / (starts[-1] - starts[0]) if len(starts) > 1 and \
             starts[-1] > starts[0] else 0.0  # fmt: skip
         loop, faults = self.loop, leader_faults(self.leader)
+        ticks = sorted(self.tick_times)
         status = {
             "generation": self.generation, "t": loop.k * scene.dt, "loop_hz": rate,
             "late_ticks": self.pacer.late_ticks, "ticks": loop.k,
-            "tick_us": float(np.median(self.tick_times)) if self.tick_times else 0.0,
-            "tick_p99_us": float(np.percentile(self.tick_times, 99)) if self.tick_times else 0.0,
-            "safety_us": float(np.median(self.safety_times)) if self.safety_times else 0.0,
+            "tick_us": _quantile(ticks, 0.5), "tick_p99_us": _quantile(ticks, 0.99),
+            "safety_us": _quantile(sorted(self.safety_times), 0.5),
             "qp_failures": safety.qp_failures, "stale": float(loop.stale),
             "stale_ticks": loop.stale_ticks, "rejected": loop.rejected_references,
             "bad_lines": sum(faults.get(name, 0) for name in BAD_LINES),
@@ -341,6 +341,17 @@ def _raise_priority() -> None:
         pass
     with contextlib.suppress(OSError):  # PermissionError included
         os.setpriority(os.PRIO_PROCESS, 0, LOOP_NICENESS)
+
+
+def _quantile(ordered: Sequence[float], q: float) -> float:
+    """The q-quantile of sorted values, interpolated linearly as numpy's default; 0 for none.
+    (On 500 values, a sort and an index cost a third of numpy's median and percentile.)"""
+    if not ordered:
+        return 0.0
+    x = q * (len(ordered) - 1)
+    i = int(x)
+    j = min(i + 1, len(ordered) - 1)
+    return float(ordered[i] + (x - i) * (ordered[j] - ordered[i]))
 
 
 def _drain(commands: Any) -> list[tuple[str, Any]]:
