@@ -326,7 +326,11 @@ def test_the_browser_page_shows_the_arm_and_says_when_it_is_lost(tmp_path):
         browser = Browser(1500, 950)
         try:
             browser.goto(f"http://127.0.0.1:{served.port}/")
+            # the arm's line, and the pages' line once it counts this page alone: it follows
+            # the server's connections, and once in CI it did not count 1 yet at the arm's
+            # first line
             ok = browser.wait_for("/\\narm (ok|STOPPED|LOST)/.test(document.body.innerText) && "
+                                  "document.body.innerText.includes('1 page connected') && "
                                   "document.body.innerText", timeout=180.0)  # fmt: skip
             assert "arm ok: commands" in ok, ok
             server.kill()
@@ -336,7 +340,7 @@ def test_the_browser_page_shows_the_arm_and_says_when_it_is_lost(tmp_path):
             browser.close()
             status = served.stop()
     assert "recover arm" in ok and "latency" in ok
-    assert "1 page connected" in ok
+    assert "1 page connected" in ok, [line for line in ok.splitlines() if "connected" in line]
     assert "arm LOST: no connection" in lost
     assert status == 0  # the page's process and the loop's shut down cleanly
 
