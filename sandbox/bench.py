@@ -235,46 +235,56 @@ def _reachable_trace(steps: int) -> tuple[SafetyTrace, Scene]:
     raise SandboxError(f"bench tick: no seed in 7..56 gives a reachable trace of {steps} ticks")
 
 
-def bench_tick(*, steps: int = 100_000, block: int = 100) -> dict:
+def bench_tick(*, steps: int = 100_000, block: int = 1000) -> dict:
     """Time one full Panda tick with 4 boundaries against the PyBullet floor, interleaved.
 
     A full tick is what a run's tick is (`Session.loop.tick`, without the trace and the
     judges): leader sample, safety step, inverse kinematics, joint PD torque, the physics
-    step and the object handling. The floor is what PyBullet alone costs per tick, in the
-    same world: per physics step one joint-state read, one torque write and one
-    `stepSimulation`. Blocks of `block` ticks of each alternate, so both see the same load.
+    step and the object handling. The floor is what PyBullet alone costs for the same
+    physics: after each block of `block` ticks, the world goes back to the block's start and
+    the block's torques are replayed, per physics step one joint-state read, one torque
+    write and one `stepSimulation` (the same states, contacts and joint limits the ticks
+    met); then the world is put back where the ticks left it, so the ticks run on as one
+    uninterrupted run. The blocks alternate, so both see the same load; the first tick after
+    a switch is slower (its caches are cold), which at 1000 ticks a block stays under the
+    p99.9.
     """
     from sandbox._pybullet import pybullet
-    from sandbox.follower.panda import ARM_JOINTS, JOINTS
+    from sandbox.follower.panda import ARM_JOINTS, JOINTS, PandaFollower
     from sandbox.session import PANDA_SUBSTEPS, Session
 
+    if PANDA_SUBSTEPS != 1:  # the replay reads one applied torque per tick
+        raise SandboxError("bench tick replays one physics step per tick")
     trace, scene = _reachable_trace(steps)
     with Session.from_scene(scene, judge=False) as session:
-        loop, robot, world = session.loop, session.follower.body, session.world
-        assert robot is not None and world is not None
-        body, cid = robot.body_id, world.client_id
-        hold = [0.0] * len(ARM_JOINTS)
+        loop, arm, world = session.loop, session.follower, session.world
+        assert isinstance(arm, PandaFollower) and world is not None
+        body, cid = arm.body_id, world.client_id
         full: list[float] = []
         floor: list[float] = []
         clock = time.perf_counter
         with loop.quiet_collector() as collector:  # as in a run: passes between ticks
             while len(full) < steps:
+                start = pybullet.saveState(physicsClientId=cid)
+                torques = []
                 for _ in range(min(block, steps - len(full))):
                     t0 = clock()
                     loop.tick()
                     full.append(clock() - t0)
+                    torques.append(arm.joint_torques)
                     collector.between_ticks()
-                hold = [
-                    s[3] for s in pybullet.getJointStates(body, ARM_JOINTS, physicsClientId=cid)
-                ]
-                for _ in range(block):
+                end = pybullet.saveState(physicsClientId=cid)
+                pybullet.restoreState(stateId=start, physicsClientId=cid)
+                for tau in torques:
                     t0 = clock()
-                    for _ in range(PANDA_SUBSTEPS):
-                        pybullet.getJointStates(body, JOINTS, physicsClientId=cid)
-                        pybullet.setJointMotorControlArray(body, ARM_JOINTS, pybullet.TORQUE_CONTROL,
-                                                           forces=hold, physicsClientId=cid)  # fmt: skip
-                        pybullet.stepSimulation(physicsClientId=cid)
+                    pybullet.getJointStates(body, JOINTS, physicsClientId=cid)
+                    pybullet.setJointMotorControlArray(body, ARM_JOINTS, pybullet.TORQUE_CONTROL,
+                                                       forces=tau, physicsClientId=cid)  # fmt: skip
+                    pybullet.stepSimulation(physicsClientId=cid)
                     floor.append(clock() - t0)
+                pybullet.restoreState(stateId=end, physicsClientId=cid)
+                for state in (start, end):
+                    pybullet.removeState(state, physicsClientId=cid)
     full_stats, floor_stats = _stats(full), _stats(floor)
     return {
         "boundaries": 4,

@@ -40,6 +40,7 @@ from sandbox.tick import Tick, Trace, Vec3
 #: Called with every tick's record once the tick is done (trace, recorder, judges, ...).
 Listener = Callable[[Tick], object]
 
+_new_tick = tuple.__new__
 COLLECT_EVERY_S = 1.0  # the collector's pass between ticks, at most this far apart [s]
 
 
@@ -160,10 +161,10 @@ class ControlLoop:
                 self._send_force(self.force_feedback)
         follower.step()
         t3 = time.perf_counter_ns()
-        tick = self.last = Tick(
+        tick = self.last = _new_tick(Tick, (  # Tick(...) without its __new__: half the cost
             self.k, t, sample, p_r, p_f, out, self.safety.enabled_flags, closed, self.stale,
             self.rejected, self.force_feedback, (t3 - t0) * 1e-3, (t2 - t1) * 1e-3,
-        )  # fmt: skip
+        ))  # fmt: skip
         for listener in self.listeners:
             listener(tick)
         self.k += 1

@@ -157,3 +157,26 @@ def test_bad_configuration_is_refused_with_a_message():
             follower.reset([1.5, 0.0, 0.2])
         with pytest.raises(ConfigError, match="payload mass and length must be > 0"):
             PandaFollower(world, substeps=1, payload=Payload(mass=0.0, length=0.1))
+
+
+def test_replaying_the_torques_sent_retraces_the_arm():
+    """`joint_torques` is what was sent: from the same start, sending those torques again
+    retraces the tracked circle to the bit (what `bench tick`'s PyBullet floor replays)."""
+    world = World(dt_physics=1.0 / 500.0)
+    follower = PandaFollower(world)
+    follower.reset(circle(0.0, 2.0))
+    client, body = world.client, follower.body_id
+    start = client.saveState()
+    torques, joints = [], []
+    for k in range(1, 201):
+        follower.command(circle(k * follower.dt, 2.0), velocity(k * follower.dt, 2.0))
+        follower.step()
+        torques.append(follower.joint_torques)
+        joints.append(follower.joint_positions())
+    assert max(abs(t) for tau in torques for t in tau) > 1.0  # the arm is driven, not idle
+    client.restoreState(stateId=start)
+    for tau, q in zip(torques, joints, strict=True):
+        client.setJointMotorControlArray(body, list(range(7)), client.TORQUE_CONTROL, forces=tau)
+        client.stepSimulation()
+        replayed = [s[0] for s in client.getJointStates(body, [0, 1, 2, 3, 4, 5, 6, 9, 10])]
+        np.testing.assert_array_equal(replayed, q)

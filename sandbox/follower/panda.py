@@ -245,6 +245,7 @@ class PandaFollower:
         self._qd_target: Sequence[float] = [0.0] * len(ARM_JOINTS)  # qdot_p, 7 [rad/s]
         # Torque of `command_acceleration`, held over the period, 7 [N m]; None: joint PD.
         self._held_torque: list[float] | None = None
+        self._torque: Sequence[float] = [0.0] * len(ARM_JOINTS)  # sent for the last step [N m]
         self._jacobian_prev: np.ndarray | None = None  # (6, 7), for Jdot qdot
         self._set_rest(HOME.tolist())
 
@@ -394,6 +395,7 @@ class PandaFollower:
         """
         for _ in range(self._substeps):
             tau = self._joint_pd() if self._held_torque is None else self._held_torque
+            self._torque = tau
             pybullet.setJointMotorControlArray(
                 self._body,
                 ARM_JOINTS,
@@ -402,6 +404,12 @@ class PandaFollower:
                 physicsClientId=self._cid,
             )
             self._world.step()
+
+    @property
+    def joint_torques(self) -> list[float]:
+        """The arm's joint torques sent for the last physics step, 7 [N m] (zeros before the
+        first; PyBullet's joint states report 0 as the applied torque in torque control)."""
+        return list(self._torque)
 
     def tool_point(self) -> np.ndarray:
         """Tool-point position p_f, (3,) [m]."""
