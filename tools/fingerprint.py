@@ -24,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-WALL_CLOCK = {"timing", "wall_time_s", "tick_us", "safety_us", "late_ticks"}
+WALL_CLOCK = {"timing", "wall_time_s", "tick_us", "safety_us", "late_ticks", "timestamp"}
 
 
 def _strip(value):
@@ -96,7 +96,7 @@ def replay(folder: Path) -> dict:
     messages = []
     with open(recording, "rb") as f:
         for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            messages.append([channel.topic, _json.loads(message.data)])
+            messages.append([channel.topic, _strip(_json.loads(message.data))])
     digest = hashlib.sha256(_json.dumps(messages, sort_keys=True).encode()).hexdigest()
     import yaml
 
