@@ -49,11 +49,9 @@ def panda():
     client.disconnect()
 
 
-@pytest.fixture(scope="module", params=["c", "python"])
+@pytest.fixture(scope="module", params=[pytest.param("c", marks=needs_kernel), "python"])
 def model(request, panda):
     client, body, _ = panda
-    if request.param == "c" and not kernel.KERNEL_AVAILABLE:
-        pytest.skip("the C dynamics: not built, or SANDBOX_PURE_PYTHON is set")
     python = request.param == "python"
     return kernel.load_dynamics(client, body, URDF, (0.0, 0.0, GRAVITY), python=python)
 

@@ -579,7 +579,7 @@ Dynamics_init(DynamicsObject *self, PyObject *args, PyObject *kwds)
     }
     for (Py_ssize_t k = 0; k < n; k++) {
         PyObject *body = PySequence_Fast(PySequence_Fast_GET_ITEM(seq, k), shape);
-        double r0[9], skew[9];
+        double r0[9];
         const double *a = self->axis[k];
         long parent = -2;
         int prismatic = -1;
@@ -616,8 +616,7 @@ Dynamics_init(DynamicsObject *self, PyObject *args, PyObject *kwds)
         for (int i = 0; i < 3; i++)
             for (int j = 0; j < 3; j++)
                 p_part[3 * i + j] = self->slide[k][i] * a[j];
-        double skew_values[9] = {0.0, -a[2], a[1], a[2], 0.0, -a[0], -a[1], a[0], 0.0};
-        memcpy(skew, skew_values, sizeof skew);
+        const double skew[9] = {0.0, -a[2], a[1], a[2], 0.0, -a[0], -a[1], a[0], 0.0};
         memcpy(self->p_part[k], prismatic ? r0 : p_part, sizeof p_part);
         for (int i = 0; i < 9; i++)
             self->q_part[k][i] = r0[i] - p_part[i];
@@ -838,9 +837,10 @@ PyDoc_STRVAR(dynamics_stable_pd_doc,
 static PyObject *
 Dynamics_stable_pd(DynamicsObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    /* stable_pd's inputs, in its order; bias (6) is this model's */
-    static const char *names[8] = {"kp", "kd", "q_target", "q", "qd_target", "qd", "", "limit"};
-    static const int slot[7] = {0, 1, 2, 3, 4, 5, 7};
+    /* pd_torques' inputs: these arguments into these slots, q and qd (3, 5) read whole
+     * below, the bias (6) this model's */
+    static const char *names[5] = {"kp", "kd", "q_target", "qd_target", "limit"};
+    static const int arg[5] = {0, 1, 2, 4, 6}, slot[5] = {0, 1, 2, 4, 7};
     double vec[8][MAX_JOINTS], mass[MAX_JOINTS][MAX_JOINTS], q[MAX_JOINTS], qd[MAX_JOINTS];
     double tau[MAX_JOINTS];
     if (nargs != 8) {
@@ -857,12 +857,15 @@ Dynamics_stable_pd(DynamicsObject *self, PyObject *const *args, Py_ssize_t nargs
     double dt = PyFloat_AsDouble(args[7]);
     if (dt == -1.0 && PyErr_Occurred())
         return NULL;
-    for (int i = 0; i < 7; i++)
-        if (read_leading_doubles(args[i], n, vec[slot[i]], names[slot[i]]) < 0)
-            return NULL;
+    /* all the model's joints (M and h need them); the PD's first n come from them */
     if (read_leading_doubles(args[3], self->n, q, "q") < 0
         || read_leading_doubles(args[5], self->n, qd, "qd") < 0)
         return NULL;
+    memcpy(vec[3], q, n * sizeof(double));
+    memcpy(vec[5], qd, n * sizeof(double));
+    for (int i = 0; i < 5; i++)
+        if (read_leading_doubles(args[arg[i]], n, vec[slot[i]], names[i]) < 0)
+            return NULL;
     Poses poses; /* shared by M and h, as they are at the same q */
     dynamics_poses(self, q, &poses);
     dynamics_mass_matrix(self, &poses, mass);

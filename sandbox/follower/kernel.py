@@ -673,13 +673,10 @@ def dynamics_parameters(urdf: str | Path, links: Sequence[LinkInertial]) -> list
         r, t = _origin(joint)
         r_joint = _mat_mul(r_parent, r)
         t_joint = _add(t_parent, _mat_vec(r_parent, t))
-        # the link's inertia about its origin, in its frame
-        c = tuple(map(float, position))
-        turned = _mat_mul(orientation, (diagonal[0], 0.0, 0.0, 0.0, diagonal[1], 0.0,
-                                        0.0, 0.0, diagonal[2]))  # fmt: skip
-        central = [_dot(turned[3 * i: 3 * i + 3], orientation[3 * j: 3 * j + 3])
-                   for i in range(3) for j in range(3)]  # fmt: skip
-        moment, inertia = _shifted_inertia(identity, c, float(mass), (0.0, 0.0, 0.0), central)
+        # the link's first moment and inertia about its origin, in its frame
+        principal = (diagonal[0], 0.0, 0.0, 0.0, diagonal[1], 0.0, 0.0, 0.0, diagonal[2])
+        moment, inertia = _shifted_inertia(orientation, tuple(map(float, position)), float(mass),
+                                           (0.0, 0.0, 0.0), principal)  # fmt: skip
         kind = joint.get("type")
         child = urdf_attribute(joint, "link", "child")
         if kind == "fixed":
