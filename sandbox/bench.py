@@ -43,8 +43,9 @@ class SafetyTrace:
     waypoints: np.ndarray
 
 
-def safety_trace(n_boundaries: int, *, steps: int = 5000, seed: int = 7, dt: float = 0.002
-                 ) -> SafetyTrace:  # fmt: skip
+def safety_trace(
+    n_boundaries: int, *, steps: int = 5000, seed: int = 7, dt: float = 0.002
+) -> SafetyTrace:
     """An operator who alternately reaches into a boundary and back out to free space.
 
     Boundaries of radius 3-6 cm lie in a 0.4 x 0.5 x 0.3 m workspace; the reference moves
@@ -56,8 +57,10 @@ def safety_trace(n_boundaries: int, *, steps: int = 5000, seed: int = 7, dt: flo
     half = np.array([0.2, 0.25, 0.15])
     centers = WORKSPACE_CENTER + rng.uniform(-half, half, size=(n_boundaries, 3))
     radii = rng.uniform(0.03, 0.06, size=n_boundaries)
-    boundaries = tuple(Boundary(name=f"b{i}", center=c, radius=float(r))
-                       for i, (c, r) in enumerate(zip(centers, radii, strict=True)))  # fmt: skip
+    boundaries = tuple(
+        Boundary(name=f"b{i}", center=c, radius=float(r))
+        for i, (c, r) in enumerate(zip(centers, radii, strict=True))
+    )
 
     def free_point() -> np.ndarray:
         while True:
@@ -79,14 +82,23 @@ def safety_trace(n_boundaries: int, *, steps: int = 5000, seed: int = 7, dt: flo
 def _stats(samples_s: list[float]) -> dict[str, float]:
     """Median, p99, p99.9 and the largest of samples [s], in us, and their count."""
     us = np.asarray(samples_s) * 1e6
-    return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)),
-            "p99.9": float(np.percentile(us, 99.9)), "max": float(us.max()), "n": len(us)}  # fmt: skip
+    return {
+        "median": float(np.median(us)),
+        "p99": float(np.percentile(us, 99)),
+        "p99.9": float(np.percentile(us, 99.9)),
+        "max": float(us.max()),
+        "n": len(us),
+    }
 
 
 def bench_safety(
-    n_boundaries: int, *, steps: int = 100_000, python_steps: int = 10_000,
-    method: Method = "ia-acbf", kernels: tuple[KernelChoice, ...] | None = None,
-) -> dict:  # fmt: skip
+    n_boundaries: int,
+    *,
+    steps: int = 100_000,
+    python_steps: int = 10_000,
+    method: Method = "ia-acbf",
+    kernels: tuple[KernelChoice, ...] | None = None,
+) -> dict:
     """Time whole safety steps on each path of the tick, and OSQP alone on the same rows.
 
     Args:
@@ -112,8 +124,9 @@ def bench_safety(
     by_kernel, osqp_times, active = {}, [], 0
     for i, kernel in enumerate(kernels):  # the same trace on each path, OSQP on the first
         limit = python_steps if kernel == "python" else steps
-        step_times, osqp_times_k, active_k = _time_steps(trace, config, kernel,
-                                                         osqp if i == 0 else None, limit)  # fmt: skip
+        step_times, osqp_times_k, active_k = _time_steps(
+            trace, config, kernel, osqp if i == 0 else None, limit
+        )
         by_kernel[kernel] = _stats(step_times)
         if i == 0:
             osqp_times, active = osqp_times_k, active_k
@@ -134,14 +147,16 @@ def bench_safety(
 
 
 def _time_steps(
-    trace: SafetyTrace, config: SafetyConfig, kernel: KernelChoice, osqp: SafetyQP | None,
+    trace: SafetyTrace,
+    config: SafetyConfig,
+    kernel: KernelChoice,
+    osqp: SafetyQP | None,
     limit: int,
-) -> tuple[list[float], list[float], int]:  # fmt: skip
+) -> tuple[list[float], list[float], int]:
     """Step times [s] over the trace's first `limit` ticks; with `osqp`: also OSQP's on the
     active ticks' rows."""
     n_boundaries = len(trace.boundaries)
-    layer = SafetyLayer(config, trace.boundaries, trace.references[0], dt=trace.dt,
-                        kernel=kernel)  # fmt: skip
+    layer = SafetyLayer(config, trace.boundaries, trace.references[0], dt=trace.dt, kernel=kernel)
     step_times, osqp_times, active = [], [], 0
     clock = time.perf_counter
     zeros = [(0.0, 0.0, 0.0)] * n_boundaries
@@ -158,8 +173,18 @@ def _time_steps(
         active += 1
         if osqp is None:
             continue
-        rows = barrier_rows(p, v, centers, zeros, zeros, radii, mass=config.model_mass,
-                            alpha1=config.alpha1, alpha2=config.alpha2, dt=trace.dt)  # fmt: skip
+        rows = barrier_rows(
+            p,
+            v,
+            centers,
+            zeros,
+            zeros,
+            radii,
+            mass=config.model_mass,
+            alpha1=config.alpha1,
+            alpha2=config.alpha2,
+            dt=trace.dt,
+        )
         u_no = out.u_nominal.tolist()
         t0 = clock()
         with contextlib.suppress(QPFailure):
@@ -186,8 +211,11 @@ def format_safety(results: list[dict]) -> str:
                 f"{step['n']:>7} {step['median']:>8.1f} {step['p99']:>8.1f} "
                 f"{step['p99.9']:>8.1f} {step['max']:>8.1f} {o['median']:>12.1f} {o['p99']:>9.1f}"
             )
-    ratios = [f"{r['boundaries']}: {r['python_over_c']:.1f}x" for r in results
-              if r["python_over_c"] is not None]  # fmt: skip
+    ratios = [
+        f"{r['boundaries']}: {r['python_over_c']:.1f}x"
+        for r in results
+        if r["python_over_c"] is not None
+    ]
     if ratios:
         lines.append(f"kernel: step median python / c  {', '.join(ratios)}")
     else:
@@ -206,16 +234,24 @@ def bench_scene(trace: SafetyTrace) -> Scene:
         "rate_hz": 1.0 / trace.dt,
         "duration_s": len(trace.references) * trace.dt,
         "leader": {  # a script renders no force: no haptic feedback computed
-            "kind": "scripted", "feedback_scale": 0.0,
-            "waypoints": [{"t": float(t), "p": p.tolist()}
-                          for t, p in zip(trace.times, trace.waypoints, strict=True)],
+            "kind": "scripted",
+            "feedback_scale": 0.0,
+            "waypoints": [
+                {"t": float(t), "p": p.tolist()}
+                for t, p in zip(trace.times, trace.waypoints, strict=True)
+            ],
         },
         "objects": [
-            {"name": b.name, "shape": "zone", "position": b.center.tolist(),
-             "role": "obstacle", "boundary_radius": b.radius}
+            {
+                "name": b.name,
+                "shape": "zone",
+                "position": b.center.tolist(),
+                "role": "obstacle",
+                "boundary_radius": b.radius,
+            }
             for b in trace.boundaries
         ],
-    }  # fmt: skip
+    }
     return scene_from_dict(data, "bench tick")
 
 
@@ -278,8 +314,9 @@ def bench_tick(*, steps: int = 100_000, block: int = 1000) -> dict:
                 for tau in torques:
                     t0 = clock()
                     pybullet.getJointStates(body, JOINTS, physicsClientId=cid)
-                    pybullet.setJointMotorControlArray(body, ARM_JOINTS, pybullet.TORQUE_CONTROL,
-                                                       forces=tau, physicsClientId=cid)  # fmt: skip
+                    pybullet.setJointMotorControlArray(
+                        body, ARM_JOINTS, pybullet.TORQUE_CONTROL, forces=tau, physicsClientId=cid
+                    )
                     pybullet.stepSimulation(physicsClientId=cid)
                     floor.append(clock() - t0)
                 pybullet.restoreState(stateId=end, physicsClientId=cid)
@@ -298,21 +335,29 @@ def bench_tick(*, steps: int = 100_000, block: int = 1000) -> dict:
 
 def format_tick(result: dict) -> str:
     t, f = result["tick_us"], result["pybullet_floor_us"]
-    return "\n".join([
-        f"full Panda tick (leader, safety with 4 boundaries, IK, torque, {result['physics_steps']}"
-        " physics step per tick) [us]",
-        f"  tick            median {t['median']:7.1f}   p99 {t['p99']:7.1f}   p99.9 "
-        f"{t['p99.9']:7.1f}   max {t['max']:8.1f}   ({t['n']} ticks)",
-        f"  PyBullet floor  median {f['median']:7.1f}   p99 {f['p99']:7.1f}   p99.9 "
-        f"{f['p99.9']:7.1f}   max {f['max']:8.1f}",
-        f"  tick p99 / median {t['p99'] / t['median']:.2f}",
-        f"  ratio tick / floor (medians) {result['ratio_median']:.2f}; "
-        f"{result['realtime_factor']:.1f}x real time at 500 Hz",
-    ])  # fmt: skip
+    return "\n".join(
+        [
+            f"full Panda tick (leader, safety with 4 boundaries, IK, torque, {result['physics_steps']}"
+            " physics step per tick) [us]",
+            f"  tick            median {t['median']:7.1f}   p99 {t['p99']:7.1f}   p99.9 "
+            f"{t['p99.9']:7.1f}   max {t['max']:8.1f}   ({t['n']} ticks)",
+            f"  PyBullet floor  median {f['median']:7.1f}   p99 {f['p99']:7.1f}   p99.9 "
+            f"{f['p99.9']:7.1f}   max {f['max']:8.1f}",
+            f"  tick p99 / median {t['p99'] / t['median']:.2f}",
+            f"  ratio tick / floor (medians) {result['ratio_median']:.2f}; "
+            f"{result['realtime_factor']:.1f}x real time at 500 Hz",
+        ]
+    )
 
 
-def bench_serve(*, seconds: float = 30.0, port: int = 0, browser: bool = False,
-                pin: bool = True, realtime: bool = True) -> dict:  # fmt: skip
+def bench_serve(
+    *,
+    seconds: float = 30.0,
+    port: int = 0,
+    browser: bool = False,
+    pin: bool = True,
+    realtime: bool = True,
+) -> dict:
     """The loop's timing with the viser server running and one websocket client watching.
 
     The client is a `ViewerProbe` (viser's own protocol, like a browser tab); it drags the
@@ -338,8 +383,9 @@ def bench_serve(*, seconds: float = 30.0, port: int = 0, browser: bool = False,
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
-    app = SandboxApp(DEFAULT_SCENE, SCENES_DIR, host="127.0.0.1", port=port, pin_loop=pin,
-                     realtime=realtime)  # fmt: skip
+    app = SandboxApp(
+        DEFAULT_SCENE, SCENES_DIR, host="127.0.0.1", port=port, pin_loop=pin, realtime=realtime
+    )
     viewer = threading.Thread(target=app.serve_forever, name="viewer", daemon=True)
     viewer.start()
     probe = page = None
@@ -400,16 +446,18 @@ def bench_serve(*, seconds: float = 30.0, port: int = 0, browser: bool = False,
 
 def format_serve(result: dict) -> str:
     p99 = result["tick_p99_us"]
-    return "\n".join([
-        f"serve: {result['seconds']:.0f} s with the viser server and one websocket client"
-        + (", a Chromium page attached" if result["browser"] else "")
-        + ("; the loop on a core of its own" if result["pinned"] else "; no pinning")
-        + ("" if result["realtime"] else "; no real-time priority"),
-        f"  ticks on time {result['on_time_share']:.2%} of {result['ticks']} (target 99.9%)",
-        f"  tick median {result['tick_median_us']:.0f} us; p99 per second: median "
-        f"{p99['median']:.0f} us, worst {p99['max']:.0f} us",
-        f"  viewer updates {result['viewer_updates_hz']:.1f} Hz (target 25 Hz)",
-    ])  # fmt: skip
+    return "\n".join(
+        [
+            f"serve: {result['seconds']:.0f} s with the viser server and one websocket client"
+            + (", a Chromium page attached" if result["browser"] else "")
+            + ("; the loop on a core of its own" if result["pinned"] else "; no pinning")
+            + ("" if result["realtime"] else "; no real-time priority"),
+            f"  ticks on time {result['on_time_share']:.2%} of {result['ticks']} (target 99.9%)",
+            f"  tick median {result['tick_median_us']:.0f} us; p99 per second: median "
+            f"{p99['median']:.0f} us, worst {p99['max']:.0f} us",
+            f"  viewer updates {result['viewer_updates_hz']:.1f} Hz (target 25 Hz)",
+        ]
+    )
 
 
 def bench_sweep(*, runs: int = 24, workers: tuple[int, ...] = (1, 2)) -> dict:
@@ -437,14 +485,20 @@ def bench_sweep(*, runs: int = 24, workers: tuple[int, ...] = (1, 2)) -> dict:
         spec.write_text(
             f"version: 1\nname: {spec.stem}\nscene: {SCENES_DIR / 'sim3_separated.yaml'}\n"
             f"runs: {runs}\nseed: 1\nrandom:\n  objects.o1.position: {{jitter: [0.002, 0.002, 0.0]}}\n"
-        )  # fmt: skip
+        )
         t0 = time.perf_counter()
         rows = sweep(spec, backend=backend, workers=w, out_dir=tmp / "out").rows
         seconds = time.perf_counter() - t0
         ticks = float(np.median([float(r["wall_time_s"]) for r in rows]))
         overhead = float(np.median([float(r["task_s"]) - float(r["wall_time_s"]) for r in rows]))
-        return {"workers": w, "seconds": seconds, "runs_per_s": runs / seconds,
-                "run_ticks_s": ticks, "overhead_s": overhead, "overhead_share": overhead / ticks}  # fmt: skip
+        return {
+            "workers": w,
+            "seconds": seconds,
+            "runs_per_s": runs / seconds,
+            "run_ticks_s": ticks,
+            "overhead_s": overhead,
+            "overhead_share": overhead / ticks,
+        }
 
     out: dict = {"scene": "sim3_separated.yaml", "runs": runs}
     with tempfile.TemporaryDirectory() as folder:
@@ -464,8 +518,10 @@ def bench_sweep(*, runs: int = 24, workers: tuple[int, ...] = (1, 2)) -> dict:
 
 
 def format_sweep(result: dict) -> str:
-    lines = [f"sweep: {result['scene']} (jittered), {result['runs']} runs per line; throughput"
-             " over the whole sweep, start-up included; overhead measured in the worker"]  # fmt: skip
+    lines = [
+        f"sweep: {result['scene']} (jittered), {result['runs']} runs per line; throughput"
+        " over the whole sweep, start-up included; overhead measured in the worker"
+    ]
     for backend in ("local", "ray"):
         entries = result.get(backend)
         if entries is None:
@@ -477,8 +533,10 @@ def format_sweep(result: dict) -> str:
                 f"{e['runs_per_s']:5.2f} runs/s ({e['seconds']:5.1f} s); a run: "
                 f"{e['run_ticks_s'] * 1e3:4.0f} ms of ticks + {e['overhead_s'] * 1e3:3.0f} ms "
                 f"({e['overhead_share']:.1%})"
-            )  # fmt: skip
+            )
         if f"{backend}_speedup_2_over_1" in result:
-            lines.append(f"  {backend:5} 2 workers / 1: {result[f'{backend}_speedup_2_over_1']:.2f}x"
-                         " (target 1.8x)")  # fmt: skip
+            lines.append(
+                f"  {backend:5} 2 workers / 1: {result[f'{backend}_speedup_2_over_1']:.2f}x"
+                " (target 1.8x)"
+            )
     return "\n".join(lines)

@@ -32,64 +32,127 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--method", choices=("ia-acbf", "cbf", "apf", "none"))
     run.add_argument("--framework", choices=("proxy", "direct"))
     run.add_argument("--duration", type=float, help="simulated seconds (default: the scene's)")
-    run.add_argument("--set", dest="overrides", action="append", default=[],
-                     metavar="KEY=VALUE", help="override a scene key by its dotted path")  # fmt: skip
-    run.add_argument("--out", default=None, help="folder for metrics.json and trace.npz "
-                     "(default: out/<scene name>)")  # fmt: skip
-    run.add_argument("--record", metavar="FILE", default=None,
-                     help="record every tick to FILE (MCAP; replay it with leader.kind: replay)")  # fmt: skip
+    run.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scene key by its dotted path",
+    )
+    run.add_argument(
+        "--out",
+        default=None,
+        help="folder for metrics.json and trace.npz (default: out/<scene name>)",
+    )
+    run.add_argument(
+        "--record",
+        metavar="FILE",
+        default=None,
+        help="record every tick to FILE (MCAP; replay it with leader.kind: replay)",
+    )
 
     reproduce = sub.add_parser("reproduce", help="run one of the paper's studies")
     reproduce.add_argument("study", choices=(*STUDIES, "all"))
     reproduce.add_argument("--out", default="results", help="folder for the results")
 
     serve = sub.add_parser("serve", help="the browser sandbox")
-    serve.add_argument("scene", nargs="?", default=None,
-                       help="scene file (default: scenes/ball_classification.yaml)")  # fmt: skip
-    serve.add_argument("--host", default="127.0.0.1",
-                       help="interface to bind (default 127.0.0.1: this machine only)")  # fmt: skip
+    serve.add_argument(
+        "scene",
+        nargs="?",
+        default=None,
+        help="scene file (default: scenes/ball_classification.yaml)",
+    )
+    serve.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="interface to bind (default 127.0.0.1: this machine only)",
+    )
     serve.add_argument("--port", type=int, default=8080)
-    serve.add_argument("--allow-remote-arm", action="store_true",
-                       help="serve a real arm (robot: franka) on a host other than loopback: "
-                       "anyone who opens the page can drive it")  # fmt: skip
-    serve.add_argument("--record", metavar="FILE", default=None,
-                       help="record every tick to FILE (MCAP), from the start to Ctrl-C")  # fmt: skip
-    serve.add_argument("--set", dest="overrides", action="append", default=[],
-                       metavar="KEY=VALUE", help="override a key of the scene by its dotted path")  # fmt: skip
-    serve.add_argument("--replay", metavar="FILE", default=None,
-                       help="play the recording FILE back with play/pause, speed and a timeline "
-                       "(drawn with SCENE, default: the scene it was recorded with)")  # fmt: skip
+    serve.add_argument(
+        "--allow-remote-arm",
+        action="store_true",
+        help="serve a real arm (robot: franka) on a host other than loopback: "
+        "anyone who opens the page can drive it",
+    )
+    serve.add_argument(
+        "--record",
+        metavar="FILE",
+        default=None,
+        help="record every tick to FILE (MCAP), from the start to Ctrl-C",
+    )
+    serve.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a key of the scene by its dotted path",
+    )
+    serve.add_argument(
+        "--replay",
+        metavar="FILE",
+        default=None,
+        help="play the recording FILE back with play/pause, speed and a timeline "
+        "(drawn with SCENE, default: the scene it was recorded with)",
+    )
 
     sweep = sub.add_parser("sweep", help="many runs of a scene over a grid and random draws")
     sweep.add_argument("spec", help="sweep spec file (YAML, CONTRACT section 6)")
-    sweep.add_argument("--backend", choices=("local", "ray"), default="local",
-                       help="local: a process pool on this machine; ray: Ray tasks")  # fmt: skip
-    sweep.add_argument("--address", default=None,
-                       help="a running Ray cluster to join (default: a local Ray instance)")  # fmt: skip
-    sweep.add_argument("--workers", type=int, default=None,
-                       help="local worker processes (default: one per core)")  # fmt: skip
-    sweep.add_argument("--out", default="results/sweeps",
-                       help="folder for the sweep's folder (default results/sweeps)")  # fmt: skip
-    sweep.add_argument("--resume", action="store_true",
-                       help="keep the rows of runs.csv and run only the missing ones")  # fmt: skip
+    sweep.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a process pool on this machine; ray: Ray tasks",
+    )
+    sweep.add_argument(
+        "--address",
+        default=None,
+        help="a running Ray cluster to join (default: a local Ray instance)",
+    )
+    sweep.add_argument(
+        "--workers", type=int, default=None, help="local worker processes (default: one per core)"
+    )
+    sweep.add_argument(
+        "--out",
+        default="results/sweeps",
+        help="folder for the sweep's folder (default results/sweeps)",
+    )
+    sweep.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the rows of runs.csv and run only the missing ones",
+    )
 
     bench = sub.add_parser("bench", help="performance benchmarks (median, p99)")
-    bench.add_argument("which", nargs="?", default="all",
-                       choices=("safety", "tick", "serve", "sweep", "all"))  # fmt: skip
+    bench.add_argument(
+        "which", nargs="?", default="all", choices=("safety", "tick", "serve", "sweep", "all")
+    )
     bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    bench.add_argument("--browser", action="store_true",
-                       help="serve: a headless Chromium page attached too (Debian's chromium)")  # fmt: skip
-    bench.add_argument("--no-pin", dest="pin", action="store_false",
-                       help="serve: no core kept for the loop (to compare)")  # fmt: skip
-    bench.add_argument("--no-realtime", dest="realtime", action="store_false",
-                       help="serve: the loop without a real-time priority, as without root")  # fmt: skip
-    bench.add_argument("--seconds", type=float, default=30.0,
-                       help="serve: how long to measure (default 30 s)")  # fmt: skip
+    bench.add_argument(
+        "--browser",
+        action="store_true",
+        help="serve: a headless Chromium page attached too (Debian's chromium)",
+    )
+    bench.add_argument(
+        "--no-pin",
+        dest="pin",
+        action="store_false",
+        help="serve: no core kept for the loop (to compare)",
+    )
+    bench.add_argument(
+        "--no-realtime",
+        dest="realtime",
+        action="store_false",
+        help="serve: the loop without a real-time priority, as without root",
+    )
+    bench.add_argument(
+        "--seconds", type=float, default=30.0, help="serve: how long to measure (default 30 s)"
+    )
 
     check = sub.add_parser("check", help="validate a scene file")
     check.add_argument("scene")
-    check.add_argument("--set", dest="overrides", action="append", default=[],
-                       metavar="KEY=VALUE")  # fmt: skip
+    check.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
 
     sub.add_parser("schema", help="print the JSON Schema of scene files (for editors)")
     return parser
@@ -119,11 +182,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         overrides.append(f"duration_s={args.duration}")
     scene = load_scene(args.scene, overrides)
     out = args.out if args.out is not None else f"out/{scene.name}"
-    result = run_scene(scene, out_dir=out, progress=_progress if sys.stderr.isatty() else None,
-                       record=args.record)  # fmt: skip
+    result = run_scene(
+        scene, out_dir=out, progress=_progress if sys.stderr.isatty() else None, record=args.record
+    )
     print(summary(result.metrics))
-    print(f"  wrote {out}/metrics.json and {out}/trace.npz"
-          + (f", recorded {args.record}" if args.record else ""))  # fmt: skip
+    print(
+        f"  wrote {out}/metrics.json and {out}/trace.npz"
+        + (f", recorded {args.record}" if args.record else "")
+    )
     return 0
 
 
@@ -138,9 +204,16 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from sandbox.sweep import sweep
 
-    result = sweep(args.spec, backend=args.backend, workers=args.workers, address=args.address,
-                   out_dir=args.out, resume=args.resume, progress=sys.stderr.isatty(),
-                   log=print)  # fmt: skip
+    result = sweep(
+        args.spec,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        out_dir=args.out,
+        resume=args.resume,
+        progress=sys.stderr.isatty(),
+        log=print,
+    )
     return 130 if result.interrupted else 0
 
 
@@ -153,8 +226,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.which in ("tick", "all"):
         results["tick"] = bench.bench_tick()
     if args.which in ("serve", "all"):
-        results["serve"] = bench.bench_serve(seconds=args.seconds, browser=args.browser,
-                                             pin=args.pin, realtime=args.realtime)  # fmt: skip
+        results["serve"] = bench.bench_serve(
+            seconds=args.seconds, browser=args.browser, pin=args.pin, realtime=args.realtime
+        )
     if args.which in ("sweep", "all"):
         results["sweep"] = bench.bench_sweep()
     if args.json:
@@ -175,8 +249,10 @@ def _cmd_check(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene, args.overrides)
     check_scene(scene)
     n = len(scene.objects)
-    print(f"{args.scene}: ok ({scene.name}: robot {scene.robot}, {n} object{'' if n == 1 else 's'}, "
-          f"leader {scene.leader.kind})")  # fmt: skip
+    print(
+        f"{args.scene}: ok ({scene.name}: robot {scene.robot}, {n} object{'' if n == 1 else 's'}, "
+        f"leader {scene.leader.kind})"
+    )
     return 0
 
 

@@ -51,15 +51,24 @@ ARM_RGBA, ARM_THICKNESS = (0.55, 0.55, 0.55, 1.0), 0.02
 
 
 def _numbers(title: str, description: str, names: str) -> dict[str, Any]:
-    return {"title": title, "description": description, "type": "object",
-            "properties": {n: {"type": "number"} for n in names}}  # fmt: skip
+    return {
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": {n: {"type": "number"} for n in names},
+    }
 
 
 def _time(description: str) -> dict[str, Any]:
-    return {"type": "object", "title": "time", "description": description, "properties": {
-        "sec": {"type": "integer", "minimum": 0},
-        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-    }}  # fmt: skip
+    return {
+        "type": "object",
+        "title": "time",
+        "description": description,
+        "properties": {
+            "sec": {"type": "integer", "minimum": 0},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+        },
+    }
 
 
 def _vector3(description: str) -> dict[str, Any]:
@@ -75,102 +84,174 @@ def _color(description: str) -> dict[str, Any]:
 
 
 def _pose(description: str) -> dict[str, Any]:
-    return {"title": "foxglove.Pose", "description": description, "type": "object",
-            "properties": {"position": _vector3("Point denoting position in 3D space"),
-                           "orientation": _quaternion("Quaternion denoting orientation in 3D "
-                                                      "space")}}  # fmt: skip
+    return {
+        "title": "foxglove.Pose",
+        "description": description,
+        "type": "object",
+        "properties": {
+            "position": _vector3("Point denoting position in 3D space"),
+            "orientation": _quaternion("Quaternion denoting orientation in 3D space"),
+        },
+    }
 
 
 def _solid(title: str, what: str) -> dict[str, Any]:
     """SpherePrimitive or CubePrimitive: pose, size, colour."""
-    return {"title": title, "description": f"A primitive representing a {what}",
-            "type": "object", "properties": {
-                "pose": _pose(f"Position of the center of the {what} and its orientation"),
-                "size": _vector3(f"Size of the {what} along each axis"),
-                "color": _color(f"Color of the {what}"),
-            }}  # fmt: skip
+    return {
+        "title": title,
+        "description": f"A primitive representing a {what}",
+        "type": "object",
+        "properties": {
+            "pose": _pose(f"Position of the center of the {what} and its orientation"),
+            "size": _vector3(f"Size of the {what} along each axis"),
+            "color": _color(f"Color of the {what}"),
+        },
+    }
 
 
 FRAME_TRANSFORMS_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.FrameTransforms", "description": "An array of FrameTransform messages",
-    "type": "object", "properties": {"transforms": {
-        "type": "array", "description": "Array of transforms",
-        "items": {
-            "title": "foxglove.FrameTransform",
-            "description": "A transform between two reference frames in 3D space",
-            "type": "object", "properties": {
-                "timestamp": _time("Timestamp of transform"),
-                "parent_frame_id": {"type": "string", "description": "Name of the parent frame"},
-                "child_frame_id": {"type": "string", "description": "Name of the child frame"},
-                "translation": _vector3("Translation component of the transform"),
-                "rotation": _quaternion("Rotation component of the transform"),
+    "title": "foxglove.FrameTransforms",
+    "description": "An array of FrameTransform messages",
+    "type": "object",
+    "properties": {
+        "transforms": {
+            "type": "array",
+            "description": "Array of transforms",
+            "items": {
+                "title": "foxglove.FrameTransform",
+                "description": "A transform between two reference frames in 3D space",
+                "type": "object",
+                "properties": {
+                    "timestamp": _time("Timestamp of transform"),
+                    "parent_frame_id": {
+                        "type": "string",
+                        "description": "Name of the parent frame",
+                    },
+                    "child_frame_id": {"type": "string", "description": "Name of the child frame"},
+                    "translation": _vector3("Translation component of the transform"),
+                    "rotation": _quaternion("Rotation component of the transform"),
+                },
             },
-        },
-    }},
-}  # fmt: skip
+        }
+    },
+}
 
 _LINE = {
-    "title": "foxglove.LinePrimitive", "description": "A primitive representing a series of "
-    "points connected by lines", "type": "object", "properties": {
-        "type": {"title": "foxglove.LineType", "description": "Drawing primitive to use for lines",
-                 "oneOf": [{"title": "LINE_STRIP", "const": 0}, {"title": "LINE_LOOP", "const": 1},
-                           {"title": "LINE_LIST", "const": 2}]},
+    "title": "foxglove.LinePrimitive",
+    "description": "A primitive representing a series of points connected by lines",
+    "type": "object",
+    "properties": {
+        "type": {
+            "title": "foxglove.LineType",
+            "description": "Drawing primitive to use for lines",
+            "oneOf": [
+                {"title": "LINE_STRIP", "const": 0},
+                {"title": "LINE_LOOP", "const": 1},
+                {"title": "LINE_LIST", "const": 2},
+            ],
+        },
         "pose": _pose("Origin of lines relative to reference frame"),
         "thickness": {"type": "number", "description": "Line thickness"},
-        "scale_invariant": {"type": "boolean", "description": "Whether `thickness` is in screen "
-                            "pixels (true) or world coordinates (false)"},
-        "points": {"type": "array", "description": "Points along the line",
-                   "items": _numbers("foxglove.Point3", "A point representing a position in "
-                                     "3D space", "xyz")},
+        "scale_invariant": {
+            "type": "boolean",
+            "description": "Whether `thickness` is in screen "
+            "pixels (true) or world coordinates (false)",
+        },
+        "points": {
+            "type": "array",
+            "description": "Points along the line",
+            "items": _numbers(
+                "foxglove.Point3", "A point representing a position in 3D space", "xyz"
+            ),
+        },
         "color": _color("Solid color to use for the whole line"),
     },
-}  # fmt: skip
+}
 
 SCENE_UPDATE_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.SceneUpdate", "description": "An update to the entities displayed in a "
-    "3D scene", "type": "object", "properties": {
-        "deletions": {"type": "array", "description": "Scene entities to delete", "items": {
-            "title": "foxglove.SceneEntityDeletion",
-            "description": "Command to remove previously published entities", "type": "object",
-            "properties": {
-                "timestamp": _time("Timestamp of the deletion. Only matching entities earlier "
-                                   "than this timestamp will be deleted."),
-                "type": {"title": "foxglove.SceneEntityDeletionType",
-                         "description": "Type of deletion action to perform",
-                         "oneOf": [{"title": "MATCHING_ID", "const": 0},
-                                   {"title": "ALL", "const": 1}]},
-                "id": {"type": "string", "description": "Identifier which must match if `type` "
-                       "is `MATCHING_ID`."},
+    "title": "foxglove.SceneUpdate",
+    "description": "An update to the entities displayed in a 3D scene",
+    "type": "object",
+    "properties": {
+        "deletions": {
+            "type": "array",
+            "description": "Scene entities to delete",
+            "items": {
+                "title": "foxglove.SceneEntityDeletion",
+                "description": "Command to remove previously published entities",
+                "type": "object",
+                "properties": {
+                    "timestamp": _time(
+                        "Timestamp of the deletion. Only matching entities earlier "
+                        "than this timestamp will be deleted."
+                    ),
+                    "type": {
+                        "title": "foxglove.SceneEntityDeletionType",
+                        "description": "Type of deletion action to perform",
+                        "oneOf": [
+                            {"title": "MATCHING_ID", "const": 0},
+                            {"title": "ALL", "const": 1},
+                        ],
+                    },
+                    "id": {
+                        "type": "string",
+                        "description": "Identifier which must match if `type` is `MATCHING_ID`.",
+                    },
+                },
             },
-        }},
-        "entities": {"type": "array", "description": "Scene entities to add or replace", "items": {
-            "title": "foxglove.SceneEntity", "description": "A visual element in a 3D scene. An "
-            "entity may be composed of multiple primitives which all share the same frame of "
-            "reference.", "type": "object", "properties": {
-                "timestamp": _time("Timestamp of the entity"),
-                "frame_id": {"type": "string", "description": "Frame of reference"},
-                "id": {"type": "string", "description": "Identifier for the entity. A entity "
-                       "will replace any prior entity on the same topic with the same `id`."},
-                "lifetime": {"type": "object", "title": "duration", "description": "Length of "
-                             "time (relative to `timestamp`) after which the entity should be "
-                             "automatically removed. Zero value indicates the entity should "
-                             "remain visible until it is replaced or deleted.", "properties": {
-                                 "sec": {"type": "integer"},
-                                 "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-                             }},
-                "frame_locked": {"type": "boolean", "description": "Whether the entity should "
-                                 "keep its location in the fixed frame (false) or follow the "
-                                 "frame specified in `frame_id` as it moves relative to the "
-                                 "fixed frame (true)"},
-                "cubes": {"type": "array", "description": "Cube primitives",
-                          "items": _solid("foxglove.CubePrimitive", "cube")},
-                "spheres": {"type": "array", "description": "Sphere primitives",
-                            "items": _solid("foxglove.SpherePrimitive", "sphere or ellipsoid")},
-                "lines": {"type": "array", "description": "Line primitives", "items": _LINE},
+        },
+        "entities": {
+            "type": "array",
+            "description": "Scene entities to add or replace",
+            "items": {
+                "title": "foxglove.SceneEntity",
+                "description": "A visual element in a 3D scene. An "
+                "entity may be composed of multiple primitives which all share the same frame of "
+                "reference.",
+                "type": "object",
+                "properties": {
+                    "timestamp": _time("Timestamp of the entity"),
+                    "frame_id": {"type": "string", "description": "Frame of reference"},
+                    "id": {
+                        "type": "string",
+                        "description": "Identifier for the entity. A entity "
+                        "will replace any prior entity on the same topic with the same `id`.",
+                    },
+                    "lifetime": {
+                        "type": "object",
+                        "title": "duration",
+                        "description": "Length of "
+                        "time (relative to `timestamp`) after which the entity should be "
+                        "automatically removed. Zero value indicates the entity should "
+                        "remain visible until it is replaced or deleted.",
+                        "properties": {
+                            "sec": {"type": "integer"},
+                            "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+                        },
+                    },
+                    "frame_locked": {
+                        "type": "boolean",
+                        "description": "Whether the entity should "
+                        "keep its location in the fixed frame (false) or follow the "
+                        "frame specified in `frame_id` as it moves relative to the "
+                        "fixed frame (true)",
+                    },
+                    "cubes": {
+                        "type": "array",
+                        "description": "Cube primitives",
+                        "items": _solid("foxglove.CubePrimitive", "cube"),
+                    },
+                    "spheres": {
+                        "type": "array",
+                        "description": "Sphere primitives",
+                        "items": _solid("foxglove.SpherePrimitive", "sphere or ellipsoid"),
+                    },
+                    "lines": {"type": "array", "description": "Line primitives", "items": _LINE},
+                },
             },
-        }},
+        },
     },
-}  # fmt: skip
+}
 
 # --- writing ------------------------------------------------------------------------------
 
@@ -192,13 +273,22 @@ def _rgba(c: Values) -> dict[str, float]:
 
 
 def _entity(stamp: dict[str, int], entity_id: str, **primitives: list) -> dict[str, Any]:
-    return {"timestamp": stamp, "frame_id": WORLD, "id": entity_id, "lifetime": _ZERO,
-            "frame_locked": False, **primitives}  # fmt: skip
+    return {
+        "timestamp": stamp,
+        "frame_id": WORLD,
+        "id": entity_id,
+        "lifetime": _ZERO,
+        "frame_locked": False,
+        **primitives,
+    }
 
 
 def _solid_of(pose: Values, size: Values, rgba: Values) -> dict:
-    return {"pose": {"position": _xyz(pose[:3]), "orientation": _xyzw(pose[3:7])},
-            "size": _xyz(size), "color": _rgba(rgba)}  # fmt: skip
+    return {
+        "pose": {"position": _xyz(pose[:3]), "orientation": _xyzw(pose[3:7])},
+        "size": _xyz(size),
+        "color": _rgba(rgba),
+    }
 
 
 class SceneWriter:
@@ -211,13 +301,17 @@ class SceneWriter:
         world: The PyBullet world of a Panda scene, else None.
     """
 
-    def __init__(self, scene: Scene, safety: SafetyLayer, follower: Follower,
-                 world: World | None) -> None:  # fmt: skip
+    def __init__(
+        self, scene: Scene, safety: SafetyLayer, follower: Follower, world: World | None
+    ) -> None:
         self.scene, self.safety, self.world = scene, safety, world
         self.every = max(1, int(round(scene.rate_hz / SCENE_HZ)))
         self.robot = follower.body if world is not None else None
-        self.links: tuple[str, ...] = world.link_names(self.robot.body_id) if (
-            world is not None and self.robot is not None) else ()  # fmt: skip
+        self.links: tuple[str, ...] = (
+            world.link_names(self.robot.body_id)
+            if (world is not None and self.robot is not None)
+            else ()
+        )
         self.solids = [(o, i) for i, o in enumerate(scene.objects) if o.shape != "zone"]
         self.bounded = [o.name for o in scene.objects if o.boundary_radius is not None]
 
@@ -230,47 +324,83 @@ class SceneWriter:
         """(`/tf`, `/scene`) of this tick, JSON."""
         links = objects = None
         if self.world is not None and self.robot is not None:
-            links, objects = self.world.poses(self.robot.body_id, len(self.links),
-                                              self.scene.objects)  # fmt: skip
+            links, objects = self.world.poses(
+                self.robot.body_id, len(self.links), self.scene.objects
+            )
         tool = tick.p_follower
         transforms = [
-            {"timestamp": stamp, "parent_frame_id": WORLD, "child_frame_id": name,
-             "translation": _xyz(pose[:3]), "rotation": _xyzw(pose[3:])}
+            {
+                "timestamp": stamp,
+                "parent_frame_id": WORLD,
+                "child_frame_id": name,
+                "translation": _xyz(pose[:3]),
+                "rotation": _xyzw(pose[3:]),
+            }
             for name, pose in zip(self.links, links if links is not None else (), strict=False)
-        ]  # fmt: skip
-        transforms.append({"timestamp": stamp, "parent_frame_id": WORLD, "child_frame_id": TOOL,
-                           "translation": _xyz(tool), "rotation": _IDENTITY})  # fmt: skip
+        ]
+        transforms.append(
+            {
+                "timestamp": stamp,
+                "parent_frame_id": WORLD,
+                "child_frame_id": TOOL,
+                "translation": _xyz(tool),
+                "rotation": _IDENTITY,
+            }
+        )
         entities = []
         for o, i in self.solids:
             pose = objects[i] if objects is not None else (*o.position, 0.0, 0.0, 0.0, 1.0)
             rgba = (*o.color, 1.0)
             if o.shape == "sphere":
                 d = 2.0 * float(o.radius or 0.0)
-                entities.append(_entity(stamp, f"object/{o.name}",
-                                        spheres=[_solid_of(pose, (d, d, d), rgba)]))  # fmt: skip
+                entities.append(
+                    _entity(stamp, f"object/{o.name}", spheres=[_solid_of(pose, (d, d, d), rgba)])
+                )
             else:
                 assert o.size is not None  # the scene loader requires it of a box
-                entities.append(_entity(stamp, f"object/{o.name}",
-                                        cubes=[_solid_of(pose, o.size, rgba)]))  # fmt: skip
+                entities.append(
+                    _entity(stamp, f"object/{o.name}", cubes=[_solid_of(pose, o.size, rgba)])
+                )
         safety = self.safety
         if self.bounded:
             centers, radii = safety.centers, safety.radii
             for name, center, radius in zip(self.bounded, centers, radii, strict=True):
                 d = 2.0 * max(float(radius), 0.0)
-                entities.append(_entity(stamp, f"boundary/{name}", spheres=[
-                    _solid_of((*center, 0.0, 0.0, 0.0, 1.0), (d, d, d), BOUNDARY_RGBA)]))  # fmt: skip
+                entities.append(
+                    _entity(
+                        stamp,
+                        f"boundary/{name}",
+                        spheres=[
+                            _solid_of((*center, 0.0, 0.0, 0.0, 1.0), (d, d, d), BOUNDARY_RGBA)
+                        ],
+                    )
+                )
         for name, point, d, rgba in (
             ("proxy", tick.step.raw("position"), PROXY_DIAMETER, PROXY_RGBA),
             ("reference", tick.p_reference, REFERENCE_DIAMETER, REFERENCE_RGBA),
-        ):  # fmt: skip
-            entities.append(_entity(stamp, name, spheres=[
-                _solid_of((*point, 0.0, 0.0, 0.0, 1.0), (d, d, d), rgba)]))  # fmt: skip
+        ):
+            entities.append(
+                _entity(
+                    stamp, name, spheres=[_solid_of((*point, 0.0, 0.0, 0.0, 1.0), (d, d, d), rgba)]
+                )
+            )
         if links is not None:
-            entities.append(_entity(stamp, "arm", lines=[{
-                "type": 0, "pose": {"position": _xyz((0, 0, 0)), "orientation": _IDENTITY},
-                "thickness": ARM_THICKNESS, "scale_invariant": False,
-                "points": [_xyz(p[:3]) for p in links], "color": _rgba(ARM_RGBA),
-            }]))  # fmt: skip
+            entities.append(
+                _entity(
+                    stamp,
+                    "arm",
+                    lines=[
+                        {
+                            "type": 0,
+                            "pose": {"position": _xyz((0, 0, 0)), "orientation": _IDENTITY},
+                            "thickness": ARM_THICKNESS,
+                            "scale_invariant": False,
+                            "points": [_xyz(p[:3]) for p in links],
+                            "color": _rgba(ARM_RGBA),
+                        }
+                    ],
+                )
+            )
         encode = msgspec.json.encode  # a third of json.dumps's time, the same JSON
         return encode({"transforms": transforms}), encode({"deletions": [], "entities": entities})
 
@@ -306,8 +436,12 @@ def _pose_of(p: dict[str, Any]) -> list[float]:
     return [q["x"], q["y"], q["z"], o["x"], o["y"], o["z"], o["w"]]
 
 
-def decode_frames(tf: list[dict[str, Any]], scene_messages: list[dict[str, Any]],
-                  links: Sequence[str], scene: Scene) -> SceneFrames:  # fmt: skip
+def decode_frames(
+    tf: list[dict[str, Any]],
+    scene_messages: list[dict[str, Any]],
+    links: Sequence[str],
+    scene: Scene,
+) -> SceneFrames:
     """The arrays of `SceneFrames` from the decoded `/tf` and `/scene` messages of a
     recording of `scene`, in time order (the first one is tick 0's); `links` the child
     frames of `/tf` but the tool."""

@@ -65,8 +65,15 @@ class ObjectHandling:
         centers_source: Where boundary centres come from; None: the world's truth.
     """
 
-    def __init__(self, scene: Scene, world: World, follower: Follower, safety: SafetyLayer, *,
-                 centers_source: CentersSource | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        scene: Scene,
+        world: World,
+        follower: Follower,
+        safety: SafetyLayer,
+        *,
+        centers_source: CentersSource | None = None,
+    ) -> None:
         if follower.body is None:
             raise TypeError("object handling needs a robot with a body in the world")
         self.world, self.follower, self.safety = world, follower, safety
@@ -74,8 +81,9 @@ class ObjectHandling:
         self.body_id = self.robot.body_id
         self.boundary_names = safety.names
         self.movable = frozenset(o.name for o in scene.objects if o.movable)
-        self.radius = {o.name: float(o.radius) if o.radius is not None else 0.0
-                       for o in scene.objects}  # fmt: skip
+        self.radius = {
+            o.name: float(o.radius) if o.radius is not None else 0.0 for o in scene.objects
+        }
         self.centers_source = centers_source
         self.dt = scene.dt
         self.paths = {o.name: ObjectPath.of(o, scene.dt) for o in scene.objects if o.waypoints}
@@ -190,8 +198,12 @@ class ObjectHandling:
 
     def _drive(self, name: str, previous: Vec3, centre: Vec3, after: Vec3) -> None:
         velocity, acceleration = finite_differences(previous, centre, after, self.dt)
-        if velocity == ZERO3 and acceleration == ZERO3 and name not in self._moved and \
-                name not in self.movable:  # fmt: skip
+        if (
+            velocity == ZERO3
+            and acceleration == ZERO3
+            and name not in self._moved
+            and name not in self.movable
+        ):
             return  # at rest, its boundary already told so, and no gravity to hold it against
         self.world.move(name, centre, velocity, self._orientation.get(name, UPRIGHT))
         self._moving[name] = (centre, velocity, acceleration)
@@ -227,11 +239,15 @@ class ObjectHandling:
             return
         centers = self.world.object_positions(names)
         last, held, tol = self._last_centers, self.held, MOVE_TOLERANCE
-        if last is not None and not self._force_update and all(
-            name == held or (abs(a[0] - b[0]) <= tol and abs(a[1] - b[1]) <= tol
-                             and abs(a[2] - b[2]) <= tol)
-            for name, a, b in zip(names, centers, last, strict=True)
-        ):  # fmt: skip
+        if (
+            last is not None
+            and not self._force_update
+            and all(
+                name == held
+                or (abs(a[0] - b[0]) <= tol and abs(a[1] - b[1]) <= tol and abs(a[2] - b[2]) <= tol)
+                for name, a, b in zip(names, centers, last, strict=True)
+            )
+        ):
             return
         velocities = self.world.object_velocities(names)
         self.safety.set_boundary_centers(centers, velocities)
@@ -287,8 +303,9 @@ class CameraCenters:
         every: Ticks between frames, >= 1.
     """
 
-    def __init__(self, perception, world: World, robot: RobotBody, *, dt: float,
-                 every: int) -> None:  # fmt: skip
+    def __init__(
+        self, perception, world: World, robot: RobotBody, *, dt: float, every: int
+    ) -> None:
         from sandbox.perception import read_poses
 
         self._read_poses = read_poses

@@ -36,12 +36,21 @@ class ContactJudge:
 
     MAX_DISTANCE = 0.1  # [m] clearances beyond this are recorded as this (a lower bound)
 
-    def __init__(self, world: World, body_id: int, objects: Sequence[ObjectSpec], steps: int,
-                 handling: ObjectHandling | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        world: World,
+        body_id: int,
+        objects: Sequence[ObjectSpec],
+        steps: int,
+        handling: ObjectHandling | None = None,
+    ) -> None:
         self.world, self.body_id = world, body_id
         self.names = tuple(o.name for o in objects if o.shape != "zone")
-        self.zones = {o.name: (tuple(o.position.tolist()), float(o.boundary_radius or 0.0))
-                      for o in objects if o.shape == "zone"}  # fmt: skip
+        self.zones = {
+            o.name: (tuple(o.position.tolist()), float(o.boundary_radius or 0.0))
+            for o in objects
+            if o.shape == "zone"
+        }
         self.handling = handling
         every = (*self.names, *self.zones)
         self.clearance = {name: np.full(steps, np.nan) for name in every}

@@ -154,17 +154,34 @@ class ControlLoop:
             follower.set_gripper(closed)
         self.gripper_closed = closed
         if self.feedback_scale > 0.0:
-            self.force_feedback = feedback_force(out.raw("u_nominal"), out.raw("u_safe"),
-                                                 scale=self.feedback_scale,
-                                                 limit=self.feedback_limit)  # fmt: skip
+            self.force_feedback = feedback_force(
+                out.raw("u_nominal"),
+                out.raw("u_safe"),
+                scale=self.feedback_scale,
+                limit=self.feedback_limit,
+            )
             if self._send_force is not None:
                 self._send_force(self.force_feedback)
         follower.step()
         t3 = time.perf_counter_ns()
-        tick = self.last = _new_tick(Tick, (  # Tick(...) without its __new__: half the cost
-            self.k, t, sample, p_r, p_f, out, self.safety.enabled_flags, closed, self.stale,
-            self.rejected, self.force_feedback, (t3 - t0) * 1e-3, (t2 - t1) * 1e-3,
-        ))  # fmt: skip
+        tick = self.last = _new_tick(
+            Tick,
+            (  # Tick(...) without its __new__: half the cost
+                self.k,
+                t,
+                sample,
+                p_r,
+                p_f,
+                out,
+                self.safety.enabled_flags,
+                closed,
+                self.stale,
+                self.rejected,
+                self.force_feedback,
+                (t3 - t0) * 1e-3,
+                (t2 - t1) * 1e-3,
+            ),
+        )
         for listener in self.listeners:
             listener(tick)
         self.k += 1
@@ -191,9 +208,12 @@ class ControlLoop:
         return p_r
 
     def run(
-        self, steps: int, progress: Callable[[int, int], None] | None = None,
-        pace: Callable[[], object] | None = None, until: Callable[[], bool] | None = None,
-    ) -> Trace:  # fmt: skip
+        self,
+        steps: int,
+        progress: Callable[[int, int], None] | None = None,
+        pace: Callable[[], object] | None = None,
+        until: Callable[[], bool] | None = None,
+    ) -> Trace:
         """Run `steps` ticks from the current state and return their trace.
 
         Args:

@@ -136,7 +136,7 @@ def compute_metrics(
         "min_clearance_m": {
             name: float(np.nanmin(c)) if np.any(~np.isnan(c)) else None
             for name, c in clearance.items()
-        },  # fmt: skip
+        },
         "collisions": None
         if contact is None
         else int(sum(episodes(contact[name]) for name in obstacles if name in contact)),
@@ -147,13 +147,13 @@ def compute_metrics(
         "qp_failures": int(np.count_nonzero(~arrays["qp_ok"])),
         "max_delta_h_m": {
             n: float(np.max(arrays["delta_h"][:, i], initial=0.0)) for i, n in enumerate(names)
-        },  # fmt: skip
+        },
         "final_delta_h_m": {
             n: float(arrays["delta_h"][-1, i]) if trace.length else 0.0 for i, n in enumerate(names)
-        },  # fmt: skip
+        },
         "solve_paths": {
             p: int(np.count_nonzero(arrays["solve_path"] == i)) for i, p in enumerate(SOLVE_PATHS)
-        },  # fmt: skip
+        },
         "leader": {
             "kind": leader.kind,
             "stale_ticks": int(np.count_nonzero(arrays["stale"])),

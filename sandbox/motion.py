@@ -42,8 +42,9 @@ class ObjectPath:
         dt: Control period [s]; `at(j)` is the centre at t = j dt.
     """
 
-    def __init__(self, times: Sequence[float], points: Sequence[Sequence[float]], dt: float
-                 ) -> None:  # fmt: skip
+    def __init__(
+        self, times: Sequence[float], points: Sequence[Sequence[float]], dt: float
+    ) -> None:
         self._t = [float(t) for t in times]
         self._p = [(float(x), float(y), float(z)) for x, y, z in points]
         self.dt = dt
@@ -84,8 +85,10 @@ class DragPath:
     def resting(self) -> bool:
         """At its target and still (to a micrometre and a micrometre per second)."""
         (cx, cy, cz), (tx, ty, tz), (vx, vy, vz) = self._c, self.target, self._v
-        return max(abs(cx - tx), abs(cy - ty), abs(cz - tz)) < 1e-6 and \
-            max(abs(vx), abs(vy), abs(vz)) < 1e-6  # fmt: skip
+        return (
+            max(abs(cx - tx), abs(cy - ty), abs(cz - tz)) < 1e-6
+            and max(abs(vx), abs(vy), abs(vz)) < 1e-6
+        )
 
     def _advance(self, c: Vec3, v: Vec3) -> tuple[Vec3, Vec3]:
         """One semi-implicit Euler step of c'' = w^2 (target - c) - 2 w c'."""
@@ -101,14 +104,14 @@ class DragPath:
         return (c[0] + dt * vx, c[1] + dt * vy, c[2] + dt * vz), (vx, vy, vz)
 
 
-def finite_differences(previous: Vec3, now: Vec3, after: Vec3, dt: float
-                       ) -> tuple[Vec3, Vec3]:  # fmt: skip
+def finite_differences(previous: Vec3, now: Vec3, after: Vec3, dt: float) -> tuple[Vec3, Vec3]:
     """(c_dot, c_ddot) on a tick from the centres before, on and after it (module docstring)."""
     inv, inv2 = 1.0 / dt, 1.0 / (dt * dt)
     return (
-        ((now[0] - previous[0]) * inv, (now[1] - previous[1]) * inv,
-         (now[2] - previous[2]) * inv),
-        ((after[0] - 2.0 * now[0] + previous[0]) * inv2,
-         (after[1] - 2.0 * now[1] + previous[1]) * inv2,
-         (after[2] - 2.0 * now[2] + previous[2]) * inv2),
-    )  # fmt: skip
+        ((now[0] - previous[0]) * inv, (now[1] - previous[1]) * inv, (now[2] - previous[2]) * inv),
+        (
+            (after[0] - 2.0 * now[0] + previous[0]) * inv2,
+            (after[1] - 2.0 * now[1] + previous[1]) * inv2,
+            (after[2] - 2.0 * now[2] + previous[2]) * inv2,
+        ),
+    )

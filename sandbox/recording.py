@@ -65,14 +65,16 @@ LEADER_TOPIC, LOOP_TOPIC = "/leader", "/loop"
 _VEC3 = {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3}
 _RECORDED = tuple(q for q in QUANTITIES if q.recorded)
 LEADER_SCHEMA: dict[str, Any] = {
-    "title": "sandbox.LeaderSample", "type": "object",
+    "title": "sandbox.LeaderSample",
+    "type": "object",
     "properties": {
         "t": {"type": "number", "description": "tick time [s]"},
         "sample_t": {"type": ["number", "null"], "description": "when the source produced it [s]"},
         "position": {**_VEC3, "description": "world reference [m]; null: not finite"},
-        "gripper_closed": {"type": "boolean"}, "stale": {"type": "boolean"},
+        "gripper_closed": {"type": "boolean"},
+        "stale": {"type": "boolean"},
     },
-}  # fmt: skip
+}
 LOOP_SCHEMA: dict[str, Any] = {
     "title": "sandbox.LoopState",
     "type": "object",
@@ -104,9 +106,14 @@ class Recorder:
         RecordingError: The file cannot be created.
     """
 
-    def __init__(self, path: str | Path, scene: Scene, start: np.ndarray,
-                 boundaries: tuple[str, ...], scene_writer: SceneWriter | None = None
-                 ) -> None:  # fmt: skip
+    def __init__(
+        self,
+        path: str | Path,
+        scene: Scene,
+        start: np.ndarray,
+        boundaries: tuple[str, ...],
+        scene_writer: SceneWriter | None = None,
+    ) -> None:
         self.path = Path(path)
         try:
             self._file = self.path.open("wb")
@@ -116,10 +123,14 @@ class Recorder:
         writer.start(profile="", library="ia-acbf-sandbox")
         self._scene_writer = scene_writer
         metadata = {
-            "format_version": FORMAT_VERSION, "scene": scene.name, "scene_file": scene.source,
-            "robot": scene.robot, "rate_hz": repr(scene.rate_hz),
-            "start": json.dumps([float(v) for v in start]), "boundaries": json.dumps(boundaries),
-        }  # fmt: skip
+            "format_version": FORMAT_VERSION,
+            "scene": scene.name,
+            "scene_file": scene.source,
+            "robot": scene.robot,
+            "rate_hz": repr(scene.rate_hz),
+            "start": json.dumps([float(v) for v in start]),
+            "boundaries": json.dumps(boundaries),
+        }
         topics = [(LEADER_TOPIC, LEADER_SCHEMA), (LOOP_TOPIC, LOOP_SCHEMA)]
         if scene_writer is not None:
             metadata["frames"] = json.dumps(scene_writer.frames)
@@ -127,8 +138,9 @@ class Recorder:
         writer.add_metadata(METADATA, metadata)
         channels = []
         for topic, schema in topics:
-            schema_id = writer.register_schema(schema["title"], "jsonschema",
-                                               json.dumps(schema).encode())  # fmt: skip
+            schema_id = writer.register_schema(
+                schema["title"], "jsonschema", json.dumps(schema).encode()
+            )
             channels.append(writer.register_channel(topic, "json", schema_id))
         self._leader_channel, self._loop_channel = channels[:2]
         self._3d_channels = channels[2:]
@@ -141,20 +153,25 @@ class Recorder:
         t, sample = tick.t, tick.sample
         log_time, now = self._start_ns + round(t * 1e9), time.time_ns()
         leader = {
-            "t": t, "sample_t": sample.t, "position": _vec(sample.position),
-            "gripper_closed": bool(sample.gripper_closed), "stale": bool(sample.stale),
-        }  # fmt: skip
+            "t": t,
+            "sample_t": sample.t,
+            "position": _vec(sample.position),
+            "gripper_closed": bool(sample.gripper_closed),
+            "stale": bool(sample.stale),
+        }
         state = {q.name: json_value(q, q.value(tick)) for q in _RECORDED}
         for channel, message in ((self._leader_channel, leader), (self._loop_channel, state)):
             # msgspec: the same JSON as json.dumps in a third of the time
-            self._writer.add_message(channel, log_time, msgspec.json.encode(message), now,
-                                     self._sequence)  # fmt: skip
+            self._writer.add_message(
+                channel, log_time, msgspec.json.encode(message), now, self._sequence
+            )
         self._sequence += 1
         scene_writer = self._scene_writer
         if scene_writer is not None and tick.k % scene_writer.every == 0:
             stamp = {"sec": log_time // 1_000_000_000, "nsec": log_time % 1_000_000_000}
-            for channel, data in zip(self._3d_channels, scene_writer.messages(tick, stamp),
-                                     strict=True):  # fmt: skip
+            for channel, data in zip(
+                self._3d_channels, scene_writer.messages(tick, stamp), strict=True
+            ):
                 self._writer.add_message(channel, log_time, data, now, self._sequence)
                 self._sequence += 1
 
@@ -230,8 +247,9 @@ def _nan(values: list[float | None]) -> list[float]:
     return [math.nan if v is None else v for v in values]
 
 
-def read_messages(path: str | Path, topics: list[str]
-                  ) -> tuple[dict[str, str], dict[str, list[dict[str, Any]]]]:  # fmt: skip
+def read_messages(
+    path: str | Path, topics: list[str]
+) -> tuple[dict[str, str], dict[str, list[dict[str, Any]]]]:
     """The metadata and the decoded messages of some topics of a recording, each topic's in
     time order.
 

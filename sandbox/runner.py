@@ -51,8 +51,9 @@ def summary(metrics: dict) -> str:
         lines.append(f"  reached goal: {'yes' if metrics['reached_goal'] else 'no'}")
     if metrics["task_success"] is not None:
         lines.append(f"  task success: {'yes' if metrics['task_success'] else 'no'}")
-    clear = ", ".join(f"{k} {v * 1e3:.1f} mm" for k, v in metrics["min_clearance_m"].items()
-                      if v is not None)  # fmt: skip
+    clear = ", ".join(
+        f"{k} {v * 1e3:.1f} mm" for k, v in metrics["min_clearance_m"].items() if v is not None
+    )
     if clear:
         lines.append(f"  min clearance: {clear}")
     collisions = metrics["collisions"]
@@ -68,8 +69,10 @@ def summary(metrics: dict) -> str:
     leader = metrics["leader"]
     counters = {k: v for k, v in leader.items() if k != "kind" and v}
     if counters:
-        lines.append(f"  leader {leader['kind']}: "
-                     + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in counters.items()))  # fmt: skip
+        lines.append(
+            f"  leader {leader['kind']}: "
+            + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in counters.items())
+        )
     if metrics["late_ticks"] is not None:
         lines.append(f"  paced to the wall clock: {metrics['late_ticks']} late ticks")
     timing = metrics["timing"]

@@ -93,12 +93,15 @@ def boundaries_of(scene: Scene) -> list[Boundary]:
     """
     for i, o in enumerate(scene.objects):
         if o.shape == "zone" and o.boundary_radius is None:
-            raise SceneError(scene.source, f"objects[{i}].boundary_radius",
-                             "required for shape 'zone': a zone is its safety boundary")  # fmt: skip
+            raise SceneError(
+                scene.source,
+                f"objects[{i}].boundary_radius",
+                "required for shape 'zone': a zone is its safety boundary",
+            )
     return [
         Boundary(
             name=o.name, center=o.position, radius=o.boundary_radius, adaptation=dict(o.adaptation)
-        )  # fmt: skip
+        )
         for o in scene.objects
         if o.boundary_radius is not None
     ]
@@ -156,9 +159,12 @@ def check_workspace(scene: Scene) -> None:
     if isinstance(spec, FrankaFollowerSpec) and not np.all(
         spec.workspace_low < spec.workspace_high
     ):
-        raise SceneError(scene.source, "follower.workspace_high",
-                         f"{spec.workspace_high.tolist()} must exceed workspace_low "
-                         f"{spec.workspace_low.tolist()} on every axis")  # fmt: skip
+        raise SceneError(
+            scene.source,
+            "follower.workspace_high",
+            f"{spec.workspace_high.tolist()} must exceed workspace_low "
+            f"{spec.workspace_low.tolist()} on every axis",
+        )
 
 
 def check_reach(scene: Scene) -> None:
@@ -179,11 +185,12 @@ def check_reach(scene: Scene) -> None:
             shown = ", ".join(f"{x:g}" for x in point)
             where = f"the planned path's waypoint {i}, " if planned else ""
             raise SceneError(
-                scene.source, "leader.moves" if planned else f"leader.waypoints[{i}].p",
+                scene.source,
+                "leader.moves" if planned else f"leader.waypoints[{i}].p",
                 f"{where}[{shown}] is out of the Panda's reach with the gripper pointing down; "
                 "reachable points lie within about 0.85 m of the shoulder (0, 0, 0.333) and "
                 "0.15 m or more from the base axis, above the ground",
-            )  # fmt: skip
+            )
 
 
 def build_leader(scene: Scene, start: np.ndarray) -> Leader:
@@ -237,15 +244,20 @@ def scripted_path(scene: Scene) -> tuple[np.ndarray, np.ndarray, list[tuple[floa
         for role in ("ball", "over"):
             name = getattr(move, role)
             if name not in balls:
-                raise SceneError(scene.source, f"leader.moves[{i}].{role}",
-                                 f"{name!r} is not a movable sphere of the scene; movable "
-                                 f"spheres: {', '.join(balls) or 'none'}")  # fmt: skip
+                raise SceneError(
+                    scene.source,
+                    f"leader.moves[{i}].{role}",
+                    f"{name!r} is not a movable sphere of the scene; movable "
+                    f"spheres: {', '.join(balls) or 'none'}",
+                )
     script = plan(
-        [Ball(o.name, float(o.position[0]), float(o.position[1]), float(o.radius or 0.0))
-         for o in balls.values()],
+        [
+            Ball(o.name, float(o.position[0]), float(o.position[1]), float(o.radius or 0.0))
+            for o in balls.values()
+        ],
         [(m.ball, m.over) for m in spec.moves],
         start=spec.points[0] if len(spec.points) else START,
-    )  # fmt: skip
+    )
     times = np.array([w["t"] for w in script.waypoints])
     points = np.array([w["p"] for w in script.waypoints])
     return times, points, [(g["t"], g["action"] == "close") for g in script.gripper]
@@ -262,22 +274,33 @@ def with_operator(scene: Scene, leader: Leader) -> Leader:
     return HumanOperator(leader, model, scene.dt, planar=planar)
 
 
-def _device(scene: Scene, spec: SerialLeaderSpec | HaptionLeaderSpec, start: np.ndarray
-            ) -> Leader:  # fmt: skip
+def _device(scene: Scene, spec: SerialLeaderSpec | HaptionLeaderSpec, start: np.ndarray) -> Leader:
     """A device leader, opened."""
     device: SerialLeader | HaptionLeader
     if isinstance(spec, SerialLeaderSpec):
         from sandbox.leader.serial import SerialLeader
 
-        device = SerialLeader(spec.port, baud=spec.baud, start=start.tolist(), scale=spec.scale,
-                              offset=spec.offset.tolist(), timeout_s=spec.timeout_s)  # fmt: skip
+        device = SerialLeader(
+            spec.port,
+            baud=spec.baud,
+            start=start.tolist(),
+            scale=spec.scale,
+            offset=spec.offset.tolist(),
+            timeout_s=spec.timeout_s,
+        )
     else:
         from sandbox.leader.haption import HaptionLeader, library_path
 
-        device = HaptionLeader(library=library_path(spec.library), address=spec.address,
-                               time_step=scene.dt, gripper_button=spec.gripper_button,
-                               start=start.tolist(), scale=spec.scale,
-                               offset=spec.offset.tolist(), timeout_s=spec.timeout_s)  # fmt: skip
+        device = HaptionLeader(
+            library=library_path(spec.library),
+            address=spec.address,
+            time_step=scene.dt,
+            gripper_button=spec.gripper_button,
+            start=start.tolist(),
+            scale=spec.scale,
+            offset=spec.offset.tolist(),
+            timeout_s=spec.timeout_s,
+        )
     device.start()
     return device
 
@@ -298,17 +321,25 @@ def build_follower(scene: Scene) -> tuple[Follower, World | None]:
         from sandbox.world import World
 
         world = World(scene.objects, dt_physics=scene.dt / PANDA_SUBSTEPS)
-        follower = PandaFollower(world, rate_hz=scene.rate_hz, substeps=PANDA_SUBSTEPS,
-                                 payload=spec.payload,
-                                 yaw=math.radians(spec.gripper_yaw_deg))  # fmt: skip
+        follower = PandaFollower(
+            world,
+            rate_hz=scene.rate_hz,
+            substeps=PANDA_SUBSTEPS,
+            payload=spec.payload,
+            yaw=math.radians(spec.gripper_yaw_deg),
+        )
         return follower, world
     if isinstance(spec, FrankaFollowerSpec):
         check_workspace(scene)
         from sandbox.follower.franka import ArmLimits, FrankaFollower
 
-        limits = ArmLimits(low=spec.workspace_low, high=spec.workspace_high,
-                           max_speed=spec.max_speed, max_acceleration=spec.max_acceleration,
-                           gain=spec.gain)  # fmt: skip
+        limits = ArmLimits(
+            low=spec.workspace_low,
+            high=spec.workspace_high,
+            max_speed=spec.max_speed,
+            max_acceleration=spec.max_acceleration,
+            gain=spec.gain,
+        )
         try:
             return FrankaFollower(spec.host, dt=scene.dt, limits=limits), None
         except SandboxError as e:  # the arm does not answer: name the file it came from
@@ -329,9 +360,13 @@ def build_follower(scene: Scene) -> tuple[Follower, World | None]:
     return follower_point, None
 
 
-def _camera_centers(scene: Scene, world: World, follower: Follower,
-                    perception: Literal["inline", "process"],
-                    view: Mailbox | None = None) -> CameraCenters:  # fmt: skip
+def _camera_centers(
+    scene: Scene,
+    world: World,
+    follower: Follower,
+    perception: Literal["inline", "process"],
+    view: Mailbox | None = None,
+) -> CameraCenters:
     """Boundary centres from the camera pipeline at the camera's rate: synchronous on the
     tick (`inline`, a headless run's simulated clock hides its cost) or in a process of its
     own (`process`: PyBullet holds the GIL while it renders, which would stall a paced
@@ -412,16 +447,29 @@ class Session:
         """
         self = cls(scene)
         try:
-            self._build(clock=clock, leader=leader, perception=perception, judge=judge,
-                        record=record, camera_view=camera_view)  # fmt: skip
+            self._build(
+                clock=clock,
+                leader=leader,
+                perception=perception,
+                judge=judge,
+                record=record,
+                camera_view=camera_view,
+            )
         except BaseException:  # a device that fails, a bad recording path, Ctrl-C
             self.close()
             raise
         return self
 
-    def _build(self, *, clock: Clock, leader: Callable[[np.ndarray], Leader] | None,
-               perception: Literal["inline", "process"], judge: bool,
-               record: str | Path | None, camera_view: Mailbox | None) -> None:  # fmt: skip
+    def _build(
+        self,
+        *,
+        clock: Clock,
+        leader: Callable[[np.ndarray], Leader] | None,
+        perception: Literal["inline", "process"],
+        judge: bool,
+        record: str | Path | None,
+        camera_view: Mailbox | None,
+    ) -> None:
         scene, start = self.scene, self.start
         planned = isinstance(scene.leader, ScriptedLeaderSpec | PickPlaceLeaderSpec)
         self.reference_path = scripted_path(scene)[1] if planned else scene.leader.points
@@ -435,15 +483,18 @@ class Session:
         listeners: list[Listener] = []
         if self.world is not None:
             if scene.perception.source == "camera" and self.safety.names:
-                self.camera = _camera_centers(scene, self.world, self.follower, perception,
-                                              camera_view)  # fmt: skip
-            self.handling = ObjectHandling(scene, self.world, self.follower, self.safety,
-                                           centers_source=self.camera)  # fmt: skip
+                self.camera = _camera_centers(
+                    scene, self.world, self.follower, perception, camera_view
+                )
+            self.handling = ObjectHandling(
+                scene, self.world, self.follower, self.safety, centers_source=self.camera
+            )
             listeners.append(self.handling)
             if judge:
                 assert self.follower.body is not None
-                self.judge = ContactJudge(self.world, self.follower.body.body_id, scene.objects,
-                                          self.steps, self.handling)  # fmt: skip
+                self.judge = ContactJudge(
+                    self.world, self.follower.body.body_id, scene.objects, self.steps, self.handling
+                )
                 listeners.append(self.judge)
         self.follower.reset(start)
         if record is not None:
@@ -453,10 +504,15 @@ class Session:
             scene_writer = SceneWriter(scene, self.safety, self.follower, self.world)
             self.recorder = Recorder(record, scene, start, self.safety.names, scene_writer)
             listeners.append(self.recorder)
-        self.loop = ControlLoop(safety=self.safety, follower=self.follower, leader=self._leader,
-                                dt=scene.dt, listeners=listeners,
-                                feedback_scale=scene.leader.feedback_scale,
-                                feedback_limit=scene.leader.feedback_limit)  # fmt: skip
+        self.loop = ControlLoop(
+            safety=self.safety,
+            follower=self.follower,
+            leader=self._leader,
+            dt=scene.dt,
+            listeners=listeners,
+            feedback_scale=scene.leader.feedback_scale,
+            feedback_limit=scene.leader.feedback_limit,
+        )
         arm = isinstance(scene.follower, FrankaFollowerSpec)  # a real arm: always the wall
         paced = (
             clock == "wall"
@@ -477,8 +533,12 @@ class Session:
         assert self._leader is not None
         return self._leader
 
-    def run(self, *, progress: Callable[[int, int], None] | None = None,
-            out_dir: str | Path | None = None) -> RunResult:  # fmt: skip
+    def run(
+        self,
+        *,
+        progress: Callable[[int, int], None] | None = None,
+        out_dir: str | Path | None = None,
+    ) -> RunResult:
         """Run the scene's `duration_s` and judge it.
 
         Args:
@@ -500,8 +560,7 @@ class Session:
         wall = time.perf_counter() - wall0
         movable = [o.name for o in scene.objects if o.movable]
         if world is not None:
-            final = dict(zip(movable, map(np.array, world.object_positions(movable)),
-                             strict=True))  # fmt: skip
+            final = dict(zip(movable, map(np.array, world.object_positions(movable)), strict=True))
         else:  # a point robot or a real arm: nothing moves
             final = {o.name: o.position for o in scene.objects if o.movable}
         p_f = trace.arrays()["p_follower"]
@@ -519,15 +578,21 @@ class Session:
         task_success = None
         if scene.task is not None and scene.task.kind == "sort_halves":
             task_success = judge_sort_halves(scene, final)
-        metrics = compute_metrics(scene, trace, clearance=clearance, contact=contact,
-                                  wall_time_s=wall, task_success=task_success,
-                                  leader_faults=leader_faults(self.leader),
-                                  late_ticks=self.pacer.late_ticks if self.pacer else None,
-                                  reference_path=self.reference_path)  # fmt: skip
+        metrics = compute_metrics(
+            scene,
+            trace,
+            clearance=clearance,
+            contact=contact,
+            wall_time_s=wall,
+            task_success=task_success,
+            leader_faults=leader_faults(self.leader),
+            late_ticks=self.pacer.late_ticks if self.pacer else None,
+            reference_path=self.reference_path,
+        )
         if arm is not None:
             metrics["tool_clearance_m"] = {
                 name: float(np.min(c)) if len(c) else None for name, c in tool.items()
-            }  # fmt: skip
+            }
             metrics["follower"] = {"kind": "franka", "host": arm.host, **arm.link_stats()}
         if out_dir is not None:
             out = Path(out_dir)
@@ -537,8 +602,10 @@ class Session:
         if arm is not None and arm.status != "ok":
             from sandbox.follower.franka import ArmError
 
-            raise ArmError(f"{scene.source}: franka at {arm.host} {arm.status} at "
-                           f"t = {trace.length * scene.dt:.3f} s: {arm.error}")  # fmt: skip
+            raise ArmError(
+                f"{scene.source}: franka at {arm.host} {arm.status} at "
+                f"t = {trace.length * scene.dt:.3f} s: {arm.error}"
+            )
         return RunResult(scene=scene, trace=trace, metrics=metrics, clearance=clearance)
 
     def close(self) -> None:

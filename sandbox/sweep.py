@@ -47,8 +47,14 @@ SPEC_KEYS = ("version", "name", "scene", "runs", "seed", "grid", "random")
 DISTRIBUTIONS = ("jitter", "uniform", "normal")
 OPERATOR_SEED = "leader.operator.seed"
 METHOD_KEY = "safety.method"
-RATES = ("reached_goal", "task_success", "collision_free", "boundary_kept", "obstacles_kept",
-         "objects_reached")  # fmt: skip
+RATES = (
+    "reached_goal",
+    "task_success",
+    "collision_free",
+    "boundary_kept",
+    "obstacles_kept",
+    "objects_reached",
+)
 FALSE_INTENTION_M = 1e-3  # an obstacle whose boundary shrank by more was (falsely) entered [m]
 REACHED_M = 0.01  # an object whose boundary shrank by at least this was reached [m]
 WILSON_Z = 1.959963984540054  # the standard normal's 97.5 % quantile: a 95 % interval
@@ -151,8 +157,16 @@ def load_spec(path: str | Path) -> SweepSpec:
         raise _fail(source, "scene", f"no such file: {scene_path}")
     grid = _grid(source, data.get("grid") or {})
     random = _random(source, data.get("random") or {})
-    spec = SweepSpec(source=source, name=name, scene=scene_path, runs=runs, seed=seed,
-                     grid=grid, random=random, data=data)  # fmt: skip
+    spec = SweepSpec(
+        source=source,
+        name=name,
+        scene=scene_path,
+        runs=runs,
+        seed=seed,
+        grid=grid,
+        random=random,
+        data=data,
+    )
     _check_against_scene(spec)
     return spec
 
@@ -177,8 +191,12 @@ def _random(source: str, random: object) -> tuple[Draw, ...]:
     for key, dist in random.items():
         at = f"random.{key}"
         if not (isinstance(dist, dict) and len(dist) == 1 and next(iter(dist)) in DISTRIBUTIONS):
-            raise _fail(source, at, "must be one of {jitter: [dx, dy, dz]}, {uniform: [a, b]}, "
-                        f"{{normal: [mean, sd]}}, got {dist!r}")  # fmt: skip
+            raise _fail(
+                source,
+                at,
+                "must be one of {jitter: [dx, dy, dz]}, {uniform: [a, b]}, "
+                f"{{normal: [mean, sd]}}, got {dist!r}",
+            )
         kind, params = next(iter(dist.items()))
         if not (isinstance(params, list) and params and all(_is_number(p) for p in params)):
             raise _fail(source, f"{at}.{kind}", f"must be a list of numbers, got {params!r}")
@@ -238,8 +256,9 @@ def _jittered(source: str, d: Draw, base: Any, rng: np.random.Generator) -> Any:
         return float(base + rng.uniform(-d.params[0], d.params[0]))
     if isinstance(base, list) and all(_is_number(b) for b in base):
         if len(d.params) != len(base):
-            raise _fail(source, at, f"the scene's value has {len(base)} numbers, the jitter "
-                        f"{len(d.params)}")  # fmt: skip
+            raise _fail(
+                source, at, f"the scene's value has {len(base)} numbers, the jitter {len(d.params)}"
+            )
         return [float(b + rng.uniform(-w, w)) for b, w in zip(base, d.params, strict=True)]
     raise _fail(source, at, f"jitters a number or a list of numbers; the scene has {base!r}")
 
@@ -296,8 +315,9 @@ def _check_against_scene(spec: SweepSpec) -> None:
             try:
                 load_scene(spec.scene, overrides_of({key: value}))
             except SceneError as e:
-                raise _fail(spec.source, f"grid.{key}[{i}]",
-                            f"{value!r} is rejected by the scene: {e}") from None  # fmt: skip
+                raise _fail(
+                    spec.source, f"grid.{key}[{i}]", f"{value!r} is rejected by the scene: {e}"
+                ) from None
     rng = np.random.default_rng(0)
     for d in spec.random:
         if d.kind == "jitter":
@@ -322,8 +342,13 @@ def execute(task: Task) -> dict[str, Any]:
     from sandbox.runner import run_scene
     from sandbox.scene import load_scene
 
-    row: dict[str, Any] = {"config": task.config, "run": task.run, "seed": task.seed,
-                           "failed": False, "error": ""}  # fmt: skip
+    row: dict[str, Any] = {
+        "config": task.config,
+        "run": task.run,
+        "seed": task.seed,
+        "failed": False,
+        "error": "",
+    }
     row.update({key: _cell(value) for key, value in task.values.items()})
     row["overrides"] = " ".join(f"--set {shlex.quote(o)}" for o in task.overrides)
     t0 = time.perf_counter()
@@ -374,8 +399,9 @@ def wilson(successes: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
     return low, high
 
 
-def run_outcomes(row: dict[str, Any], obstacles: Sequence[str], objects: Sequence[str]
-                 ) -> dict[str, bool | None]:  # fmt: skip
+def run_outcomes(
+    row: dict[str, Any], obstacles: Sequence[str], objects: Sequence[str]
+) -> dict[str, bool | None]:
     """The rates' outcomes of one successful run (None: the scene has no such thing)."""
 
     def flag(name: str) -> bool | None:
@@ -390,11 +416,15 @@ def run_outcomes(row: dict[str, Any], obstacles: Sequence[str], objects: Sequenc
         "task_success": flag("task_success"),
         "collision_free": number("collisions") == 0,
         "boundary_kept": number("boundary_violations") == 0,
-        "obstacles_kept": (all(number(f"max_delta_h_m.{o}") <= FALSE_INTENTION_M for o in obstacles)
-                           if obstacles else None),
-        "objects_reached": (all(number(f"max_delta_h_m.{o}") >= REACHED_M for o in objects)
-                            if objects else None),
-    }  # fmt: skip
+        "obstacles_kept": (
+            all(number(f"max_delta_h_m.{o}") <= FALSE_INTENTION_M for o in obstacles)
+            if obstacles
+            else None
+        ),
+        "objects_reached": (
+            all(number(f"max_delta_h_m.{o}") >= REACHED_M for o in objects) if objects else None
+        ),
+    }
 
 
 def _truth(value: Any) -> bool:
@@ -403,15 +433,24 @@ def _truth(value: Any) -> bool:
     return bool(value)
 
 
-def summarize(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric_columns: Sequence[str],
-              obstacles: Sequence[str], objects: Sequence[str]) -> list[dict[str, Any]]:  # fmt: skip
+def summarize(
+    spec: SweepSpec,
+    rows: Sequence[dict[str, Any]],
+    metric_columns: Sequence[str],
+    obstacles: Sequence[str],
+    objects: Sequence[str],
+) -> list[dict[str, Any]]:
     """One summary row per configuration (CONTRACT section 6)."""
     out = []
     for c, grid_values in enumerate(spec.configurations()):
         mine = [r for r in rows if int(r["config"]) == c]
         ok = [r for r in mine if not _truth(r["failed"])]
-        summary: dict[str, Any] = {"config": c, **{k: _cell(v) for k, v in grid_values.items()},
-                                   "runs": len(mine), "failed": len(mine) - len(ok)}  # fmt: skip
+        summary: dict[str, Any] = {
+            "config": c,
+            **{k: _cell(v) for k, v in grid_values.items()},
+            "runs": len(mine),
+            "failed": len(mine) - len(ok),
+        }
         outcomes = [run_outcomes(r, obstacles, objects) for r in ok]
         for rate in RATES:
             flags = [bool(o[rate]) for o in outcomes if o[rate] is not None]
@@ -419,7 +458,10 @@ def summarize(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric_columns: S
                 k = sum(flags)
                 low, high = wilson(k, len(flags))
                 summary[rate], summary[f"{rate}_low"], summary[f"{rate}_high"] = (
-                    k / len(flags), low, high)  # fmt: skip
+                    k / len(flags),
+                    low,
+                    high,
+                )
             else:
                 summary[rate] = summary[f"{rate}_low"] = summary[f"{rate}_high"] = ""
         for column in metric_columns:
@@ -501,16 +543,28 @@ def _write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
 
 def _markdown(spec: SweepSpec, summary: Sequence[dict[str, Any]]) -> str:
     header = ["config", *spec.grid_keys, "runs", "failed", *RATES]
-    lines = [f"# Sweep {spec.name}", "",
-             f"Scene `{spec.scene.name}`, {spec.runs} runs per configuration, seed {spec.seed}. "
-             "Rates with their Wilson 95 % intervals; empty where the scene has no such thing.",
-             "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]  # fmt: skip
+    lines = [
+        f"# Sweep {spec.name}",
+        "",
+        f"Scene `{spec.scene.name}`, {spec.runs} runs per configuration, seed {spec.seed}. "
+        "Rates with their Wilson 95 % intervals; empty where the scene has no such thing.",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
     for s in summary:
-        cells = [str(s["config"]), *(str(s[k]) for k in spec.grid_keys), str(s["runs"]),
-                 str(s["failed"])]  # fmt: skip
+        cells = [
+            str(s["config"]),
+            *(str(s[k]) for k in spec.grid_keys),
+            str(s["runs"]),
+            str(s["failed"]),
+        ]
         for rate in RATES:
-            cells.append("" if s[rate] == "" else
-                         f"{s[rate]:.2f} [{s[f'{rate}_low']:.2f}, {s[f'{rate}_high']:.2f}]")  # fmt: skip
+            cells.append(
+                ""
+                if s[rate] == ""
+                else f"{s[rate]:.2f} [{s[f'{rate}_low']:.2f}, {s[f'{rate}_high']:.2f}]"
+            )
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -534,8 +588,7 @@ def _plots(spec: SweepSpec, summary: Sequence[dict[str, Any]], out: Path) -> lis
         if all(s[rate] == "" for s in summary):
             continue
         for axis in axes:
-            others = sorted((k for k in spec.grid_keys if k != axis),
-                            key=lambda k: k != METHOD_KEY)  # fmt: skip
+            others = sorted((k for k in spec.grid_keys if k != axis), key=lambda k: k != METHOD_KEY)
             fig, ax = plt.subplots(figsize=(6.0, 4.0))
             xs = list(dict.fromkeys(s[axis] for s in summary))
             numeric = all(_float(x) is not None for x in xs)
@@ -544,8 +597,11 @@ def _plots(spec: SweepSpec, summary: Sequence[dict[str, Any]], out: Path) -> lis
             for line in lines:
                 ys, lows, highs = [], [], []
                 for x in xs:
-                    match = [s for s in summary if s[axis] == x and s[rate] != ""
-                             and tuple(s[k] for k in others) == line]  # fmt: skip
+                    match = [
+                        s
+                        for s in summary
+                        if s[axis] == x and s[rate] != "" and tuple(s[k] for k in others) == line
+                    ]
                     n = sum(s["runs"] - s["failed"] for s in match)
                     k = sum(round(s[rate] * (s["runs"] - s["failed"])) for s in match)
                     low, high = wilson(k, n)
@@ -553,10 +609,12 @@ def _plots(spec: SweepSpec, summary: Sequence[dict[str, Any]], out: Path) -> lis
                     ys.append(p)
                     lows.append(p - low if n else 0.0)
                     highs.append(high - p if n else 0.0)
-                label = ", ".join(f"{key.rsplit('.', 1)[-1]}={v}"
-                                  for key, v in zip(others, line, strict=True))  # fmt: skip
-                ax.errorbar(positions, ys, yerr=[lows, highs], marker="o", capsize=3,
-                            label=label or None)  # fmt: skip
+                label = ", ".join(
+                    f"{key.rsplit('.', 1)[-1]}={v}" for key, v in zip(others, line, strict=True)
+                )
+                ax.errorbar(
+                    positions, ys, yerr=[lows, highs], marker="o", capsize=3, label=label or None
+                )
             if not numeric:
                 ax.set_xticks(positions, [str(x) for x in xs])
             ax.set_xlabel(axis)
@@ -578,8 +636,10 @@ def roles(spec: SweepSpec) -> tuple[list[str], list[str]]:
 
     scene = load_scene(spec.scene)
     with_boundary = [o for o in scene.objects if o.boundary_radius is not None]
-    return ([o.name for o in with_boundary if o.role == "obstacle"],
-            [o.name for o in with_boundary if o.role == "object"])  # fmt: skip
+    return (
+        [o.name for o in with_boundary if o.role == "obstacle"],
+        [o.name for o in with_boundary if o.role == "object"],
+    )
 
 
 # --- backends -------------------------------------------------------------------------------
@@ -603,8 +663,9 @@ def run_local(todo: Sequence[Task], workers: int) -> Iterator[dict[str, Any]]:
         pool.join()
 
 
-def run_ray(todo: Sequence[Task], address: str | None, workers: int | None = None
-            ) -> Iterator[dict[str, Any]]:  # fmt: skip
+def run_ray(
+    todo: Sequence[Task], address: str | None, workers: int | None = None
+) -> Iterator[dict[str, Any]]:
     """The rows of `todo` as they finish, as Ray tasks (on the cluster at `address`, or a
     local Ray instance with `workers` CPUs, default all)."""
     try:
@@ -615,9 +676,13 @@ def run_ray(todo: Sequence[Task], address: str | None, workers: int | None = Non
         ) from None
     started = not ray.is_initialized()
     if started:
-        ray.init(address=address, num_cpus=workers if address is None else None,
-                 include_dashboard=False, log_to_driver=False,
-                 configure_logging=False)  # fmt: skip
+        ray.init(
+            address=address,
+            num_cpus=workers if address is None else None,
+            include_dashboard=False,
+            log_to_driver=False,
+            configure_logging=False,
+        )
     remote = ray.remote(num_cpus=1)(execute)
     pending = [remote.remote(task) for task in todo]
     try:
@@ -660,8 +725,10 @@ class Progress:
         eta = elapsed / self.done * (self.total - self.done)
         width = 30
         filled = width * self.done // max(self.total, 1)
-        sys.stderr.write(f"\r  [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total}"
-                         f" runs, {self.failed} failed, ETA {_duration(eta)}  ")  # fmt: skip
+        sys.stderr.write(
+            f"\r  [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total}"
+            f" runs, {self.failed} failed, ETA {_duration(eta)}  "
+        )
         if self.done == self.total:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -669,8 +736,11 @@ class Progress:
 
 def _duration(seconds: float) -> str:
     seconds = int(round(seconds))
-    return f"{seconds // 60}:{seconds % 60:02d}" if seconds < 3600 else \
-        f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"  # fmt: skip
+    return (
+        f"{seconds // 60}:{seconds % 60:02d}"
+        if seconds < 3600
+        else f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+    )
 
 
 @dataclass
@@ -710,8 +780,11 @@ def sweep(
         raise SandboxError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir) / spec.name
     out.mkdir(parents=True, exist_ok=True)
-    leading = [*FIXED_COLUMNS, *spec.grid_keys,
-               *(k for k in spec.random_keys if k not in spec.grid_keys)]  # fmt: skip
+    leading = [
+        *FIXED_COLUMNS,
+        *spec.grid_keys,
+        *(k for k in spec.random_keys if k not in spec.grid_keys),
+    ]
     if OPERATOR_SEED not in leading:
         leading.append(OPERATOR_SEED)
     runs = RunsFile(out / "runs.csv", leading)
@@ -751,9 +824,14 @@ def sweep(
     plots = _plots(spec, summary, out) if summary else []
     if log is not None:
         failed = sum(_truth(r["failed"]) for r in runs.rows)
-        log(f"sweep {spec.name}: {len(runs.rows)} runs ({failed} failed), {ran} now in "
-            f"{seconds:.1f} s" + (" (interrupted)" if interrupted else ""))  # fmt: skip
-        log(f"  wrote {out}/runs.csv, summary.csv, summary.md, spec.yaml"
-            + (f", {len(plots)} plots" if plots else ""))  # fmt: skip
-    return SweepResult(out=out, rows=runs.rows, summary=summary, interrupted=interrupted,
-                       seconds=seconds, ran=ran)  # fmt: skip
+        log(
+            f"sweep {spec.name}: {len(runs.rows)} runs ({failed} failed), {ran} now in "
+            f"{seconds:.1f} s" + (" (interrupted)" if interrupted else "")
+        )
+        log(
+            f"  wrote {out}/runs.csv, summary.csv, summary.md, spec.yaml"
+            + (f", {len(plots)} plots" if plots else "")
+        )
+    return SweepResult(
+        out=out, rows=runs.rows, summary=summary, interrupted=interrupted, seconds=seconds, ran=ran
+    )

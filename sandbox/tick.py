@@ -109,11 +109,11 @@ QUANTITIES: tuple[Quantity, ...] = (
         "m",
         "reference used, held while stale",
         lambda tick: tick.p_reference,
-    ),  # fmt: skip
+    ),
     Quantity("p_proxy", "vector", "float", "m", "proxy position after the step", _step("position")),
     Quantity(
         "v_proxy", "vector", "float", "m/s", "proxy velocity after the step", _step("velocity")
-    ),  # fmt: skip
+    ),
     Quantity(
         "p_follower",
         "vector",
@@ -121,7 +121,7 @@ QUANTITIES: tuple[Quantity, ...] = (
         "m",
         "tool point at the start of the tick",
         lambda tick: tick.p_follower,
-    ),  # fmt: skip
+    ),
     Quantity("u_nominal", "vector", "float", "N", "nominal input u_no", _step("u_nominal")),
     Quantity("u_safe", "vector", "float", "N", "input applied to the proxy u_p", _step("u_safe")),
     Quantity(
@@ -131,7 +131,7 @@ QUANTITIES: tuple[Quantity, ...] = (
         "m",
         "adaptive barrier h~ after the step",
         _step("h_tilde"),
-    ),  # fmt: skip
+    ),
     Quantity("confidence", "boundaries", "float", "-", "confidence c_t", _step("confidence")),
     Quantity(
         "delta_h",
@@ -140,7 +140,7 @@ QUANTITIES: tuple[Quantity, ...] = (
         "m",
         "boundary adaptation (radius r0 - delta h)",
         _step("delta_h"),
-    ),  # fmt: skip
+    ),
     Quantity(
         "interaction",
         "boundaries",
@@ -148,7 +148,7 @@ QUANTITIES: tuple[Quantity, ...] = (
         "-",
         "transient intention is interaction",
         _step("interaction"),
-    ),  # fmt: skip
+    ),
     Quantity(
         "enabled",
         "boundaries",
@@ -157,7 +157,7 @@ QUANTITIES: tuple[Quantity, ...] = (
         "the boundary constrained the proxy",
         lambda tick: tick.enabled,
         recorded=False,
-    ),  # fmt: skip
+    ),
     Quantity(
         "e1",
         "scalar",
@@ -165,8 +165,8 @@ QUANTITIES: tuple[Quantity, ...] = (
         "-",
         "Event 1, proxy and follower synchronised",
         _event(0),
-    ),  # fmt: skip
-    Quantity("e2", "boundaries", "bool", "-", "Event 2, near the boundary", _event(1)),  # fmt: skip
+    ),
+    Quantity("e2", "boundaries", "bool", "-", "Event 2, near the boundary", _event(1)),
     Quantity(
         "e3",
         "scalar",
@@ -174,7 +174,7 @@ QUANTITIES: tuple[Quantity, ...] = (
         "-",
         "Event 3, a large enough nominal input",
         _event(2),
-    ),  # fmt: skip
+    ),
     Quantity(
         "e4",
         "scalar",
@@ -182,10 +182,10 @@ QUANTITIES: tuple[Quantity, ...] = (
         "-",
         "Event 4, the filter blocks the input",
         _event(3),
-    ),  # fmt: skip
+    ),
     Quantity(
         "qp_ok", "scalar", "bool", "-", "false when the braking fallback was used", _step("qp_ok")
-    ),  # fmt: skip
+    ),
     Quantity("solve_path", "scalar", "path", "-", "how the filter found u_p", _step("solve_path")),
     Quantity(
         "gripper_closed",
@@ -194,7 +194,7 @@ QUANTITIES: tuple[Quantity, ...] = (
         "-",
         "gripper command in force",
         lambda tick: tick.gripper_closed,
-    ),  # fmt: skip
+    ),
     Quantity(
         "stale",
         "scalar",
@@ -202,7 +202,7 @@ QUANTITIES: tuple[Quantity, ...] = (
         "-",
         "the leader was stale: reference held",
         lambda tick: tick.stale,
-    ),  # fmt: skip
+    ),
     Quantity(
         "rejected",
         "scalar",
@@ -210,10 +210,10 @@ QUANTITIES: tuple[Quantity, ...] = (
         "-",
         "a non-finite reference was replaced by the held one",
         lambda tick: tick.rejected,
-    ),  # fmt: skip
+    ),
     Quantity(
         "f_feedback", "vector", "float", "N", "haptic feedback force", lambda tick: tick.f_feedback
-    ),  # fmt: skip
+    ),
     Quantity(
         "tick_us",
         "scalar",
@@ -222,7 +222,7 @@ QUANTITIES: tuple[Quantity, ...] = (
         "wall time of the tick",
         lambda tick: tick.tick_us,
         recorded=False,
-    ),  # fmt: skip
+    ),
     Quantity(
         "safety_us",
         "scalar",
@@ -231,7 +231,7 @@ QUANTITIES: tuple[Quantity, ...] = (
         "wall time of the safety step",
         lambda tick: tick.safety_us,
         recorded=False,
-    ),  # fmt: skip
+    ),
 )
 
 _DTYPES = {"float": np.float64, "bool": np.bool_, "path": np.int8}

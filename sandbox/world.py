@@ -140,8 +140,9 @@ class World:
         cid, bodies, zones = self._cid, self._bodies, self._zones
         get = pybullet.getBasePositionAndOrientation
         try:
-            return [zones[n] if n in zones else get(bodies[n], physicsClientId=cid)[0]
-                    for n in names]  # fmt: skip
+            return [
+                zones[n] if n in zones else get(bodies[n], physicsClientId=cid)[0] for n in names
+            ]
         except KeyError:
             self._check_names(names)
             raise
@@ -154,9 +155,12 @@ class World:
         """
         cid, bodies, zones = self._cid, self._bodies, self._zones
         try:
-            return [(0.0, 0.0, 0.0) if n in zones else
-                    pybullet.getBaseVelocity(bodies[n], physicsClientId=cid)[0]
-                    for n in names]  # fmt: skip
+            return [
+                (0.0, 0.0, 0.0)
+                if n in zones
+                else pybullet.getBaseVelocity(bodies[n], physicsClientId=cid)[0]
+                for n in names
+            ]
         except KeyError:
             self._check_names(names)
             raise
@@ -166,11 +170,17 @@ class World:
         cid = self._cid
         base = pybullet.getBodyInfo(robot_body_id, physicsClientId=cid)[0].decode()
         joints = pybullet.getNumJoints(robot_body_id, physicsClientId=cid)
-        return (base, *(pybullet.getJointInfo(robot_body_id, j, physicsClientId=cid)[12].decode()
-                        for j in range(joints)))  # fmt: skip
+        return (
+            base,
+            *(
+                pybullet.getJointInfo(robot_body_id, j, physicsClientId=cid)[12].decode()
+                for j in range(joints)
+            ),
+        )
 
-    def poses(self, robot_body_id: int, links: int, objects: Sequence[ObjectSpec]
-              ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    def poses(
+        self, robot_body_id: int, links: int, objects: Sequence[ObjectSpec]
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Where a robot's base and links and the scene's objects are: (links, 7) and
         (len(objects), 7), position [m] and quaternion (x, y, z, w); row 0 is the base, row
         i + 1 PyBullet link i; a zone where the scene puts it. About 40 us for the Panda's
@@ -181,10 +191,12 @@ class World:
         # the base's reported pose is its inertial frame's: back to its URDF frame
         inertial = pybullet.getBasePositionAndOrientation(robot_body_id, physicsClientId=cid)
         local = pybullet.getDynamicsInfo(robot_body_id, -1, physicsClientId=cid)[3:5]
-        out[0, :3], out[0, 3:] = pybullet.multiplyTransforms(*inertial,
-                                                             *pybullet.invertTransform(*local))  # fmt: skip
-        states = pybullet.getLinkStates(robot_body_id, list(range(links - 1)),
-                                        computeForwardKinematics=1, physicsClientId=cid)  # fmt: skip
+        out[0, :3], out[0, 3:] = pybullet.multiplyTransforms(
+            *inertial, *pybullet.invertTransform(*local)
+        )
+        states = pybullet.getLinkStates(
+            robot_body_id, list(range(links - 1)), computeForwardKinematics=1, physicsClientId=cid
+        )
         for i, state in enumerate(states):
             out[i + 1, :3], out[i + 1, 3:] = state[4], state[5]
         poses = np.zeros((len(objects), 7))
@@ -198,8 +210,13 @@ class World:
             poses[i, :3], poses[i, 3:] = position, orientation
         return out, poses
 
-    def move(self, name: str, position: Sequence[float], velocity: Sequence[float],
-             orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> None:  # fmt: skip
+    def move(
+        self,
+        name: str,
+        position: Sequence[float],
+        velocity: Sequence[float],
+        orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+    ) -> None:
         """Put object `name` at `position` [m] with linear `velocity` [m/s] and no spin (a
         moving obstacle, `sandbox.motion`: the next physics step starts from there).
 
@@ -215,8 +232,9 @@ class World:
 
     def orientation(self, name: str) -> tuple[float, float, float, float]:
         """Quaternion (x, y, z, w) of object `name`'s body."""
-        return pybullet.getBasePositionAndOrientation(self.body_of(name),
-                                                      physicsClientId=self._cid)[1]  # fmt: skip
+        return pybullet.getBasePositionAndOrientation(
+            self.body_of(name), physicsClientId=self._cid
+        )[1]
 
     def attach(self, name: str, robot_body_id: int, link: int) -> int:
         """Hold object `name` rigidly to a robot link where it is now (a fixed constraint).
@@ -236,10 +254,17 @@ class World:
         p_inv, q_inv = client.invertTransform(p_link, q_link)
         p_link_obj, q_link_obj = client.multiplyTransforms(p_inv, q_inv, p_obj, q_obj)
         constraint = client.createConstraint(
-            robot_body_id, link, body, -1, pybullet.JOINT_FIXED, [0.0, 0.0, 0.0],
-            parentFramePosition=p_link_obj, childFramePosition=[0.0, 0.0, 0.0],
-            parentFrameOrientation=q_link_obj, childFrameOrientation=[0.0, 0.0, 0.0, 1.0],
-        )  # fmt: skip
+            robot_body_id,
+            link,
+            body,
+            -1,
+            pybullet.JOINT_FIXED,
+            [0.0, 0.0, 0.0],
+            parentFramePosition=p_link_obj,
+            childFramePosition=[0.0, 0.0, 0.0],
+            parentFrameOrientation=q_link_obj,
+            childFrameOrientation=[0.0, 0.0, 0.0, 1.0],
+        )
         client.changeConstraint(constraint, maxForce=GRASP_MAX_FORCE)
         return constraint
 
@@ -250,8 +275,9 @@ class World:
     def link_contacts(self, robot_body_id: int, link: int) -> set[str]:
         """Objects touching one link of the robot after the last step (distance <= 0)."""
         touched = set()
-        for point in pybullet.getContactPoints(bodyA=robot_body_id, linkIndexA=link,
-                                               physicsClientId=self._cid):  # fmt: skip
+        for point in pybullet.getContactPoints(
+            bodyA=robot_body_id, linkIndexA=link, physicsClientId=self._cid
+        ):
             name = self._names_of.get(point[2])
             if name is not None and point[8] <= 0.0:
                 touched.add(name)
@@ -261,8 +287,7 @@ class World:
         """Which of `others` object `name` touches after the last step (distance <= 0)."""
         wanted = set(others)
         touched = set()
-        for point in pybullet.getContactPoints(bodyA=self._bodies[name],
-                                               physicsClientId=self._cid):  # fmt: skip
+        for point in pybullet.getContactPoints(bodyA=self._bodies[name], physicsClientId=self._cid):
             other = self._names_of.get(point[2])
             if other in wanted and point[8] <= 0.0:
                 touched.add(other)

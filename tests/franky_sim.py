@@ -32,8 +32,11 @@ def franky_sim() -> Iterator[tuple[str, subprocess.Popen]]:
     """Yield (address, process) of a running franky-sim server; stop it on exit."""
     process = subprocess.Popen(
         [sys.executable, "-u", "-m", "franky_sim.run_server", "--simulator", "mujoco"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=_ahead,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=_ahead,
+    )
     lines: queue.Queue[str] = queue.Queue()
 
     def read() -> None:

@@ -25,12 +25,28 @@ A, B = (0.0, 0.0, 0.0), (0.3, 0.2, 0.0)  # device path ends [m]
 MOVE_S = 2.0  # A to B at constant speed, in two parts around the silence
 # (phase, duration [s]); "move" advances the path clock, "hold" keeps it
 SCHEDULE = (
-    ("hold", 0.3), ("move", 1.0), ("silence", 0.5), ("move", 1.0), ("hold", 0.5),
-    ("replug", 0.0), ("hold", 1.0), ("close", 0.0),
-)  # fmt: skip
+    ("hold", 0.3),
+    ("move", 1.0),
+    ("silence", 0.5),
+    ("move", 1.0),
+    ("hold", 0.5),
+    ("replug", 0.0),
+    ("hold", 1.0),
+    ("close", 0.0),
+)
 # Faults by the stream time [s] (time spent streaming) at which they replace a line.
-FAULTS = {0.5: "checksum", 0.6: "truncated", 0.7: "nan", 0.8: "garbage", 0.9: "checksum",
-          1.0: "truncated", 1.1: "inf", 1.6: "checksum", 1.7: "joined", 1.9: "nan"}  # fmt: skip
+FAULTS = {
+    0.5: "checksum",
+    0.6: "truncated",
+    0.7: "nan",
+    0.8: "garbage",
+    0.9: "checksum",
+    1.0: "truncated",
+    1.1: "inf",
+    1.6: "checksum",
+    1.7: "joined",
+    1.9: "nan",
+}
 EXPECTED = {"bad_checksum": 3, "bad_format": 4, "non_finite": 3, "seq_gaps": 10}
 
 

@@ -16,8 +16,7 @@ ALPHA1, ALPHA2, MASS = 20.0, 20.0, 1.3
 
 
 def rows_for(p, v, c, cd, cdd, r, dt):
-    return barrier_rows(p, v, [c], [cd], [cdd], [r], mass=MASS, alpha1=ALPHA1, alpha2=ALPHA2,
-                        dt=dt)  # fmt: skip
+    return barrier_rows(p, v, [c], [cd], [cdd], [r], mass=MASS, alpha1=ALPHA1, alpha2=ALPHA2, dt=dt)
 
 
 def step(p, v, c, cd, cdd, u, dt):
@@ -35,8 +34,14 @@ def random_state(rng):
     direction /= np.linalg.norm(direction)
     r = rng.uniform(0.03, 0.1)
     p = c + direction * (r + rng.uniform(0.0, 0.05))
-    return p, rng.normal(scale=0.3, size=3), c, rng.normal(scale=0.1, size=3), \
-        rng.normal(scale=0.5, size=3), r  # fmt: skip
+    return (
+        p,
+        rng.normal(scale=0.3, size=3),
+        c,
+        rng.normal(scale=0.1, size=3),
+        rng.normal(scale=0.5, size=3),
+        r,
+    )
 
 
 def test_psi_recursion_holds_on_the_row():
@@ -135,8 +140,10 @@ def test_fixed_boundaries_are_never_crossed(seed, n_boundaries, speed):
         start,
     )
     # Straight dives at the centres of random boundaries, then random points, at `speed`.
-    targets = [centers[rng.integers(n_boundaries)] if k % 2 == 0 else rng.uniform(-0.3, 0.3, 3)
-               for k in range(6)]  # fmt: skip
+    targets = [
+        centers[rng.integers(n_boundaries)] if k % 2 == 0 else rng.uniform(-0.3, 0.3, 3)
+        for k in range(6)
+    ]
     p_ref = start.copy()
     worst = math.inf
     for target in targets:

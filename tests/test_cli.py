@@ -29,8 +29,14 @@ task: {kind: reach_goal, goal: [0.4, 0.0, 0.0], tolerance: 0.01}
 
 def sandbox(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([sys.executable, "-m", "sandbox", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "sandbox", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def write(tmp_path: Path, text: str, name: str = "scene.yaml") -> Path:
@@ -102,8 +108,9 @@ def test_bad_override_and_bad_usage(tmp_path):
     for command in ("run", "check", "serve"):  # serve refuses it before binding a port
         result = sandbox(command, str(path), "--set", "objects.o7.radius=1")
         assert result.returncode == 2, command
-        assert result.stderr == ("error: --set: objects.o7.radius: no item 'o7' in objects; "
-                                 "allowed: o1 or an index 0\n"), command  # fmt: skip
+        assert result.stderr == (
+            "error: --set: objects.o7.radius: no item 'o7' in objects; allowed: o1 or an index 0\n"
+        ), command
     result = sandbox("reproduce", "sim9")
     assert result.returncode == 2
     assert result.stderr.startswith("error: sandbox reproduce: argument study: invalid choice")
@@ -112,16 +119,32 @@ def test_bad_override_and_bad_usage(tmp_path):
 def test_run_writes_metrics_with_the_contract_keys(tmp_path):
     path = write(tmp_path, GOOD)
     out = tmp_path / "out"
-    result = sandbox("run", str(path), "--method", "cbf", "--set", "safety.proxy_mass=1.5",
-                     "--out", str(out))  # fmt: skip
+    result = sandbox(
+        "run", str(path), "--method", "cbf", "--set", "safety.proxy_mass=1.5", "--out", str(out)
+    )
     assert result.returncode == 0, result.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     contract_keys = {
-        "scene", "robot", "method", "framework", "duration_s", "steps", "reached_goal",
-        "task_success", "max_path_error_m", "mean_path_error_m", "min_clearance_m", "collisions",
-        "min_boundary_margin_m", "boundary_violations", "qp_failures", "max_delta_h_m",
-        "final_delta_h_m", "timing", "wall_time_s",
-    }  # fmt: skip
+        "scene",
+        "robot",
+        "method",
+        "framework",
+        "duration_s",
+        "steps",
+        "reached_goal",
+        "task_success",
+        "max_path_error_m",
+        "mean_path_error_m",
+        "min_clearance_m",
+        "collisions",
+        "min_boundary_margin_m",
+        "boundary_violations",
+        "qp_failures",
+        "max_delta_h_m",
+        "final_delta_h_m",
+        "timing",
+        "wall_time_s",
+    }
     assert contract_keys <= set(metrics)
     assert metrics["method"] == "cbf" and metrics["steps"] == 500
     assert metrics["reached_goal"] is True and metrics["task_success"] is None

@@ -94,8 +94,7 @@ def test_the_model_has_the_movable_joints_with_the_fixed_links_folded_in(panda):
 
 @settings(max_examples=150, deadline=None)
 @given(UNIT, UNIT)
-def test_the_bias_is_pybullets_inverse_dynamics_at_zero_acceleration(panda, model, position,
-                                                                     rate):  # fmt: skip
+def test_the_bias_is_pybullets_inverse_dynamics_at_zero_acceleration(panda, model, position, rate):
     client, body, _ = panda
     q, qd = joint_state(panda, position, rate)
     close_to(model.bias(q, qd), client.calculateInverseDynamics(body, q, qd, [0.0] * DOF))
@@ -125,15 +124,18 @@ def test_gravity_and_the_velocity_terms_are_what_they_are(panda, model):
     bodies = kernel.dynamics_parameters(URDF, kernel.pybullet_links(client, body))
     weightless = type(model)(bodies, (0.0, 0.0, 0.0))
     doubled = type(model)(bodies, (0.0, 0.0, 2.0 * GRAVITY))
-    np.testing.assert_allclose(doubled.bias(q, zero), 2.0 * np.array(model.bias(q, zero)),
-                               rtol=1e-12, atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        doubled.bias(q, zero), 2.0 * np.array(model.bias(q, zero)), rtol=1e-12, atol=1e-12
+    )
     assert np.abs(weightless.bias(q, zero)).max() == 0.0
     velocity = np.array(weightless.bias(q, qd))
     assert np.abs(velocity).max() > 0.01
-    np.testing.assert_allclose(weightless.bias(q, (3.0 * np.array(qd)).tolist()), 9.0 * velocity,
-                               rtol=1e-12, atol=1e-12)  # fmt: skip
-    np.testing.assert_allclose(np.add(velocity, model.bias(q, zero)), model.bias(q, qd),
-                               rtol=1e-12, atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        weightless.bias(q, (3.0 * np.array(qd)).tolist()), 9.0 * velocity, rtol=1e-12, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        np.add(velocity, model.bias(q, zero)), model.bias(q, qd), rtol=1e-12, atol=1e-12
+    )
 
 
 GAINS = PandaGains()
@@ -141,18 +143,27 @@ GAINS = PandaGains()
 
 @settings(max_examples=100, deadline=None)
 @given(UNIT, UNIT, st.lists(st.floats(-0.05, 0.05), min_size=14, max_size=14))
-def test_the_models_pd_is_stable_pd_on_its_mass_matrix_and_bias(panda, model, position, rate,
-                                                                offset):  # fmt: skip
+def test_the_models_pd_is_stable_pd_on_its_mass_matrix_and_bias(
+    panda, model, position, rate, offset
+):
     _, _, (_, _, speed) = panda
     q, qd = joint_state(panda, position, rate)
     q_target = np.add(q[:7], offset[:7]).tolist()
     qd_target = np.add(qd[:7], offset[7:]).tolist()
     limit = (speed[:7] * 10.0).tolist()  # binds on some draws
-    tau = model.stable_pd(GAINS.joint_kp, GAINS.joint_kd, q_target, q, qd_target, qd, limit,
-                          0.002)  # fmt: skip
-    assert tau == kernel.stable_pd(model.mass_matrix(q), GAINS.joint_kp, GAINS.joint_kd,
-                                   q_target, q, qd_target, qd, model.bias(q, qd), limit,
-                                   0.002)  # fmt: skip
+    tau = model.stable_pd(GAINS.joint_kp, GAINS.joint_kd, q_target, q, qd_target, qd, limit, 0.002)
+    assert tau == kernel.stable_pd(
+        model.mass_matrix(q),
+        GAINS.joint_kp,
+        GAINS.joint_kd,
+        q_target,
+        q,
+        qd_target,
+        qd,
+        model.bias(q, qd),
+        limit,
+        0.002,
+    )
 
 
 @needs_kernel
@@ -175,8 +186,16 @@ def test_the_c_dynamics_is_the_default():
 
 
 def test_a_body_before_its_parent_is_refused():
-    spec = (1, False, [1, 0, 0, 0, 1, 0, 0, 0, 1], [0, 0, 0], [0, 0, 1], 1.0, [0, 0, 0],
-            [1, 0, 0, 0, 1, 0, 0, 0, 1])  # fmt: skip
+    spec = (
+        1,
+        False,
+        [1, 0, 0, 0, 1, 0, 0, 0, 1],
+        [0, 0, 0],
+        [0, 0, 1],
+        1.0,
+        [0, 0, 0],
+        [1, 0, 0, 0, 1, 0, 0, 0, 1],
+    )
     with pytest.raises(ValueError, match="body 0's parent must be -1 or a body before it"):
         kernel.Dynamics([spec], (0.0, 0.0, GRAVITY))
     with pytest.raises(ValueError, match="body 0's parent must be -1 or a body before it"):

@@ -141,10 +141,14 @@ def test_the_ball_task_can_be_done_by_hand_through_the_gizmo():
         from sandbox._pybullet import pybullet
 
         positions = {
-            o.name: np.array(pybullet.getBasePositionAndOrientation(
-                engine.world.body_of(o.name), physicsClientId=engine.world.client_id)[0])
-            for o in scene.objects if o.movable
-        }  # fmt: skip
+            o.name: np.array(
+                pybullet.getBasePositionAndOrientation(
+                    engine.world.body_of(o.name), physicsClientId=engine.world.client_id
+                )[0]
+            )
+            for o in scene.objects
+            if o.movable
+        }
         grasps = engine.handling.grasps
     finally:
         engine.close()

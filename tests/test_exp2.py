@@ -75,21 +75,33 @@ def test_crossing_an_obstacle_briefly_never_shrinks_it(cases):
 
 LAYOUTS = {
     "shifted": (
-        (Ball("red1", "red", 0.46, -0.16, 0.022), Ball("pink1", "hotpink", 0.46, -0.06, 0.03),
-         Ball("pink2", "hotpink", 0.60, 0.13, 0.025), Ball("red2", "red", 0.62, 0.03, 0.027)),
+        (
+            Ball("red1", "red", 0.46, -0.16, 0.022),
+            Ball("pink1", "hotpink", 0.46, -0.06, 0.03),
+            Ball("pink2", "hotpink", 0.60, 0.13, 0.025),
+            Ball("red2", "red", 0.62, 0.03, 0.027),
+        ),
         (Move("red1", "pink1"), Move("pink2", "red2")),
     ),
     "pink first": (
-        (Ball("pink1", "hotpink", 0.40, -0.15, 0.026), Ball("red1", "red", 0.42, -0.05, 0.028),
-         Ball("red2", "red", 0.56, 0.15, 0.024), Ball("pink2", "hotpink", 0.55, 0.05, 0.021)),
+        (
+            Ball("pink1", "hotpink", 0.40, -0.15, 0.026),
+            Ball("red1", "red", 0.42, -0.05, 0.028),
+            Ball("red2", "red", 0.56, 0.15, 0.024),
+            Ball("pink2", "hotpink", 0.55, 0.05, 0.021),
+        ),
         (Move("red2", "pink2"), Move("pink1", "red1")),
     ),
     "diagonal": (
-        (Ball("red1", "red", 0.40, -0.14, 0.025), Ball("pink1", "hotpink", 0.46, -0.06, 0.025),
-         Ball("pink2", "hotpink", 0.58, 0.15, 0.023), Ball("red2", "red", 0.63, 0.03, 0.029)),
+        (
+            Ball("red1", "red", 0.40, -0.14, 0.025),
+            Ball("pink1", "hotpink", 0.46, -0.06, 0.025),
+            Ball("pink2", "hotpink", 0.58, 0.15, 0.023),
+            Ball("red2", "red", 0.63, 0.03, 0.029),
+        ),
         (Move("red1", "pink1"), Move("pink2", "red2")),
     ),
-}  # fmt: skip
+}
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
@@ -133,18 +145,36 @@ def test_the_planned_operator_aims_at_the_balls_where_they_are():
 
 def _scene(positions: dict[str, tuple[float, float, float]]):
     colours = {"r1": "red", "r2": "red", "p1": "pink", "p2": "pink"}
-    return scene_from_dict({
-        "version": 1, "name": "judge", "robot": "panda",
-        "leader": {"kind": "scripted", "waypoints": [{"t": 0.0, "p": [0.45, 0.0, 0.25]}]},
-        "objects": [{"name": n, "shape": "sphere", "radius": 0.025, "position": list(p),
-                     "color": colours[n], "mass": 0.05} for n, p in positions.items()],
-        "task": {"kind": "sort_halves", "axis": "y", "split": 0.0},
-    }, "inline")  # fmt: skip
+    return scene_from_dict(
+        {
+            "version": 1,
+            "name": "judge",
+            "robot": "panda",
+            "leader": {"kind": "scripted", "waypoints": [{"t": 0.0, "p": [0.45, 0.0, 0.25]}]},
+            "objects": [
+                {
+                    "name": n,
+                    "shape": "sphere",
+                    "radius": 0.025,
+                    "position": list(p),
+                    "color": colours[n],
+                    "mass": 0.05,
+                }
+                for n, p in positions.items()
+            ],
+            "task": {"kind": "sort_halves", "axis": "y", "split": 0.0},
+        },
+        "inline",
+    )
 
 
 def test_sort_halves_judge():
-    start = {"r1": (0.4, -0.1, 0.025), "p1": (0.5, -0.1, 0.025), "r2": (0.4, 0.1, 0.025),
-             "p2": (0.5, 0.1, 0.025)}  # fmt: skip
+    start = {
+        "r1": (0.4, -0.1, 0.025),
+        "p1": (0.5, -0.1, 0.025),
+        "r2": (0.4, 0.1, 0.025),
+        "p2": (0.5, 0.1, 0.025),
+    }
     scene = _scene(start)
     assert not judge_sort_halves(scene, {n: np.array(p) for n, p in start.items()})
     sorted_ = {**start, "r1": (0.45, 0.05, 0.025), "p2": (0.45, -0.05, 0.025)}

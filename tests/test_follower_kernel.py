@@ -65,8 +65,10 @@ def test_the_extension_is_built():
     assert kernel.rate is module.rate
 
 
-@given(st.lists(st.tuples(st.floats(-10.0, 10.0), st.floats(-10.0, 10.0)), max_size=16),
-       st.sampled_from([1.0, 500.0, 1000.0]))  # fmt: skip
+@given(
+    st.lists(st.tuples(st.floats(-10.0, 10.0), st.floats(-10.0, 10.0)), max_size=16),
+    st.sampled_from([1.0, 500.0, 1000.0]),
+)
 def test_the_rate_is_the_finite_difference(pairs, per_second):
     """qdot_p = (q_p - q_p,prev) / dt, value by value; the C one gives the Python floats."""
     q, q_prev = [a for a, _ in pairs], [b for _, b in pairs]
@@ -93,8 +95,9 @@ def test_the_chain_is_pybullets_kinematics_of_the_urdf(panda):
         rotation = np.reshape(chain.fk(q)[1], (3, 3))
         expected = np.reshape(client.getMatrixFromQuaternion(state[5]), (3, 3))
         np.testing.assert_allclose(rotation, expected, atol=1e-6)
-        linear, angular = client.calculateJacobian(body, 11, [0.0] * 3, [*q, 0.0, 0.0],
-                                                   [0.0] * 9, [0.0] * 9)  # fmt: skip
+        linear, angular = client.calculateJacobian(
+            body, 11, [0.0] * 3, [*q, 0.0, 0.0], [0.0] * 9, [0.0] * 9
+        )
         jacobian = np.vstack([np.array(linear)[:, :7], np.array(angular)[:, :7]])
         np.testing.assert_allclose(chain.jacobian(q), jacobian, atol=1e-9)
 
@@ -114,8 +117,7 @@ def test_the_jacobian_is_the_derivative_of_the_forward_kinematics():
         r_plus, r_minus = (np.reshape(chain.fk(x)[1], (3, 3)) for x in (plus, minus))
         rotation = np.reshape(chain.fk(q)[1], (3, 3))
         skew = (r_plus - r_minus) / (2 * eps) @ rotation.T
-        np.testing.assert_allclose([skew[2, 1], skew[0, 2], skew[1, 0]], jacobian[3:, j],
-                                   atol=1e-8)  # fmt: skip
+        np.testing.assert_allclose([skew[2, 1], skew[0, 2], skew[1, 0]], jacobian[3:, j], atol=1e-8)
 
 
 def test_an_ik_step_converges_quadratically_and_keeps_the_limits():
@@ -128,8 +130,9 @@ def test_an_ik_step_converges_quadratically_and_keeps_the_limits():
     errors = []
     for offset in (1e-3, 2e-3, 4e-3):
         target = start + [offset, -offset, offset]
-        position, rotation = chain.fk(chain.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, REST, 0.0,
-                                                   FREE))  # fmt: skip
+        position, rotation = chain.fk(
+            chain.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, REST, 0.0, FREE)
+        )
         errors.append(math.dist(position, target))
         np.testing.assert_allclose(rotation, DOWN, atol=1e-4)
     assert errors[0] < 1e-5  # a 1.7-mm step lands within 10 um
@@ -153,8 +156,9 @@ def test_the_c_chain_gives_the_python_chains_floats():
         assert c.tool_state(q, qd) == py.tool_state(q, qd)
         rest, gain = rng.uniform(-2.5, 2.5, 7).tolist(), float(rng.uniform(0.0, 0.1))
         limit = rng.uniform(0.001, 0.5, 7).tolist()  # binds on some draws, not on others
-        assert (c.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, rest, gain, limit)
-                == py.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, rest, gain, limit))  # fmt: skip
+        assert c.ik_step(q, target, DOWN, 1e-3, LOWER, UPPER, rest, gain, limit) == py.ik_step(
+            q, target, DOWN, 1e-3, LOWER, UPPER, rest, gain, limit
+        )
 
 
 @settings(max_examples=100, deadline=None)
@@ -194,8 +198,9 @@ def test_a_far_target_is_approached_in_short_steps_that_never_raise_the_error():
     free_step = np.subtract(chain.ik_step(q, far, DOWN, 1e-3, LOWER, UPPER, REST, 0.0, FREE), q)
     step = np.subtract(chain.ik_step(q, far, DOWN, 1e-3, LOWER, UPPER, REST, 0.0, limit), q)
     assert np.max(np.abs(step)) == pytest.approx(0.005, rel=1e-12, abs=1e-12)
-    np.testing.assert_allclose(step, free_step * 0.005 / np.max(np.abs(free_step)), rtol=1e-9,
-                               atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        step, free_step * 0.005 / np.max(np.abs(free_step)), rtol=1e-9, atol=1e-12
+    )
 
     def task_error(q: list[float]) -> float:
         """|e| of the step: position, then half the cross products of the rotation's columns."""
@@ -232,8 +237,11 @@ def test_the_elbow_stretch_is_the_joint4_angle_of_the_longest_arm():
 
 
 @pytest.mark.parametrize("framework", ["proxy", "direct"])
-@pytest.mark.parametrize("far", [(1.2, 0.0, 0.3), (0.0, 0.9, 0.3), (0.3, 0.3, 1.2)],
-                         ids=["straight out", "to the side", "overhead"])  # fmt: skip
+@pytest.mark.parametrize(
+    "far",
+    [(1.2, 0.0, 0.3), (0.0, 0.9, 0.3), (0.3, 0.3, 1.2)],
+    ids=["straight out", "to the side", "overhead"],
+)
 def test_the_arm_comes_back_from_a_reference_out_of_reach(far, framework):
     """The operator drags the reference out of reach and back (through the loop, no
     boundaries): the joints keep (near) their speed limits on the way, and the arm is back
@@ -241,11 +249,15 @@ def test_the_arm_comes_back_from_a_reference_out_of_reach(far, framework):
     control."""
     home = (0.45, 0.0, 0.3)
     scene = scene_from_dict(
-        {"version": 1, "name": "out-and-back", "robot": "panda",
-         "safety": {"method": "none", "framework": framework},
-         "leader": {"kind": "scripted", "waypoints": [{"t": 0.0, "p": list(home)}]}},
+        {
+            "version": 1,
+            "name": "out-and-back",
+            "robot": "panda",
+            "safety": {"method": "none", "framework": framework},
+            "leader": {"kind": "scripted", "waypoints": [{"t": 0.0, "p": list(home)}]},
+        },
         "inline",
-    )  # fmt: skip
+    )
     # the scene's leader holds home (a scene out of reach is refused); this one leaves it
     leader = ScriptedLeader([0.0, 1.0, 4.0, 7.0], [home, home, far, home])
     with Session.from_scene(scene, leader=lambda start: leader) as session:
@@ -293,8 +305,10 @@ def spd_matrices(n: int):
     entries = st.lists(st.floats(-0.5, 0.5), min_size=n * n, max_size=n * n)
     diagonal = st.lists(st.floats(0.005, 2.0), min_size=n, max_size=n)
     return st.tuples(entries, diagonal).map(
-        lambda ed: (np.reshape(ed[0], (n, n)) @ np.reshape(ed[0], (n, n)).T * 0.1
-                    + np.diag(ed[1])).tolist())  # fmt: skip
+        lambda ed: (
+            np.reshape(ed[0], (n, n)) @ np.reshape(ed[0], (n, n)).T * 0.1 + np.diag(ed[1])
+        ).tolist()
+    )
 
 
 GAINS = PandaGains()
@@ -329,8 +343,12 @@ def test_the_pd_tends_to_the_explicit_one_as_the_step_shrinks():
     kp, kd = GAINS.joint_kp, GAINS.joint_kd
     q_p, q, qd_p, qd = [0.1] * 7, [0.0] * 7, [0.2] * 7, [0.05] * 7
     explicit = np.multiply(kp, 0.1) + np.multiply(kd, 0.15)
-    errors = [np.abs(kernel.stable_pd(mass, kp, kd, q_p, q, qd_p, qd, [0.0] * 7, [1e9] * 7, dt)
-                     - explicit).max() for dt in (1e-3, 1e-4, 1e-5)]  # fmt: skip
+    errors = [
+        np.abs(
+            kernel.stable_pd(mass, kp, kd, q_p, q, qd_p, qd, [0.0] * 7, [1e9] * 7, dt) - explicit
+        ).max()
+        for dt in (1e-3, 1e-4, 1e-5)
+    ]
     assert errors[0] > 9 * errors[1] > 81 * errors[2] > 0  # O(dt)
 
 

@@ -17,8 +17,13 @@ from sandbox.foxglove import SCENE_HZ
 from sandbox.runner import run_scene
 from sandbox.scene import scene_from_dict
 
-BOX = {"name": "crate", "shape": "box", "size": [0.1, 0.08, 0.06], "position": [0.6, 0.2, 0.03],
-       "color": [0.2, 0.6, 0.3]}  # fmt: skip
+BOX = {
+    "name": "crate",
+    "shape": "box",
+    "size": [0.1, 0.08, 0.06],
+    "position": [0.6, 0.2, 0.03],
+    "color": [0.2, 0.6, 0.3],
+}
 ZONE = {"name": "keep_out", "shape": "zone", "position": [0.3, -0.3, 0.2], "boundary_radius": 0.04}
 
 
@@ -77,8 +82,12 @@ def test_a_panda_recording_carries_the_scene_in_foxglove_schemas(tmp_path):
     run_scene(scene_from_dict(scene, "inline"), record=recording)
     metadata, schemas, messages = read(recording)
     names = {topic: s["name"] for topic, s in schemas.items()}
-    assert names == {"/leader": "sandbox.LeaderSample", "/loop": "sandbox.LoopState",
-                     "/tf": "foxglove.FrameTransforms", "/scene": "foxglove.SceneUpdate"}  # fmt: skip
+    assert names == {
+        "/leader": "sandbox.LeaderSample",
+        "/loop": "sandbox.LoopState",
+        "/tf": "foxglove.FrameTransforms",
+        "/scene": "foxglove.SceneUpdate",
+    }
     assert validate_all(schemas, messages) == 1200 + 1200 + 2 * 120
     every = round(500 / SCENE_HZ)
     loop = {t: m for t, m in messages["/loop"]}
@@ -104,8 +113,15 @@ def test_a_panda_recording_carries_the_scene_in_foxglove_schemas(tmp_path):
         base = by_frame["panda_link0"]["translation"]
         assert [base["x"], base["y"], base["z"]] == [0.0, 0.0, 0.0]
         entities = {e["id"]: e for e in update["entities"]}
-        assert set(entities) == {"object/ball", "object/crate", "boundary/ball",
-                                 "boundary/keep_out", "proxy", "reference", "arm"}  # fmt: skip
+        assert set(entities) == {
+            "object/ball",
+            "object/crate",
+            "boundary/ball",
+            "boundary/keep_out",
+            "proxy",
+            "reference",
+            "arm",
+        }
         sphere = entities["boundary/ball"]["spheres"][0]
         r0 = PANDA["objects"][0]["boundary_radius"]
         np.testing.assert_allclose(sphere["size"]["x"] / 2, r0 - state["delta_h"][0], atol=1e-12)
@@ -114,8 +130,9 @@ def test_a_panda_recording_carries_the_scene_in_foxglove_schemas(tmp_path):
         assert [proxy["x"], proxy["y"], proxy["z"]] == state["p_proxy"]
         crate = entities["object/crate"]["cubes"][0]
         assert [crate["size"][a] for a in "xyz"] == BOX["size"]
-        np.testing.assert_allclose([crate["pose"]["position"][a] for a in "xyz"], BOX["position"],
-                                   atol=2e-3)  # fmt: skip
+        np.testing.assert_allclose(
+            [crate["pose"]["position"][a] for a in "xyz"], BOX["position"], atol=2e-3
+        )
         arm = entities["arm"]["lines"][0]["points"]
         assert len(arm) == 13 and arm[0] == {"x": 0.0, "y": 0.0, "z": 0.0}
     assert shrunk > 0.002  # the drawn sphere followed the boundary as IA-ACBF shrank it
@@ -123,17 +140,32 @@ def test_a_panda_recording_carries_the_scene_in_foxglove_schemas(tmp_path):
 
 def test_a_point_robot_recording_has_the_tool_frame_and_the_boundaries(tmp_path):
     recording = tmp_path / "run.mcap"
-    scene = {**PANDA, "robot": "point2d", "duration_s": 0.4,
-             "leader": {"waypoints": [{"t": 0, "p": [0.0, 0.0, 0.0]}, {"t": 0.4, "p": [0.1, 0, 0]}]},
-             "objects": [{"name": "wall", "shape": "sphere", "radius": 0.04,
-                          "position": [0.2, 0.0, 0.0], "boundary_radius": 0.05}]}  # fmt: skip
+    scene = {
+        **PANDA,
+        "robot": "point2d",
+        "duration_s": 0.4,
+        "leader": {"waypoints": [{"t": 0, "p": [0.0, 0.0, 0.0]}, {"t": 0.4, "p": [0.1, 0, 0]}]},
+        "objects": [
+            {
+                "name": "wall",
+                "shape": "sphere",
+                "radius": 0.04,
+                "position": [0.2, 0.0, 0.0],
+                "boundary_radius": 0.05,
+            }
+        ],
+    }
     run_scene(scene_from_dict(scene, "inline"), record=recording)
     metadata, schemas, messages = read(recording)
     assert validate_all(schemas, messages) == 200 + 200 + 2 * 20
     assert json.loads(metadata["frames"]) == ["tool"]
     _, update = messages["/scene"][-1]
-    assert {e["id"] for e in update["entities"]} == {"object/wall", "boundary/wall", "proxy",
-                                                     "reference"}  # fmt: skip
+    assert {e["id"] for e in update["entities"]} == {
+        "object/wall",
+        "boundary/wall",
+        "proxy",
+        "reference",
+    }
 
 
 def test_the_validation_catches_a_malformed_message():
@@ -141,13 +173,19 @@ def test_the_validation_catches_a_malformed_message():
     from sandbox.foxglove import FRAME_TRANSFORMS_SCHEMA
 
     validator = jsonschema.Draft202012Validator(strict(FRAME_TRANSFORMS_SCHEMA))
-    good = {"timestamp": {"sec": 1, "nsec": 2}, "parent_frame_id": "world",
-            "child_frame_id": "tool", "translation": {"x": 0.0, "y": 0.0, "z": 0.0},
-            "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}  # fmt: skip
+    good = {
+        "timestamp": {"sec": 1, "nsec": 2},
+        "parent_frame_id": "world",
+        "child_frame_id": "tool",
+        "translation": {"x": 0.0, "y": 0.0, "z": 0.0},
+        "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+    }
     validator.validate({"transforms": [good]})
-    for bad in ({**good, "translation": {"x": 0.0, "y": 0.0}},
-                {**good, "timestamp": {"sec": 1, "nsec": 1_000_000_000}},
-                {**good, "rotation": {"x": 0, "y": 0, "z": 0, "w": "1"}}):  # fmt: skip
+    for bad in (
+        {**good, "translation": {"x": 0.0, "y": 0.0}},
+        {**good, "timestamp": {"sec": 1, "nsec": 1_000_000_000}},
+        {**good, "rotation": {"x": 0, "y": 0, "z": 0, "w": "1"}},
+    ):
         with pytest.raises(jsonschema.ValidationError):
             validator.validate({"transforms": [bad]})
 
@@ -157,8 +195,9 @@ def test_the_layout_plots_recorded_fields_and_shows_the_3d_topics():
 
     from sandbox.recording import LOOP_SCHEMA
 
-    layout = json.loads((Path(__file__).resolve().parents[1] / "assets/foxglove_layout.json")
-                        .read_text())  # fmt: skip
+    layout = json.loads(
+        (Path(__file__).resolve().parents[1] / "assets/foxglove_layout.json").read_text()
+    )
     panels = layout["configById"]
     three_d = next(c for k, c in panels.items() if k.startswith("3D!"))
     assert {t for t, c in three_d["topics"].items() if c["visible"]} == {"/tf", "/scene"}

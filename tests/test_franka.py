@@ -58,15 +58,25 @@ def host():
         yield address
 
 
-def franka_scene(host: str, waypoints: list, *, method: str = "none", objects: tuple = (),
-                 duration: float | None = None, **follower) -> dict:  # fmt: skip
+def franka_scene(
+    host: str,
+    waypoints: list,
+    *,
+    method: str = "none",
+    objects: tuple = (),
+    duration: float | None = None,
+    **follower,
+) -> dict:
     return {
-        "version": 1, "name": "franka", "robot": "franka",
+        "version": 1,
+        "name": "franka",
+        "robot": "franka",
         "duration_s": duration if duration is not None else waypoints[-1][0] + 0.6,
-        "safety": {"method": method}, "follower": {"host": host, **follower},
+        "safety": {"method": method},
+        "follower": {"host": host, **follower},
         "objects": list(objects),
         "leader": {"kind": "scripted", "waypoints": [{"t": t, "p": p} for t, p in waypoints]},
-    }  # fmt: skip
+    }
 
 
 def run(data: dict):
@@ -80,8 +90,9 @@ def require_real_time(result) -> None:
     cores) and its arm lags as much; a real arm's clock never waits."""
     rate = result.metrics["follower"]["arm_clock_rate"]
     if rate is None or rate < MIN_CLOCK_RATE:
-        pytest.skip(f"franky-sim ran at {rate} of real time: the machine is too busy to judge "
-                    "the tracking")  # fmt: skip
+        pytest.skip(
+            f"franky-sim ran at {rate} of real time: the machine is too busy to judge the tracking"
+        )
 
 
 def sweep(y0: float, y1: float, speed: float = 0.1) -> list:
@@ -122,8 +133,14 @@ def test_a_fixed_boundary_on_the_path_keeps_the_tool_point_out(host):
 
 
 def test_holding_against_an_object_shrinks_its_boundary_and_the_arm_reaches_it(host):
-    ball = {"name": "ball", "shape": "sphere", "radius": 0.02, "position": [X, 0.0, Z],
-            "role": "object", "boundary_radius": 0.06}  # fmt: skip
+    ball = {
+        "name": "ball",
+        "shape": "sphere",
+        "radius": 0.02,
+        "position": [X, 0.0, Z],
+        "role": "object",
+        "boundary_radius": 0.06,
+    }
     path = [(0.0, [X, -0.15, Z]), (1.5, [X, 0.0, Z])]  # to the ball's centre, then held
     result = run(franka_scene(host, path, method="ia-acbf", objects=(ball,), duration=6.0))
     m = result.metrics
@@ -140,20 +157,25 @@ def test_the_workspace_box_holds_a_proxy_that_leaves_it(host):
     assert abs(z[-100:] - 0.1).max() <= REST_TOL  # it came to rest on the box's floor
 
 
-LIMITS = ArmLimits(low=np.array([0.2, -0.5, 0.1]), high=np.array([0.8, 0.5, 0.8]),
-                   max_speed=0.5, max_acceleration=4.0, gain=40.0)  # fmt: skip
+LIMITS = ArmLimits(
+    low=np.array([0.2, -0.5, 0.1]),
+    high=np.array([0.8, 0.5, 0.8]),
+    max_speed=0.5,
+    max_acceleration=4.0,
+    gain=40.0,
+)
 
 
 def test_the_limits_clip_speed_acceleration_and_the_approach_to_the_box():
     inside = np.array([0.5, 0.0, 0.4])
-    v = limit_velocity(np.array([3.0, 0.0, 0.0]), inside, np.array([3.0, 0.0, 0.0]) / 6,
-                       0.1, LIMITS)  # fmt: skip
+    v = limit_velocity(
+        np.array([3.0, 0.0, 0.0]), inside, np.array([3.0, 0.0, 0.0]) / 6, 0.1, LIMITS
+    )
     assert np.linalg.norm(v) == pytest.approx(0.5, abs=1e-12)
     v = limit_velocity(np.array([0.4, 0.0, 0.0]), inside, np.zeros(3), 0.002, LIMITS)
     assert np.linalg.norm(v) == pytest.approx(4.0 * 0.002, abs=1e-12)
     floor = np.array([0.5, 0.0, 0.1])  # on the floor: down is refused, sideways and up not
-    v = limit_velocity(np.array([0.1, 0.0, -0.2]), floor, np.array([0.1, 0.0, -0.2]), 0.1,
-                       LIMITS)  # fmt: skip
+    v = limit_velocity(np.array([0.1, 0.0, -0.2]), floor, np.array([0.1, 0.0, -0.2]), 0.1, LIMITS)
     assert v[2] == 0.0 and v[0] == pytest.approx(0.1, abs=1e-12)
     near = np.array([0.5, 0.0, 0.102])  # 2 mm above it: down at most gain * 2 mm
     v = limit_velocity(np.array([0.0, 0.0, -0.2]), near, np.array([0.0, 0.0, -0.2]), 0.1, LIMITS)
@@ -177,8 +199,10 @@ def test_a_server_killed_mid_run_ends_the_run_with_one_line_and_its_outputs(tmp_
         out = tmp_path / "out"
         run_ = subprocess.Popen(
             [sys.executable, "-m", "sandbox", "run", str(tmp_path / "arm.yaml"), "--out", str(out)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         killer = threading.Timer(8.0, server.kill)  # well after the run started moving
         killer.start()
         try:
@@ -276,10 +300,19 @@ def test_ctrl_c_stops_the_arm_and_leaves_it_to_the_next_client(tmp_path):
         scene = franka_scene(address, [(0.0, [X, -0.1, Z]), (30.0, [X, 0.1, Z])])
         (tmp_path / "arm.yaml").write_text(yaml.safe_dump(scene))
         run_ = subprocess.Popen(
-            [sys.executable, "-m", "sandbox", "run", str(tmp_path / "arm.yaml"),
-             "--out", str(tmp_path / "out")],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "sandbox",
+                "run",
+                str(tmp_path / "arm.yaml"),
+                "--out",
+                str(tmp_path / "out"),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         threading.Timer(8.0, run_.send_signal, (signal.SIGINT,)).start()  # while it moves
         _, stderr = run_.communicate(timeout=120)
         assert run_.returncode == 130 and stderr.strip() == "interrupted", stderr
@@ -321,21 +354,27 @@ def test_the_browser_page_shows_the_arm_and_says_when_it_is_lost(tmp_path):
         data["leader"]["kind"] = "gizmo"
         (tmp_path / "arm.yaml").write_text(yaml.safe_dump(data))
         # served to every interface, as the explicit flag allows: the page lists who is on it
-        served = Served(free_port(), str(tmp_path / "arm.yaml"), "--host", "0.0.0.0",
-                        "--allow-remote-arm")  # fmt: skip
+        served = Served(
+            free_port(), str(tmp_path / "arm.yaml"), "--host", "0.0.0.0", "--allow-remote-arm"
+        )
         browser = Browser(1500, 950)
         try:
             browser.goto(f"http://127.0.0.1:{served.port}/")
             # the arm's line, and the pages' line once it counts this page alone: it follows
             # the server's connections, and once in CI it did not count 1 yet at the arm's
             # first line
-            ok = browser.wait_for("/\\narm (ok|STOPPED|LOST)/.test(document.body.innerText) && "
-                                  "document.body.innerText.includes('1 page connected') && "
-                                  "document.body.innerText", timeout=180.0)  # fmt: skip
+            ok = browser.wait_for(
+                "/\\narm (ok|STOPPED|LOST)/.test(document.body.innerText) && "
+                "document.body.innerText.includes('1 page connected') && "
+                "document.body.innerText",
+                timeout=180.0,
+            )
             assert "arm ok: commands" in ok, ok
             server.kill()
-            lost = browser.wait_for("document.body.innerText.includes('arm LOST') && "
-                                    "document.body.innerText", timeout=180.0)  # fmt: skip
+            lost = browser.wait_for(
+                "document.body.innerText.includes('arm LOST') && document.body.innerText",
+                timeout=180.0,
+            )
         finally:
             browser.close()
             status = served.stop()

@@ -49,8 +49,20 @@ def stub(tmp_path_factory) -> tuple[str, ctypes.CDLL]:
     if shutil.which("gcc") is None:
         pytest.fail("gcc is needed to build the VirtuoseAPI stand-in")
     path = tmp_path_factory.mktemp("virtuose") / "libvirtuose.so"
-    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-Wall", "-Werror", "-o", str(path),
-                    str(ROOT / "tests" / "virtuose_stub.c")], check=True)  # fmt: skip
+    subprocess.run(
+        [
+            "gcc",
+            "-shared",
+            "-fPIC",
+            "-O2",
+            "-Wall",
+            "-Werror",
+            "-o",
+            str(path),
+            str(ROOT / "tests" / "virtuose_stub.c"),
+        ],
+        check=True,
+    )
     lib = ctypes.CDLL(str(path))  # the same handle the binding gets: shared state
     lib.stub_log.restype = ctypes.c_char_p
     lib.stub_set_pose.argtypes = (ctypes.c_float,) * 3
@@ -82,9 +94,14 @@ def test_the_cli_exits_2_with_that_message(tmp_path):
     scene = tmp_path / "haption.yaml"
     scene.write_text("version: 1\nname: h\nrobot: point2d\nleader: {kind: haption}\n")
     env = {k: v for k, v in os.environ.items() if k != "SANDBOX_VIRTUOSE_LIB"}
-    result = subprocess.run([sys.executable, "-m", "sandbox", "run", str(scene)], cwd=ROOT,
-                            env={**env, "PYTHONPATH": str(ROOT)}, capture_output=True,
-                            text=True, timeout=120)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "sandbox", "run", str(scene)],
+        cwd=ROOT,
+        env={**env, "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 2
     assert result.stderr == f"error: {MISSING}\n"
 
@@ -110,8 +127,14 @@ def test_binding_reads_the_pose_and_button_and_writes_the_force(stub):
     lib.stub_fail(0, 0)
     lib.stub_set_pose(0.01, -0.02, 0.03)
     lib.stub_set_button(1, 1)
-    leader = HaptionLeader(library=path, address="10.0.0.7#5000", start=(0.4, 0.0, 0.2),
-                           time_step=0.002, scale=2.0, offset=(0.4, 0.0, 0.2))  # fmt: skip
+    leader = HaptionLeader(
+        library=path,
+        address="10.0.0.7#5000",
+        start=(0.4, 0.0, 0.2),
+        time_step=0.002,
+        scale=2.0,
+        offset=(0.4, 0.0, 0.2),
+    )
     assert leader.sample(0.0).stale  # nothing read yet: the start is held
     leader.start()
     try:
@@ -121,8 +144,9 @@ def test_binding_reads_the_pose_and_button_and_writes_the_force(stub):
         np.testing.assert_allclose(sample.position, [0.42, -0.04, 0.26], atol=1e-6)  # float32
         assert sample.gripper_closed and sample.t is not None and sample.t <= 1.0
         leader.send_force(np.array([1.0, -2.5, 3.25]))
-        wait_for(lambda: "virtSetForce(VC, [1.000 -2.500 3.250 0.000 0.000 0.000])"
-                 in log_lines(lib))  # fmt: skip
+        wait_for(
+            lambda: "virtSetForce(VC, [1.000 -2.500 3.250 0.000 0.000 0.000])" in log_lines(lib)
+        )
         calls = lib.stub_position_calls()
         time.sleep(0.2)
         assert 40 <= lib.stub_position_calls() - calls <= 110  # every time step, 2 ms
@@ -156,15 +180,33 @@ def test_headless_run_follows_the_device_and_pushes_back_at_a_boundary(stub):
     lib.stub_fail(0, 0)
     lib.stub_set_button(1, 0)
     lib.stub_set_pose(0.3, 0.0, 0.0)
-    scene = scene_from_dict({
-        "version": 1, "name": "haption", "robot": "point2d", "duration_s": 1.5,
-        "safety": {"method": "cbf"},
-        "leader": {"kind": "haption", "library": path, "address": "10.0.0.7#5000",
-                   "waypoints": [{"t": 0, "p": [0.0, 0.0, 0.0]}], "feedback_scale": 0.5,
-                   "feedback_limit": 4.0},
-        "objects": [{"name": "wall", "shape": "sphere", "radius": 0.05,
-                     "position": [0.15, 0.0, 0.0], "boundary_radius": 0.05}],
-    }, "inline")  # fmt: skip
+    scene = scene_from_dict(
+        {
+            "version": 1,
+            "name": "haption",
+            "robot": "point2d",
+            "duration_s": 1.5,
+            "safety": {"method": "cbf"},
+            "leader": {
+                "kind": "haption",
+                "library": path,
+                "address": "10.0.0.7#5000",
+                "waypoints": [{"t": 0, "p": [0.0, 0.0, 0.0]}],
+                "feedback_scale": 0.5,
+                "feedback_limit": 4.0,
+            },
+            "objects": [
+                {
+                    "name": "wall",
+                    "shape": "sphere",
+                    "radius": 0.05,
+                    "position": [0.15, 0.0, 0.0],
+                    "boundary_radius": 0.05,
+                }
+            ],
+        },
+        "inline",
+    )
     result = run_scene(scene)
     forces = [line for line in log_lines(lib) if line.startswith("virtSetForce(")]
     fx = [float(line.split("[")[1].split()[0]) for line in forces[:-1]]  # the last is the 0

@@ -18,8 +18,14 @@ def events_for(e1: bool, e2: bool, e3: bool, e4: bool):
     h = 0.001 if e2 else 0.004
     u_no = (2.0, 0.0, 0.0) if e3 else (0.3, 0.0, 0.0)
     u_safe = (u_no[0] * (0.2 if e4 else 0.9), 0.0, 0.0)
-    return detect(p_proxy=(0.0, 0.0, 0.0), p_follower=p_follower, h_tilde=(h,),
-                  u_nominal=u_no, u_safe=u_safe, **THRESHOLDS)  # fmt: skip
+    return detect(
+        p_proxy=(0.0, 0.0, 0.0),
+        p_follower=p_follower,
+        h_tilde=(h,),
+        u_nominal=u_no,
+        u_safe=u_safe,
+        **THRESHOLDS,
+    )
 
 
 @pytest.mark.parametrize("e1,e2,e3,e4", list(itertools.product([False, True], repeat=4)))
@@ -30,9 +36,14 @@ def test_events_truth_table(e1, e2, e3, e4):
 
 
 def test_event_thresholds_are_inclusive_and_per_boundary():
-    events = detect(p_proxy=(0.0, 0.0, 0.0), p_follower=(0.02, 0.0, 0.0),
-                    h_tilde=(0.0025, 0.0026, -0.01), u_nominal=(0.5, 0.0, 0.0),
-                    u_safe=(0.2, 0.0, 0.0), **THRESHOLDS)  # fmt: skip
+    events = detect(
+        p_proxy=(0.0, 0.0, 0.0),
+        p_follower=(0.02, 0.0, 0.0),
+        h_tilde=(0.0025, 0.0026, -0.01),
+        u_nominal=(0.5, 0.0, 0.0),
+        u_safe=(0.2, 0.0, 0.0),
+        **THRESHOLDS,
+    )
     assert events.e1 and events.e3 and events.e4
     assert events.e2 == (True, False, True)
     assert events.interaction == (True, False, True)
@@ -40,12 +51,24 @@ def test_event_thresholds_are_inclusive_and_per_boundary():
 
 
 def test_rho_is_the_share_of_u_no_that_survives():
-    events = detect(p_proxy=(0, 0, 0), p_follower=None, h_tilde=(), u_nominal=(3.0, 4.0, 0.0),
-                    u_safe=(3.0, 0.0, 0.0), **THRESHOLDS)  # fmt: skip
+    events = detect(
+        p_proxy=(0, 0, 0),
+        p_follower=None,
+        h_tilde=(),
+        u_nominal=(3.0, 4.0, 0.0),
+        u_safe=(3.0, 0.0, 0.0),
+        **THRESHOLDS,
+    )
     assert events.rho == pytest.approx(9.0 / 25.0)
     assert events.e1  # no follower: assumed synchronised
-    still = detect(p_proxy=(0, 0, 0), p_follower=None, h_tilde=(), u_nominal=(0.0, 0.0, 0.0),
-                   u_safe=(0.0, 0.0, 0.0), **THRESHOLDS)  # fmt: skip
+    still = detect(
+        p_proxy=(0, 0, 0),
+        p_follower=None,
+        h_tilde=(),
+        u_nominal=(0.0, 0.0, 0.0),
+        u_safe=(0.0, 0.0, 0.0),
+        **THRESHOLDS,
+    )
     assert still.rho == 1.0 and not still.e4 and not still.e3
 
 
@@ -96,8 +119,7 @@ def test_delta_h_steps_by_k_and_saturates():
     steps = [b - a for a, b in zip(history, history[1:], strict=False)]
     assert set(round(s / k, 9) for s in steps) <= {0.0, 1.0, 0.5}  # +k, then clipped
     assert max(history) == pytest.approx(high)
-    assert history.index(k) == next(i for i, _ in enumerate(history)
-                                    if state_conf_reached(i, p))  # fmt: skip
+    assert history.index(k) == next(i for i, _ in enumerate(history) if state_conf_reached(i, p))
     for _ in range(3000):
         state.update((False,), p, 0.002)
     assert state.delta_h[0] == 0.0  # back to the lower saturation, never below

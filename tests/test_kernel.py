@@ -32,8 +32,16 @@ from sandbox.safety.config import field_names
 from sandbox.safety.intention import Events
 from sandbox.safety.kernel import CONFIG_FIELDS, KERNEL_AVAILABLE, RESULT_FIELDS, PyKernel
 
-ARRAY_FIELDS = ("u_nominal", "u_safe", "position", "velocity", "h_tilde", "confidence",
-                "delta_h", "interaction")  # fmt: skip
+ARRAY_FIELDS = (
+    "u_nominal",
+    "u_safe",
+    "position",
+    "velocity",
+    "h_tilde",
+    "confidence",
+    "delta_h",
+    "interaction",
+)
 
 needs_kernel = pytest.mark.skipif(
     not KERNEL_AVAILABLE,
@@ -71,8 +79,9 @@ def test_the_environment_variable_turns_every_extension_off():
     )
     env = {**os.environ, PURE_PYTHON_ENV: "1"}
     root = Path(__file__).resolve().parents[1]  # this checkout's sandbox, not an installed one
-    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True,
-                         text=True, check=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True, check=True
+    )
     assert out.stdout.startswith("ConfigError kernel='c' but the C kernel is not available")
     assert "SANDBOX_PURE_PYTHON is set; use 'auto' or 'python'" in out.stdout
 
@@ -94,8 +103,9 @@ def test_result_and_config_fields_have_one_definition():
     first = RESULT_FIELDS.index(events[0])
     assert list(RESULT_FIELDS[first : first + len(events)]) == events
     fields = [name for name in RESULT_FIELDS if name not in events] + ["events"]
-    layer = SafetyLayer(SafetyConfig(), [Boundary("b", np.zeros(3), 0.1)], [0.3, 0.0, 0.0],
-                        kernel="python")  # fmt: skip
+    layer = SafetyLayer(
+        SafetyConfig(), [Boundary("b", np.zeros(3), 0.1)], [0.3, 0.0, 0.0], kernel="python"
+    )
     out = layer.step([0.2, 0.0, 0.0])
     for name in fields:  # each field is the item of that name
         if name == "events":
@@ -117,8 +127,10 @@ def test_the_c_kernel_exports_the_python_kernels_names():
 
 
 def pair(config, boundaries, start, dt=0.002):
-    return (SafetyLayer(config, boundaries, start, dt=dt, kernel="python"),
-            SafetyLayer(config, boundaries, start, dt=dt, kernel="c"))  # fmt: skip
+    return (
+        SafetyLayer(config, boundaries, start, dt=dt, kernel="python"),
+        SafetyLayer(config, boundaries, start, dt=dt, kernel="c"),
+    )
 
 
 def same(x, y) -> bool:
@@ -128,8 +140,9 @@ def same(x, y) -> bool:
         return False
     if x.dtype.kind != "f":
         return bool(np.array_equal(x, y))
-    return bool(np.array_equal(x, y, equal_nan=True)
-                and np.array_equal(np.signbit(x), np.signbit(y)))  # fmt: skip
+    return bool(
+        np.array_equal(x, y, equal_nan=True) and np.array_equal(np.signbit(x), np.signbit(y))
+    )
 
 
 def same_raw(x, y) -> bool:
@@ -140,8 +153,11 @@ def same_raw(x, y) -> bool:
     if isinstance(x, tuple):
         return len(x) == len(y) and all(map(same_raw, x, y))
     if isinstance(x, float):
-        return x == y and math.copysign(1.0, x) == math.copysign(1.0, y) or (
-            math.isnan(x) and math.isnan(y))  # fmt: skip
+        return (
+            x == y
+            and math.copysign(1.0, x) == math.copysign(1.0, y)
+            or (math.isnan(x) and math.isnan(y))
+        )
     return x == y
 
 
@@ -200,9 +216,8 @@ def tremor(refs, rms=0.002, seed=5):
 @pytest.mark.parametrize("intention_filter", ["lowpass-hysteresis", "none"])
 @pytest.mark.parametrize(
     "method, recovery",  # recovery acts only where boundaries adapt
-    [("ia-acbf", "safe"), ("ia-acbf", "paper"), ("cbf", "safe"), ("apf", "safe"),
-     ("none", "safe")],
-)  # fmt: skip
+    [("ia-acbf", "safe"), ("ia-acbf", "paper"), ("cbf", "safe"), ("apf", "safe"), ("none", "safe")],
+)
 @pytest.mark.parametrize("n_boundaries", [1, 4, 16])
 def test_c_and_python_agree_on_every_tick(n_boundaries, method, recovery, intention_filter):
     trace = safety_trace(n_boundaries, steps=2200)
@@ -240,17 +255,23 @@ def test_c_and_python_agree_on_every_tick(n_boundaries, method, recovery, intent
                 layer.update_config(config.replace(u_max=25.0, stiffness=300.0))
         if k == 2700:
             for layer in (py, c):
-                layer.update_config(config.replace(alpha1=15.0, fast_path=k % 2 == 0,
-                                                   reference_acceleration=False))  # fmt: skip
+                layer.update_config(
+                    config.replace(alpha1=15.0, fast_path=k % 2 == 0, reference_acceleration=False)
+                )
         if k == 2800:  # a barrier that assumes another mass than the proxy's
             for layer in (py, c):
                 layer.update_config(layer.config.replace(proxy_mass=3.0, barrier_mass=1.0))
         if k == 2450:  # the intention filter's parameters, and switched mid-run
             for layer in (py, c):
-                layer.update_config(layer.config.replace(
-                    intention_filter_hz=3.0, h_ref_hysteresis=0.001,
-                    intention_filter="none" if intention_filter != "none" else
-                    "lowpass-hysteresis"))  # fmt: skip
+                layer.update_config(
+                    layer.config.replace(
+                        intention_filter_hz=3.0,
+                        h_ref_hysteresis=0.001,
+                        intention_filter="none"
+                        if intention_filter != "none"
+                        else "lowpass-hysteresis",
+                    )
+                )
         if k == 2750:  # forgets the filters' state
             for layer in (py, c):
                 layer.reset(layer.position)
@@ -266,8 +287,12 @@ def test_c_and_python_agree_on_every_tick(n_boundaries, method, recovery, intent
         paths[out_py.solve_path] = paths.get(out_py.solve_path, 0) + 1
         max_delta_h = max(max_delta_h, out_c.delta_h[0])
         # Event 2 held past h_ref by the hysteresis (h~ is reported after Delta h moved by k)
-        held += int(any(e and h > config.h_ref + 2e-4 for e, h in
-                        zip(out_c.events.e2, out_c.h_tilde, strict=True)))  # fmt: skip
+        held += int(
+            any(
+                e and h > config.h_ref + 2e-4
+                for e, h in zip(out_c.events.e2, out_c.h_tilde, strict=True)
+            )
+        )
     assert_same_state(py, c)
     if intention_filter != "none" and method in ("ia-acbf", "cbf"):
         assert held > 10  # the hysteresis acted
@@ -292,8 +317,10 @@ def test_c_and_python_agree_in_a_cluster_of_spheres(offsets, radii, u_max, metho
     rows are often active at once: the active set, OSQP when it gives up or leaves the box,
     and the braking fallback when the rows are infeasible, alike in both kernels."""
     center = np.array([0.0, 0.0, 0.2])
-    boundaries = [Boundary(f"b{i}", center + np.array(o), r)
-                  for i, (o, r) in enumerate(zip(offsets, radii, strict=False))]  # fmt: skip
+    boundaries = [
+        Boundary(f"b{i}", center + np.array(o), r)
+        for i, (o, r) in enumerate(zip(offsets, radii, strict=False))
+    ]
     start = center + np.array([0.0, 0.0, 0.25])
     py, c = pair(SafetyConfig(method=method, u_max=u_max), boundaries, start)
     paths = set()
@@ -357,8 +384,10 @@ def test_a_disabled_boundary_is_not_interacted_with_in_either():
 @needs_kernel
 def test_infeasible_qp_takes_the_same_fallback_in_both():
     """tests/test_layer.py's two overlapping boundaries pushing opposite ways."""
-    boundaries = [Boundary("left", np.array([-0.01, 0.0, 0.0]), 0.05),
-                  Boundary("right", np.array([0.01, 0.0, 0.0]), 0.05)]  # fmt: skip
+    boundaries = [
+        Boundary("left", np.array([-0.01, 0.0, 0.0]), 0.05),
+        Boundary("right", np.array([0.01, 0.0, 0.0]), 0.05),
+    ]
     for u_max, then in ((None, "closed-form"), (50.0, "osqp")):  # 50 N: the brake is clipped
         py, c = pair(SafetyConfig(method="cbf", u_max=u_max), boundaries, np.zeros(3))
         for layer in (py, c):
@@ -480,8 +509,9 @@ def test_configure_takes_exactly_the_config_fields(kernel_type):
 @pytest.mark.parametrize("kernel_type", KERNEL_TYPES)
 def test_radius_is_r0_plus_margin_minus_delta_h(kernel_type):
     kernel = configured(kernel_type, method="cbf")  # cbf: Delta h is left as it is
-    kernel.set_centers([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)], [(0.0, 0.0, 0.0)] * 2,
-                       [(0.0, 0.0, 0.0)] * 2)  # fmt: skip
+    kernel.set_centers(
+        [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)], [(0.0, 0.0, 0.0)] * 2, [(0.0, 0.0, 0.0)] * 2
+    )
     kernel.set_intention([False, True], [0.0, 0.5], [0.0, 0.1], [0.0, 0.6], [0.01, 0.02])
     kernel.set_margins([0.004, 0.0])
     kernel.set_r0([0.06, 0.1])
@@ -506,8 +536,7 @@ def test_the_kernels_agree_on_their_getters_and_setters():
         kernel.set_margins(np.array([0.0, 0.01, 0.003]))
         kernel.set_r0((0.04, 0.1, 0.025))
         kernel.set_state((0.4, -0.1, 0.2), [0.0, 0.3, 0.0])
-    for name in ("n", "dt", "position", "velocity", "centers", "enabled", "r0", "margins",
-                 "radii"):  # fmt: skip
+    for name in ("n", "dt", "position", "velocity", "centers", "enabled", "r0", "margins", "radii"):
         assert getattr(py, name) == getattr(c, name), name
         assert same_raw(getattr(py, name), getattr(c, name)), name
     assert same_raw(py.intention(), c.intention())
@@ -523,9 +552,11 @@ def test_the_kernels_agree_on_their_getters_and_setters():
 @pytest.mark.parametrize("kernel", LAYER_KERNELS)
 def test_intention_read_from_the_kernel_is_a_copy(kernel):
     layer = SafetyLayer(
-        SafetyConfig(), [Boundary("b", np.array([0.4, 0.0, 0.2]), 0.05)], [0.4, -0.15, 0.2],
+        SafetyConfig(),
+        [Boundary("b", np.array([0.4, 0.0, 0.2]), 0.05)],
+        [0.4, -0.15, 0.2],
         kernel=kernel,
-    )  # fmt: skip
+    )
     for _ in range(1500):
         layer.step([0.4, 0.0, 0.2])
     delta_h = layer.intention.delta_h[0]

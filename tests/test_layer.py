@@ -35,14 +35,17 @@ def test_contract_api():
     assert out.qp_ok is True
     layer.set_boundary_centers(np.array([[0.4, 0.0, 0.2]]))
     # the nominal input is the PD of eq. (10) on the first tick (no reference motion yet)
-    assert out.u_nominal == pytest.approx(400.0 * np.array([0.0, 0.15, 0.0]), rel=1e-12,
-                                          abs=1e-12)  # fmt: skip
+    assert out.u_nominal == pytest.approx(400.0 * np.array([0.0, 0.15, 0.0]), rel=1e-12, abs=1e-12)
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_proxy_state_is_the_position_and_velocity_as_floats(kernel):
-    layer = SafetyLayer(SafetyConfig(), [Boundary(name="b1", center=CENTER, radius=0.05)],
-                        np.array([0.4, -0.15, 0.2]), kernel=kernel)  # fmt: skip
+    layer = SafetyLayer(
+        SafetyConfig(),
+        [Boundary(name="b1", center=CENTER, radius=0.05)],
+        np.array([0.4, -0.15, 0.2]),
+        kernel=kernel,
+    )
     for _ in range(3):
         out = layer.step(np.array([0.4, 0.0, 0.2]))
     position, velocity = out.proxy_state()
@@ -110,8 +113,10 @@ def test_apf_repels_outside_the_boundary_and_not_far_away():
 
 def test_solver_failure_takes_the_braking_fallback_and_the_layer_goes_on():
     """Inside two overlapping boundaries that push opposite ways the QP is infeasible."""
-    boundaries = [Boundary("left", np.array([-0.01, 0.0, 0.0]), 0.05),
-                  Boundary("right", np.array([0.01, 0.0, 0.0]), 0.05)]  # fmt: skip
+    boundaries = [
+        Boundary("left", np.array([-0.01, 0.0, 0.0]), 0.05),
+        Boundary("right", np.array([0.01, 0.0, 0.0]), 0.05),
+    ]
     layer = SafetyLayer(SafetyConfig(method="cbf"), boundaries, np.zeros(3))
     layer.set_state(np.zeros(3), np.array([0.3, 0.0, 0.0]))
     out = layer.step(np.array([0.0, 0.2, 0.0]))
@@ -156,8 +161,10 @@ def test_update_config_live_switches_method_and_resets_delta_h():
 
 
 def test_per_boundary_adaptation_overrides():
-    boundaries = [Boundary("a", CENTER, 0.05, adaptation={"delta_h_max": 0.01}),
-                  Boundary("b", CENTER + [0.0, 0.5, 0.0], 0.05)]  # fmt: skip
+    boundaries = [
+        Boundary("a", CENTER, 0.05, adaptation={"delta_h_max": 0.01}),
+        Boundary("b", CENTER + [0.0, 0.5, 0.0], 0.05),
+    ]
     layer = SafetyLayer(SafetyConfig(), boundaries, [0.4, -0.15, 0.2])
     run(layer, lambda t: CENTER, 3.0)
     assert layer.radii[0] == pytest.approx(0.04, rel=1e-12, abs=1e-12)
@@ -208,8 +215,10 @@ def test_a_boundary_margin_grows_the_radius_and_keeps_delta_h_relative_to_r0(ker
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_a_margin_leaves_the_adaptation_relative_to_r0(kernel):
     """b shrinks while it has a margin: Delta h is reported from r0, saturated at r0."""
-    boundaries = [Boundary(name="b", center=np.array([0.4, 0.0, 0.2]), radius=0.05),
-                  Boundary(name="c", center=np.array([0.4, 0.3, 0.2]), radius=0.05)]  # fmt: skip
+    boundaries = [
+        Boundary(name="b", center=np.array([0.4, 0.0, 0.2]), radius=0.05),
+        Boundary(name="c", center=np.array([0.4, 0.3, 0.2]), radius=0.05),
+    ]
     layer = SafetyLayer(SafetyConfig(), boundaries, [0.4, -0.15, 0.2], kernel=kernel)
     for k in range(2500):
         if k == 400:
@@ -245,8 +254,9 @@ def test_set_boundary_radius_changes_r0_and_the_default_saturation(kernel):
     layer.update_config(layer.config.replace(method="cbf"))
     assert list(layer.radii) == [0.03, 0.08]
     out = layer.step(CENTER)
-    assert out.h_tilde[1] == pytest.approx(np.linalg.norm(out.position - layer.centers[1]) - 0.08,
-                                           rel=1e-12, abs=1e-12)  # fmt: skip
+    assert out.h_tilde[1] == pytest.approx(
+        np.linalg.norm(out.position - layer.centers[1]) - 0.08, rel=1e-12, abs=1e-12
+    )
     with pytest.raises(ConfigError, match="radius must be a finite number > 0 m, got 0.0"):
         layer.set_boundary_radius("a", 0.0)
     low = SafetyLayer(SafetyConfig(delta_h_min=0.02), boundaries[:1], kernel=kernel)

@@ -30,33 +30,49 @@ class FaultyLeader:
     0.4 s and 0.8 s."""
 
     BAD_ARRAYS = {100: [math.nan, 0.0, 0.0], 101: [0.0, math.inf, 0.0], 150: [0.1, 0.0]}
-    BAD_TUPLES = {120: ("0.1", 0.0, 0.0), 130: (0.0, None, 0.0), 140: (0.0, 0.0, 0.0, 0.0),
-                  141: (0.0, 1j, 0.0)}  # fmt: skip
+    BAD_TUPLES = {
+        120: ("0.1", 0.0, 0.0),
+        130: (0.0, None, 0.0),
+        140: (0.0, 0.0, 0.0, 0.0),
+        141: (0.0, 1j, 0.0),
+    }
 
     def sample(self, t: float) -> LeaderSample:
         k = round(t / DT)
         if k in self.BAD_TUPLES:
             return LeaderSample(position=self.BAD_TUPLES[k], t=t)  # type: ignore[arg-type]
         position = np.array(self.BAD_ARRAYS.get(k, [0.1 * t, 0.0, 0.0]), dtype=float)
-        return LeaderSample(position=position, gripper_closed=t > 0.5, stale=0.4 <= t < 0.8,
-                            t=t)  # fmt: skip
+        return LeaderSample(position=position, gripper_closed=t > 0.5, stale=0.4 <= t < 0.8, t=t)
 
 
 def loop_of(leader, boundaries: tuple[Boundary, ...] = (), **leader_keys) -> ControlLoop:
     """The loop of a point2d scene with `boundaries` around small balls (CBF), driven by
     `leader` instead of the scene's."""
     objects = [
-        {"name": b.name, "shape": "sphere", "radius": 0.01, "position": b.center.tolist(),
-         "boundary_radius": b.radius}
+        {
+            "name": b.name,
+            "shape": "sphere",
+            "radius": 0.01,
+            "position": b.center.tolist(),
+            "boundary_radius": b.radius,
+        }
         for b in boundaries
-    ]  # fmt: skip
+    ]
     scene = scene_from_dict(
-        {"version": 1, "name": "faults", "robot": "point2d", "safety": {"method": "cbf"},
-         "leader": {"kind": "scripted", "waypoints": [{"t": 0.0, "p": [0.0, 0.0, 0.0]}],
-                    **leader_keys},
-         "objects": objects},
+        {
+            "version": 1,
+            "name": "faults",
+            "robot": "point2d",
+            "safety": {"method": "cbf"},
+            "leader": {
+                "kind": "scripted",
+                "waypoints": [{"t": 0.0, "p": [0.0, 0.0, 0.0]}],
+                **leader_keys,
+            },
+            "objects": objects,
+        },
         "inline",
-    )  # fmt: skip
+    )
     session = Session.from_scene(scene, leader=lambda start: leader)
     return session.loop
 
@@ -78,12 +94,19 @@ def test_bad_references_are_rejected_and_counted_and_stale_ones_held():
     assert a["gripper_closed"][400:].all()
     assert np.linalg.norm(a["v_proxy"][399]) < 0.002  # came to rest on the held reference
     assert np.linalg.norm(a["p_proxy"][399] - held[0]) < 0.001
-    scene = scene_from_dict({"version": 1, "name": "f", "robot": "point2d",
-                             "leader": {"kind": "gizmo"}}, "inline")  # fmt: skip
-    metrics = compute_metrics(scene, trace, clearance={}, contact={}, wall_time_s=0.0,
-                              leader_faults={"bad_checksum": 2})  # fmt: skip
-    assert metrics["leader"] == {"kind": "gizmo", "stale_ticks": 200, "stale_episodes": 1,
-                                 "rejected_references": 7, "bad_checksum": 2}  # fmt: skip
+    scene = scene_from_dict(
+        {"version": 1, "name": "f", "robot": "point2d", "leader": {"kind": "gizmo"}}, "inline"
+    )
+    metrics = compute_metrics(
+        scene, trace, clearance={}, contact={}, wall_time_s=0.0, leader_faults={"bad_checksum": 2}
+    )
+    assert metrics["leader"] == {
+        "kind": "gizmo",
+        "stale_ticks": 200,
+        "stale_episodes": 1,
+        "rejected_references": 7,
+        "bad_checksum": 2,
+    }
 
 
 class ForceSink:

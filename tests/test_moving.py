@@ -22,15 +22,17 @@ RADIUS = 0.06
 KEPT = -1e-3  # [m] h~ on every tick, SPEC section 3
 
 
-def run_layer(method: str, proxy_start: np.ndarray, reference: ObjectPath,
-              centre: Any, ticks: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def run_layer(
+    method: str, proxy_start: np.ndarray, reference: ObjectPath, centre: Any, ticks: int
+) -> tuple[np.ndarray, np.ndarray]:
     """A safety layer with one boundary whose centre is `centre(j)` on tick j (given its
     finite-difference velocity and acceleration, as `ObjectHandling` gives them), the
     reference on `reference`. Returns per tick the h~ the layer reports (the new position
     against the tick's centre) and h~ measured from the new position to the centre on the
     next tick, when the proxy is there, at the radius of the step."""
-    layer = SafetyLayer(SafetyConfig(method=method), [Boundary("b", centre(0), RADIUS)],
-                        proxy_start, dt=DT)  # fmt: skip
+    layer = SafetyLayer(
+        SafetyConfig(method=method), [Boundary("b", centre(0), RADIUS)], proxy_start, dt=DT
+    )
     reported, measured = np.empty(ticks), np.empty(ticks)
     for k in range(ticks):
         v, a = finite_differences(centre(k - 1), centre(k), centre(k + 1), DT)
@@ -42,8 +44,12 @@ def run_layer(method: str, proxy_start: np.ndarray, reference: ObjectPath,
     return reported, measured
 
 
-unit = st.tuples(*[st.floats(-1.0, 1.0)] * 3).map(np.array).filter(
-    lambda v: np.linalg.norm(v) > 0.1).map(lambda v: v / np.linalg.norm(v))  # fmt: skip
+unit = (
+    st.tuples(*[st.floats(-1.0, 1.0)] * 3)
+    .map(np.array)
+    .filter(lambda v: np.linalg.norm(v) > 0.1)
+    .map(lambda v: v / np.linalg.norm(v))
+)
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
@@ -57,9 +63,14 @@ unit = st.tuples(*[st.floats(-1.0, 1.0)] * 3).map(np.array).filter(
     toward_boundary=st.floats(0.0, 1.0),  # the proxy's heading: sideways (0) .. at it (1)
 )
 def test_a_boundary_moving_at_up_to_0_3_m_s_towards_the_proxy_is_kept(
-    method: str, towards: np.ndarray, speed: float, miss: float, proxy_speed: float,
-    heading: np.ndarray, toward_boundary: float,
-) -> None:  # fmt: skip
+    method: str,
+    towards: np.ndarray,
+    speed: float,
+    miss: float,
+    proxy_speed: float,
+    heading: np.ndarray,
+    toward_boundary: float,
+) -> None:
     start = np.array([0.4, 0.0, 0.2])
     side = np.cross(towards, [0.0, 0.0, 1.0] if abs(towards[2]) < 0.9 else [1.0, 0.0, 0.0])
     side /= np.linalg.norm(side)
@@ -118,8 +129,14 @@ def test_a_dragged_boundary_is_kept_and_its_speed_capped(
 def test_a_path_is_piecewise_linear_and_held_at_its_ends() -> None:
     path = ObjectPath([0.0, 1.0, 2.0], [[0, 0, 0], [1, 0, 0], [1, 2, 0]], 0.5)
     assert [path.at(j) for j in (-1, 0, 1, 2, 3, 4, 9)] == [
-        (0, 0, 0), (0, 0, 0), (0.5, 0, 0), (1, 0, 0), (1, 1, 0), (1, 2, 0), (1, 2, 0),
-    ]  # fmt: skip
+        (0, 0, 0),
+        (0, 0, 0),
+        (0.5, 0, 0),
+        (1, 0, 0),
+        (1, 1, 0),
+        (1, 2, 0),
+        (1, 2, 0),
+    ]
     v, a = finite_differences(path.at(1), path.at(2), path.at(3), 0.5)
     assert v == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
     assert a == pytest.approx((-2.0, 4.0, 0.0), abs=1e-12)  # (1, 1) - 2 (1, 0) + (0.5, 0) / 0.25
@@ -140,7 +157,8 @@ def test_the_sweeping_ball_keeps_clear_of_the_arm() -> None:
     # and against the ball's centre when the proxy is there, on the next tick
     centres = np.array([path.at(k + 1) for k in range(len(h))])
     true_h = np.linalg.norm(arrays["p_proxy"] - centres, axis=1) - (
-        ball.boundary_radius - arrays["delta_h"][:, 0])  # fmt: skip
+        ball.boundary_radius - arrays["delta_h"][:, 0]
+    )
     assert true_h.min() >= KEPT
     assert true_h.min() >= -1e-5  # the barrier's prediction of the centre is exact
     # the ball went where its waypoints say, and crossed the operator's line at y = 0
@@ -152,44 +170,84 @@ def test_the_sweeping_ball_keeps_clear_of_the_arm() -> None:
 
 
 def obj(**keys: Any) -> dict[str, Any]:
-    return {"name": "b", "shape": "sphere", "radius": 0.02, "position": [0.5, 0.0, 0.2],
-            "movable": False, "waypoints": [{"t": 1.0, "p": [0.3, 0.0, 0.2]}], **keys}  # fmt: skip
+    return {
+        "name": "b",
+        "shape": "sphere",
+        "radius": 0.02,
+        "position": [0.5, 0.0, 0.2],
+        "movable": False,
+        "waypoints": [{"t": 1.0, "p": [0.3, 0.0, 0.2]}],
+        **keys,
+    }
 
 
 def error_of(**scene: Any) -> str:
-    data = {"version": 1, "name": "t", "leader": {"waypoints": [{"t": 0.0, "p": [0.4, 0, 0.2]}]},
-            **scene}  # fmt: skip
+    data = {
+        "version": 1,
+        "name": "t",
+        "leader": {"waypoints": [{"t": 0.0, "p": [0.4, 0, 0.2]}]},
+        **scene,
+    }
     with pytest.raises(SceneError) as info:
         scene_from_dict(data, "s.yaml")
     return str(info.value)
 
 
-@pytest.mark.parametrize(("scene", "message"), [
-    ({"objects": [obj(movable=True)]},
-     "objects[0].movable: must be false for an object that follows waypoints: its path "
-     "moves it, the physics does not (set movable: false)"),
-    ({"objects": [{k: v for k, v in obj().items() if k != "movable"}]},
-     "objects[0].movable: must be false for an object that follows waypoints: its path "
-     "moves it, the physics does not (set movable: false)"),
-    ({"objects": [obj(waypoints=[{"t": 0.0, "p": [0.3, 0, 0.2]}])]},
-     "objects[0].waypoints: must start after t = 0 s: the object is at its `position` at "
-     "t = 0, got a first waypoint at t = 0.0"),
-    ({"objects": [obj(waypoints=[{"t": 2.0, "p": [0.3, 0, 0.2]},
-                                 {"t": 1.0, "p": [0.3, 0, 0.2]}])]},
-     "objects[0].waypoints[1].t: times must be strictly increasing, got 1.0 after 2.0"),
-    ({"objects": [{k: v for k, v in obj(shape="zone", boundary_radius=0.05).items()
-                   if k not in ("radius", "movable")}]},
-     "objects[0].waypoints: not allowed for shape 'zone'; only for shape 'box' or 'sphere'"),
-    ({"robot": "point3d", "objects": [obj()]},
-     "objects[0].waypoints: not allowed for robot 'point3d'; only for robot 'panda'"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("scene", "message"),
+    [
+        (
+            {"objects": [obj(movable=True)]},
+            "objects[0].movable: must be false for an object that follows waypoints: its path "
+            "moves it, the physics does not (set movable: false)",
+        ),
+        (
+            {"objects": [{k: v for k, v in obj().items() if k != "movable"}]},
+            "objects[0].movable: must be false for an object that follows waypoints: its path "
+            "moves it, the physics does not (set movable: false)",
+        ),
+        (
+            {"objects": [obj(waypoints=[{"t": 0.0, "p": [0.3, 0, 0.2]}])]},
+            "objects[0].waypoints: must start after t = 0 s: the object is at its `position` at "
+            "t = 0, got a first waypoint at t = 0.0",
+        ),
+        (
+            {
+                "objects": [
+                    obj(waypoints=[{"t": 2.0, "p": [0.3, 0, 0.2]}, {"t": 1.0, "p": [0.3, 0, 0.2]}])
+                ]
+            },
+            "objects[0].waypoints[1].t: times must be strictly increasing, got 1.0 after 2.0",
+        ),
+        (
+            {
+                "objects": [
+                    {
+                        k: v
+                        for k, v in obj(shape="zone", boundary_radius=0.05).items()
+                        if k not in ("radius", "movable")
+                    }
+                ]
+            },
+            "objects[0].waypoints: not allowed for shape 'zone'; only for shape 'box' or 'sphere'",
+        ),
+        (
+            {"robot": "point3d", "objects": [obj()]},
+            "objects[0].waypoints: not allowed for robot 'point3d'; only for robot 'panda'",
+        ),
+    ],
+)
 def test_bad_object_waypoints(scene: dict[str, Any], message: str) -> None:
     assert error_of(**scene) == f"s.yaml: {message}"
 
 
 def test_object_waypoints_load() -> None:
-    data = {"version": 1, "name": "t", "leader": {"waypoints": [{"t": 0.0, "p": [0.4, 0, 0.2]}]},
-            "objects": [obj()]}  # fmt: skip
+    data = {
+        "version": 1,
+        "name": "t",
+        "leader": {"waypoints": [{"t": 0.0, "p": [0.4, 0, 0.2]}]},
+        "objects": [obj()],
+    }
     ball = scene_from_dict(data, "s.yaml").objects[0]
     times, points = ball.path
     assert times.tolist() == [0.0, 1.0]
@@ -203,12 +261,26 @@ def test_a_ball_dragged_past_the_resting_tool_keeps_clear_of_the_arm() -> None:
     wide: an 8.5-cm sphere would let the ball graze it.)"""
     start, goal = np.array([0.72, 0.04, 0.2]), np.array([0.22, 0.04, 0.2])
     data = {
-        "version": 1, "name": "drag", "robot": "panda", "duration_s": 4.0,
-        "leader": {"kind": "scripted", "waypoints": [{"t": 0.0, "p": [0.45, 0.0, 0.2]}],
-                   "gripper": [{"t": 0.0, "action": "close"}]},
-        "objects": [{"name": "ball", "shape": "sphere", "radius": 0.03,
-                     "position": start.tolist(), "movable": False, "boundary_radius": 0.085}],
-    }  # fmt: skip
+        "version": 1,
+        "name": "drag",
+        "robot": "panda",
+        "duration_s": 4.0,
+        "leader": {
+            "kind": "scripted",
+            "waypoints": [{"t": 0.0, "p": [0.45, 0.0, 0.2]}],
+            "gripper": [{"t": 0.0, "action": "close"}],
+        },
+        "objects": [
+            {
+                "name": "ball",
+                "shape": "sphere",
+                "radius": 0.03,
+                "position": start.tolist(),
+                "movable": False,
+                "boundary_radius": 0.085,
+            }
+        ],
+    }
     scene = scene_from_dict(data, "drag")
     with Session.from_scene(scene) as session:
         handling = session.handling

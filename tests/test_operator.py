@@ -36,8 +36,9 @@ def test_the_stationary_variance_is_the_ar2_processes(a1, a2):
     g0 = a1 g1 + a2 g2 + 1, g1 = a1 g0 + a2 g1, g2 = a1 g1 + a2 g0."""
     if abs(a1) >= 1.0 - a2:  # outside the stationary triangle
         return
-    g = np.linalg.solve(np.array([[1.0, -a1, -a2], [-a1, 1.0 - a2, 0.0], [-a2, -a1, 1.0]]),
-                        [1.0, 0.0, 0.0])  # fmt: skip
+    g = np.linalg.solve(
+        np.array([[1.0, -a1, -a2], [-a1, 1.0 - a2, 0.0], [-a2, -a1, 1.0]]), [1.0, 0.0, 0.0]
+    )
     assert stationary_variance(a1, a2) == pytest.approx(g[0], rel=1e-9, abs=1e-12)
 
 
@@ -87,8 +88,7 @@ class Ramp:
 
     def sample(self, t: float) -> LeaderSample:
         k = round(t / DT)
-        return LeaderSample(position=np.array([k * 1e-3, 0.0, 0.0]), gripper_closed=k >= 10,
-                            t=t)  # fmt: skip
+        return LeaderSample(position=np.array([k * 1e-3, 0.0, 0.0]), gripper_closed=k >= 10, t=t)
 
 
 def test_latency_delays_the_whole_sample_by_whole_ticks():
@@ -105,8 +105,9 @@ def test_tremor_is_added_to_the_reference():
     op = HumanOperator(leader, OperatorSpec(tremor_mm=2.0, seed=5), DT)
     tremor = Tremor(2e-3, 9.0, DT, seed=5)
     for k in range(50):
-        np.testing.assert_allclose(op.sample(k * DT).position - [0.4, 0.0, 0.2], tremor.next(),
-                                   rtol=0, atol=1e-15)  # fmt: skip
+        np.testing.assert_allclose(
+            op.sample(k * DT).position - [0.4, 0.0, 0.2], tremor.next(), rtol=0, atol=1e-15
+        )
 
 
 def test_bad_models_are_refused():
@@ -126,9 +127,16 @@ def test_the_operator_at_its_defaults_changes_nothing_bitwise():
 
     short = ["duration_s=2.0"]
     plain = run_scene(load_scene(SCENES_DIR / "sim1.yaml", short)).trace.arrays()
-    defaults = [f"leader.operator.{k}={v}" for k, v in
-                (("tremor_mm", 0.0), ("tremor_hz", 9.0), ("latency_s", 0.0),
-                 ("speed_scale", 1.0), ("seed", 123))]  # fmt: skip
+    defaults = [
+        f"leader.operator.{k}={v}"
+        for k, v in (
+            ("tremor_mm", 0.0),
+            ("tremor_hz", 9.0),
+            ("latency_s", 0.0),
+            ("speed_scale", 1.0),
+            ("seed", 123),
+        )
+    ]
     same = run_scene(load_scene(SCENES_DIR / "sim1.yaml", [*short, *defaults])).trace.arrays()
     for name in plain:
         if name not in ("tick_us", "safety_us"):

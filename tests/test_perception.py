@@ -48,12 +48,23 @@ def inline_scene(*objects: dict):
 
 
 def ball(name: str, color: str, x: float, y: float) -> dict:
-    return {"name": name, "shape": "sphere", "radius": R, "position": [x, y, R], "color": color,
-            "boundary_radius": 0.05}  # fmt: skip
+    return {
+        "name": name,
+        "shape": "sphere",
+        "radius": R,
+        "position": [x, y, R],
+        "color": color,
+        "boundary_radius": 0.05,
+    }
 
 
-OCCLUDER = {"name": "occluder", "shape": "box", "size": [0.08, 0.08, 0.08], "position": PARKED,
-            "color": "gray"}  # fmt: skip
+OCCLUDER = {
+    "name": "occluder",
+    "shape": "box",
+    "size": [0.08, 0.08, 0.08],
+    "position": PARKED,
+    "color": "gray",
+}
 
 
 def place(world: World, name: str, position) -> None:
@@ -181,7 +192,11 @@ def test_colour_classes_come_from_the_scene_balls():
     scene = load_scene(DEFAULT_SCENE)
     red, pink = color_classes(scene.objects)
     assert (red.name, red.hue_deg, red.hue_tolerance_deg, red.min_saturation) == (
-        "red", 0.0, 15.0, 0.5)  # fmt: skip
+        "red",
+        0.0,
+        15.0,
+        0.5,
+    )
     assert pink.name == "hotpink"
     assert pink.hue_deg == pytest.approx(330.0)
     assert pink.hue_tolerance_deg == pytest.approx(15.0)
@@ -235,11 +250,21 @@ def test_the_silhouette_fallback_is_within_5_mm_and_3_mm_too():
 def test_boxes_of_a_ball_colour_and_grey_things_are_not_balls():
     scene = inline_scene(
         ball("a", "red", 0.5, 0.0),
-        {"name": "box", "shape": "box", "size": [0.05] * 3, "position": [0.5, 0.15, 0.025],
-         "color": "red"},
-        {"name": "grey", "shape": "sphere", "radius": R, "position": [0.5, -0.15, R],
-         "color": "gray"},
-    )  # fmt: skip
+        {
+            "name": "box",
+            "shape": "box",
+            "size": [0.05] * 3,
+            "position": [0.5, 0.15, 0.025],
+            "color": "red",
+        },
+        {
+            "name": "grey",
+            "shape": "sphere",
+            "radius": R,
+            "position": [0.5, -0.15, R],
+            "color": "gray",
+        },
+    )
     detector = BallDetector(color_classes(scene.objects[:1]))  # grey balls have no class
     with CameraRig(scene.objects, scene.perception.camera, robot=None) as rig:
         detections = detector.detect(rig.capture())
@@ -277,8 +302,10 @@ def run_frames(scene, paths, frames, *, occlusion=None, config=None):
     history = []
     with (
         World(scene.objects, dt_physics=0.002) as world,
-        Perception(scene.objects, scene.perception.camera, robot=None, tracker=config) as perception,
-    ):  # fmt: skip
+        Perception(
+            scene.objects, scene.perception.camera, robot=None, tracker=config
+        ) as perception,
+    ):
         for k in range(1, frames + 1):
             t = k * FRAME_DT
             truth = {name: np.asarray(path(t), dtype=float) for name, path in paths.items()}
@@ -340,8 +367,16 @@ def test_two_balls_of_one_colour_keep_their_identities_as_they_pass():
 
 
 def detection(color: str, center, radius: float = R) -> Detection:
-    return Detection(color=color, center=np.asarray(center, dtype=float), radius=radius, pixels=90,
-                     confidence=0.9, method="sphere_fit", rms=3e-4, pixel=np.zeros(2))  # fmt: skip
+    return Detection(
+        color=color,
+        center=np.asarray(center, dtype=float),
+        radius=radius,
+        pixels=90,
+        confidence=0.9,
+        method="sphere_fit",
+        rms=3e-4,
+        pixel=np.zeros(2),
+    )
 
 
 def test_a_track_unseen_for_its_timeout_is_lost_then_taken_back_anywhere():
@@ -366,13 +401,23 @@ def test_a_track_unseen_for_its_timeout_is_lost_then_taken_back_anywhere():
 
 def test_tracker_outputs_follow_the_boundary_order():
     scene = inline_scene(
-        {"name": "wall", "shape": "box", "size": [0.1, 0.02, 0.1], "position": [0.4, 0.3, 0.05],
-         "boundary_radius": 0.08},
+        {
+            "name": "wall",
+            "shape": "box",
+            "size": [0.1, 0.02, 0.1],
+            "position": [0.4, 0.3, 0.05],
+            "boundary_radius": 0.08,
+        },
         ball("p", "hotpink", 0.5, -0.1),
-        {"name": "loose", "shape": "sphere", "radius": R, "position": [0.6, 0.0, R],
-         "color": "red"},  # a ball without a boundary: tracked, not output
+        {
+            "name": "loose",
+            "shape": "sphere",
+            "radius": R,
+            "position": [0.6, 0.0, R],
+            "color": "red",
+        },  # a ball without a boundary: tracked, not output
         ball("r", "red", 0.45, 0.1),
-    )  # fmt: skip
+    )
     tracker = BallTracker(scene.objects)
     assert tracker.names == tuple(b.name for b in boundaries_of(scene)) == ("wall", "p", "r")
     tracker.update([detection("red", [0.61, 0.0, R]), detection("red", [0.45, 0.11, R])], 0.1)

@@ -22,8 +22,10 @@ def layouts(scene_file: str) -> dict[str, list[str]]:
     mid = centres.mean(axis=0)
 
     def sets(points: np.ndarray) -> list[str]:
-        return [f"objects.o{i + 1}.position=[{p[0]!r},{p[1]!r},{p[2]!r}]"
-                for i, p in enumerate(points.tolist())]  # fmt: skip
+        return [
+            f"objects.o{i + 1}.position=[{p[0]!r},{p[1]!r},{p[2]!r}]"
+            for i, p in enumerate(points.tolist())
+        ]
 
     def turned(deg: float) -> np.ndarray:
         c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
@@ -40,8 +42,10 @@ def layouts(scene_file: str) -> dict[str, list[str]]:
 
 
 def outcomes(scene_file: str, overrides: list[str]) -> dict[str, dict]:
-    return {m: run_scene(load_scene(scene_path(scene_file), [*overrides, f"safety.method={m}"]))
-            .metrics for m in ("ia-acbf", "cbf", "apf")}  # fmt: skip
+    return {
+        m: run_scene(load_scene(scene_path(scene_file), [*overrides, f"safety.method={m}"])).metrics
+        for m in ("ia-acbf", "cbf", "apf")
+    }
 
 
 @pytest.mark.parametrize("layout", list(layouts("sim2_paper.yaml")))
@@ -58,8 +62,9 @@ def test_sim2_paper_layout_cbf_trapped_apf_through_ia_acbf_best(layout):
 def test_sim3_paper_layout_all_through_ia_acbf_smallest_error(layout):
     m = outcomes("sim3_paper.yaml", layouts("sim3_paper.yaml")[layout])
     assert all(m[k]["reached_goal"] for k in m)
-    assert m["ia-acbf"]["max_path_error_m"] < min(m["cbf"]["max_path_error_m"],
-                                                  m["apf"]["max_path_error_m"])  # fmt: skip
+    assert m["ia-acbf"]["max_path_error_m"] < min(
+        m["cbf"]["max_path_error_m"], m["apf"]["max_path_error_m"]
+    )
     assert all(m[k]["collisions"] == 0 for k in m)
 
 

@@ -35,8 +35,7 @@ def test_two_orthogonal_half_spaces_meet_at_the_corner():
     solution = qp.solve([0.0, 0.0, 0.0], as_rows([[1, 0, 0], [0, 1, 0]]), [1.0, 2.0])
     assert solution.u == pytest.approx((1.0, 2.0, 0.0))
     assert solution.path == "closed-form"
-    osqp = qp.solve([0.0, 0.0, 0.0], as_rows([[1, 0, 0], [0, 1, 0]]), [1.0, 2.0],
-                    force_osqp=True)  # fmt: skip
+    osqp = qp.solve([0.0, 0.0, 0.0], as_rows([[1, 0, 0], [0, 1, 0]]), [1.0, 2.0], force_osqp=True)
     assert osqp.u == pytest.approx((1.0, 2.0, 0.0), abs=1e-7)
     assert osqp.path == "osqp"
 
@@ -73,7 +72,9 @@ def test_the_active_set_drops_a_row_that_stops_binding():
 def test_the_active_set_reports_infeasible_and_dependent_rows():
     # opposite half-spaces with a gap between them
     assert solve_active_set([0.0, 0.0, 0.0], as_rows([[1, 0, 0], [-1, 0, 0]]), [1.0, 1.0]) == (
-        "infeasible", None)  # fmt: skip
+        "infeasible",
+        None,
+    )
     # three rows in a plane bounding nothing around the origin, and a fourth outside them
     A = as_rows([[1, 0, 0], [0, 1, 0], [-1, -1, 0]])
     assert solve_active_set([0.0, 0.0, 0.0], A, [1.0, 1.0, -1.0])[0] == "infeasible"
@@ -133,10 +134,18 @@ def test_fast_path_equals_osqp_on_every_tick_of_the_benchmark_trace(n_boundaries
     zeros = [(0.0, 0.0, 0.0)] * n_boundaries
     active = 0
     for p_ref in trace.references:
-        rows = barrier_rows(layer.position.tolist(), layer.velocity.tolist(),
-                            layer.centers.tolist(), zeros, zeros, layer.radii.tolist(),
-                            mass=config.model_mass, alpha1=config.alpha1, alpha2=config.alpha2,
-                            dt=trace.dt)  # fmt: skip
+        rows = barrier_rows(
+            layer.position.tolist(),
+            layer.velocity.tolist(),
+            layer.centers.tolist(),
+            zeros,
+            zeros,
+            layer.radii.tolist(),
+            mass=config.model_mass,
+            alpha1=config.alpha1,
+            alpha2=config.alpha2,
+            dt=trace.dt,
+        )
         out = layer.step(p_ref)
         assert out.qp_ok
         if out.solve_path == "free":
@@ -235,6 +244,16 @@ def test_active_set_equals_osqp_on_barrier_rows(spheres, nested, velocity, u_no)
             radii.append(radius)
     assume(all(math.dist(c, (0.0, 0.0, 0.0)) > 1e-3 for c in centers))  # a defined normal
     zeros = [(0.0, 0.0, 0.0)] * len(centers)
-    rows = barrier_rows([0.0, 0.0, 0.0], list(velocity), centers, zeros, zeros, radii,
-                        mass=1.0, alpha1=30.0, alpha2=30.0, dt=0.001)  # fmt: skip
+    rows = barrier_rows(
+        [0.0, 0.0, 0.0],
+        list(velocity),
+        centers,
+        zeros,
+        zeros,
+        radii,
+        mass=1.0,
+        alpha1=30.0,
+        alpha2=30.0,
+        dt=0.001,
+    )
     assert_agrees_with_osqp(list(u_no), list(rows.A), list(rows.b))

@@ -21,22 +21,36 @@ ROOT = Path(__file__).resolve().parents[1]
 # A Panda pushing into a ball's boundary long enough for IA-ACBF to shrink it, then away,
 # with a grasp: every part of the loop state depends on the leader's samples.
 PANDA = {
-    "version": 1, "name": "record-panda", "robot": "panda", "duration_s": 3.0,
+    "version": 1,
+    "name": "record-panda",
+    "robot": "panda",
+    "duration_s": 3.0,
     "safety": {"method": "ia-acbf"},
     "leader": {
-        "waypoints": [{"t": 0.0, "p": [0.45, -0.12, 0.15]}, {"t": 1.0, "p": [0.45, 0.0, 0.07]},
-                      {"t": 2.2, "p": [0.45, 0.0, 0.07]}, {"t": 3.0, "p": [0.45, 0.1, 0.2]}],
+        "waypoints": [
+            {"t": 0.0, "p": [0.45, -0.12, 0.15]},
+            {"t": 1.0, "p": [0.45, 0.0, 0.07]},
+            {"t": 2.2, "p": [0.45, 0.0, 0.07]},
+            {"t": 3.0, "p": [0.45, 0.1, 0.2]},
+        ],
         "gripper": [{"t": 2.0, "action": "close"}],
     },
-    "objects": [{"name": "ball", "shape": "sphere", "radius": 0.025,
-                 "position": [0.45, 0.0, 0.025], "boundary_radius": 0.05, "role": "object"}],
-}  # fmt: skip
+    "objects": [
+        {
+            "name": "ball",
+            "shape": "sphere",
+            "radius": 0.025,
+            "position": [0.45, 0.0, 0.025],
+            "boundary_radius": 0.05,
+            "role": "object",
+        }
+    ],
+}
 
 
 def replay_scene(recording: Path, tmp_path: Path, **keys) -> Path:
     """A scene file that replays `recording` with PANDA's robot and objects."""
-    data = {**PANDA, "name": "replay", "leader": {"kind": "replay", "file": recording.name},
-            **keys}  # fmt: skip
+    data = {**PANDA, "name": "replay", "leader": {"kind": "replay", "file": recording.name}, **keys}
     path = tmp_path / "replay.yaml"
     path.write_text(json.dumps(data))  # JSON is YAML
     return path
@@ -65,8 +79,7 @@ def test_the_recording_is_plain_mcap_with_json_schemas(tmp_path):
         schemas = {s.name: (s.encoding, json.loads(s.data)) for s in summary.schemas.values()}
         topics = {c.topic: c.message_encoding for c in summary.channels.values()}
         counts = summary.statistics.channel_message_counts
-        messages = [(c.topic, m.log_time, json.loads(m.data))
-                    for _, c, m in reader.iter_messages()]  # fmt: skip
+        messages = [(c.topic, m.log_time, json.loads(m.data)) for _, c, m in reader.iter_messages()]
     assert topics == {"/leader": "json", "/loop": "json", "/tf": "json", "/scene": "json"}
     assert schemas["sandbox.LeaderSample"][0] == schemas["sandbox.LoopState"][0] == "jsonschema"
     assert set(schemas["sandbox.LoopState"][1]["properties"]) >= {"p_proxy", "f_feedback"}
@@ -86,23 +99,47 @@ def test_the_recording_is_plain_mcap_with_json_schemas(tmp_path):
 
 def test_cli_records_and_replays(tmp_path):
     scene = tmp_path / "scene.yaml"
-    scene.write_text(json.dumps({**PANDA, "robot": "point2d", "duration_s": 1.0,
-                                 "leader": {"waypoints": [{"t": 0, "p": [0, 0, 0]},
-                                                          {"t": 0.8, "p": [0.3, 0.1, 0]}]},
-                                 "objects": []}))  # fmt: skip
+    scene.write_text(
+        json.dumps(
+            {
+                **PANDA,
+                "robot": "point2d",
+                "duration_s": 1.0,
+                "leader": {"waypoints": [{"t": 0, "p": [0, 0, 0]}, {"t": 0.8, "p": [0.3, 0.1, 0]}]},
+                "objects": [],
+            }
+        )
+    )
     recording = tmp_path / "run.mcap"
     run = [sys.executable, "-m", "sandbox", "run"]
-    first = subprocess.run([*run, str(scene), "--record", str(recording), "--out",
-                            str(tmp_path / "a")], capture_output=True, text=True, cwd=ROOT,
-                           timeout=120)  # fmt: skip
+    first = subprocess.run(
+        [*run, str(scene), "--record", str(recording), "--out", str(tmp_path / "a")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert first.returncode == 0, first.stderr
     assert f"recorded {recording}" in first.stdout
     replay = tmp_path / "replay.yaml"
-    replay.write_text(json.dumps({"version": 1, "name": "r", "robot": "point2d",
-                                  "duration_s": 1.0,
-                                  "leader": {"kind": "replay", "file": "run.mcap"}}))  # fmt: skip
-    second = subprocess.run([*run, str(replay), "--out", str(tmp_path / "b")],
-                            capture_output=True, text=True, cwd=ROOT, timeout=120)  # fmt: skip
+    replay.write_text(
+        json.dumps(
+            {
+                "version": 1,
+                "name": "r",
+                "robot": "point2d",
+                "duration_s": 1.0,
+                "leader": {"kind": "replay", "file": "run.mcap"},
+            }
+        )
+    )
+    second = subprocess.run(
+        [*run, str(replay), "--out", str(tmp_path / "b")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert second.returncode == 0, second.stderr
     a = np.load(tmp_path / "a" / "trace.npz")["p_follower"]
     b = np.load(tmp_path / "b" / "trace.npz")["p_follower"]

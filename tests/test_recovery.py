@@ -20,8 +20,10 @@ def fuzz(recovery: str, ticks: int, seed: int) -> tuple[np.ndarray, int, float]:
     """Run `ticks` ticks of random legs; the deepest h~ per boundary [m], the solver
     fallbacks, and the largest Δh reached (that boundaries did adapt) [m]."""
     rng = np.random.default_rng(seed)
-    boundaries = [Boundary(name=f"b{i}", center=c, radius=r)
-                  for i, (c, r) in enumerate(zip(CENTERS, RADII, strict=True))]  # fmt: skip
+    boundaries = [
+        Boundary(name=f"b{i}", center=c, radius=r)
+        for i, (c, r) in enumerate(zip(CENTERS, RADII, strict=True))
+    ]
     layer = SafetyLayer(SafetyConfig(method="ia-acbf", recovery=recovery), boundaries, HOME)
     worst, largest = np.full(len(RADII), np.inf), 0.0
     reference, k = HOME.copy(), 0

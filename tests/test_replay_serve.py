@@ -46,9 +46,12 @@ def wait_for(condition, what: str, seconds: float = 60.0) -> None:
 def shown_at(probe: ViewerProbe, k: int, rec) -> bool:
     """The page shows recorded tick k's tool point and proxy (within 1e-9 m)."""
     tool, proxy = probe.positions.get("/tool"), probe.positions.get("/proxy")
-    return (tool is not None and proxy is not None
-            and np.abs(np.subtract(tool, rec.p_follower[k])).max() <= 1e-9
-            and np.abs(np.subtract(proxy, rec.p_proxy[k])).max() <= 1e-9)  # fmt: skip
+    return (
+        tool is not None
+        and proxy is not None
+        and np.abs(np.subtract(tool, rec.p_follower[k])).max() <= 1e-9
+        and np.abs(np.subtract(proxy, rec.p_proxy[k])).max() <= 1e-9
+    )
 
 
 def test_the_timeline_shows_the_recorded_tick_at_its_time(recorded):
@@ -161,13 +164,17 @@ def test_a_recording_that_does_not_fit_the_scene_is_a_user_error(recorded, tmp_p
     other.write_text(json.dumps({**PANDA, "objects": []}))
     with pytest.raises(SandboxError) as info:
         Playback(*replayed(other, str(recording)))
-    assert str(info.value) == (f"{recording}: recorded with the boundaries ['ball']; the scene "
-                               f"{other} has []: open it with its own scene")  # fmt: skip
+    assert str(info.value) == (
+        f"{recording}: recorded with the boundaries ['ball']; the scene "
+        f"{other} has []: open it with its own scene"
+    )
     lost = tmp_path / "lost.mcap"
     lost.write_bytes(recording.read_bytes())
     moved = scene_from_dict({**PANDA, "duration_s": 0.1}, "gone/scene.yaml")
     run_scene(moved, record=lost)
     with pytest.raises(SandboxError) as info:
         replayed(None, str(lost))
-    assert str(info.value) == (f"{lost}: the scene it was recorded with (gone/scene.yaml) is "
-                               "not there; name it: serve SCENE --replay FILE")  # fmt: skip
+    assert str(info.value) == (
+        f"{lost}: the scene it was recorded with (gone/scene.yaml) is "
+        "not there; name it: serve SCENE --replay FILE"
+    )

@@ -17,7 +17,7 @@ FREE = {
     "safety": {"method": "ia-acbf"},
     "leader": {
         "waypoints": [{"t": 0.0, "p": [0.45, -0.1, 0.25]}, {"t": 2.0, "p": [0.45, 0.1, 0.25]}]
-    },  # fmt: skip
+    },
     "objects": [
         {
             "name": "ball",
@@ -27,7 +27,7 @@ FREE = {
             "position": [0.6, 0.2, 0.03],
             "boundary_radius": 0.05,
         }
-    ],  # fmt: skip
+    ],
     "task": {"kind": "reach_goal", "goal": [0.45, 0.1, 0.25], "tolerance": 0.01},
 }
 

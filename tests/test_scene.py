@@ -245,25 +245,38 @@ def test_haption_leader_and_feedback_keys() -> None:
     s = scene_from_dict(
         scene(
             leader={
-                "kind": "haption", "library": "/opt/haption/libvirtuose.so",
-                "address": "192.168.100.53#53210", "gripper_button": 2, "scale": 2.0,
-                "offset": [0.4, 0, 0.2], "timeout_s": 0.05, "feedback_scale": 0.25,
+                "kind": "haption",
+                "library": "/opt/haption/libvirtuose.so",
+                "address": "192.168.100.53#53210",
+                "gripper_button": 2,
+                "scale": 2.0,
+                "offset": [0.4, 0, 0.2],
+                "timeout_s": 0.05,
+                "feedback_scale": 0.25,
                 "feedback_limit": 8,
             }
         ),
         SOURCE,
-    )  # fmt: skip
+    )
     leader = s.leader
     assert (leader.kind, leader.library, leader.address, leader.gripper_button) == (
-        "haption", "/opt/haption/libvirtuose.so", "192.168.100.53#53210", 2,
-    )  # fmt: skip
+        "haption",
+        "/opt/haption/libvirtuose.so",
+        "192.168.100.53#53210",
+        2,
+    )
     assert (leader.scale, leader.timeout_s, leader.feedback_scale, leader.feedback_limit) == (
-        2.0, 0.05, 0.25, 8.0,
-    )  # fmt: skip
+        2.0,
+        0.05,
+        0.25,
+        8.0,
+    )
     defaults = scene_from_dict(scene(leader={"kind": "haption"}), SOURCE).leader
     assert (defaults.library, defaults.address, defaults.gripper_button) == (
-        None, "127.0.0.1#53210", 1,
-    )  # fmt: skip
+        None,
+        "127.0.0.1#53210",
+        1,
+    )
     assert (defaults.feedback_scale, defaults.feedback_limit) == (1.0, 5.0)
 
 
@@ -792,9 +805,15 @@ def test_invalid_value_in_the_file_is_still_blamed_on_the_file(tmp_path: Path) -
 
 
 def test_a_star_sets_a_key_of_every_item_of_a_list():
-    data = {"version": 1, "name": "s", "leader": {"waypoints": [{"t": 0, "p": [0.4, 0, 0.2]}]},
-            "objects": [{"name": n, "shape": "sphere", "radius": 0.02, "position": [0.4, y, 0.02]}
-                        for n, y in (("a", -0.1), ("b", 0.1))]}  # fmt: skip
+    data = {
+        "version": 1,
+        "name": "s",
+        "leader": {"waypoints": [{"t": 0, "p": [0.4, 0, 0.2]}]},
+        "objects": [
+            {"name": n, "shape": "sphere", "radius": 0.02, "position": [0.4, y, 0.02]}
+            for n, y in (("a", -0.1), ("b", 0.1))
+        ],
+    }
     out = apply_overrides(data, ["objects.*.boundary_radius=0.03", "objects.b.radius=0.025"])
     assert [o["boundary_radius"] for o in out["objects"]] == [0.03, 0.03]
     assert [o["radius"] for o in out["objects"]] == [0.02, 0.025]

@@ -111,13 +111,18 @@ def loader_keys(layout: Layout, prefix: str = "") -> dict[str, dict[str, Any]]:
             names = config.field_names() if isinstance(value, Safety) else config.ADAPTATION_FIELDS
             hints = config.SafetyConfig.__annotations__
             for name in names:
-                methods = {"method": config.METHODS, "framework": config.FRAMEWORKS,
-                           "intention_filter": config.INTENTION_FILTERS,
-                           "recovery": config.RECOVERIES}  # fmt: skip
+                methods = {
+                    "method": config.METHODS,
+                    "framework": config.FRAMEWORKS,
+                    "intention_filter": config.INTENTION_FILTERS,
+                    "recovery": config.RECOVERIES,
+                }
                 keys[f"{path}.{name}"] = {
-                    "only_for": {}, "required": False, "required_for": set(),
+                    "only_for": {},
+                    "required": False,
+                    "required_for": set(),
                     "allowed": set(methods[name]) if name in methods else None,
-                }  # fmt: skip
+                }
                 assert name in hints
     return keys
 
@@ -259,7 +264,7 @@ ACCEPTED = {
             "offset": [0.4, 0, 0.2],
             "timeout_s": 0.25,
         }
-    ),  # fmt: skip
+    ),
     "haption": scene(
         leader={
             "kind": "haption",
@@ -268,7 +273,7 @@ ACCEPTED = {
             "gripper_button": 0,
             "feedback_limit": 8,
         }
-    ),  # fmt: skip
+    ),
     "replay": scene(leader={"kind": "replay", "file": "run.mcap", "feedback_scale": 0}),
     "gizmo with a start": scene(leader={"kind": "gizmo", **waypoints(0)}),
     "objects": scene(

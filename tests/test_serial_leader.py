@@ -93,19 +93,40 @@ def device_run(tmp_path_factory):
     """A paced headless run following tests/serial_device.py on a pty; (result, FBK bytes)."""
     folder = tmp_path_factory.mktemp("serial")
     link, fbk = folder / "ttyLEADER", folder / "fbk.bin"
-    device = subprocess.Popen([sys.executable, str(ROOT / "tests" / "serial_device.py"),
-                               str(link), str(fbk)], stdout=subprocess.PIPE, text=True)  # fmt: skip
+    device = subprocess.Popen(
+        [sys.executable, str(ROOT / "tests" / "serial_device.py"), str(link), str(fbk)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert device.stdout.readline() == "ready\n"
-        scene = scene_from_dict({
-            "version": 1, "name": "serial", "robot": "point2d", "duration_s": DURATION_S,
-            "safety": {"method": "cbf"},
-            "leader": {"kind": "serial", "port": str(link), "offset": OFFSET.tolist(),
-                       "waypoints": [{"t": 0, "p": OFFSET.tolist()}], "timeout_s": 0.1},
-            # the path passes 3 cm from its centre: the proxy slides around it
-            "objects": [{"name": "bump", "shape": "sphere", "radius": 0.04,
-                         "position": [0.233, 0.075, 0.0], "boundary_radius": 0.05}],
-        }, "inline")  # fmt: skip
+        scene = scene_from_dict(
+            {
+                "version": 1,
+                "name": "serial",
+                "robot": "point2d",
+                "duration_s": DURATION_S,
+                "safety": {"method": "cbf"},
+                "leader": {
+                    "kind": "serial",
+                    "port": str(link),
+                    "offset": OFFSET.tolist(),
+                    "waypoints": [{"t": 0, "p": OFFSET.tolist()}],
+                    "timeout_s": 0.1,
+                },
+                # the path passes 3 cm from its centre: the proxy slides around it
+                "objects": [
+                    {
+                        "name": "bump",
+                        "shape": "sphere",
+                        "radius": 0.04,
+                        "position": [0.233, 0.075, 0.0],
+                        "boundary_radius": 0.05,
+                    }
+                ],
+            },
+            "inline",
+        )
         result = run_scene(scene)
         assert device.wait(timeout=30) == 0
     finally:
@@ -137,8 +158,9 @@ def test_every_fault_is_counted(device_run) -> None:
     assert {name: leader[name] for name in EXPECTED} == EXPECTED
     assert (leader["disconnects"], leader["reconnects"]) == (2, 1)  # replug, then unplug
     assert leader["rejected_references"] == 0  # the leader never passed a bad value on
-    good_lines = round(sum(d for phase, d in serial_device.SCHEDULE if phase in ("hold", "move"))
-                       * RATE_HZ) - len(serial_device.FAULTS)  # fmt: skip
+    good_lines = round(
+        sum(d for phase, d in serial_device.SCHEDULE if phase in ("hold", "move")) * RATE_HZ
+    ) - len(serial_device.FAULTS)
     assert leader["samples"] == good_lines
     # before the first line, the silence, the replug, after the unplug
     assert leader["stale_episodes"] == 4

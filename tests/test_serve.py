@@ -42,9 +42,12 @@ class Served:
     def __init__(self, port: int, *args: str) -> None:
         self.port = port
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "sandbox", "serve", "--port", str(port), *args], cwd=ROOT,
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
+            [sys.executable, "-m", "sandbox", "serve", "--port", str(port), *args],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         deadline = time.monotonic() + 120
         self.output = []
         while time.monotonic() < deadline:
@@ -114,10 +117,19 @@ def drawn_fractions(png_path: Path) -> tuple[float, int, int]:
     image = matplotlib.image.imread(png_path)[..., :3]
     view = image[:, : int(image.shape[1] * 0.75)]  # left of the panel
     drawn = float(np.mean(np.any(view < 0.85, axis=2)))
-    red = int(np.sum((view[..., 0] > 0.6) & (view[..., 0] - view[..., 1] > 0.3)
-                     & (view[..., 0] - view[..., 2] > 0.3)))  # fmt: skip
-    grey = int(np.sum(np.all(np.abs(view - view.mean(axis=2, keepdims=True)) < 0.03, axis=2)
-                      & (view[..., 0] < 0.6)))  # fmt: skip
+    red = int(
+        np.sum(
+            (view[..., 0] > 0.6)
+            & (view[..., 0] - view[..., 1] > 0.3)
+            & (view[..., 0] - view[..., 2] > 0.3)
+        )
+    )
+    grey = int(
+        np.sum(
+            np.all(np.abs(view - view.mean(axis=2, keepdims=True)) < 0.03, axis=2)
+            & (view[..., 0] < 0.6)
+        )
+    )
     return drawn, red, grey
 
 
@@ -145,8 +157,16 @@ def test_page_renders_the_scene_and_the_plots(served):
             time.sleep(3.0)
     finally:
         browser.close()
-    for label in ("confidence c_t", "delta h [mm]", "events", "method", "gizmo to tool point",
-                  "red1", "pink2", "loop"):  # fmt: skip
+    for label in (
+        "confidence c_t",
+        "delta h [mm]",
+        "events",
+        "method",
+        "gizmo to tool point",
+        "red1",
+        "pink2",
+        "loop",
+    ):
         assert label in text
     assert drawn > 0.03, "the 3-D view is (almost) empty"
     assert red > 200, "no red ball drawn"
@@ -160,8 +180,10 @@ def test_ctrl_c_stops_both_processes_and_frees_the_port():
     time.sleep(0.5)
     with socket.socket() as s:  # the port is free again
         s.bind(("127.0.0.1", port))
-    assert "sandbox-loop" not in subprocess.run(["ps", "-eo", "comm"], capture_output=True,
-                                                text=True).stdout  # fmt: skip
+    assert (
+        "sandbox-loop"
+        not in subprocess.run(["ps", "-eo", "comm"], capture_output=True, text=True).stdout
+    )
 
 
 def test_the_view_keeps_drawing_after_a_reset():

@@ -75,8 +75,10 @@ def test_serve_with_the_camera_shows_its_detections_in_the_page():
     browser = Browser(1500, 950)
     try:
         browser.goto(f"http://127.0.0.1:{server.port}/")
-        browser.wait_for("document.body.innerText.includes('detections') && "
-                         "document.body.innerText.includes('perception camera')")  # fmt: skip
+        browser.wait_for(
+            "document.body.innerText.includes('detections') && "
+            "document.body.innerText.includes('perception camera')"
+        )
         deadline = time.monotonic() + 120
         states = []
         while time.monotonic() < deadline:  # new frames keep coming, each with its circles

@@ -23,20 +23,34 @@ from sandbox.ui.panel import leader_status
 from sandbox.ui.view import FEEDBACK_M_PER_N, SceneView
 
 ROOT = Path(__file__).resolve().parents[1]
-WALL = {"name": "wall", "shape": "sphere", "radius": 0.04, "position": [0.2, 0.0, 0.0],
-        "boundary_radius": 0.05}  # fmt: skip
+WALL = {
+    "name": "wall",
+    "shape": "sphere",
+    "radius": 0.04,
+    "position": [0.2, 0.0, 0.0],
+    "boundary_radius": 0.05,
+}
 
 
 def point2d(leader: dict, **keys) -> dict:
-    return {"version": 1, "name": "devices", "robot": "point2d", "safety": {"method": "cbf"},
-            "leader": leader, "objects": [WALL], **keys}  # fmt: skip
+    return {
+        "version": 1,
+        "name": "devices",
+        "robot": "point2d",
+        "safety": {"method": "cbf"},
+        "leader": leader,
+        "objects": [WALL],
+        **keys,
+    }
 
 
 def test_a_replayed_recording_drives_serve_and_the_gizmo_is_ignored(tmp_path):
     recording = tmp_path / "run.mcap"
     waypoints = [{"t": 0, "p": [0.0, 0.0, 0.0]}, {"t": 1.0, "p": [0.35, 0.0, 0.0]}]
-    recorded = run_scene(scene_from_dict(point2d({"waypoints": waypoints}, duration_s=1.5),
-                                         "inline"), record=recording)  # fmt: skip
+    recorded = run_scene(
+        scene_from_dict(point2d({"waypoints": waypoints}, duration_s=1.5), "inline"),
+        record=recording,
+    )
     scene = scene_from_dict(point2d({"kind": "replay", "file": str(recording)}), "inline")
     gizmo, snapshots = Mailbox(4), Mailbox(4096)
     gizmo.write(np.array([0.0, 0.3, 0.0, 1.0]))  # somewhere else: must not matter
@@ -63,8 +77,9 @@ def test_a_replayed_recording_drives_serve_and_the_gizmo_is_ignored(tmp_path):
 def test_a_serial_device_drives_serve_and_its_faults_reach_the_status(tmp_path):
     master, slave = os.openpty()
     tty.setraw(slave)
-    scene = scene_from_dict(point2d({"kind": "serial", "port": os.ttyname(slave),
-                                     "offset": [0.05, 0.0, 0.0]}), "inline")  # fmt: skip
+    scene = scene_from_dict(
+        point2d({"kind": "serial", "port": os.ttyname(slave), "offset": [0.05, 0.0, 0.0]}), "inline"
+    )
     engine = Engine(scene, Mailbox(4), Mailbox(4096), generation=1)
     try:
         os.write(master, line("LDR,0,0.0,0.1,0.0,0"))
@@ -106,9 +121,11 @@ def test_the_view_hides_the_gizmo_for_a_device_and_draws_the_feedback_arrow(tmp_
         snap.vectors["f_feedback"][:] = [-2.0, 0.5, 0.0]
         view.update(snap)
         assert view.feedback.visible
-        np.testing.assert_allclose(view.feedback.points[0],
-                                   [[0.1, 0, 0], [0.1 - 2 * FEEDBACK_M_PER_N, 0.5 * FEEDBACK_M_PER_N,
-                                                  0]], atol=1e-7)  # fmt: skip
+        np.testing.assert_allclose(
+            view.feedback.points[0],
+            [[0.1, 0, 0], [0.1 - 2 * FEEDBACK_M_PER_N, 0.5 * FEEDBACK_M_PER_N, 0]],
+            atol=1e-7,
+        )
         snap.vectors["f_feedback"][:] = 0.0
         view.update(snap)
         assert not view.feedback.visible
@@ -121,11 +138,17 @@ def test_the_view_hides_the_gizmo_for_a_device_and_draws_the_feedback_arrow(tmp_
 def test_serve_exits_2_when_the_device_does_not_open(tmp_path):
     scene = tmp_path / "serial.yaml"
     port = tmp_path / "ttyACM7"
-    scene.write_text(f"version: 1\nname: s\nrobot: point2d\n"
-                     f"leader: {{kind: serial, port: {port}}}\nobjects: [{WALL}]\n")  # fmt: skip
-    result = subprocess.run([sys.executable, "-m", "sandbox", "serve", str(scene), "--port",
-                             str(free_port())], cwd=ROOT, capture_output=True, text=True,
-                            timeout=120)  # fmt: skip
+    scene.write_text(
+        f"version: 1\nname: s\nrobot: point2d\n"
+        f"leader: {{kind: serial, port: {port}}}\nobjects: [{WALL}]\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-m", "sandbox", "serve", str(scene), "--port", str(free_port())],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 2, result.stderr
     assert result.stderr.endswith(
         f"error: serial port {port}: cannot open it ([Errno 2] could not open port {port}: "

@@ -121,8 +121,7 @@ def test_sim3_separated_boxes_everyone_through_ia_acbf_best(sim3):
 
 @pytest.mark.parametrize("dx", [-0.01, 0.01], ids=["both boxes x-1cm", "both boxes x+1cm"])
 def test_sim3_outcome_holds_for_nearby_layouts(dx):
-    overrides = [*moved("sim3_separated.yaml", {"o1": (dx, 0.0), "o2": (dx, 0.0)}),
-                 NEARBY_DURATION]  # fmt: skip
+    overrides = [*moved("sim3_separated.yaml", {"o1": (dx, 0.0), "o2": (dx, 0.0)}), NEARBY_DURATION]
     runs = run_methods(scene_path("sim3_separated.yaml"), overrides)
     check_separated({m: summarize(run) for m, run in runs.items()})
 
@@ -166,15 +165,18 @@ def check_payload(cases: dict[str, dict]) -> None:
     # and the proxy's own path near the obstacle
     assert heavy["rms_jerk_mps3"] < 0.8 * light["rms_jerk_mps3"]
     assert heavy["near_obstacle_rms_jerk_mps3"] < 0.8 * light["near_obstacle_rms_jerk_mps3"]
-    assert (heavy["proxy_near_obstacle_rms_jerk_mps3"]
-            < 0.8 * light["proxy_near_obstacle_rms_jerk_mps3"])  # fmt: skip
+    assert (
+        heavy["proxy_near_obstacle_rms_jerk_mps3"]
+        < 0.8 * light["proxy_near_obstacle_rms_jerk_mps3"]
+    )
 
 
 def test_exp1_proxy_framework_is_robust_and_the_heavier_proxy_smoother_but_closer(exp1):
     results, folder = exp1
     check_payload(results["cases"])
-    check_files(folder, ("trajectories.png", "error.png", "obstacle_distance.png",
-                         "smoothness.png"))  # fmt: skip
+    check_files(
+        folder, ("trajectories.png", "error.png", "obstacle_distance.png", "smoothness.png")
+    )
 
 
 @pytest.mark.parametrize("yaw", [75, 105])

@@ -104,8 +104,13 @@ def test_a_sweep_is_deterministic_over_worker_counts_and_reruns_alone(tmp_path):
     assert {r["leader.operator.seed"] for r in a} == {r["seed"] for r in a}
     # any run again, alone, with `run` and its printed overrides
     row = a[5]
-    again = sandbox("run", str(tmp_path / "scene.yaml"), *shlex.split(row["overrides"]),
-                    "--out", str(tmp_path / "again"))  # fmt: skip
+    again = sandbox(
+        "run",
+        str(tmp_path / "scene.yaml"),
+        *shlex.split(row["overrides"]),
+        "--out",
+        str(tmp_path / "again"),
+    )
     assert again.returncode == 0, again.stderr
     import json
 
@@ -115,8 +120,13 @@ def test_a_sweep_is_deterministic_over_worker_counts_and_reruns_alone(tmp_path):
     summary = rows(tmp_path / "a/tiny/summary.csv")
     assert [s["runs"] for s in summary] == ["2"] * 4
     for s in summary:  # every rate this scene has, with its interval around it
-        for rate in ("reached_goal", "collision_free", "boundary_kept", "obstacles_kept",
-                     "objects_reached"):  # fmt: skip
+        for rate in (
+            "reached_goal",
+            "collision_free",
+            "boundary_kept",
+            "obstacles_kept",
+            "objects_reached",
+        ):
             assert float(s[f"{rate}_low"]) <= float(s[rate]) <= float(s[f"{rate}_high"])
         assert s["task_success"] == ""  # no such task in the scene
     out = tmp_path / "a/tiny"
@@ -136,10 +146,14 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes(tmp_path):
     assert done.returncode == 0, done.stderr
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     process = subprocess.Popen(
-        [sys.executable, "-m", "sandbox", "sweep", str(spec), "--workers", "1", "--out",
-         str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True, start_new_session=True,
-    )  # fmt: skip
+        [sys.executable, "-m", "sandbox", "sweep", str(spec), "--workers", "1", "--out", str(out)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     runs = out / "tiny/runs.csv"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and (not runs.exists() or len(rows(runs)) < 2):
@@ -161,12 +175,14 @@ def test_a_run_that_raises_is_a_failed_row_and_the_sweep_finishes(tmp_path):
     (tmp_path / "scene.yaml").write_text(SCENE.format(duration=0.5))
     spec = tmp_path / "spec.yaml"
     # a Panda scene, but the draws put the first waypoint beyond the arm's reach in some runs
-    spec.write_text("version: 1\nname: reach\nscene: arm.yaml\nruns: 4\nseed: 1\nrandom:\n"
-                    "  leader.waypoints.0.p: {jitter: [0.6, 0.0, 0.0]}\n")  # fmt: skip
+    spec.write_text(
+        "version: 1\nname: reach\nscene: arm.yaml\nruns: 4\nseed: 1\nrandom:\n"
+        "  leader.waypoints.0.p: {jitter: [0.6, 0.0, 0.0]}\n"
+    )
     (tmp_path / "arm.yaml").write_text(
         "version: 1\nname: arm\nrobot: panda\nduration_s: 0.2\nleader:\n  waypoints:\n"
         "    - {t: 0.0, p: [0.6, 0.0, 0.3]}\n"
-    )  # fmt: skip
+    )
     result = sandbox("sweep", str(spec), "--workers", "2", "--out", str(tmp_path))
     assert result.returncode == 0, result.stderr
     table = rows(tmp_path / "reach/runs.csv")
@@ -180,21 +196,31 @@ def test_a_run_that_raises_is_a_failed_row_and_the_sweep_finishes(tmp_path):
 @pytest.mark.parametrize(
     "spec, message",
     [
-        ("version: 1\nname: s\nscene: scene.yaml\ngird: {}\n",
-         "spec.yaml: gird: unknown key; allowed: version, name, scene, runs, seed, grid, random"),
+        (
+            "version: 1\nname: s\nscene: scene.yaml\ngird: {}\n",
+            "spec.yaml: gird: unknown key; allowed: version, name, scene, runs, seed, grid, random",
+        ),
         ("version: 1\nname: s\nscene: missing.yaml\n", "spec.yaml: scene: no such file: "),
-        ("version: 1\nname: s\nscene: scene.yaml\ngrid:\n  safety.method: [cbf, fastest]\n",
-         "spec.yaml: grid.safety.method[1]: 'fastest' is rejected by the scene: --set: "
-         "safety.method: "),
-        ("version: 1\nname: s\nscene: scene.yaml\ngrid:\n  safety.no_such_key: [1]\n",
-         "spec.yaml: grid.safety.no_such_key[0]: 1 is rejected by the scene: --set: "
-         "safety.no_such_key: unknown key"),
-        ("version: 1\nname: s\nscene: scene.yaml\nrandom:\n  objects.o1.position: {gauss: [1]}\n",
-         "spec.yaml: random.objects.o1.position: must be one of {jitter: [dx, dy, dz]}"),
-        ("version: 1\nname: s\nscene: scene.yaml\nruns: 0\n",
-         "spec.yaml: runs: must be an integer >= 1, got 0"),
+        (
+            "version: 1\nname: s\nscene: scene.yaml\ngrid:\n  safety.method: [cbf, fastest]\n",
+            "spec.yaml: grid.safety.method[1]: 'fastest' is rejected by the scene: --set: "
+            "safety.method: ",
+        ),
+        (
+            "version: 1\nname: s\nscene: scene.yaml\ngrid:\n  safety.no_such_key: [1]\n",
+            "spec.yaml: grid.safety.no_such_key[0]: 1 is rejected by the scene: --set: "
+            "safety.no_such_key: unknown key",
+        ),
+        (
+            "version: 1\nname: s\nscene: scene.yaml\nrandom:\n  objects.o1.position: {gauss: [1]}\n",
+            "spec.yaml: random.objects.o1.position: must be one of {jitter: [dx, dy, dz]}",
+        ),
+        (
+            "version: 1\nname: s\nscene: scene.yaml\nruns: 0\n",
+            "spec.yaml: runs: must be an integer >= 1, got 0",
+        ),
     ],
-)  # fmt: skip
+)
 def test_a_bad_spec_ends_with_exit_2_and_one_message_before_any_run(tmp_path, spec, message):
     (tmp_path / "scene.yaml").write_text(SCENE.format(duration=0.5))
     (tmp_path / "spec.yaml").write_text(spec)

@@ -58,16 +58,23 @@ def test_one_tab_drives_others_take_control_and_a_closed_driver_hands_it_back(ap
         start = tool(app)
         # the watching tab's drag is refused: the gizmo is put back, the tool stays
         second.drag_gizmo(tuple(start + [0.0, 0.12, 0.0]))
-        until(lambda: np.allclose(second.positions.get("/gizmo", (0, 0, 0)), app._gizmo_at),
-              "the refused drag put back")  # fmt: skip
+        until(
+            lambda: np.allclose(second.positions.get("/gizmo", (0, 0, 0)), app._gizmo_at),
+            "the refused drag put back",
+        )
         time.sleep(1.0)  # the tool would move ~0.1 m in this time if the drag went through
         assert np.linalg.norm(tool(app) - start) < 0.01
         # the driving tab's drag goes through; both tabs see the tool move
         target = start + np.array([0.0, -0.1, 0.05])
         first.drag_gizmo(tuple(target))
         until(lambda: np.linalg.norm(tool(app) - target) < 0.01, "the tool at the gizmo")
-        until(lambda: all(np.linalg.norm(np.array(p.positions["/tool"]) - target) < 0.01
-                          for p in (first, second)), "both tabs showing it")  # fmt: skip
+        until(
+            lambda: all(
+                np.linalg.norm(np.array(p.positions["/tool"]) - target) < 0.01
+                for p in (first, second)
+            ),
+            "both tabs showing it",
+        )
         # the watching tab takes control; the first one now watches, and is refused
         second.set_gui("take control", True)
         until(lambda: DRIVING in second.texts() and WATCHING in first.texts(), "the hand-over")
@@ -99,13 +106,17 @@ def test_the_object_gizmos_drag_a_ball_and_its_boundary(app):
 
         def there() -> bool:
             snap = app.last_snapshot
-            return bool(np.linalg.norm(snap.objects[i, :3] - target) < 1e-3
-                        and np.linalg.norm(snap.boundaries[i, 0:3] - target) < 1e-3)  # fmt: skip
+            return bool(
+                np.linalg.norm(snap.objects[i, :3] - target) < 1e-3
+                and np.linalg.norm(snap.boundaries[i, 0:3] - target) < 1e-3
+            )
 
         until(there, "the ball and its boundary at the gizmo")
         # the page draws it there too
-        until(lambda: np.linalg.norm(np.array(probe.positions["/objects/red1"]) - target)
-              < 1e-3, "the page's ball at the gizmo")  # fmt: skip
+        until(
+            lambda: np.linalg.norm(np.array(probe.positions["/objects/red1"]) - target) < 1e-3,
+            "the page's ball at the gizmo",
+        )
         time.sleep(0.5)  # held in the air while dragged: not falling
         assert np.linalg.norm(app.last_snapshot.objects[i, :3] - target) < 1e-3
         # toggled off, the ball is let go and falls back onto the table
@@ -122,8 +133,9 @@ def gizmo_pixels(png: Path) -> int:
 
     image = matplotlib.image.imread(png)[..., :3]
     view = image[:, : int(image.shape[1] * 0.75)]  # left of the panel
-    return int(np.sum((view[..., 2] > 0.75) & (view[..., 0] < 0.35)
-                      & (view[..., 2] - view[..., 1] > 0.2)))  # fmt: skip
+    return int(
+        np.sum((view[..., 2] > 0.75) & (view[..., 0] < 0.35) & (view[..., 2] - view[..., 1] > 0.2))
+    )
 
 
 def settled_shot(browser: Browser, path: Path, ready: Callable[[Path], bool]) -> None:
@@ -147,8 +159,10 @@ def test_the_page_shows_a_gizmo_on_every_object(app):
     browser = Browser(1500, 950)
     try:
         browser.goto(f"http://127.0.0.1:{app.server.get_port()}/")
-        browser.wait_for("document.querySelectorAll('canvas').length > 0 && "
-                         "document.body.innerText.includes('take control')")  # fmt: skip
+        browser.wait_for(
+            "document.querySelectorAll('canvas').length > 0 && "
+            "document.body.innerText.includes('take control')"
+        )
         settled_shot(browser, before, lambda p: drawn_fractions(p)[2] > 2000)
         gizmos_off = gizmo_pixels(before)
         driver.set_gui("move objects", True)
@@ -156,8 +170,10 @@ def test_the_page_shows_a_gizmo_on_every_object(app):
         i = [o.name for o in app.scene.objects].index("red1")
         target = app.last_snapshot.objects[i, :3] + np.array([0.0, -0.05, 0.15])
         driver.drag_gizmo(tuple(target), name="/object_gizmos/red1")
-        until(lambda: np.linalg.norm(app.last_snapshot.objects[i, :3] - target) < 1e-3,
-              "the ball lifted")  # fmt: skip
+        until(
+            lambda: np.linalg.norm(app.last_snapshot.objects[i, :3] - target) < 1e-3,
+            "the ball lifted",
+        )
         settled_shot(browser, after, lambda p: gizmo_pixels(p) > gizmos_off + 400)
         text = browser.evaluate("document.body.innerText")
     finally:

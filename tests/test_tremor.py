@@ -27,8 +27,11 @@ KERNELS = ["python", "c"] if KERNEL_AVAILABLE else ["python"]
 
 
 @settings(max_examples=60, deadline=None)
-@given(cutoff=st.floats(0.05, 50.0), dt=st.sampled_from([0.001, 0.002, 0.01]),
-       step=st.floats(-30.0, 30.0))  # fmt: skip
+@given(
+    cutoff=st.floats(0.05, 50.0),
+    dt=st.sampled_from([0.001, 0.002, 0.01]),
+    step=st.floats(-30.0, 30.0),
+)
 def test_lowpass_step_response_is_its_closed_form(cutoff, dt, step):
     """From rest, a step x gives y_k = x (1 - exp(-2 pi f_c k dt)) on every axis."""
     g = lowpass_gain(cutoff, dt)
@@ -69,18 +72,25 @@ def e2_machine(h_values, h_ref, h_release):
 def e2_of(h_values, *, h_release=None):
     held, out = [False], []
     for h in h_values:
-        events = detect(p_proxy=(0, 0, 0), p_follower=None, h_tilde=(h,),
-                        u_nominal=(1.0, 0, 0), u_safe=(0.1, 0, 0), **THRESHOLDS,
-                        e2_held=None if h_release is None else held,
-                        h_release=0.0 if h_release is None else h_release)  # fmt: skip
+        events = detect(
+            p_proxy=(0, 0, 0),
+            p_follower=None,
+            h_tilde=(h,),
+            u_nominal=(1.0, 0, 0),
+            u_safe=(0.1, 0, 0),
+            **THRESHOLDS,
+            e2_held=None if h_release is None else held,
+            h_release=0.0 if h_release is None else h_release,
+        )
         held = list(events.e2)
         out.append(events.e2[0])
     return out
 
 
 @settings(max_examples=80, deadline=None)
-@given(h_values=st.lists(st.floats(-0.002, 0.012), min_size=1, max_size=80),
-       band=st.floats(0.0, 0.008))  # fmt: skip
+@given(
+    h_values=st.lists(st.floats(-0.002, 0.012), min_size=1, max_size=80), band=st.floats(0.0, 0.008)
+)
 def test_event_2_hysteresis_is_the_two_threshold_state_machine(h_values, band):
     h_ref = THRESHOLDS["h_ref"]
     assert e2_of(h_values, h_release=h_ref + band) == e2_machine(h_values, h_ref, h_ref + band)
@@ -104,17 +114,27 @@ def e2_lowpass_machine(h_values, lows, h_ref, h_release):
 
 
 @settings(max_examples=80, deadline=None)
-@given(h_values=st.lists(st.floats(-0.002, 0.02), min_size=1, max_size=80),
-       lows=st.lists(st.floats(-0.002, 0.02), min_size=80, max_size=80),
-       band=st.floats(0.0, 0.012))  # fmt: skip
+@given(
+    h_values=st.lists(st.floats(-0.002, 0.02), min_size=1, max_size=80),
+    lows=st.lists(st.floats(-0.002, 0.02), min_size=80, max_size=80),
+    band=st.floats(0.0, 0.012),
+)
 def test_event_2_release_on_the_low_passed_h_is_its_state_machine(h_values, lows, band):
     h_ref = THRESHOLDS["h_ref"]
     lows = lows[: len(h_values)]
     held, got = [False], []
     for h, low in zip(h_values, lows, strict=True):
-        events = detect(p_proxy=(0, 0, 0), p_follower=None, h_tilde=(h,),
-                        u_nominal=(1.0, 0, 0), u_safe=(0.1, 0, 0), **THRESHOLDS,
-                        e2_held=held, h_release=h_ref + band, h_lowpass=(low,))  # fmt: skip
+        events = detect(
+            p_proxy=(0, 0, 0),
+            p_follower=None,
+            h_tilde=(h,),
+            u_nominal=(1.0, 0, 0),
+            u_safe=(0.1, 0, 0),
+            **THRESHOLDS,
+            e2_held=held,
+            h_release=h_ref + band,
+            h_lowpass=(low,),
+        )
         held = list(events.e2)
         got.append(events.e2[0])
     assert got == e2_lowpass_machine(h_values, lows, h_ref, h_ref + band)
@@ -127,8 +147,13 @@ def test_event_2_outlasts_a_tremor_excursion_and_ends_with_a_departure(kernel):
     2 ends once the low-passed h~ has followed it out, after the raw h~ (the filter's lag)."""
     config = SafetyConfig(method="cbf", intention_filter="lowpass-hysteresis")
     h_release = config.h_ref + config.h_ref_hysteresis
-    layer = SafetyLayer(config, [Boundary(name="b", center=(0.0, 0.0, 0.0), radius=0.05)],
-                        (0.0502, 0.0, 0.0), dt=0.002, kernel=kernel)  # fmt: skip
+    layer = SafetyLayer(
+        config,
+        [Boundary(name="b", center=(0.0, 0.0, 0.0), radius=0.05)],
+        (0.0502, 0.0, 0.0),
+        dt=0.002,
+        kernel=kernel,
+    )
     for _ in range(250):  # rest against the boundary: h~ 0.2 mm
         layer.step((0.0502, 0.0, 0.0))
     assert layer.step((0.0502, 0.0, 0.0)).events.e2[0]
@@ -152,8 +177,12 @@ def test_event_2_outlasts_a_tremor_excursion_and_ends_with_a_departure(kernel):
 
 
 @settings(max_examples=12, deadline=None)
-@given(depth=st.floats(0.005, 0.045), tremor=st.floats(0.0, 0.0028),  # 2 mm RMS
-       hz=st.floats(7.0, 12.0), kernel=st.sampled_from(KERNELS))  # fmt: skip
+@given(
+    depth=st.floats(0.005, 0.045),
+    tremor=st.floats(0.0, 0.0028),  # 2 mm RMS
+    hz=st.floats(7.0, 12.0),
+    kernel=st.sampled_from(KERNELS),
+)
 def test_a_boundary_shrinks_only_while_the_reference_is_inside_it(depth, tremor, hz, kernel):
     """With `lowpass-hysteresis`, the interaction holds on a tick only if the operator's
     reference was inside the boundary at its start (|p_r - c| < r0 - Delta h), so Delta h
@@ -161,8 +190,13 @@ def test_a_boundary_shrinks_only_while_the_reference_is_inside_it(depth, tremor,
     taken while the confidence falls from 1 to c2 (ln(1 / c2) / D = 22 ms, 12 ticks)."""
     r0, center = 0.05, (0.0, 0.0, 0.0)
     config = SafetyConfig(intention_filter="lowpass-hysteresis")
-    layer = SafetyLayer(config, [Boundary(name="b", center=center, radius=r0)],
-                        (0.0, 0.0, 0.12), dt=0.002, kernel=kernel)  # fmt: skip
+    layer = SafetyLayer(
+        config,
+        [Boundary(name="b", center=center, radius=r0)],
+        (0.0, 0.0, 0.12),
+        dt=0.002,
+        kernel=kernel,
+    )
     grew, delta_h = 0, 0.0
     for k in range(2000):  # down onto the boundary in 0.6 s, then held `depth` inside it
         t = k * 0.002
@@ -182,8 +216,15 @@ def test_a_boundary_shrinks_only_while_the_reference_is_inside_it(depth, tremor,
 
 def test_event_3_with_u_effective_needs_both_inputs():
     def e3(u_nominal, u_effective):
-        return detect(p_proxy=(0, 0, 0), p_follower=None, h_tilde=(0.0,), u_nominal=u_nominal,
-                      u_safe=(0.0, 0, 0), **THRESHOLDS, u_effective=u_effective).e3  # fmt: skip
+        return detect(
+            p_proxy=(0, 0, 0),
+            p_follower=None,
+            h_tilde=(0.0,),
+            u_nominal=u_nominal,
+            u_safe=(0.0, 0, 0),
+            **THRESHOLDS,
+            u_effective=u_effective,
+        ).e3
 
     assert e3((0.5, 0, 0), None) and not e3((0.49, 0, 0), None)
     assert e3((0.0, 0.5, 0), (0.0, 0.0, -0.5))  # inclusive, any direction
@@ -195,9 +236,13 @@ def descend_into(intention_filter: str, kernel: str, steps: int = 2500) -> float
     """Largest Delta h of a boundary (r0 = 5 cm) whose centre is the reference, noise-free:
     the ball task's hold (the operator descends to the ball's centre and holds there)."""
     center = (0.42, -0.15, 0.025)
-    layer = SafetyLayer(SafetyConfig(intention_filter=intention_filter),
-                        [Boundary(name="ball", center=center, radius=0.05)],
-                        (0.42, -0.15, 0.15), dt=0.002, kernel=kernel)  # fmt: skip
+    layer = SafetyLayer(
+        SafetyConfig(intention_filter=intention_filter),
+        [Boundary(name="ball", center=center, radius=0.05)],
+        (0.42, -0.15, 0.15),
+        dt=0.002,
+        kernel=kernel,
+    )
     largest = 0.0
     for k in range(steps):  # 0.6 s down to the centre, then held there
         z = max(0.15 - (0.15 - 0.025) * k / 300, 0.025)
@@ -223,8 +268,9 @@ def test_the_adaptation_ends_with_the_operators_pull(kernel):
 
 def test_configuration_checks_the_filter():
     assert SafetyConfig().intention_filter == "none"  # the paper's events
-    with pytest.raises(ConfigError, match="intention_filter must be one of none, "
-                                          "lowpass-hysteresis, got 'median'"):  # fmt: skip
+    with pytest.raises(
+        ConfigError, match="intention_filter must be one of none, lowpass-hysteresis, got 'median'"
+    ):
         SafetyConfig(intention_filter="median")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="intention_filter_hz must be > 0, got 0.0"):
         SafetyConfig(intention_filter_hz=0.0)
@@ -237,9 +283,14 @@ def test_the_ball_task_under_2_mm_of_tremor(intention_filter):
     """The shipped ball task with 2 mm RMS of 9-Hz tremor (seed 3): the paper's events never
     let the objects' boundaries shrink enough to grasp; with the filter the task is done and
     no obstacle's boundary shrinks."""
-    scene = load_scene(scene_path("ball_classification.yaml"), [
-        "leader.operator.tremor_mm=2", "leader.operator.seed=3",
-        f"safety.intention_filter={intention_filter}"])  # fmt: skip
+    scene = load_scene(
+        scene_path("ball_classification.yaml"),
+        [
+            "leader.operator.tremor_mm=2",
+            "leader.operator.seed=3",
+            f"safety.intention_filter={intention_filter}",
+        ],
+    )
     m = run_scene(scene).metrics
     obstacles = [m["max_delta_h_m"][name] for name in ("pink1", "red2")]
     objects = [m["max_delta_h_m"][name] for name in ("red1", "pink2")]

@@ -157,15 +157,30 @@ def test_a_zone_is_a_keep_out_sphere_with_no_body_kept_by_the_proxy_and_judged_o
     from sandbox.runner import run_scene
     from sandbox.scene import scene_from_dict
 
-    zone = {"name": "keep_out", "shape": "zone", "position": [0.45, 0.0, 0.2],
-            "boundary_radius": 0.05, "role": "obstacle"}  # fmt: skip
-    scene = scene_from_dict({
-        "version": 1, "name": "zone", "robot": "panda", "duration_s": 3.0,
-        "safety": {"method": "cbf"},
-        "leader": {"waypoints": [{"t": 0.0, "p": [0.45, -0.15, 0.2]},
-                                 {"t": 2.0, "p": [0.45, 0.0, 0.2]}]},
-        "objects": [zone],
-    }, "inline")  # fmt: skip
+    zone = {
+        "name": "keep_out",
+        "shape": "zone",
+        "position": [0.45, 0.0, 0.2],
+        "boundary_radius": 0.05,
+        "role": "obstacle",
+    }
+    scene = scene_from_dict(
+        {
+            "version": 1,
+            "name": "zone",
+            "robot": "panda",
+            "duration_s": 3.0,
+            "safety": {"method": "cbf"},
+            "leader": {
+                "waypoints": [
+                    {"t": 0.0, "p": [0.45, -0.15, 0.2]},
+                    {"t": 2.0, "p": [0.45, 0.0, 0.2]},
+                ]
+            },
+            "objects": [zone],
+        },
+        "inline",
+    )
     with World(scene.objects, dt_physics=0.002) as world:
         assert world.names == () and world.object_positions(["keep_out"]) == [(0.45, 0.0, 0.2)]
         with pytest.raises(ConfigError, match="'keep_out' is a zone: a safety boundary without"):
@@ -180,14 +195,22 @@ def test_a_zone_is_a_keep_out_sphere_with_no_body_kept_by_the_proxy_and_judged_o
     from sandbox.metrics import episodes
 
     assert m["collisions"] == episodes(distance < 0.0)  # entering the zone is a contact
-    bad = scene_from_dict({**scene_data(scene), "objects": [{**zone, "boundary_radius": None}]},
-                          "inline")  # fmt: skip
+    bad = scene_from_dict(
+        {**scene_data(scene), "objects": [{**zone, "boundary_radius": None}]}, "inline"
+    )
     with pytest.raises(SceneError) as info:
         run_scene(bad)
-    assert str(info.value) == ("inline: objects[0].boundary_radius: required for shape 'zone': "
-                               "a zone is its safety boundary")  # fmt: skip
+    assert str(info.value) == (
+        "inline: objects[0].boundary_radius: required for shape 'zone': "
+        "a zone is its safety boundary"
+    )
 
 
 def scene_data(scene) -> dict:
-    return {"version": 1, "name": scene.name, "robot": "panda", "duration_s": 0.1,
-            "leader": {"waypoints": [{"t": 0.0, "p": [0.45, -0.15, 0.2]}]}}  # fmt: skip
+    return {
+        "version": 1,
+        "name": scene.name,
+        "robot": "panda",
+        "duration_s": 0.1,
+        "leader": {"waypoints": [{"t": 0.0, "p": [0.45, -0.15, 0.2]}]},
+    }

@@ -125,8 +125,11 @@ def _differences(a, b, at: str = "") -> list[str]:
                 out += _differences(a[key], b[key], f"{at}.{key}")
         return out
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
-        return [d for i, (x, y) in enumerate(zip(a, b, strict=True))
-                for d in _differences(x, y, f"{at}[{i}]")]  # fmt: skip
+        return [
+            d
+            for i, (x, y) in enumerate(zip(a, b, strict=True))
+            for d in _differences(x, y, f"{at}[{i}]")
+        ]
     return [] if a == b else [f"{at}: {a!r} != {b!r}"]
 
 

@@ -42,8 +42,9 @@ def ours(trace, ticks: int):
     """Our step over the trace: its times [s], and the (z, u_no, u_safe) of every tick."""
     from sandbox.safety import SafetyConfig, SafetyLayer
 
-    layer = SafetyLayer(SafetyConfig(method="cbf"), trace.boundaries, trace.references[0],
-                        dt=trace.dt)  # fmt: skip
+    layer = SafetyLayer(
+        SafetyConfig(method="cbf"), trace.boundaries, trace.references[0], dt=trace.dt
+    )
     clock = time.perf_counter
     times, z, u_no, u_safe = [], [], [], []
     for k in range(ticks):
@@ -116,8 +117,10 @@ def main() -> None:
     kernel = "C kernel" if KERNEL_AVAILABLE else "Python kernel"
     print(f"{args.ticks} ticks per row; ours: classical CBF, {kernel}; times in us")
     print()
-    print("| boundaries | filter active | ours median | p99 | p99.9 | max | cbfpy median "
-          "| p99 | p99.9 | max | median abs(u_cbfpy - u_ours) [N] |")  # fmt: skip
+    print(
+        "| boundaries | filter active | ours median | p99 | p99.9 | max | cbfpy median "
+        "| p99 | p99.9 | max | median abs(u_cbfpy - u_ours) [N] |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for n in args.boundaries:
         trace = safety_trace(n, steps=args.ticks)
@@ -125,8 +128,7 @@ def main() -> None:
         t_peer, u_peer = peer(trace, config, z, u_no)
         active = np.mean(np.linalg.norm(u_safe - u_no, axis=1) > 1e-9)
         gap = float(np.median(np.linalg.norm(u_peer - u_safe, axis=1)))
-        print(f"| {n} | {active:.0%} | {stats(t_ours)} | {stats(t_peer)} | {gap:.3g} |",
-              flush=True)  # fmt: skip
+        print(f"| {n} | {active:.0%} | {stats(t_ours)} | {stats(t_peer)} | {gap:.3g} |", flush=True)
 
 
 if __name__ == "__main__":

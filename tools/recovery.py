@@ -26,8 +26,11 @@ from sandbox.scene import load_scene  # noqa: E402
 
 def release_and_leave(recovery: str) -> tuple[float, float]:
     center = np.array([0.45, 0.0, 0.2])
-    layer = SafetyLayer(SafetyConfig(recovery=recovery),
-                        [Boundary(name="ball", center=center, radius=0.05)], center + [0, -0.1, 0])  # fmt: skip
+    layer = SafetyLayer(
+        SafetyConfig(recovery=recovery),
+        [Boundary(name="ball", center=center, radius=0.05)],
+        center + [0, -0.1, 0],
+    )
     dt, deepest, jolt, last_dh = 0.002, 0.0, 0.0, 0.0
     for k in range(int(12.0 / dt)):
         t = k * dt
@@ -47,8 +50,9 @@ def release_and_leave(recovery: str) -> tuple[float, float]:
 
 
 def ball_task(recovery: str) -> tuple[float, float]:
-    result = run_scene(load_scene(SCENES_DIR / "ball_classification.yaml",
-                                  [f"safety.recovery={recovery}"]))  # fmt: skip
+    result = run_scene(
+        load_scene(SCENES_DIR / "ball_classification.yaml", [f"safety.recovery={recovery}"])
+    )
     a = result.trace.arrays()
     growing = np.zeros_like(a["delta_h"], dtype=bool)  # (k, n) the boundary grows back
     growing[1:] = np.diff(a["delta_h"], axis=0) < 0.0

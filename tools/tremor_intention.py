@@ -52,17 +52,24 @@ def holds(scene) -> list[tuple[str, float, float]]:
                     else:
                         out.append((o.name, ta, tb))
     closes = [t for t, closed in events if closed]
-    return [(name, start, min([end] + [c for c in closes if start < c <= end]))
-            for name, start, end in out]  # fmt: skip
+    return [
+        (name, start, min([end] + [c for c in closes if start < c <= end]))
+        for name, start, end in out
+    ]
 
 
 def run(level: float, seed: int, intention_filter: str):
     from sandbox.runner import run_scene
     from sandbox.scene import load_scene
 
-    scene = load_scene(ROOT / "scenes" / "ball_classification.yaml", [
-        f"leader.operator.tremor_mm={level}", f"leader.operator.seed={seed}",
-        f"safety.intention_filter={intention_filter}"])  # fmt: skip
+    scene = load_scene(
+        ROOT / "scenes" / "ball_classification.yaml",
+        [
+            f"leader.operator.tremor_mm={level}",
+            f"leader.operator.seed={seed}",
+            f"safety.intention_filter={intention_filter}",
+        ],
+    )
     return scene, run_scene(scene)
 
 
@@ -74,10 +81,16 @@ def measure(scene, result, reference: dict[str, float] | None = None) -> dict[st
     for name, start, end in holds(scene):
         i = trace.names.index(name)
         m = (t >= start) & (t < end)
-        series = {"e1": trace.e1[m], "e2": trace.e2[m, i], "e3": trace.e3[m],
-                  "e4": trace.e4[m], "interaction": trace.interaction[m, i]}  # fmt: skip
-        flips = {k: np.count_nonzero(np.diff(v.astype(int))) / (end - start)
-                 for k, v in series.items()}  # fmt: skip
+        series = {
+            "e1": trace.e1[m],
+            "e2": trace.e2[m, i],
+            "e3": trace.e3[m],
+            "e4": trace.e4[m],
+            "interaction": trace.interaction[m, i],
+        }
+        flips = {
+            k: np.count_nonzero(np.diff(v.astype(int))) / (end - start) for k, v in series.items()
+        }
         f = float(series["interaction"].mean())
         r, d = config.growth_rate, config.decay_rate
         delta_h = trace.delta_h[m, i]
@@ -97,8 +110,10 @@ def measure(scene, result, reference: dict[str, float] | None = None) -> dict[st
             "t90_own": time_to(0.9 * final),
             "t90_clean": time_to(0.9 * reference[name]) if reference else np.nan,
             "success": bool(result.metrics["task_success"]),
-            "t": since, "c": trace.confidence[m, i], "dh": delta_h,
-        }  # fmt: skip
+            "t": since,
+            "c": trace.confidence[m, i],
+            "dh": delta_h,
+        }
     return out
 
 

@@ -35,8 +35,9 @@ def main() -> None:
     fig, axes = plt.subplots(1, len(RATES), figsize=(9.0, 2.8), sharey=True)
     for ax, rate in zip(axes, RATES, strict=True):
         for j, flt in enumerate(filters):
-            group = sorted((s for s in summary if s[FILTER_KEY] == flt),
-                           key=lambda s: float(s[TREMOR_KEY]))  # fmt: skip
+            group = sorted(
+                (s for s in summary if s[FILTER_KEY] == flt), key=lambda s: float(s[TREMOR_KEY])
+            )
             x = [float(s[TREMOR_KEY]) + 0.04 * (j - 0.5) for s in group]
             p = [float(s[rate]) for s in group]
             low = [pi - float(s[f"{rate}_low"]) for pi, s in zip(p, group, strict=True)]

@@ -116,8 +116,9 @@ def limit_velocity(
         elapsed: Time since it was sent [s].
         limits: The arm's limits.
     """
-    v = np.clip(v, -approach_speed(p_f - limits.low, limits),
-                approach_speed(limits.high - p_f, limits))  # fmt: skip
+    v = np.clip(
+        v, -approach_speed(p_f - limits.low, limits), approach_speed(limits.high - p_f, limits)
+    )
     speed = float(np.linalg.norm(v))
     if speed > limits.max_speed:
         v *= limits.max_speed / speed
@@ -235,8 +236,13 @@ class FrankaFollower:
         if arm_time != self._arm_time:
             self._clock = (self._clock[0] or (now, arm_time), (now, arm_time))
         self._arm_time = arm_time
-        return (pose[:3, 3].copy(), np.array(velocity, dtype=float),
-                np.array(state.q, dtype=float), fresh, sent)  # fmt: skip
+        return (
+            pose[:3, 3].copy(),
+            np.array(velocity, dtype=float),
+            np.array(state.q, dtype=float),
+            fresh,
+            sent,
+        )
 
     def reset(self, tool_point: np.ndarray) -> None:
         """Move the arm (slowly, gripper down) to `tool_point`, then start streaming.
@@ -248,9 +254,10 @@ class FrankaFollower:
         franky = self._franky
         target = np.clip(np.asarray(tool_point, dtype=float), self.limits.low, self.limits.high)
         motion = franky.CartesianMotion(
-            franky.Affine(target, _quaternion_xyzw(DOWN)), franky.ReferenceType.Absolute,
+            franky.Affine(target, _quaternion_xyzw(DOWN)),
+            franky.ReferenceType.Absolute,
             relative_dynamics_factor=RESET_SPEED,
-        )  # fmt: skip
+        )
         try:
             self._robot.move(motion)
             self._state = self._read_state(self._command_id)
@@ -373,8 +380,10 @@ class FrankaFollower:
             if latency["median"] is not None
             else "-"
         )
-        return (f"franka {self.host}: ok, {s['command_rate_hz']:.0f} Hz commands, latency {shown}, "
-                f"state age {s['state_age_ms']:.0f} ms")  # fmt: skip
+        return (
+            f"franka {self.host}: ok, {s['command_rate_hz']:.0f} Hz commands, latency {shown}, "
+            f"state age {s['state_age_ms']:.0f} ms"
+        )
 
     def recover(self) -> None:
         """Ask the link to recover the arm from its error (automatic error recovery, or a new
@@ -426,14 +435,18 @@ class FrankaFollower:
                     v = self._velocity(command, p_f)
                     now = time.monotonic()
                     v = limit_velocity(v, p_f, v_last, now - t_last, self.limits)
-                    w = np.clip(ROTATION_GAIN * rotation_error(self._rotation),
-                                -MAX_ANGULAR_SPEED, MAX_ANGULAR_SPEED)  # fmt: skip
+                    w = np.clip(
+                        ROTATION_GAIN * rotation_error(self._rotation),
+                        -MAX_ANGULAR_SPEED,
+                        MAX_ANGULAR_SPEED,
+                    )
                     self._robot.move(
                         franky.CartesianVelocityMotion(
-                            franky.Twist(v.tolist(), w.tolist()), duration=franky.Duration(MOTION_MS)
+                            franky.Twist(v.tolist(), w.tolist()),
+                            duration=franky.Duration(MOTION_MS),
                         ),
                         asynchronous=True,
-                    )  # fmt: skip
+                    )
                     v_last, t_last, sent = v, now, command[2]
                     self._sends.append(now)
                     self._replans = 0
@@ -528,8 +541,9 @@ class ArmPoses:
         client = self._client
         for joint, angle in zip(ARM_JOINTS, q, strict=True):
             client.resetJointState(self._body, joint, float(angle))
-        states = client.getLinkStates(self._body, list(range(LINKS - 1)),
-                                      computeForwardKinematics=1)  # fmt: skip
+        states = client.getLinkStates(
+            self._body, list(range(LINKS - 1)), computeForwardKinematics=1
+        )
         for i, state in enumerate(states):
             out[i + 1, :3], out[i + 1, 3:] = state[4], state[5]
 

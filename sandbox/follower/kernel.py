@@ -65,9 +65,24 @@ from sandbox._extensions import optional_extension
 if TYPE_CHECKING:
     from sandbox._pybullet import BulletClient
 
-__all__ = ["KERNEL_AVAILABLE", "BodySpec", "Chain", "Dynamics", "DynamicsModel", "Kinematics",
-           "LinkInertial", "PyChain", "PyDynamics", "cholesky_solve", "dynamics_parameters", "load_chain",
-           "load_dynamics", "py_stable_pd", "pybullet_links", "stable_pd"]  # fmt: skip
+__all__ = [
+    "KERNEL_AVAILABLE",
+    "BodySpec",
+    "Chain",
+    "Dynamics",
+    "DynamicsModel",
+    "Kinematics",
+    "LinkInertial",
+    "PyChain",
+    "PyDynamics",
+    "cholesky_solve",
+    "dynamics_parameters",
+    "load_chain",
+    "load_dynamics",
+    "py_stable_pd",
+    "pybullet_links",
+    "stable_pd",
+]
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[float, float, float, float, float, float, float, float, float]  # row-major
@@ -161,9 +176,11 @@ def _mat_mul(a: Sequence[float], b: Sequence[float]) -> Mat3:
 
 
 def _mat_vec(a: Sequence[float], v: Sequence[float]) -> Vec3:
-    return (a[0] * v[0] + a[1] * v[1] + a[2] * v[2],
-            a[3] * v[0] + a[4] * v[1] + a[5] * v[2],
-            a[6] * v[0] + a[7] * v[1] + a[8] * v[2])  # fmt: skip
+    return (
+        a[0] * v[0] + a[1] * v[1] + a[2] * v[2],
+        a[3] * v[0] + a[4] * v[1] + a[5] * v[2],
+        a[6] * v[0] + a[7] * v[1] + a[8] * v[2],
+    )
 
 
 def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
@@ -175,9 +192,17 @@ def _axis_rotation(axis: Sequence[float], angle: float) -> Mat3:
     x, y, z = axis
     c, s = math.cos(angle), math.sin(angle)
     t = 1.0 - c
-    return (t * x * x + c, t * x * y - s * z, t * x * z + s * y,
-            t * x * y + s * z, t * y * y + c, t * y * z - s * x,
-            t * x * z - s * y, t * y * z + s * x, t * z * z + c)  # fmt: skip
+    return (
+        t * x * x + c,
+        t * x * y - s * z,
+        t * x * z + s * y,
+        t * x * y + s * z,
+        t * y * y + c,
+        t * y * z - s * x,
+        t * x * z - s * y,
+        t * y * z + s * x,
+        t * z * z + c,
+    )
 
 
 class PyChain:
@@ -192,10 +217,13 @@ class PyChain:
     """
 
     def __init__(
-        self, joints: Sequence[JointSpec], tool: tuple[Sequence[float], Sequence[float]],
-    ) -> None:  # fmt: skip
-        self.joints = [(tuple(map(float, r)), tuple(map(float, t)), tuple(map(float, a)))
-                       for r, t, a in joints]  # fmt: skip
+        self,
+        joints: Sequence[JointSpec],
+        tool: tuple[Sequence[float], Sequence[float]],
+    ) -> None:
+        self.joints = [
+            (tuple(map(float, r)), tuple(map(float, t)), tuple(map(float, a))) for r, t, a in joints
+        ]
         self.tool = (tuple(map(float, tool[0])), tuple(map(float, tool[1])))
         self.n = len(self.joints)
 
@@ -251,10 +279,17 @@ class PyChain:
         return position, (velocity[0], velocity[1], velocity[2])
 
     def ik_step(
-        self, q: Sequence[float], target: Sequence[float], rotation: Sequence[float],
-        damping: float, lower: Sequence[float], upper: Sequence[float],
-        rest: Sequence[float], posture_gain: float, max_step: Sequence[float],
-    ) -> list[float]:  # fmt: skip
+        self,
+        q: Sequence[float],
+        target: Sequence[float],
+        rotation: Sequence[float],
+        damping: float,
+        lower: Sequence[float],
+        upper: Sequence[float],
+        rest: Sequence[float],
+        posture_gain: float,
+        max_step: Sequence[float],
+    ) -> list[float]:
         """One damped-least-squares step from `q` towards the tool pose, with a pull towards
         the posture `rest` in the null space of the tool's Jacobian (module docstring).
 
@@ -285,11 +320,19 @@ class PyChain:
         jac = self._jacobian(position, origins, axes)
         n = self.n
         pull = [posture_gain * (rest[k] - q[k]) for k in range(n)]
-        error = [target[0] - position[0], target[1] - position[1], target[2] - position[2],
-                 0.0, 0.0, 0.0]  # fmt: skip
+        error = [
+            target[0] - position[0],
+            target[1] - position[1],
+            target[2] - position[2],
+            0.0,
+            0.0,
+            0.0,
+        ]
         for k in range(3):
-            c = _cross((current[k], current[3 + k], current[6 + k]),
-                       (rotation[k], rotation[3 + k], rotation[6 + k]))  # fmt: skip
+            c = _cross(
+                (current[k], current[3 + k], current[6 + k]),
+                (rotation[k], rotation[3 + k], rotation[6 + k]),
+            )
             for row in range(3):
                 error[3 + row] += 0.5 * c[row]
         diagonal = damping * damping
@@ -336,9 +379,12 @@ BodySpec = tuple[int, bool, _Floats, _Floats, _Floats, float, _Floats, _Floats]
 
 
 def _shifted_inertia(
-    rotation: Sequence[float], translation: Sequence[float], mass: float,
-    first_moment: Sequence[float], inertia: Sequence[float],
-) -> tuple[Vec3, Mat3]:  # fmt: skip
+    rotation: Sequence[float],
+    translation: Sequence[float],
+    mass: float,
+    first_moment: Sequence[float],
+    inertia: Sequence[float],
+) -> tuple[Vec3, Mat3]:
     """A body's first moment and inertia (about its frame's origin, in its frame) expressed
     in another frame, where the body's frame sits at (rotation, translation).
 
@@ -380,9 +426,11 @@ def _floats(values: Sequence[float], n: int) -> tuple[float, ...]:
 
 def _mat_t_vec(a: Sequence[float], v: Sequence[float]) -> Vec3:
     """a^T v for a row-major 3x3 `a`: a parent frame's vector in a child's frame."""
-    return (a[0] * v[0] + a[3] * v[1] + a[6] * v[2],
-            a[1] * v[0] + a[4] * v[1] + a[7] * v[2],
-            a[2] * v[0] + a[5] * v[1] + a[8] * v[2])  # fmt: skip
+    return (
+        a[0] * v[0] + a[3] * v[1] + a[6] * v[2],
+        a[1] * v[0] + a[4] * v[1] + a[7] * v[2],
+        a[2] * v[0] + a[5] * v[1] + a[8] * v[2],
+    )
 
 
 def _add(a: Sequence[float], b: Sequence[float]) -> Vec3:
@@ -492,8 +540,10 @@ class PyDynamics:
             angular = _add(_mat_vec(inertia, w), _cross(h, v))  # momentum about the origin
             hw = _cross(h, w)
             linear = (m * v[0] - hw[0], m * v[1] - hw[1], m * v[2] - hw[2])
-            moment = _add(_add(_mat_vec(inertia, dw), _cross(h, dv)),
-                          _add(_cross(w, angular), _cross(v, linear)))  # fmt: skip
+            moment = _add(
+                _add(_mat_vec(inertia, dw), _cross(h, dv)),
+                _add(_cross(w, angular), _cross(v, linear)),
+            )
             hdw, wl = _cross(h, dw), _cross(w, linear)
             moments.append(moment)
             forces.append(tuple(m * dv[i] - hdw[i] + wl[i] for i in range(3)))
@@ -506,8 +556,9 @@ class PyDynamics:
                 rotation, r = poses[k]
                 turned = _mat_vec(rotation, force)
                 forces[parent] = _add(forces[parent], turned)
-                moments[parent] = _add(moments[parent],
-                                       _add(_mat_vec(rotation, moment), _cross(r, turned)))  # fmt: skip
+                moments[parent] = _add(
+                    moments[parent], _add(_mat_vec(rotation, moment), _cross(r, turned))
+                )
         return tau
 
     def mass_matrix(self, q: Sequence[float]) -> tuple[tuple[float, ...], ...]:
@@ -549,16 +600,23 @@ class PyDynamics:
         return tuple(tuple(row) for row in out)
 
     def stable_pd(
-        self, kp: Sequence[float], kd: Sequence[float], q_target: Sequence[float],
-        q: Sequence[float], qd_target: Sequence[float], qd: Sequence[float],
-        limit: Sequence[float], dt: float,
-    ) -> list[float]:  # fmt: skip
+        self,
+        kp: Sequence[float],
+        kd: Sequence[float],
+        q_target: Sequence[float],
+        q: Sequence[float],
+        qd_target: Sequence[float],
+        qd: Sequence[float],
+        limit: Sequence[float],
+        dt: float,
+    ) -> list[float]:
         """`py_stable_pd` on this model's M(q) and h(q, qdot), for the first len(kp) joints.
 
         The C version computes both without making them Python objects (~1 us less).
         """
-        return py_stable_pd(self.mass_matrix(q), kp, kd, q_target, q, qd_target, qd,
-                            self.bias(q, qd), limit, dt)  # fmt: skip
+        return py_stable_pd(
+            self.mass_matrix(q), kp, kd, q_target, q, qd_target, qd, self.bias(q, qd), limit, dt
+        )
 
 
 def _rpy_matrix(roll: float, pitch: float, yaw: float) -> Mat3:
@@ -626,8 +684,11 @@ def chain_parameters(
         if kind not in ("revolute", "continuous"):
             raise ValueError(f"{urdf}: joint {joint.get('name')!r} is {kind}, not revolute")
         axis_element = joint.find("axis")
-        axis = [1.0, 0.0, 0.0] if axis_element is None else [
-            float(v) for v in urdf_attribute(joint, "xyz", "axis").split()]  # fmt: skip
+        axis = (
+            [1.0, 0.0, 0.0]
+            if axis_element is None
+            else [float(v) for v in urdf_attribute(joint, "xyz", "axis").split()]
+        )
         norm = math.sqrt(sum(v * v for v in axis))
         joints.append((pending_r, pending_t, (axis[0] / norm, axis[1] / norm, axis[2] / norm)))
         pending_r, pending_t = identity, (0.0, 0.0, 0.0)
@@ -675,8 +736,9 @@ def dynamics_parameters(urdf: str | Path, links: Sequence[LinkInertial]) -> list
         t_joint = _add(t_parent, _mat_vec(r_parent, t))
         # the link's first moment and inertia about its origin, in its frame
         principal = (diagonal[0], 0.0, 0.0, 0.0, diagonal[1], 0.0, 0.0, 0.0, diagonal[2])
-        moment, inertia = _shifted_inertia(orientation, tuple(map(float, position)), float(mass),
-                                           (0.0, 0.0, 0.0), principal)  # fmt: skip
+        moment, inertia = _shifted_inertia(
+            orientation, tuple(map(float, position)), float(mass), (0.0, 0.0, 0.0), principal
+        )
         kind = joint.get("type")
         child = urdf_attribute(joint, "link", "child")
         if kind == "fixed":
@@ -691,13 +753,25 @@ def dynamics_parameters(urdf: str | Path, links: Sequence[LinkInertial]) -> list
         if kind not in ("revolute", "continuous", "prismatic"):
             raise ValueError(f"{urdf}: joint {name!r} is {kind}, not revolute, prismatic or fixed")
         axis_element = joint.find("axis")
-        axis = [1.0, 0.0, 0.0] if axis_element is None else [
-            float(v) for v in urdf_attribute(joint, "xyz", "axis").split()]  # fmt: skip
+        axis = (
+            [1.0, 0.0, 0.0]
+            if axis_element is None
+            else [float(v) for v in urdf_attribute(joint, "xyz", "axis").split()]
+        )
         norm = math.sqrt(sum(v * v for v in axis))
         frames[child] = (len(bodies), identity, (0.0, 0.0, 0.0))
-        bodies.append([body, kind == "prismatic", r_joint, t_joint,
-                       (axis[0] / norm, axis[1] / norm, axis[2] / norm), float(mass), moment,
-                       inertia])  # fmt: skip
+        bodies.append(
+            [
+                body,
+                kind == "prismatic",
+                r_joint,
+                t_joint,
+                (axis[0] / norm, axis[1] / norm, axis[2] / norm),
+                float(mass),
+                moment,
+                inertia,
+            ]
+        )
     return [cast(BodySpec, tuple(spec)) for spec in bodies]
 
 
@@ -714,10 +788,18 @@ class Kinematics(Protocol):
     def tool_state(self, q: Sequence[float], qd: Sequence[float], /) -> tuple[Vec3, Vec3]: ...
 
     def ik_step(
-        self, q: Sequence[float], target: Sequence[float], rotation: Sequence[float],
-        damping: float, lower: Sequence[float], upper: Sequence[float],
-        rest: Sequence[float], posture_gain: float, max_step: Sequence[float], /,
-    ) -> list[float]: ...  # fmt: skip
+        self,
+        q: Sequence[float],
+        target: Sequence[float],
+        rotation: Sequence[float],
+        damping: float,
+        lower: Sequence[float],
+        upper: Sequence[float],
+        rest: Sequence[float],
+        posture_gain: float,
+        max_step: Sequence[float],
+        /,
+    ) -> list[float]: ...
 
 
 class DynamicsModel(Protocol):
@@ -731,10 +813,17 @@ class DynamicsModel(Protocol):
     def mass_matrix(self, q: Sequence[float], /) -> tuple[tuple[float, ...], ...]: ...
 
     def stable_pd(
-        self, kp: Sequence[float], kd: Sequence[float], q_target: Sequence[float],
-        q: Sequence[float], qd_target: Sequence[float], qd: Sequence[float],
-        limit: Sequence[float], dt: float, /,
-    ) -> list[float]: ...  # fmt: skip
+        self,
+        kp: Sequence[float],
+        kd: Sequence[float],
+        q_target: Sequence[float],
+        q: Sequence[float],
+        qd_target: Sequence[float],
+        qd: Sequence[float],
+        limit: Sequence[float],
+        dt: float,
+        /,
+    ) -> list[float]: ...
 
 
 #: The C extension, None when it is not built or SANDBOX_PURE_PYTHON is set (sandbox._extensions).
@@ -745,10 +834,20 @@ KERNEL_AVAILABLE = _kernel is not None
 Chain: Callable[[Sequence[JointSpec], tuple[_Floats, _Floats]], Kinematics]
 #: `py_stable_pd`, in C when the extension is built (positional arguments only).
 stable_pd: Callable[
-    [Sequence[_Floats], _Floats, _Floats, _Floats, _Floats, _Floats, _Floats, _Floats, _Floats,
-     float],
+    [
+        Sequence[_Floats],
+        _Floats,
+        _Floats,
+        _Floats,
+        _Floats,
+        _Floats,
+        _Floats,
+        _Floats,
+        _Floats,
+        float,
+    ],
     list[float],
-]  # fmt: skip
+]
 #: The rigid-body dynamics, in C when the extension is built (same methods as `PyDynamics`).
 Dynamics: Callable[[Sequence[BodySpec], _Floats], DynamicsModel]
 #: `py_rate`, in C when the extension is built (positional arguments only).
@@ -773,9 +872,13 @@ def load_chain(urdf: str | Path, tool_link: str, *, python: bool = False) -> Kin
 
 
 def load_dynamics(
-    client: BulletClient, body: int, urdf: str | Path, gravity: Sequence[float], *,
+    client: BulletClient,
+    body: int,
+    urdf: str | Path,
+    gravity: Sequence[float],
+    *,
     python: bool = False,
-) -> DynamicsModel:  # fmt: skip
+) -> DynamicsModel:
     """The `Dynamics` (C when built, or `PyDynamics` when `python`) of a body PyBullet loaded
     from `urdf` with a fixed base: the URDF's tree with PyBullet's masses and inertias
     (`getDynamicsInfo`), so that `bias` is its `calculateInverseDynamics` at zero

@@ -222,9 +222,14 @@ class PandaFollower:
         self._rotation = np.array(self._rotation_rows).reshape(3, 3)
         client = world.client
         self._body = _load_panda(client)
-        self._body_facts = RobotBody(body_id=self._body, urdf=PANDA_URDF, joints=JOINTS,
-                                     hand_link=HAND_LINK, finger_links=FINGER_LINKS,
-                                     links=LINKS)  # fmt: skip
+        self._body_facts = RobotBody(
+            body_id=self._body,
+            urdf=PANDA_URDF,
+            joints=JOINTS,
+            hand_link=HAND_LINK,
+            finger_links=FINGER_LINKS,
+            links=LINKS,
+        )
         _, _, self._effort, speed = (limit.tolist() for limit in _arm_limits(client, self._body))
         self._lower, self._upper = (limit.tolist() for limit in tracking_limits())
         # q_p moves no faster than the joints' speed limits: the IK step's largest move
@@ -322,10 +327,17 @@ class PandaFollower:
         """
         q_prev = q_target = self._q_target
         for _ in range(self._ik_iterations):
-            q_target = self._chain.ik_step(q_target, p_target, self._rotation_rows,
-                                           _IK_STEP_DAMPING, self._lower, self._upper,
-                                           self._rest, self._posture_gain,
-                                           self._max_step)  # fmt: skip
+            q_target = self._chain.ik_step(
+                q_target,
+                p_target,
+                self._rotation_rows,
+                _IK_STEP_DAMPING,
+                self._lower,
+                self._upper,
+                self._rest,
+                self._posture_gain,
+                self._max_step,
+            )
         self._qd_target = kernel.rate(q_target, q_prev, self._rate)
         self._q_target = q_target
         self._held_torque = None
@@ -462,9 +474,16 @@ class PandaFollower:
         """
         q_all, qd_all = self._state()[1]
         gains = self._gains
-        return self._dynamics.stable_pd(gains.joint_kp, gains.joint_kd, self._q_target, q_all,
-                                        self._qd_target, qd_all, self._effort,
-                                        self._dt_physics)  # fmt: skip
+        return self._dynamics.stable_pd(
+            gains.joint_kp,
+            gains.joint_kd,
+            self._q_target,
+            q_all,
+            self._qd_target,
+            qd_all,
+            self._effort,
+            self._dt_physics,
+        )
 
     def _joint_states(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """Positions and velocities of the 9 movable joints."""
@@ -558,8 +577,9 @@ def _load_panda(client: BulletClient) -> int:
     which every run pays.
     """
     client.setAdditionalSearchPath(pybullet_data.getDataPath())
-    return client.loadURDF(PANDA_URDF, [0.0, 0.0, 0.0], useFixedBase=True,
-                           flags=pybullet.URDF_IGNORE_VISUAL_SHAPES)  # fmt: skip
+    return client.loadURDF(
+        PANDA_URDF, [0.0, 0.0, 0.0], useFixedBase=True, flags=pybullet.URDF_IGNORE_VISUAL_SHAPES
+    )
 
 
 def _arm_limits(
@@ -615,8 +635,17 @@ def _solve(
     q = np.clip(_solve_from_home(client, body, target, orientation), lower, upper).tolist()
     goal, rest = target.tolist(), HOME.tolist()
     for _ in range(_RESET_SETTLE_STEPS):
-        q = chain.ik_step(q, goal, rotation, _IK_STEP_DAMPING, lower, upper, rest,
-                          _RESET_POSTURE_GAIN, _NO_STEP_LIMIT)  # fmt: skip
+        q = chain.ik_step(
+            q,
+            goal,
+            rotation,
+            _IK_STEP_DAMPING,
+            lower,
+            upper,
+            rest,
+            _RESET_POSTURE_GAIN,
+            _NO_STEP_LIMIT,
+        )
     return q
 
 

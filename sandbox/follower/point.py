@@ -75,8 +75,9 @@ class PointFollower:
         self.t = 0.0
 
     def command(self, p_target: Sequence[float], v_target: Sequence[float]) -> None:
-        self._force = (self.stiffness * (np.asarray(p_target) - self._p)
-                       + self.damping * (np.asarray(v_target) - self._v))  # fmt: skip
+        self._force = self.stiffness * (np.asarray(p_target) - self._p) + self.damping * (
+            np.asarray(v_target) - self._v
+        )
         if self.planar:
             self._force[2] = 0.0
 

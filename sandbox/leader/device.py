@@ -53,9 +53,15 @@ class DeviceLeader(ABC):
     FAULTS: tuple[str, ...] = ("disconnects", "reconnects")
 
     def __init__(
-        self, *, start: Sequence[float], scale: float, offset: Sequence[float], timeout_s: float,
-        name: str, hint: str,
-    ) -> None:  # fmt: skip
+        self,
+        *,
+        start: Sequence[float],
+        scale: float,
+        offset: Sequence[float],
+        timeout_s: float,
+        name: str,
+        hint: str,
+    ) -> None:
         if not scale > 0:
             raise ConfigError(f"{name}: scale must be > 0 (world m per device m), got {scale}")
         if not timeout_s > 0:
@@ -96,8 +102,12 @@ class DeviceLeader(ABC):
             return self._held
         position, closed, arrived = latest
         age = time.monotonic() - arrived
-        return LeaderSample(position=np.array(position), gripper_closed=closed,
-                            stale=age > self.timeout_s, t=t - age)  # fmt: skip
+        return LeaderSample(
+            position=np.array(position),
+            gripper_closed=closed,
+            stale=age > self.timeout_s,
+            t=t - age,
+        )
 
     def send_force(self, force: np.ndarray) -> None:
         """Hand the feedback force [N] (world axes) to the I/O thread; latest value wins."""

@@ -84,8 +84,10 @@ def library_path(configured: str | None) -> str:
     """
     path = configured or os.environ.get(LIBRARY_ENV)
     if not path:
-        raise VirtuoseLibraryError(f"leader.kind 'haption' needs Haption's VirtuoseAPI library "
-                                   f"and none is given. {_INSTALL}")  # fmt: skip
+        raise VirtuoseLibraryError(
+            f"leader.kind 'haption' needs Haption's VirtuoseAPI library "
+            f"and none is given. {_INSTALL}"
+        )
     return path
 
 
@@ -103,14 +105,17 @@ class VirtuoseAPI:
         try:
             lib = ctypes.CDLL(path)
         except OSError as e:
-            raise VirtuoseLibraryError(f"cannot load Haption's VirtuoseAPI library {path} "
-                                       f"({e}). {_INSTALL}") from e  # fmt: skip
+            raise VirtuoseLibraryError(
+                f"cannot load Haption's VirtuoseAPI library {path} ({e}). {_INSTALL}"
+            ) from e
         for name, (restype, argtypes) in _SIGNATURES.items():
             try:
                 function = getattr(lib, name)
             except AttributeError as e:
-                raise VirtuoseLibraryError(f"{path} is not Haption's VirtuoseAPI library: it has "
-                                           f"no function {name}. {_INSTALL}") from e  # fmt: skip
+                raise VirtuoseLibraryError(
+                    f"{path} is not Haption's VirtuoseAPI library: it has "
+                    f"no function {name}. {_INSTALL}"
+                ) from e
             function.restype, function.argtypes = restype, argtypes
         self.path, self._lib = path, lib
 
@@ -158,8 +163,9 @@ class VirtuoseAPI:
     def button(self, context: int, number: int) -> bool:
         """`virtGetButton`: whether button `number` is pressed."""
         state = ctypes.c_int(0)
-        self._check(context, "virtGetButton",
-                    self._lib.virtGetButton(context, number, ctypes.byref(state)))  # fmt: skip
+        self._check(
+            context, "virtGetButton", self._lib.virtGetButton(context, number, ctypes.byref(state))
+        )
         return state.value != 0
 
     def set_force(self, context: int, force: Sequence[float]) -> None:
@@ -189,15 +195,25 @@ class HaptionLeader(DeviceLeader):
     FAULTS = ("samples", "non_finite", "feedback_sent", "disconnects", "reconnects")
 
     def __init__(
-        self, *, library: str, address: str, start: Sequence[float], time_step: float,
-        gripper_button: int = 1, scale: float = 1.0, offset: Sequence[float] = (0.0, 0.0, 0.0),
+        self,
+        *,
+        library: str,
+        address: str,
+        start: Sequence[float],
+        time_step: float,
+        gripper_button: int = 1,
+        scale: float = 1.0,
+        offset: Sequence[float] = (0.0, 0.0, 0.0),
         timeout_s: float = 0.1,
-    ) -> None:  # fmt: skip
+    ) -> None:
         super().__init__(
-            start=start, scale=scale, offset=offset, timeout_s=timeout_s,
+            start=start,
+            scale=scale,
+            offset=offset,
+            timeout_s=timeout_s,
             name=f"Haption Virtuose at {address}",
             hint="check that the controller is on and leader.address is its ip#port",
-        )  # fmt: skip
+        )
         self.api = VirtuoseAPI(library)
         self.address, self.time_step, self.gripper_button = address, time_step, gripper_button
         self._context: int | None = None
@@ -217,8 +233,11 @@ class HaptionLeader(DeviceLeader):
         if context is None:
             return
         api = self.api
-        releases = (lambda: api.set_force(context, (0.0, 0.0, 0.0)),
-                    lambda: api.power_off(context), lambda: api.close(context))  # fmt: skip
+        releases = (
+            lambda: api.set_force(context, (0.0, 0.0, 0.0)),
+            lambda: api.power_off(context),
+            lambda: api.close(context),
+        )
         for release in releases:
             with contextlib.suppress(VirtuoseError):  # the controller may be gone already
                 release()

@@ -72,13 +72,21 @@ class Tremor:
         ConfigError: A negative RMS, or a centre frequency not in (0, Nyquist).
     """
 
-    def __init__(self, rms_m: float, f0: float, dt: float, *, seed: int,
-                 axes: Sequence[bool] = (True, True, True)) -> None:  # fmt: skip
+    def __init__(
+        self,
+        rms_m: float,
+        f0: float,
+        dt: float,
+        *,
+        seed: int,
+        axes: Sequence[bool] = (True, True, True),
+    ) -> None:
         if not (math.isfinite(rms_m) and rms_m >= 0.0):
             raise ConfigError(f"tremor RMS must be >= 0 m, got {rms_m}")
         if not 0.0 < f0 < 0.5 / dt:
-            raise ConfigError(f"tremor_hz must be in (0, {0.5 / dt:g}) Hz (the tick's Nyquist "
-                              f"rate), got {f0}")  # fmt: skip
+            raise ConfigError(
+                f"tremor_hz must be in (0, {0.5 / dt:g}) Hz (the tick's Nyquist rate), got {f0}"
+            )
         self.a1, self.a2 = resonator(f0, TREMOR_BANDWIDTH_HZ, dt)
         self.sigma = rms_m / math.sqrt(stationary_variance(self.a1, self.a2))
         self.mask = np.array([1.0 if a else 0.0 for a in axes])
@@ -107,16 +115,23 @@ class HumanOperator:
         planar: No tremor on z (the point2d robot).
     """
 
-    def __init__(self, leader: Leader, model: OperatorSpec, dt: float, *,
-                 planar: bool = False) -> None:  # fmt: skip
+    def __init__(
+        self, leader: Leader, model: OperatorSpec, dt: float, *, planar: bool = False
+    ) -> None:
         if not (math.isfinite(model.latency_s) and model.latency_s >= 0.0):
             raise ConfigError(f"latency_s must be >= 0 s, got {model.latency_s}")
         self.leader, self.model, self.dt = leader, model, dt
         self._tremor = (
-            Tremor(model.tremor_mm * 1e-3, model.tremor_hz, dt, seed=model.seed,
-                   axes=(True, True, not planar))
-            if model.tremor_mm > 0.0 else None
-        )  # fmt: skip
+            Tremor(
+                model.tremor_mm * 1e-3,
+                model.tremor_hz,
+                dt,
+                seed=model.seed,
+                axes=(True, True, not planar),
+            )
+            if model.tremor_mm > 0.0
+            else None
+        )
         self._delay = int(round(model.latency_s / dt))
         self._queue: deque[LeaderSample] = deque()
         self._last: tuple[float, LeaderSample] | None = None
@@ -130,9 +145,12 @@ class HumanOperator:
             sample = self._queue[0] if len(self._queue) <= self._delay else self._queue.popleft()
         if self._tremor is not None:
             offset = self._tremor.next()
-            sample = LeaderSample(position=np.asarray(sample.position, dtype=float) + offset,
-                                  gripper_closed=sample.gripper_closed, stale=sample.stale,
-                                  t=sample.t)  # fmt: skip
+            sample = LeaderSample(
+                position=np.asarray(sample.position, dtype=float) + offset,
+                gripper_closed=sample.gripper_closed,
+                stale=sample.stale,
+                t=sample.t,
+            )
         self._last = (t, sample)
         return sample
 

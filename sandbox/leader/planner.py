@@ -108,8 +108,9 @@ def grasp_height(x: float, y: float, z: float, others: Sequence[Ball]) -> float:
     return z
 
 
-def plan(balls: Sequence[Ball], moves: Sequence[tuple[str, str]],
-         start: Sequence[float] = START) -> Plan:  # fmt: skip
+def plan(
+    balls: Sequence[Ball], moves: Sequence[tuple[str, str]], start: Sequence[float] = START
+) -> Plan:
     """The operator's script for a layout (module docstring).
 
     Args:

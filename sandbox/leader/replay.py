@@ -41,6 +41,9 @@ class ReplayLeader:
         rec = self.recording
         i = max(bisect.bisect_right(self._t, t + TIME_TOLERANCE) - 1, 0)
         sample_t = float(rec.sample_t[i])
-        return LeaderSample(position=rec.position[i].copy(),
-                            gripper_closed=bool(rec.gripper_closed[i]), stale=bool(rec.stale[i]),
-                            t=None if np.isnan(sample_t) else sample_t)  # fmt: skip
+        return LeaderSample(
+            position=rec.position[i].copy(),
+            gripper_closed=bool(rec.gripper_closed[i]),
+            stale=bool(rec.stale[i]),
+            t=None if np.isnan(sample_t) else sample_t,
+        )

@@ -73,8 +73,9 @@ class ScriptedLeader:
         return LeaderSample(interpolate(self._t, self._p, t), self.gripper_closed(t), False, t)
 
 
-def interpolate(times: Sequence[float], points: Sequence[tuple[float, float, float]],
-                t: float) -> tuple[float, float, float]:  # fmt: skip
+def interpolate(
+    times: Sequence[float], points: Sequence[tuple[float, float, float]], t: float
+) -> tuple[float, float, float]:
     """The piecewise-linear path through `points` at `times` (strictly increasing) at time
     t, held before the first and after the last; plain floats, cheap enough for the tick."""
     if t <= times[0]:

@@ -117,28 +117,49 @@ class SerialLeader(DeviceLeader):
     Call `start()` to open the port; `close()` to release it.
     """
 
-    FAULTS = ("samples", "bad_checksum", "bad_format", "non_finite", "seq_gaps",
-              "feedback_sent", "feedback_dropped", "disconnects", "reconnects")  # fmt: skip
+    FAULTS = (
+        "samples",
+        "bad_checksum",
+        "bad_format",
+        "non_finite",
+        "seq_gaps",
+        "feedback_sent",
+        "feedback_dropped",
+        "disconnects",
+        "reconnects",
+    )
 
     def __init__(
-        self, port: str, *, baud: int = 115200, start: Sequence[float],
-        scale: float = 1.0, offset: Sequence[float] = (0.0, 0.0, 0.0), timeout_s: float = 0.1,
-    ) -> None:  # fmt: skip
+        self,
+        port: str,
+        *,
+        baud: int = 115200,
+        start: Sequence[float],
+        scale: float = 1.0,
+        offset: Sequence[float] = (0.0, 0.0, 0.0),
+        timeout_s: float = 0.1,
+    ) -> None:
         super().__init__(
-            start=start, scale=scale, offset=offset, timeout_s=timeout_s,
+            start=start,
+            scale=scale,
+            offset=offset,
+            timeout_s=timeout_s,
             name=f"serial port {port}",
             hint="check that the device is plugged in and leader.port names it "
-                 "(ls /dev/serial/by-id/ on Linux)",
-        )  # fmt: skip
+            "(ls /dev/serial/by-id/ on Linux)",
+        )
         self.port_name, self.baud = port, baud
         self._port: serial.Serial | None = None  # what serial_for_url returns
         self._buffer = b""
         self._last_seq: int | None = None
 
     def _connect(self) -> None:
-        self._port = serial.serial_for_url(self.port_name, baudrate=self.baud,
-                                           timeout=READ_TIMEOUT_S,
-                                           write_timeout=WRITE_TIMEOUT_S)  # fmt: skip
+        self._port = serial.serial_for_url(
+            self.port_name,
+            baudrate=self.baud,
+            timeout=READ_TIMEOUT_S,
+            write_timeout=WRITE_TIMEOUT_S,
+        )
         self._buffer = b""
 
     def _disconnect(self) -> None:

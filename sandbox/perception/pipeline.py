@@ -290,8 +290,16 @@ def annotated(perception: Perception) -> np.ndarray:
         cv2.circle(image, (x, y), radius, (255, 255, 0), 1, cv2.LINE_AA)
         if len(names):
             name = names[int(np.argmin(np.linalg.norm(centers - d.center, axis=1)))]
-            cv2.putText(image, name, (x - radius, y - radius - 3), cv2.FONT_HERSHEY_SIMPLEX,
-                        0.35, (255, 255, 0), 1, cv2.LINE_AA)  # fmt: skip
+            cv2.putText(
+                image,
+                name,
+                (x - radius, y - radius - 3),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.35,
+                (255, 255, 0),
+                1,
+                cv2.LINE_AA,
+            )
     return image
 
 

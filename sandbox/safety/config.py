@@ -52,18 +52,32 @@ _NON_NEGATIVE = Range(low=0.0)
 #: field that may be None is checked when it is set. `check_adaptation` checks c1 and c2 (also
 #: for per-boundary values) and that `delta_h_min` and `delta_h_max` are finite, in order.
 FIELD_RANGES: dict[str, Range] = {
-    **dict.fromkeys(("proxy_mass", "reference_filter_hz", "alpha1", "alpha2",
-                     "intention_filter_hz", "qp_eps"), _POSITIVE),
     **dict.fromkeys(
-        ("stiffness", "damping", "p_ref", "h_ref", "u_ref1", "u_ref2", "h_ref_hysteresis",
-         "growth_rate", "decay_rate", "learning_gain", "apf_gain", "apf_influence"),
+        ("proxy_mass", "reference_filter_hz", "alpha1", "alpha2", "intention_filter_hz", "qp_eps"),
+        _POSITIVE,
+    ),
+    **dict.fromkeys(
+        (
+            "stiffness",
+            "damping",
+            "p_ref",
+            "h_ref",
+            "u_ref1",
+            "u_ref2",
+            "h_ref_hysteresis",
+            "growth_rate",
+            "decay_rate",
+            "learning_gain",
+            "apf_gain",
+            "apf_influence",
+        ),
         _NON_NEGATIVE,
     ),
     "u_max": _POSITIVE,
     "barrier_mass": _POSITIVE,
     "c1": Range(low=0.0, high=1.0),
     "c2": Range(low=0.0, high=1.0),
-}  # fmt: skip
+}
 
 
 @dataclass(frozen=True)
@@ -199,8 +213,9 @@ class SafetyConfig:
         for name, allowed in FIELD_RANGES.items():
             value = getattr(self, name)
             if value is not None or name not in _OPTIONAL:
-                _check_range(name, value, low=allowed.low, high=allowed.high,
-                             low_open=allowed.low_open)  # fmt: skip
+                _check_range(
+                    name, value, low=allowed.low, high=allowed.high, low_open=allowed.low_open
+                )
         check_adaptation(self.c1, self.c2, self.delta_h_min, self.delta_h_max)
 
     @property
@@ -222,9 +237,13 @@ def field_names() -> tuple[str, ...]:
 
 
 def _check_range(
-    name: str, value: float, *, low: float | None = None, high: float | None = None,
+    name: str,
+    value: float,
+    *,
+    low: float | None = None,
+    high: float | None = None,
     low_open: bool = False,
-) -> None:  # fmt: skip
+) -> None:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise ConfigError(f"{name} must be a finite number, got {value!r}")
     if low is not None and (value <= low if low_open else value < low):

@@ -103,8 +103,10 @@ def detect(
         e2 = tuple(h <= h_ref or (held and h <= h_release) for h, held in pairs)
     else:
         triples = zip(h_tilde, e2_held, h_lowpass, strict=True)
-        e2 = tuple(h <= h_ref or (held and (h <= h_release or low <= h_release))
-                   for h, held, low in triples)  # fmt: skip
+        e2 = tuple(
+            h <= h_ref or (held and (h <= h_release or low <= h_release))
+            for h, held, low in triples
+        )
     e3 = norm2 >= u_ref1 * u_ref1
     if u_effective is not None:
         ex, ey, ez = u_effective
@@ -185,9 +187,14 @@ class IntentionState:
         self.delta_h = [0.0] * n
 
     def update(
-        self, interaction: Sequence[bool], params: AdaptationParams, dt: float, *,
-        adapt: bool = True, room: Sequence[float] | None = None,
-    ) -> None:  # fmt: skip
+        self,
+        interaction: Sequence[bool],
+        params: AdaptationParams,
+        dt: float,
+        *,
+        adapt: bool = True,
+        room: Sequence[float] | None = None,
+    ) -> None:
         """Advance one tick.
 
         Args:

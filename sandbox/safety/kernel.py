@@ -110,9 +110,21 @@ CONFIG_FIELDS: tuple[str, ...] = (
 _METHODS = ("ia-acbf", "cbf", "apf", "none")
 _INTENTION_FILTERS = ("none", "lowpass-hysteresis")
 _RECOVERIES = ("safe", "paper")
-_DOUBLE_FIELDS = ("stiffness", "damping", "reference_filter_hz", "alpha1", "alpha2", "p_ref",
-                  "h_ref", "u_ref1", "u_ref2", "apf_gain", "apf_influence",
-                  "intention_filter_hz", "h_ref_hysteresis")  # fmt: skip
+_DOUBLE_FIELDS = (
+    "stiffness",
+    "damping",
+    "reference_filter_hz",
+    "alpha1",
+    "alpha2",
+    "p_ref",
+    "h_ref",
+    "u_ref1",
+    "u_ref2",
+    "apf_gain",
+    "apf_influence",
+    "intention_filter_hz",
+    "h_ref_hysteresis",
+)
 _ZERO3 = (0.0, 0.0, 0.0)
 _Vec3 = tuple[float, float, float]
 
@@ -187,17 +199,22 @@ class PyKernel:
             raise ValueError(f"method must be one of {', '.join(_METHODS)}, got {method!r}")
         intention_filter = config["intention_filter"]
         if intention_filter not in _INTENTION_FILTERS:
-            raise ValueError(f"intention_filter must be one of {', '.join(_INTENTION_FILTERS)}, "
-                             f"got {intention_filter!r}")  # fmt: skip
+            raise ValueError(
+                f"intention_filter must be one of {', '.join(_INTENTION_FILTERS)}, "
+                f"got {intention_filter!r}"
+            )
         recovery = config["recovery"]
         if recovery not in _RECOVERIES:
-            raise ValueError(f"recovery must be one of {', '.join(_RECOVERIES)}, "
-                             f"got {recovery!r}")  # fmt: skip
+            raise ValueError(f"recovery must be one of {', '.join(_RECOVERIES)}, got {recovery!r}")
         proxy_mass = _as_float(config["proxy_mass"])
         barrier_mass = config["barrier_mass"]
         model_mass = proxy_mass if barrier_mass is None else _as_float(barrier_mass)
-        if not (math.isfinite(proxy_mass) and proxy_mass > 0.0 and math.isfinite(model_mass)
-                and model_mass > 0.0):  # fmt: skip
+        if not (
+            math.isfinite(proxy_mass)
+            and proxy_mass > 0.0
+            and math.isfinite(model_mass)
+            and model_mass > 0.0
+        ):
             raise ValueError("proxy_mass and barrier_mass must be positive numbers")
         u_max = config["u_max"]
         values = {name: _as_float(config[name]) for name in _DOUBLE_FIELDS}
@@ -205,8 +222,9 @@ class PyKernel:
         self._proxy_mass, self._model_mass = proxy_mass, model_mass
         self._stiffness, self._damping = values["stiffness"], values["damping"]
         self._mff = proxy_mass if config["reference_acceleration"] else 0.0  # M_p a_r, eq. (10)
-        self._filter_gain = 1.0 - math.exp(-2.0 * math.pi * values["reference_filter_hz"]
-                                           * self._dt)  # fmt: skip
+        self._filter_gain = 1.0 - math.exp(
+            -2.0 * math.pi * values["reference_filter_hz"] * self._dt
+        )
         self._alpha1, self._alpha2 = values["alpha1"], values["alpha2"]
         self._u_max = None if u_max is None else _as_float(u_max)
         self._fast_path = bool(config["fast_path"])
@@ -224,17 +242,23 @@ class PyKernel:
         """The adaptation parameters of eqs. (18)-(21): `AdaptationParams`' 7 fields, n each."""
         if len(params) != len(AdaptationParams._fields):
             raise TypeError(f"set_params takes 7 arguments, got {len(params)}")
-        values = [tuple(_floats(p, self._n, name))
-                  for p, name in zip(params, AdaptationParams._fields, strict=True)]  # fmt: skip
+        values = [
+            tuple(_floats(p, self._n, name))
+            for p, name in zip(params, AdaptationParams._fields, strict=True)
+        ]
         self._params = AdaptationParams(*values)
         self._pending = None
 
-    def set_centers(self, centers: Sequence, velocities: Sequence, accelerations: Sequence
-                    ) -> None:  # fmt: skip
+    def set_centers(self, centers: Sequence, velocities: Sequence, accelerations: Sequence) -> None:
         """The boundary centres [m], their velocities [m/s] and accelerations [m/s^2]."""
-        rows = [_rows3(value, self._n, name) for value, name in (
-            (centers, "centers"), (velocities, "velocities"),
-            (accelerations, "accelerations"))]  # fmt: skip
+        rows = [
+            _rows3(value, self._n, name)
+            for value, name in (
+                (centers, "centers"),
+                (velocities, "velocities"),
+                (accelerations, "accelerations"),
+            )
+        ]
         self._centers, self._center_velocities, self._center_accelerations = rows
         self._pending = None
 
@@ -276,16 +300,23 @@ class PyKernel:
     def intention(self) -> tuple[tuple, tuple, tuple, tuple, tuple]:
         """The `IntentionState` as (growing, c0, t, confidence, delta_h), n values each."""
         s = self._intention
-        return (tuple(s.growing), tuple(s.c0), tuple(s.t), tuple(s.confidence),
-                tuple(s.delta_h))  # fmt: skip
+        return (tuple(s.growing), tuple(s.c0), tuple(s.t), tuple(s.confidence), tuple(s.delta_h))
 
-    def set_intention(self, growing: Sequence, c0: Sequence[float], t: Sequence[float],
-                      confidence: Sequence[float], delta_h: Sequence[float]) -> None:  # fmt: skip
+    def set_intention(
+        self,
+        growing: Sequence,
+        c0: Sequence[float],
+        t: Sequence[float],
+        confidence: Sequence[float],
+        delta_h: Sequence[float],
+    ) -> None:
         """Overwrite the `IntentionState`, n values each."""
         n = self._n
         flags = [g != 0.0 for g in _floats(growing, n, "growing")]
-        values = [_floats(x, n, name) for x, name in (
-            (c0, "c0"), (t, "t"), (confidence, "confidence"), (delta_h, "delta_h"))]  # fmt: skip
+        values = [
+            _floats(x, n, name)
+            for x, name in ((c0, "c0"), (t, "t"), (confidence, "confidence"), (delta_h, "delta_h"))
+        ]
         s = self._intention
         s.growing = flags
         s.c0, s.t, s.confidence, s.delta_h = values
@@ -337,13 +368,16 @@ class PyKernel:
         return tuple(self._radii())
 
     def _radii(self) -> list[float]:
-        return [r0 + m - dh for r0, m, dh in zip(self._r0, self._margins,
-                                                 self._intention.delta_h, strict=True)]  # fmt: skip
+        return [
+            r0 + m - dh
+            for r0, m, dh in zip(self._r0, self._margins, self._intention.delta_h, strict=True)
+        ]
 
     # -- the tick --------------------------------------------------------------------------
 
-    def step(self, p_reference: Sequence[float], p_follower: Sequence[float] | None = None
-             ) -> tuple | None:  # fmt: skip
+    def step(
+        self, p_reference: Sequence[float], p_follower: Sequence[float] | None = None
+    ) -> tuple | None:
         """One tick up to the safe input, then `finish`'s part when no solver is needed.
 
         The reference filter, the nominal input (eq. 10), the barrier rows, and the safe input
@@ -375,10 +409,17 @@ class PyKernel:
         delta_h = tuple(self._intention.delta_h)
         radii = self._radii()
         rows = barrier_rows(
-            self._p, self._v, self._centers, self._center_velocities,
-            self._center_accelerations, radii, mass=self._model_mass, alpha1=self._alpha1,
-            alpha2=self._alpha2, dt=self._dt,
-        )  # fmt: skip
+            self._p,
+            self._v,
+            self._centers,
+            self._center_velocities,
+            self._center_accelerations,
+            radii,
+            mass=self._model_mass,
+            alpha1=self._alpha1,
+            alpha2=self._alpha2,
+            dt=self._dt,
+        )
         tick = _Tick(u_no, rows, radii, delta_h, follower)
         method, on = self._method, self._enabled
         if method in ("ia-acbf", "cbf"):
@@ -388,8 +429,9 @@ class PyKernel:
                 else:
                     A = [a for a, e in zip(rows.A, on, strict=True) if e]
                     b = [bi for bi, e in zip(rows.b, on, strict=True) if e]
-                solution = solve_without_osqp(u_no, A, b, u_max=self._u_max,
-                                              fast_path=self._fast_path)  # fmt: skip
+                solution = solve_without_osqp(
+                    u_no, A, b, u_max=self._u_max, fast_path=self._fast_path
+                )
                 if solution is not None:
                     return self._finish(tick, solution.u, solution.path, True)
             self._pending = tick  # OSQP or the braking fallback: the caller's
@@ -398,8 +440,9 @@ class PyKernel:
             force = repulsion(
                 [h for h, e in zip(rows.h_tilde, on, strict=True) if e],
                 [n for n, e in zip(rows.normal, on, strict=True) if e],
-                gain=self._apf_gain, influence=self._apf_influence,
-            )  # fmt: skip
+                gain=self._apf_gain,
+                influence=self._apf_influence,
+            )
             u_p = (u_no[0] + force[0], u_no[1] + force[1], u_no[2] + force[2])
             return self._finish(tick, u_p, "free", True)
         return self._finish(tick, u_no, "free", True)  # none
@@ -449,8 +492,7 @@ class PyKernel:
         self._v_ref = (nvx, nvy, nvz)
         return self._v_ref, self._a_ref
 
-    def _finish(self, tick: _Tick, u_p: Sequence[float], solve_path: str, qp_ok: bool
-                ) -> tuple:  # fmt: skip
+    def _finish(self, tick: _Tick, u_p: Sequence[float], solve_path: str, qp_ok: bool) -> tuple:
         """Integration (eq. 9), Events 1-4 at the new state (eqs. 14-17), confidence and
         Delta h (eqs. 18-21), and the result tuple."""
         self._pending = None
@@ -466,28 +508,46 @@ class PyKernel:
             dx, dy, dz = px - cx, py - cy, pz - cz  # products, not ** 2 (libm pow: 1 ulp off)
             h_new.append(math.sqrt(dx * dx + dy * dy + dz * dz) - r)
         g = self._event_gain  # filters updated every tick, so that a switch finds them settled
-        u_no_f, u_p_f = self._u_lowpass = (lowpass3(self._u_lowpass[0], u_no, g),
-                                           lowpass3(self._u_lowpass[1], u_safe, g))  # fmt: skip
+        u_no_f, u_p_f = self._u_lowpass = (
+            lowpass3(self._u_lowpass[0], u_no, g),
+            lowpass3(self._u_lowpass[1], u_safe, g),
+        )
         h_low = self._h_lowpass
         h_low = self._h_lowpass = (
-            list(h_new) if h_low is None
+            list(h_new)
+            if h_low is None
             else [y + g * (h - y) for y, h in zip(h_low, h_new, strict=True)]
-        )  # fmt: skip
+        )
         if self._filtered_events:  # Events 3-4 below the tremor band (Event 3 also on this
             # tick's u_no: it ends with the operator's pull, not a filter lag later), Event 2
             # with hysteresis, released when h~ and h~ low-passed are both past it
             events = detect(
-                p_proxy=self._p, p_follower=tick.p_follower, h_tilde=h_new, u_nominal=u_no_f,
-                u_safe=u_p_f, p_ref=self._p_ref, h_ref=self._h_ref, u_ref1=self._u_ref1,
-                u_ref2=self._u_ref2, e2_held=self._e2, h_release=self._h_release,
-                u_effective=u_no, h_lowpass=h_low,
-            )  # fmt: skip
+                p_proxy=self._p,
+                p_follower=tick.p_follower,
+                h_tilde=h_new,
+                u_nominal=u_no_f,
+                u_safe=u_p_f,
+                p_ref=self._p_ref,
+                h_ref=self._h_ref,
+                u_ref1=self._u_ref1,
+                u_ref2=self._u_ref2,
+                e2_held=self._e2,
+                h_release=self._h_release,
+                u_effective=u_no,
+                h_lowpass=h_low,
+            )
         else:  # the paper's eqs. (14)-(17)
             events = detect(
-                p_proxy=self._p, p_follower=tick.p_follower, h_tilde=h_new, u_nominal=u_no,
-                u_safe=u_safe, p_ref=self._p_ref, h_ref=self._h_ref, u_ref1=self._u_ref1,
+                p_proxy=self._p,
+                p_follower=tick.p_follower,
+                h_tilde=h_new,
+                u_nominal=u_no,
+                u_safe=u_safe,
+                p_ref=self._p_ref,
+                h_ref=self._h_ref,
+                u_ref1=self._u_ref1,
                 u_ref2=self._u_ref2,
-            )  # fmt: skip
+            )
         self._e2 = list(events.e2)
         interaction = events.interaction
         if self._filtered_events:  # ours: and the operator's reference inside the boundary
@@ -495,7 +555,7 @@ class PyKernel:
             interaction = tuple(
                 i and (rx - cx) * (rx - cx) + (ry - cy) * (ry - cy) + (rz - cz) * (rz - cz) < r * r
                 for i, (cx, cy, cz), r in zip(interaction, self._centers, tick.radii, strict=True)
-            )  # fmt: skip
+            )
         if not all(self._enabled):  # a disabled boundary is never interacted with
             interaction = tuple(i and e for i, e in zip(interaction, self._enabled, strict=True))
         room = None  # recovery `safe`: how far each boundary may grow back this tick [m]
@@ -510,10 +570,22 @@ class PyKernel:
         state.update(interaction, self._params, dt, adapt=self._method == "ia-acbf", room=room)
         delta_h = tuple(state.delta_h)
         if delta_h != tick.delta_h:  # report h~ with the boundary as it now is
-            h_new = [h + new - old for h, new, old in zip(h_new, delta_h, tick.delta_h,
-                                                          strict=True)]  # fmt: skip
-        return (u_no, u_safe, self._p, self._v, tuple(h_new), tuple(state.confidence),
-                delta_h, interaction, *events, qp_ok, solve_path)  # fmt: skip
+            h_new = [
+                h + new - old for h, new, old in zip(h_new, delta_h, tick.delta_h, strict=True)
+            ]
+        return (
+            u_no,
+            u_safe,
+            self._p,
+            self._v,
+            tuple(h_new),
+            tuple(state.confidence),
+            delta_h,
+            interaction,
+            *events,
+            qp_ok,
+            solve_path,
+        )
 
 
 def _as_float(x: object) -> float:
@@ -565,8 +637,10 @@ def _rows3(value: object, n: int, what: str) -> list[tuple[float, float, float]]
 
 
 _kernel = optional_extension("sandbox.safety._kernel")
-if _kernel is not None and (getattr(_kernel, "RESULT_FIELDS", None) != RESULT_FIELDS
-                            or getattr(_kernel, "CONFIG_FIELDS", None) != CONFIG_FIELDS):  # fmt: skip
+if _kernel is not None and (
+    getattr(_kernel, "RESULT_FIELDS", None) != RESULT_FIELDS
+    or getattr(_kernel, "CONFIG_FIELDS", None) != CONFIG_FIELDS
+):
     raise ImportError(
         "sandbox.safety._kernel was built from another version of _kernel.c (its "
         "RESULT_FIELDS or CONFIG_FIELDS differ): rebuild it (pip install ., or python setup.py "

@@ -141,15 +141,33 @@ class StepResult:
     solve_path = _Field()
 
     def __init__(
-        self, *, u_nominal: tuple, u_safe: tuple, position: tuple, velocity: tuple,
-        h_tilde: tuple, confidence: tuple, delta_h: tuple, interaction: tuple, events: Events,
-        qp_ok: bool, solve_path: SolvePath,
-    ) -> None:  # fmt: skip
+        self,
+        *,
+        u_nominal: tuple,
+        u_safe: tuple,
+        position: tuple,
+        velocity: tuple,
+        h_tilde: tuple,
+        confidence: tuple,
+        delta_h: tuple,
+        interaction: tuple,
+        events: Events,
+        qp_ok: bool,
+        solve_path: SolvePath,
+    ) -> None:
         items = dict(
-            u_nominal=u_nominal, u_safe=u_safe, position=position, velocity=velocity,
-            h_tilde=h_tilde, confidence=confidence, delta_h=delta_h, interaction=interaction,
-            qp_ok=qp_ok, solve_path=solve_path, **events._asdict(),
-        )  # fmt: skip
+            u_nominal=u_nominal,
+            u_safe=u_safe,
+            position=position,
+            velocity=velocity,
+            h_tilde=h_tilde,
+            confidence=confidence,
+            delta_h=delta_h,
+            interaction=interaction,
+            qp_ok=qp_ok,
+            solve_path=solve_path,
+            **events._asdict(),
+        )
         self._raw = tuple(items[name] for name in RESULT_FIELDS)
         self.events = events
 
@@ -242,8 +260,12 @@ class SafetyLayer:
         params = _adaptation_params(config, self.boundaries)
         solver_keys = ("u_max", "qp_eps", "fast_path")
         if previous is None or any(getattr(previous, k) != getattr(config, k) for k in solver_keys):
-            self.qp = SafetyQP(len(self.boundaries), u_max=config.u_max, eps=config.qp_eps,
-                               fast_path=config.fast_path)  # fmt: skip
+            self.qp = SafetyQP(
+                len(self.boundaries),
+                u_max=config.u_max,
+                eps=config.qp_eps,
+                fast_path=config.fast_path,
+            )
         self._kernel.configure(**{name: getattr(config, name) for name in CONFIG_FIELDS})
         self._kernel.set_params(*params)
         self.params = params
@@ -273,8 +295,9 @@ class SafetyLayer:
         intention filter's."""
         self._kernel.reset(_vec3(position, "position"))
 
-    def set_state(self, position: np.ndarray | Sequence[float],
-                  velocity: np.ndarray | Sequence[float]) -> None:  # fmt: skip
+    def set_state(
+        self, position: np.ndarray | Sequence[float], velocity: np.ndarray | Sequence[float]
+    ) -> None:
         """Overwrite the state the barrier acts on (the `direct` framework: the robot's own)."""
         self._kernel.set_state(_vec3(position, "position"), _vec3(velocity, "velocity"))
 
@@ -407,9 +430,10 @@ class SafetyLayer:
     # -- the tick --------------------------------------------------------------------------
 
     def step(
-        self, p_reference: np.ndarray | Sequence[float],
+        self,
+        p_reference: np.ndarray | Sequence[float],
         p_follower: np.ndarray | Sequence[float] | None = None,
-    ) -> StepResult:  # fmt: skip
+    ) -> StepResult:
         """Advance the safety layer one tick.
 
         Args:
@@ -481,8 +505,12 @@ def _adaptation_params(config: SafetyConfig, boundaries: Sequence[Boundary]) -> 
                 value = boundary.radius
             values[name].append(float(value))
         try:
-            check_adaptation(values["c1"][-1], values["c2"][-1], values["delta_h_min"][-1],
-                             values["delta_h_max"][-1])  # fmt: skip
+            check_adaptation(
+                values["c1"][-1],
+                values["c2"][-1],
+                values["delta_h_min"][-1],
+                values["delta_h_max"][-1],
+            )
         except ConfigError as e:
             raise ConfigError(f"boundary {boundary.name!r}: {e}") from e
     return AdaptationParams(**{k: tuple(v) for k, v in values.items()})

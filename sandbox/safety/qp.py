@@ -75,9 +75,11 @@ def _dot(a: Sequence[float], b: Sequence[float]) -> float:
 
 
 def _feasible(
-    u: Sequence[float], A: Sequence[Sequence[float]], b: Sequence[float],
+    u: Sequence[float],
+    A: Sequence[Sequence[float]],
+    b: Sequence[float],
     tol: float = _FEASIBILITY_TOL,
-) -> bool:  # fmt: skip
+) -> bool:
     ux, uy, uz = u
     for (ax, ay, az), bi in zip(A, b, strict=True):
         if ax * ux + ay * uy + az * uz - bi < -tol:
@@ -285,9 +287,13 @@ def solve_active_set(
 
 
 def solve_without_osqp(
-    u_nominal: Sequence[float], A: Sequence[Sequence[float]], b: Sequence[float], *,
-    u_max: float | None, fast_path: bool,
-) -> QPSolution | None:  # fmt: skip
+    u_nominal: Sequence[float],
+    A: Sequence[Sequence[float]],
+    b: Sequence[float],
+    *,
+    u_max: float | None,
+    fast_path: bool,
+) -> QPSolution | None:
     """Ways 1 to 3 of the module docstring: u_no when it is safe, the closed form, the
     active set.
 
@@ -358,16 +364,28 @@ class SafetyQP:
             self._solver = osqp.OSQP()
             self._solver.setup(
                 sp.csc_matrix((np.ones(3), np.arange(3), np.arange(4)), shape=(3, 3)),  # P = I
-                np.zeros(3), A0, self._lower, self._upper,
-                eps_abs=eps, eps_rel=eps, polishing=True, warm_starting=True, verbose=False,
+                np.zeros(3),
+                A0,
+                self._lower,
+                self._upper,
+                eps_abs=eps,
+                eps_rel=eps,
+                polishing=True,
+                warm_starting=True,
+                verbose=False,
                 max_iter=10000,
-            )  # fmt: skip
+            )
         self.osqp_calls = 0
 
     def solve(
-        self, u_nominal: Sequence[float], A: Sequence[Sequence[float]], b: Sequence[float],
-        enabled: Sequence[bool] | None = None, *, force_osqp: bool = False,
-    ) -> QPSolution:  # fmt: skip
+        self,
+        u_nominal: Sequence[float],
+        A: Sequence[Sequence[float]],
+        b: Sequence[float],
+        enabled: Sequence[bool] | None = None,
+        *,
+        force_osqp: bool = False,
+    ) -> QPSolution:
         """Solve the QP for one tick.
 
         Args:
@@ -397,9 +415,12 @@ class SafetyQP:
         return self._solve_osqp(u_nominal, A, b, enabled)
 
     def _solve_osqp(
-        self, u_nominal: Sequence[float], A: Sequence[Sequence[float]], b: Sequence[float],
+        self,
+        u_nominal: Sequence[float],
+        A: Sequence[Sequence[float]],
+        b: Sequence[float],
         enabled: Sequence[bool] | None,
-    ) -> QPSolution:  # fmt: skip
+    ) -> QPSolution:
         u_no = np.array(u_nominal, dtype=float)
         if self._solver is None:  # no rows: only the box, if any
             u = u_no if self.u_max is None else np.clip(u_no, -self.u_max, self.u_max)

@@ -189,9 +189,7 @@ class Key:
     @property
     def null_is_absent(self) -> bool:
         """`key: null` is the same as leaving the key out: optional mappings and lists."""
-        return not self.required and isinstance(
-            self.value, Section | Items | Variant | Safety
-        )  # fmt: skip
+        return not self.required and isinstance(self.value, Section | Items | Variant | Safety)
 
     @property
     def unit(self) -> str:
@@ -230,9 +228,14 @@ def key(
     if required is None:
         required = default is MISSING and default_factory is MISSING
     definition = Key(
-        value=value, doc=doc, required=required, only_for=dict(only_for or {}),
-        only_with=only_with, default_for=dict(default_for or {}), discriminator=discriminator,
-    )  # fmt: skip
+        value=value,
+        doc=doc,
+        required=required,
+        only_for=dict(only_for or {}),
+        only_with=only_with,
+        default_for=dict(default_for or {}),
+        discriminator=discriminator,
+    )
     return dataclasses.field(
         default=default, default_factory=default_factory, metadata={_KEY: definition}
     )
@@ -344,11 +347,16 @@ def layout_of(spec: type) -> Layout:
     rules = []
     for name, k in keys.items():
         own = k.only_for.get(by) if by is not None else None
-        rules.append(Rule(
-            name=name, key=k, owner=spec, only_for=k.only_for,
-            required=k.required and own is None,
-            required_for=own if k.required and own is not None else (),
-        ))  # fmt: skip
+        rules.append(
+            Rule(
+                name=name,
+                key=k,
+                owner=spec,
+                only_for=k.only_for,
+                required=k.required and own is None,
+                required_for=own if k.required and own is not None else (),
+            )
+        )
     specs: dict[str | None, type] = {kind: spec for kind in kinds} or {None: spec}
     return Layout(rules=tuple(rules), by=by, kinds=kinds, specs=specs)
 
@@ -383,10 +391,16 @@ def variant_layout(variant: Variant) -> Layout:
         if owners != kinds:
             only_for[variant.by] = owners
         needed = tuple(kind for kind in owners if per_kind[kind][name].required)
-        rules.append(Rule(
-            name=name, key=k, owner=base if name in shared else specs[first], only_for=only_for,
-            required=needed == kinds, required_for=needed if needed != kinds else (),
-        ))  # fmt: skip
+        rules.append(
+            Rule(
+                name=name,
+                key=k,
+                owner=base if name in shared else specs[first],
+                only_for=only_for,
+                required=needed == kinds,
+                required_for=needed if needed != kinds else (),
+            )
+        )
     by_kind: dict[str | None, type] = {kind: spec for kind, spec in specs.items()}
     return Layout(rules=tuple(rules), by=variant.by, kinds=kinds, specs=by_kind)
 

@@ -110,9 +110,10 @@ class PandaFollowerSpec(FollowerSpec):
         Section(Payload), default=None, doc="Unmodelled swinging payload hung from the hand"
     )
     gripper_yaw_deg: float = key(
-        Number(unit="deg", low=-180.0, high=180.0), default=0.0,
+        Number(unit="deg", low=-180.0, high=180.0),
+        default=0.0,
         doc="Turn of the downward gripper about world z; 0 opens the fingers along world y",
-    )  # fmt: skip
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -121,21 +122,25 @@ class Point2DFollowerSpec(FollowerSpec):
 
     planar: ClassVar[bool] = True
     mass_error: float = key(
-        Number(unit="kg", low=-1.0, low_open=True), default=0.0,
+        Number(unit="kg", low=-1.0, low_open=True),
+        default=0.0,
         doc="Delta m added to the nominal mass 1",
-    )  # fmt: skip
+    )
     disturbance: Disturbance | None = key(
-        Section(Disturbance), default=None,
+        Section(Disturbance),
+        default=None,
         doc="External force f_ext = amplitude * sin(omega * t) on each axis",
-    )  # fmt: skip
+    )
     stiffness: float = key(
-        positive("N/m"), default=2500.0,
+        positive("N/m"),
+        default=2500.0,
         doc="K_f of the PD that tracks the proxy (nominal mass 1 kg); 2500: 50 rad/s",
-    )  # fmt: skip
+    )
     damping: float = key(
-        non_negative("N s/m"), default=100.0,
+        non_negative("N s/m"),
+        default=100.0,
         doc="D_f of the PD that tracks the proxy; 100: critical damping with 2500 N/m",
-    )  # fmt: skip
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -154,33 +159,40 @@ class FrankaFollowerSpec(FollowerSpec):
     sent to the arm, and lie below Franka's own (1.7 m/s, 13 m/s^2)."""
 
     host: str = key(
-        Text(), default="127.0.0.1",
+        Text(),
+        default="127.0.0.1",
         doc="The arm's address (its FCI); the default 127.0.0.1 is a local franky-sim",
-    )  # fmt: skip
+    )
     workspace_low: np.ndarray = key(
-        Vector(), default_factory=lambda: frozen([0.2, -0.5, 0.05]),
+        Vector(),
+        default_factory=lambda: frozen([0.2, -0.5, 0.05]),
         doc="Low corner of the box the tool point is kept in, arm base frame",
-    )  # fmt: skip
+    )
     workspace_high: np.ndarray = key(
-        Vector(), default_factory=lambda: frozen([0.8, 0.5, 0.8]),
+        Vector(),
+        default_factory=lambda: frozen([0.8, 0.5, 0.8]),
         doc="High corner of the box the tool point is kept in, arm base frame",
-    )  # fmt: skip
+    )
     max_speed: float = key(
-        Number(unit="m/s", low=0.0, low_open=True, high=1.0), default=0.5,
+        Number(unit="m/s", low=0.0, low_open=True, high=1.0),
+        default=0.5,
         doc="Largest tool-point speed sent to the arm",
-    )  # fmt: skip
+    )
     max_acceleration: float = key(
-        Number(unit="m/s^2", low=0.0, low_open=True, high=8.0), default=4.0,
+        Number(unit="m/s^2", low=0.0, low_open=True, high=8.0),
+        default=4.0,
         doc="Largest change of the sent tool-point velocity per second",
-    )  # fmt: skip
+    )
     gain: float = key(
-        Number(unit="1/s", low=0.0, low_open=True, high=80.0), default=40.0,
+        Number(unit="1/s", low=0.0, low_open=True, high=80.0),
+        default=40.0,
         doc="Position feedback of the velocity sent: v = v_proxy + gain (p_proxy - p_f)",
-    )  # fmt: skip
+    )
     auto_recover: bool = key(
-        Flag(), default=False,
+        Flag(),
+        default=False,
         doc="Headless runs: recover from the arm's reflex and go on, instead of ending the run",
-    )  # fmt: skip
+    )
 
 
 #: robot -> its follower spec; the `robot` key's allowed values.
@@ -226,14 +238,16 @@ class OperatorSpec:
         non_negative("mm"), default=0.0, doc="RMS per axis of band-limited tremor"
     )
     tremor_hz: float = key(
-        positive("Hz"), default=9.0,
+        positive("Hz"),
+        default=9.0,
         doc="Centre of the tremor band (8-12 Hz is typical); below half the tick rate",
-    )  # fmt: skip
+    )
     latency_s: float = key(non_negative("s"), default=0.0, doc="The reference arrives this late")
     speed_scale: float = key(
-        positive(), default=1.0,
+        positive(),
+        default=1.0,
         doc="Scripted leaders: waypoint and gripper times divided by this",
-    )  # fmt: skip
+    )
     seed: int = key(Integer(low=0), default=0, doc="The tremor's random stream")
 
     @property
@@ -254,14 +268,16 @@ class LeaderSpec:
         WAYPOINTS, default=(), doc="Optional; the first waypoint is where the run starts"
     )
     feedback_scale: float = key(
-        non_negative(), default=1.0,
+        non_negative(),
+        default=1.0,
         doc="Haptic force [N] per newton the safety layer takes away; 0: off",
-    )  # fmt: skip
+    )
     feedback_limit: float = key(positive("N"), default=5.0, doc="Largest haptic force")
     operator: OperatorSpec = key(
-        Section(OperatorSpec), default_factory=OperatorSpec,
+        Section(OperatorSpec),
+        default_factory=OperatorSpec,
         doc="What a human hand adds to the reference: tremor, latency, speed",
-    )  # fmt: skip
+    )
 
     @functools.cached_property
     def times(self) -> np.ndarray:
@@ -283,9 +299,11 @@ class ScriptedLeaderSpec(LeaderSpec):
         WAYPOINTS, doc="The path: piecewise-linear in time, held after the last waypoint"
     )
     gripper: tuple[GripperEvent, ...] = key(
-        Items(GripperEvent, times="t"), default=(), only_for={"robot": ("panda", "franka")},
+        Items(GripperEvent, times="t"),
+        default=(),
+        only_for={"robot": ("panda", "franka")},
         doc="Gripper events, in time order",
-    )  # fmt: skip
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -325,9 +343,10 @@ class HaptionLeaderSpec(DeviceLeaderSpec):
 
     kind: str = field(default="haption", init=False)
     library: str | None = key(
-        Text(), default=None,
+        Text(),
+        default=None,
         doc="The VirtuoseAPI shared library; absent: $SANDBOX_VIRTUOSE_LIB",
-    )  # fmt: skip
+    )
     address: str = key(
         Text(), default="127.0.0.1#53210", doc="The controller, ip#port as virtOpen takes it"
     )
@@ -360,19 +379,24 @@ class PickPlaceLeaderSpec(LeaderSpec):
 
     kind: str = field(default="pick_and_place", init=False)
     moves: tuple[MoveSpec, ...] = key(
-        Items(MoveSpec, non_empty=True), only_for={"robot": ("panda",)},
+        Items(MoveSpec, non_empty=True),
+        only_for={"robot": ("panda",)},
         doc="The moves, in order",
-    )  # fmt: skip
+    )
 
 
 #: kind -> its leader spec; the `leader.kind` key's allowed values.
 LEADER_SPECS: dict[str, type[LeaderSpec]] = {
     spec.kind: spec
     for spec in (
-        ScriptedLeaderSpec, GizmoLeaderSpec, SerialLeaderSpec, HaptionLeaderSpec,
-        ReplayLeaderSpec, PickPlaceLeaderSpec,
+        ScriptedLeaderSpec,
+        GizmoLeaderSpec,
+        SerialLeaderSpec,
+        HaptionLeaderSpec,
+        ReplayLeaderSpec,
+        PickPlaceLeaderSpec,
     )
-}  # fmt: skip
+}
 LEADER_KINDS: tuple[str, ...] = tuple(LEADER_SPECS)
 DEVICE_KINDS: tuple[str, ...] = tuple(
     kind for kind, spec in LEADER_SPECS.items() if issubclass(spec, DeviceLeaderSpec)
@@ -399,42 +423,54 @@ class ObjectSpec:
     name: str = key(Text(), doc="Unique name (--set objects.NAME.KEY=VALUE)")
     shape: Shape = key(Choice(SHAPES), discriminator=True, doc="Geometry")
     size: np.ndarray | None = key(
-        Vector(unit="m", low=0.0, low_open=True), default=None, required=True,
-        only_for={"shape": ("box",)}, doc="Full extents of a box",
-    )  # fmt: skip
+        Vector(unit="m", low=0.0, low_open=True),
+        default=None,
+        required=True,
+        only_for={"shape": ("box",)},
+        doc="Full extents of a box",
+    )
     radius: float | None = key(
-        positive("m"), default=None, required=True, only_for={"shape": ("sphere",)},
+        positive("m"),
+        default=None,
+        required=True,
+        only_for={"shape": ("sphere",)},
         doc="Radius of a sphere",
-    )  # fmt: skip
+    )
     position: np.ndarray = key(POINT, doc="Centre, world frame; a ball on the ground has z = r")
     color: tuple[float, float, float] = key(
         Color(), default=(0.5, 0.5, 0.5), doc="A CSS colour name or [r, g, b] in 0..1"
     )
     role: Role = key(
-        Choice(ROLES), default="obstacle",
+        Choice(ROLES),
+        default="obstacle",
         doc="For judging and display only, never seen by the safety layer",
-    )  # fmt: skip
+    )
     boundary_radius: float | None = key(
-        Number(unit="m", low=0.0, low_open=True, nullable=True), default=None,
+        Number(unit="m", low=0.0, low_open=True, nullable=True),
+        default=None,
         doc="Initial radius r0 of the object's safety sphere; null: no safety boundary",
-    )  # fmt: skip
+    )
     movable: bool = key(
-        Flag(), default=False, default_for={"sphere": True},
+        Flag(),
+        default=False,
+        default_for={"sphere": True},
         only_for={"shape": ("box", "sphere")},
         doc="Can be grasped and pushed; default: true for spheres, false for boxes",
-    )  # fmt: skip
+    )
     mass: float = key(positive("kg"), default=0.05, doc="Mass of a movable object")
     adaptation: dict[str, float | None] = key(
-        Adaptation(), default_factory=dict,
+        Adaptation(),
+        default_factory=dict,
         only_with=("boundary_radius", "objects with a safety boundary"),
         doc="This boundary's own intention and adaptation parameters (safety keys)",
-    )  # fmt: skip
+    )
     waypoints: tuple[ObjectWaypoint, ...] = key(
-        Items(ObjectWaypoint, non_empty=True, times="t"), default=(),
+        Items(ObjectWaypoint, non_empty=True, times="t"),
+        default=(),
         only_for={"shape": ("box", "sphere"), "robot": ("panda",)},
         doc="A moving obstacle: from `position` at t = 0 its centre goes through these, "
         "piecewise-linear in time, held after the last; it needs movable: false",
-    )  # fmt: skip
+    )
 
     def __post_init__(self) -> None:
         if self.waypoints and not self.waypoints[0].t > 0.0:
@@ -464,15 +500,17 @@ class CameraSpec:
         Vector(), default_factory=lambda: frozen([1.0, 0.0, 0.8]), doc="Camera position"
     )
     target: np.ndarray = key(
-        Vector(), default_factory=lambda: frozen([0.45, 0.0, 0.0]),
+        Vector(),
+        default_factory=lambda: frozen([0.45, 0.0, 0.0]),
         doc="The point the camera looks at; not its position",
-    )  # fmt: skip
+    )
     width: int = key(Integer(unit="px", low=0, low_open=True), default=320, doc="Image width")
     height: int = key(Integer(unit="px", low=0, low_open=True), default=240, doc="Image height")
     fov_deg: float = key(
-        Number(unit="deg", low=0.0, high=180.0, low_open=True, high_open=True), default=60.0,
+        Number(unit="deg", low=0.0, high=180.0, low_open=True, high_open=True),
+        default=60.0,
         doc="Vertical field of view",
-    )  # fmt: skip
+    )
     rate_hz: float = key(positive("Hz"), default=15.0, doc="Frames per second")
 
     def __post_init__(self) -> None:
@@ -488,9 +526,10 @@ class PerceptionSpec:
     """Where the safety boundaries' centres come from."""
 
     source: PerceptionSource = key(
-        Choice(PERCEPTION_SOURCES), default="ground_truth",
+        Choice(PERCEPTION_SOURCES),
+        default="ground_truth",
         doc="ground_truth: the objects' true positions; camera: the simulated camera's detections",
-    )  # fmt: skip
+    )
     camera: CameraSpec = key(Section(CameraSpec), default_factory=CameraSpec, doc="The camera")
 
 
@@ -500,21 +539,30 @@ class TaskSpec:
 
     kind: TaskKind = key(Choice(TASK_KINDS), discriminator=True, doc="The task")
     goal: np.ndarray | None = key(
-        POINT, default=None, required=True, only_for={"kind": ("reach_goal",)},
+        POINT,
+        default=None,
+        required=True,
+        only_for={"kind": ("reach_goal",)},
         doc="The tool point must end within tolerance of it",
-    )  # fmt: skip
+    )
     tolerance: float = key(
-        positive("m"), default=0.01, only_for={"kind": ("reach_goal",)},
+        positive("m"),
+        default=0.01,
+        only_for={"kind": ("reach_goal",)},
         doc="Largest final distance of the tool point from the goal",
-    )  # fmt: skip
+    )
     axis: Axis = key(
-        Choice(AXES), default="y", only_for={"kind": ("sort_halves",)},
+        Choice(AXES),
+        default="y",
+        only_for={"kind": ("sort_halves",)},
         doc="The axis across which the workspace is split",
-    )  # fmt: skip
+    )
     split: float = key(
-        Number(unit="m"), default=0.0, only_for={"kind": ("sort_halves",)},
+        Number(unit="m"),
+        default=0.0,
+        only_for={"kind": ("sort_halves",)},
         doc="Where the workspace is split along the axis; each side must end up one colour",
-    )  # fmt: skip
+    )
 
 
 # --- the scene -----------------------------------------------------------------------------
@@ -532,21 +580,24 @@ class Scene:
     name: str = key(Text(), doc="Name of the scene (out/NAME of a run)")
     description: str = key(Text(allow_empty=True), default="", doc="What the scene shows")
     robot: str = key(
-        Choice(ROBOTS), default="panda",
+        Choice(ROBOTS),
+        default="panda",
         doc="panda: the PyBullet Franka Panda; point2d: the 2-D double integrator (Sim 1); "
         "point3d: a 3-D tool point (Sims 2-3 as the paper gives them); franka: a Franka arm "
         "over libfranka's network protocol (follower.host)",
-    )  # fmt: skip
+    )
     rate_hz: float = key(positive("Hz"), default=500.0, doc="Safety and follower rate")
     duration_s: float = key(positive("s"), default=8.0, doc="Length of a headless run")
     safety: SafetyConfig = key(
-        Safety(), default_factory=SafetyConfig,
+        Safety(),
+        default_factory=SafetyConfig,
         doc="The safety layer's parameters (SafetyConfig); every key optional",
-    )  # fmt: skip
+    )
     follower: FollowerSpec = key(
-        Variant(FOLLOWER_SPECS, by="robot"), default_factory=PandaFollowerSpec,
+        Variant(FOLLOWER_SPECS, by="robot"),
+        default_factory=PandaFollowerSpec,
         doc="The robot's own parameters; the keys depend on the robot",
-    )  # fmt: skip
+    )
     leader: LeaderSpec = key(
         Variant(LEADER_SPECS, by="kind"), doc="What drives the reference; the keys depend on kind"
     )
@@ -554,9 +605,10 @@ class Scene:
         Items(ObjectSpec, unique="name"), default=(), doc="Objects on the table"
     )
     perception: PerceptionSpec = key(
-        Section(PerceptionSpec), default_factory=PerceptionSpec,
+        Section(PerceptionSpec),
+        default_factory=PerceptionSpec,
         doc="Where the boundaries' centres come from",
-    )  # fmt: skip
+    )
     task: TaskSpec | None = key(
         Section(TaskSpec), default=None, doc="What the run is judged by at its end"
     )

@@ -70,8 +70,10 @@ def _expand(data: Mapping[str, Any], segments: list[str], at: At) -> list[list[s
         else:
             node = None
     if not isinstance(node, list) or not node:
-        at.fail(f"* stands for every item of a list, but {'.'.join(segments[:star])} is "
-                f"{'an empty list' if node == [] else found(node)}")  # fmt: skip
+        at.fail(
+            f"* stands for every item of a list, but {'.'.join(segments[:star])} is "
+            f"{'an empty list' if node == [] else found(node)}"
+        )
     return [
         concrete
         for i in range(len(node))

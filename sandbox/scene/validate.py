@@ -212,9 +212,15 @@ def _value(kind: Value, at: At, value: object, context: Context) -> Any:
 
 def _check_number(kind: Number, at: At, value: object, context: Context) -> float | None:
     return _number(
-        at, value, unit=kind.unit, low=kind.low, high=kind.high, low_open=kind.low_open,
-        high_open=kind.high_open, nullable=kind.nullable,
-    )  # fmt: skip
+        at,
+        value,
+        unit=kind.unit,
+        low=kind.low,
+        high=kind.high,
+        low_open=kind.low_open,
+        high_open=kind.high_open,
+        nullable=kind.nullable,
+    )
 
 
 def _check_integer(kind: Integer, at: At, value: object, context: Context) -> int:

@@ -116,11 +116,13 @@ def _entries(study: BoxStudy, runs: dict[str, RunResult]) -> dict:
         method: {
             "label": LABELS[method],
             **summarize(run),
-            "paper": {"max_error_m": study.paper[method],
-                      "reached_goal": study.paper_reached[method]},
+            "paper": {
+                "max_error_m": study.paper[method],
+                "reached_goal": study.paper_reached[method],
+            },
         }
         for method, run in runs.items()
-    }  # fmt: skip
+    }
 
 
 def _rows(entries: dict) -> list[list]:
@@ -129,15 +131,17 @@ def _rows(entries: dict) -> list[list]:
         paper = e["paper"]
         clear = ", ".join(f"{v * 1e3:.1f}" for v in e["min_clearance_m"].values())
         dh = ", ".join(f"{v * 1e3:.1f}" for v in e["max_delta_h_m"].values())
-        rows.append([
-            e["label"],
-            f"{'yes' if e['reached_goal'] else 'no'} ({'yes' if paper['reached_goal'] else 'no'})",
-            f"{e['max_path_error_m']:.3f}",
-            f"{e['max_tracking_error_m']:.3f} ({paper['max_error_m']:.3f})",
-            e["collisions"],
-            clear,
-            dh,
-        ])  # fmt: skip
+        rows.append(
+            [
+                e["label"],
+                f"{'yes' if e['reached_goal'] else 'no'} ({'yes' if paper['reached_goal'] else 'no'})",
+                f"{e['max_path_error_m']:.3f}",
+                f"{e['max_tracking_error_m']:.3f} ({paper['max_error_m']:.3f})",
+                e["collisions"],
+                clear,
+                dh,
+            ]
+        )
     return rows
 
 
@@ -254,8 +258,12 @@ def gripper_radius(
     from sandbox.follower.panda import PandaFollower
     from sandbox.world import World
 
-    box = ObjectSpec(name="box", shape="box", position=np.array([0.0, 0.0, -1.0]),
-                     size=np.asarray(size, dtype=float))  # fmt: skip
+    box = ObjectSpec(
+        name="box",
+        shape="box",
+        position=np.array([0.0, 0.0, -1.0]),
+        size=np.asarray(size, dtype=float),
+    )
     with World([box], dt_physics=0.002) as world:
         follower = PandaFollower(world, yaw=yaw)
         follower.set_gripper(closed)
@@ -265,8 +273,9 @@ def gripper_radius(
 
         def clear_at(distance: float, direction: np.ndarray) -> bool:
             centre = tool - distance * direction
-            pybullet.resetBasePositionAndOrientation(body, centre.tolist(), [0, 0, 0, 1],
-                                                     physicsClientId=cid)  # fmt: skip
+            pybullet.resetBasePositionAndOrientation(
+                body, centre.tolist(), [0, 0, 0, 1], physicsClientId=cid
+            )
             return world.clearances(follower.body_id, ["box"], 0.05)["box"] >= clearance
 
         worst, worst_angle = 0.0, 0.0
@@ -310,14 +319,23 @@ def _plot_3d(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
     fig = plt.figure(figsize=(7.5, 6.5))
     ax = fig.add_subplot(projection="3d")
     for o in scene.objects:
-        ax.add_collection3d(Poly3DCollection(_box_faces(o), facecolor=o.color, alpha=0.35,
-                                             edgecolor="k", linewidth=0.4))  # fmt: skip
+        ax.add_collection3d(
+            Poly3DCollection(
+                _box_faces(o), facecolor=o.color, alpha=0.35, edgecolor="k", linewidth=0.4
+            )
+        )
     ref = scene.leader.points
     ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], ":", color="gray", lw=1.5, label="operator's line")
     for method, run in runs.items():
         p = run.trace.arrays()["p_follower"]
-        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=COLORS[method], lw=1.6,
-                label=f"{LABELS[method]} (robot)")  # fmt: skip
+        ax.plot(
+            p[:, 0],
+            p[:, 1],
+            p[:, 2],
+            color=COLORS[method],
+            lw=1.6,
+            label=f"{LABELS[method]} (robot)",
+        )
     ax.scatter(*ref[0], color="k", marker="o", s=20)
     ax.scatter(*ref[-1], color="k", marker="*", s=60)
     ax.set_xlim(0.3, 0.52)
@@ -342,16 +360,26 @@ def _plot_xy(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
         dh_max = o.adaptation.get("delta_h_max")
         if o.boundary_radius is not None and dh_max:
             x, y = (float(v) for v in o.position[:2])
-            ax.add_patch(plt.Circle((x, y), o.boundary_radius - dh_max,
-                                    fill=False, ls=":", lw=0.8, color=o.color))  # fmt: skip
+            ax.add_patch(
+                plt.Circle(
+                    (x, y), o.boundary_radius - dh_max, fill=False, ls=":", lw=0.8, color=o.color
+                )
+            )
     ref = scene.leader.points
     ax.plot(ref[:, 0], ref[:, 1], ":", color="gray", lw=1.5, label="operator's line")
     for method, run in runs.items():
         arrays = run.trace.arrays()
         p, q = arrays["p_follower"], arrays["p_proxy"]
         ax.plot(p[:, 0], p[:, 1], color=COLORS[method], lw=1.8, label=f"{LABELS[method]} robot")
-        ax.plot(q[:, 0], q[:, 1], "--", color=COLORS[method], lw=0.8, alpha=0.8,
-                label=f"{LABELS[method]} proxy")  # fmt: skip
+        ax.plot(
+            q[:, 0],
+            q[:, 1],
+            "--",
+            color=COLORS[method],
+            lw=0.8,
+            alpha=0.8,
+            label=f"{LABELS[method]} proxy",
+        )
         ax.plot(p[-1, 0], p[-1, 1], "o", color=COLORS[method], ms=5)
     ax.plot(*ref[-1, :2], "k*", ms=10, label="goal")
     ax.set_aspect("equal")
@@ -359,9 +387,11 @@ def _plot_xy(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
     ax.set_ylim(-0.17, 0.17)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{study.title}: x-y projection\n"
-                 "boxes, safety spheres r0 (dashed) and r0 - delta_h_max (dotted)",
-                 fontsize=10)  # fmt: skip
+    ax.set_title(
+        f"{study.title}: x-y projection\n"
+        "boxes, safety spheres r0 (dashed) and r0 - delta_h_max (dotted)",
+        fontsize=10,
+    )
     ax.legend(fontsize=7.5, loc="lower right", ncol=1, framealpha=0.9)
     ax.grid(alpha=0.3)
     save_figure(fig, path)
@@ -387,8 +417,14 @@ def _plot_error(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None
     bottom.set_ylabel("distance to the reference\nat the same time [mm]")
     bottom.set_xlabel("t [s]")
     bottom.grid(alpha=0.3)
-    bottom.text(0.01, 0.95, "dotted: the paper's maximum error per method",
-                transform=bottom.transAxes, fontsize=8, va="top")  # fmt: skip
+    bottom.text(
+        0.01,
+        0.95,
+        "dotted: the paper's maximum error per method",
+        transform=bottom.transAxes,
+        fontsize=8,
+        va="top",
+    )
     save_figure(fig, path)
 
 
@@ -401,13 +437,23 @@ def _plot_delta_h(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> No
     for i, name in enumerate(run.trace.names):
         obj = next(o for o in scene.objects if o.name == name)
         ls = styles[i % len(styles)]
-        top.plot(arrays["t"], arrays["delta_h"][:, i] * 1e3, ls, color="tab:blue",
-                 label=f"delta h, {name}")  # fmt: skip
+        top.plot(
+            arrays["t"],
+            arrays["delta_h"][:, i] * 1e3,
+            ls,
+            color="tab:blue",
+            label=f"delta h, {name}",
+        )
         dh_max = obj.adaptation.get("delta_h_max")
         if dh_max is not None and i == 0:
             top.axhline(dh_max * 1e3, color="gray", ls=":", lw=1, label="delta_h_max")
-        bottom.plot(arrays["t"], arrays["confidence"][:, i], ls, color="tab:purple",
-                    label=f"confidence, {name}")  # fmt: skip
+        bottom.plot(
+            arrays["t"],
+            arrays["confidence"][:, i],
+            ls,
+            color="tab:purple",
+            label=f"confidence, {name}",
+        )
     cfg = scene.safety
     for level, text in ((cfg.c1, "c1"), (cfg.c2, "c2")):
         bottom.axhline(level, color="gray", ls=":", lw=0.8)

@@ -61,15 +61,27 @@ NEAR_OBSTACLE_M = 0.1
 
 #: case -> (method, uncertainty, proxy, --set overrides of the scene)
 CASES: dict[str, tuple[str, str, str, list[str]]] = {
-    "1": ("classical CBF, baseline", "no payload", "-",
-          ["safety.framework=direct", "follower.payload=null"]),
+    "1": (
+        "classical CBF, baseline",
+        "no payload",
+        "-",
+        ["safety.framework=direct", "follower.payload=null"],
+    ),
     "2": ("classical CBF", "payload", "-", ["safety.framework=direct"]),
     "3": ("proxy framework", "payload", "m_p = 1 kg", []),
-    "4": ("proxy framework, 1-kg barrier", "payload", f"m_p = {HEAVY_PROXY_MASS:g} kg",
-          [f"safety.proxy_mass={HEAVY_PROXY_MASS}", "safety.barrier_mass=1"]),
-    "5": ("proxy framework, own-mass barrier", "payload", f"m_p = {HEAVY_PROXY_MASS:g} kg",
-          [f"safety.proxy_mass={HEAVY_PROXY_MASS}"]),
-}  # fmt: skip
+    "4": (
+        "proxy framework, 1-kg barrier",
+        "payload",
+        f"m_p = {HEAVY_PROXY_MASS:g} kg",
+        [f"safety.proxy_mass={HEAVY_PROXY_MASS}", "safety.barrier_mass=1"],
+    ),
+    "5": (
+        "proxy framework, own-mass barrier",
+        "payload",
+        f"m_p = {HEAVY_PROXY_MASS:g} kg",
+        [f"safety.proxy_mass={HEAVY_PROXY_MASS}"],
+    ),
+}
 PAPER: dict[str, dict[str, float]] = {
     "2": {"mean_error_m": 0.0386},
     "3": {"mean_error_m": 0.0134, "obstacle_distance_m": 0.055},
@@ -197,21 +209,47 @@ def reproduce(out: Path) -> dict:
         "error_increase_heavy_proxy": c4["mean_error_m"] / c3["mean_error_m"] - 1.0,
         "jerk_reduction_heavy_proxy": 1.0 - c4["rms_jerk_mps3"] / c3["rms_jerk_mps3"],
     }
-    header = ["case", "method", "payload", "proxy", "mean err. vs 1 [m] (paper)",
-              "RMS jerk [m/s^3]", "RMS acc. [m/s^2]", "tool / proxy to ball [m] (paper)",
-              "clearance [mm]", "contacts"]  # fmt: skip
+    header = [
+        "case",
+        "method",
+        "payload",
+        "proxy",
+        "mean err. vs 1 [m] (paper)",
+        "RMS jerk [m/s^3]",
+        "RMS acc. [m/s^2]",
+        "tool / proxy to ball [m] (paper)",
+        "clearance [mm]",
+        "contacts",
+    ]
     rows = []
     for case, e in cases.items():
         paper = e["paper"] or {}
-        err = "baseline" if case == "1" else f"{e['mean_error_m']:.4f}" + (
-            f" ({paper['mean_error_m']:.4f})" if "mean_error_m" in paper else "")  # fmt: skip
+        err = (
+            "baseline"
+            if case == "1"
+            else f"{e['mean_error_m']:.4f}"
+            + (f" ({paper['mean_error_m']:.4f})" if "mean_error_m" in paper else "")
+        )
         proxy = e.get("proxy_obstacle_distance_m")
-        dist = f"{e['tool_obstacle_distance_m']:.4f} / " + (
-            f"{proxy:.4f}" if proxy is not None else "-") + (
-            f" ({paper['obstacle_distance_m']:.3f})" if "obstacle_distance_m" in paper else "")  # fmt: skip
-        rows.append([case, e["method"], e["uncertainty"], e["proxy"], err,
-                     f"{e['rms_jerk_mps3']:.1f}", f"{e['rms_acceleration_mps2']:.2f}", dist,
-                     f"{e['min_clearance_m'] * 1e3:.1f}", str(e["collisions"])])  # fmt: skip
+        dist = (
+            f"{e['tool_obstacle_distance_m']:.4f} / "
+            + (f"{proxy:.4f}" if proxy is not None else "-")
+            + (f" ({paper['obstacle_distance_m']:.3f})" if "obstacle_distance_m" in paper else "")
+        )
+        rows.append(
+            [
+                case,
+                e["method"],
+                e["uncertainty"],
+                e["proxy"],
+                err,
+                f"{e['rms_jerk_mps3']:.1f}",
+                f"{e['rms_acceleration_mps2']:.2f}",
+                dist,
+                f"{e['min_clearance_m'] * 1e3:.1f}",
+                str(e["collisions"]),
+            ]
+        )
     notes = [
         f"Set 1, proxy framework vs classical CBF under the payload: mean error reduced by "
         f"{results['error_reduction_proxy_vs_cbf']:.1%} (paper: 65.3%).",
@@ -235,8 +273,11 @@ def reproduce(out: Path) -> dict:
     table_md = "# Experiment 1\n\n" + markdown_table(header, rows) + "\n\n" + "\n\n".join(notes)
     t, force = disturbance_force(CASES["3"][3])
     magnitude = np.linalg.norm(force, axis=1)
-    results["disturbance_force_n"] = {"case": "3", "max": float(magnitude.max()),
-                                      "rms": float(np.sqrt(np.mean(magnitude**2)))}  # fmt: skip
+    results["disturbance_force_n"] = {
+        "case": "3",
+        "max": float(magnitude.max()),
+        "rms": float(np.sqrt(np.mean(magnitude**2))),
+    }
     write_results(out, results, table_md)
     plot(out, runs)
     _plot_disturbance(out, t, force)
@@ -278,8 +319,16 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     fig, ax = plt.subplots(figsize=(10, 4.4))
     cx, cy = float(ball.position[0]), float(ball.position[1])
     ax.add_patch(plt.Circle((cy, cx), float(ball.radius), color=ball.color, alpha=0.6))
-    ax.add_patch(plt.Circle((cy, cx), ball.boundary_radius, fill=False, ls="--",
-                            color=ball.color, label="safety boundary"))  # fmt: skip
+    ax.add_patch(
+        plt.Circle(
+            (cy, cx),
+            ball.boundary_radius,
+            fill=False,
+            ls="--",
+            color=ball.color,
+            label="safety boundary",
+        )
+    )
     ref = runs["3"].scene.leader.points
     ax.plot(ref[:, 1], ref[:, 0], ":", color="gray", lw=1.5, label="operator's line")
     for case, a in arrays.items():
@@ -287,8 +336,7 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
         ax.plot(p[:, 1], p[:, 0], color=COLORS[case], lw=1.4, label=_label(case))
     for case in ("3", "4", "5"):
         q = arrays[case]["p_proxy"]
-        ax.plot(q[:, 1], q[:, 0], "--", color=COLORS[case], lw=0.8,
-                label=f"case {case} proxy")  # fmt: skip
+        ax.plot(q[:, 1], q[:, 0], "--", color=COLORS[case], lw=0.8, label=f"case {case} proxy")
     ax.set_aspect("equal")
     ax.set_xlim(-0.23, 0.23)
     ax.set_ylim(0.385, 0.5)
@@ -305,8 +353,12 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     for case in ("2", "3", "4", "5"):
         a = arrays[case]
         error = np.linalg.norm(a["p_follower"] - base, axis=1)
-        ax.plot(a["t"], error * 1e3, color=COLORS[case],
-                label=f"{_label(case)} (mean {np.mean(error) * 1e3:.1f} mm)")  # fmt: skip
+        ax.plot(
+            a["t"],
+            error * 1e3,
+            color=COLORS[case],
+            label=f"{_label(case)} (mean {np.mean(error) * 1e3:.1f} mm)",
+        )
     ax.set_xlabel("t [s]")
     ax.set_ylabel("distance to case 1 [mm]")
     ax.set_title("Experiment 1: time-aligned error against the no-payload baseline")
@@ -317,14 +369,29 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     # Distance to the obstacle over time.
     fig, ax = plt.subplots(figsize=(9.5, 3.8))
     for case, a in arrays.items():
-        ax.plot(a["t"], surface_distance(a["p_follower"], ball) * 1e3, color=COLORS[case],
-                lw=1.3, label=f"case {case} tool point")  # fmt: skip
+        ax.plot(
+            a["t"],
+            surface_distance(a["p_follower"], ball) * 1e3,
+            color=COLORS[case],
+            lw=1.3,
+            label=f"case {case} tool point",
+        )
     for case in ("3", "4", "5"):
         a = arrays[case]
-        ax.plot(a["t"], surface_distance(a["p_proxy"], ball) * 1e3, "--", color=COLORS[case],
-                lw=0.9, label=f"case {case} proxy")  # fmt: skip
-    ax.axhline((ball.boundary_radius - float(ball.radius)) * 1e3, color="gray", ls=":",
-               label="safety boundary")  # fmt: skip
+        ax.plot(
+            a["t"],
+            surface_distance(a["p_proxy"], ball) * 1e3,
+            "--",
+            color=COLORS[case],
+            lw=0.9,
+            label=f"case {case} proxy",
+        )
+    ax.axhline(
+        (ball.boundary_radius - float(ball.radius)) * 1e3,
+        color="gray",
+        ls=":",
+        label="safety boundary",
+    )
     ax.set_ylim(20.0, 60.0)
     ax.set_xlim(0.8, 4.4)
     ax.set_xlabel("t [s]")
@@ -339,8 +406,13 @@ def plot(out: Path, runs: dict[str, RunResult]) -> None:
     for case in ("3", "4", "5"):
         a = arrays[case]
         _, acceleration, jerk = derivatives(a["p_follower"], runs[case].scene.dt)
-        ax.plot(a["t"], np.linalg.norm(acceleration, axis=1), color=COLORS[case], lw=1.0,
-                label=f"{_label(case)} (RMS jerk {_rms(jerk):.0f} m/s^3)")  # fmt: skip
+        ax.plot(
+            a["t"],
+            np.linalg.norm(acceleration, axis=1),
+            color=COLORS[case],
+            lw=1.0,
+            label=f"{_label(case)} (RMS jerk {_rms(jerk):.0f} m/s^3)",
+        )
     ax.set_xlabel("t [s]")
     ax.set_ylabel("tool-point acceleration [m/s^2]")
     ax.set_title("Experiment 1: smoothness of the follower, light vs heavy proxy")

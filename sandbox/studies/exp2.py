@@ -74,31 +74,48 @@ LAYOUT = (
 MOVES = (Move("red1", "pink1"), Move("pink2", "red2"))
 
 
-def scene_dict(balls: Sequence[Ball] = LAYOUT, moves: Sequence[Move] = MOVES, *,
-               r0: float = 0.05, method: str = "ia-acbf") -> dict:  # fmt: skip
+def scene_dict(
+    balls: Sequence[Ball] = LAYOUT,
+    moves: Sequence[Move] = MOVES,
+    *,
+    r0: float = 0.05,
+    method: str = "ia-acbf",
+) -> dict:
     """A ball-classification scene (a dict for `scene_from_dict`) for a layout and its
     moves, with the pick-and-place operator (`sandbox.leader.planner`) and the duration of
     its plan. The moved balls are the `object`s, the balls they are carried over the
     `obstacle`s (judging only)."""
-    duration = plan([planner.Ball(b.name, b.x, b.y, b.radius) for b in balls],
-                    [(m.ball, m.over) for m in moves]).duration_s  # fmt: skip
+    duration = plan(
+        [planner.Ball(b.name, b.x, b.y, b.radius) for b in balls], [(m.ball, m.over) for m in moves]
+    ).duration_s
     moved = {m.ball for m in moves}
     return {
-        "version": 1, "name": "ball-classification",
+        "version": 1,
+        "name": "ball-classification",
         "description": "Sort two red and two pink balls into one colour per half.",
-        "robot": "panda", "rate_hz": 500, "duration_s": duration,
+        "robot": "panda",
+        "rate_hz": 500,
+        "duration_s": duration,
         "safety": {"method": method, "framework": "proxy"},
-        "leader": {"kind": "pick_and_place",
-                   "moves": [{"ball": m.ball, "over": m.over} for m in moves]},
+        "leader": {
+            "kind": "pick_and_place",
+            "moves": [{"ball": m.ball, "over": m.over} for m in moves],
+        },
         "objects": [
-            {"name": b.name, "shape": "sphere", "radius": b.radius,
-             "position": [b.x, b.y, b.radius], "color": b.color,
-             "role": "object" if b.name in moved else "obstacle", "boundary_radius": r0,
-             "mass": 0.05}
+            {
+                "name": b.name,
+                "shape": "sphere",
+                "radius": b.radius,
+                "position": [b.x, b.y, b.radius],
+                "color": b.color,
+                "role": "object" if b.name in moved else "obstacle",
+                "boundary_radius": r0,
+                "mass": 0.05,
+            }
             for b in balls
         ],
         "task": {"kind": "sort_halves", "axis": "y", "split": 0.0},
-    }  # fmt: skip
+    }
 
 
 SCENE = "ball_classification.yaml"
@@ -106,21 +123,31 @@ SMALL_R0 = 0.02  # [m] the manually shrunk fixed boundary of Fig. 12(b)
 
 #: run -> (label, --set overrides of the shipped scene, the paper's outcome)
 CASES: dict[str, tuple[str, list[str], str]] = {
-    "ia-acbf": ("IA-ACBF, r0 = 0.05 m", [],
-                "picks both objects, avoids both obstacles; objects' boundaries shrink"),
-    "cbf-0.05": ("classical CBF, r0 = 0.05 m", ["safety.method=cbf"],
-                 "cannot pick the object (task fails)"),
-    "cbf-0.02": ("classical CBF, r0 = 0.02 m", ["safety.method=cbf"]
-                 + [f"objects.{b.name}.boundary_radius={SMALL_R0}" for b in LAYOUT],
-                 "picks, but hits an obstacle"),
-}  # fmt: skip
+    "ia-acbf": (
+        "IA-ACBF, r0 = 0.05 m",
+        [],
+        "picks both objects, avoids both obstacles; objects' boundaries shrink",
+    ),
+    "cbf-0.05": (
+        "classical CBF, r0 = 0.05 m",
+        ["safety.method=cbf"],
+        "cannot pick the object (task fails)",
+    ),
+    "cbf-0.02": (
+        "classical CBF, r0 = 0.02 m",
+        ["safety.method=cbf"] + [f"objects.{b.name}.boundary_radius={SMALL_R0}" for b in LAYOUT],
+        "picks, but hits an obstacle",
+    ),
+}
 PLOTS = ("path_3d.png", "detail.png", "confidence_delta_h.png")
 
 
 def run_cases(overrides: Sequence[str] = ()) -> dict[str, RunResult]:
     """The three runs on the shipped scene, each with `overrides` added."""
-    return {case: run_scene(load_scene(scene_path(SCENE), [*sets, *overrides]))
-            for case, (_, sets, _) in CASES.items()}  # fmt: skip
+    return {
+        case: run_scene(load_scene(scene_path(SCENE), [*sets, *overrides]))
+        for case, (_, sets, _) in CASES.items()
+    }
 
 
 def summarize(result: RunResult) -> dict:
@@ -142,18 +169,34 @@ def reproduce(out: Path) -> dict:
     """Run the three cases, print the table beside the paper's, write results and plots."""
     results = run_cases()
     summary = {case: summarize(r) for case, r in results.items()}
-    header = ("method", "task success", "obstacle contacts", "max delta h, objects [mm]",
-              "max delta h, obstacles [mm]", "paper")  # fmt: skip
+    header = (
+        "method",
+        "task success",
+        "obstacle contacts",
+        "max delta h, objects [mm]",
+        "max delta h, obstacles [mm]",
+        "paper",
+    )
     rows = []
     for case, (label, _, paper) in CASES.items():
         s = summary[case]
         dh = s["max_delta_h_m"]
-        objects = ", ".join(f"{n} {dh[n] * 1e3:.1f}" for n, r in s["roles"].items()
-                            if r == "object")  # fmt: skip
-        obstacles = ", ".join(f"{n} {dh[n] * 1e3:.1f}" for n, r in s["roles"].items()
-                              if r == "obstacle")  # fmt: skip
-        rows.append((label, "yes" if s["task_success"] else "no", s["collisions"], objects,
-                     obstacles, paper))  # fmt: skip
+        objects = ", ".join(
+            f"{n} {dh[n] * 1e3:.1f}" for n, r in s["roles"].items() if r == "object"
+        )
+        obstacles = ", ".join(
+            f"{n} {dh[n] * 1e3:.1f}" for n, r in s["roles"].items() if r == "obstacle"
+        )
+        rows.append(
+            (
+                label,
+                "yes" if s["task_success"] else "no",
+                s["collisions"],
+                objects,
+                obstacles,
+                paper,
+            )
+        )
     print("Experiment 2: ball classification (paper Sec. VI-B, Figs. 9-12)")
     print(text_table(header, rows))
     write_results(out, summary, markdown_table(header, rows))
@@ -179,8 +222,13 @@ def plot(results: dict[str, RunResult], out: Path) -> None:
     for o in scene.objects:
         assert o.radius is not None  # every object of this study is a sphere
         c, r = o.position, float(o.radius)
-        ax.plot_surface(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
-                        c[2] + r * np.cos(v), color=o.color, alpha=0.8)  # fmt: skip
+        ax.plot_surface(
+            c[0] + r * np.cos(u) * np.sin(v),
+            c[1] + r * np.sin(u) * np.sin(v),
+            c[2] + r * np.cos(v),
+            color=o.color,
+            alpha=0.8,
+        )
     ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title="Experiment 2: 3-D path")
     ax.legend()
     save_figure(fig, out / PLOTS[0])
@@ -192,13 +240,25 @@ def plot(results: dict[str, RunResult], out: Path) -> None:
         for case, a in arrays.items():  # side view: horizontal distance vs height
             horizontal = np.linalg.norm(a["p_follower"][:, :2] - c[:2], axis=1)
             near = horizontal < 0.12
-            ax.plot(np.where(near, horizontal, np.nan), a["p_follower"][:, 2], color=colors[case],
-                    lw=1, label=CASES[case][0])  # fmt: skip
+            ax.plot(
+                np.where(near, horizontal, np.nan),
+                a["p_follower"][:, 2],
+                color=colors[case],
+                lw=1,
+                label=CASES[case][0],
+            )
         ax.add_patch(plt.Circle((0.0, c[2]), float(o.radius), color=o.color, alpha=0.6))
-        ax.add_patch(plt.Circle((0.0, c[2]), float(o.boundary_radius), fill=False, ls="--",
-                                color=o.color))  # fmt: skip
-        ax.set(xlim=(0, 0.12), ylim=(0, 0.16), aspect="equal", title=f"{o.name} ({o.role})",
-               xlabel="horizontal distance to centre [m]", ylabel="tool z [m]")  # fmt: skip
+        ax.add_patch(
+            plt.Circle((0.0, c[2]), float(o.boundary_radius), fill=False, ls="--", color=o.color)
+        )
+        ax.set(
+            xlim=(0, 0.12),
+            ylim=(0, 0.16),
+            aspect="equal",
+            title=f"{o.name} ({o.role})",
+            xlabel="horizontal distance to centre [m]",
+            ylabel="tool z [m]",
+        )
     np.atleast_1d(axes)[0].legend(fontsize=7)
     save_figure(fig, out / PLOTS[1])
 

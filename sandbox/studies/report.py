@@ -61,8 +61,6 @@ def draw_objects_xy(ax: plt.Axes, scene: Scene, *, boundaries: bool = True) -> N
         elif o.shape == "box":
             assert o.size is not None  # the scene loader requires it of a box
             sx, sy = float(o.size[0]), float(o.size[1])
-            ax.add_patch(plt.Rectangle((x - sx / 2, y - sy / 2), sx, sy, color=o.color,
-                                       alpha=0.6))  # fmt: skip
+            ax.add_patch(plt.Rectangle((x - sx / 2, y - sy / 2), sx, sy, color=o.color, alpha=0.6))
         if boundaries and o.boundary_radius is not None:
-            ax.add_patch(plt.Circle((x, y), o.boundary_radius, fill=False, ls="--",
-                                    color=o.color))  # fmt: skip
+            ax.add_patch(plt.Circle((x, y), o.boundary_radius, fill=False, ls="--", color=o.color))

@@ -33,13 +33,18 @@ from sandbox.studies.report import (
 )
 
 CASES = {
-    "1": ("classical CBF", "none", ["safety.framework=direct", "follower.mass_error=0",
-                                    "follower.disturbance.amplitude=0"]),
+    "1": (
+        "classical CBF",
+        "none",
+        ["safety.framework=direct", "follower.mass_error=0", "follower.disturbance.amplitude=0"],
+    ),
     "2": ("classical CBF", "dm = 1, f_ext = 1.5 sin t", ["safety.framework=direct"]),
     "3": ("hierarchical (proxy m_p = 1)", "dm = 1, f_ext = 1.5 sin t", []),
-}  # fmt: skip
-PAPER = {"2": {"mean_error_m": 0.233, "penetrations": 2},
-         "3": {"mean_error_m": 0.145, "penetrations": 0}}  # fmt: skip
+}
+PAPER = {
+    "2": {"mean_error_m": 0.233, "penetrations": 2},
+    "3": {"mean_error_m": 0.145, "penetrations": 0},
+}
 
 
 def _penetrations(points: np.ndarray, scene) -> tuple[int, float]:
@@ -60,17 +65,24 @@ def _penetrations(points: np.ndarray, scene) -> tuple[int, float]:
 SOFT = ["safety.stiffness=10", "safety.damping=6.3"]
 SOFT_FOLLOWER = ["follower.stiffness=16", "follower.damping=8"]
 SOFT_CASES = {
-    **{case: (label, uncertainty, [*SOFT, *sets]) for case, (label, uncertainty, sets)
-       in CASES.items()},
-    "3s": ("hierarchical, soft follower (K_f = 16)", "dm = 1, f_ext = 1.5 sin t",
-           [*SOFT, *SOFT_FOLLOWER]),
-}  # fmt: skip
+    **{
+        case: (label, uncertainty, [*SOFT, *sets])
+        for case, (label, uncertainty, sets) in CASES.items()
+    },
+    "3s": (
+        "hierarchical, soft follower (K_f = 16)",
+        "dm = 1, f_ext = 1.5 sin t",
+        [*SOFT, *SOFT_FOLLOWER],
+    ),
+}
 
 
 def _cases(cases: dict[str, tuple[str, str, list[str]]]) -> tuple[dict, dict[str, RunResult]]:
     """Run `cases` on the shipped scene; their figures, case 1 the baseline."""
-    runs = {case: run_scene(load_scene(scene_path("sim1.yaml"), overrides))
-            for case, (_, _, overrides) in cases.items()}  # fmt: skip
+    runs = {
+        case: run_scene(load_scene(scene_path("sim1.yaml"), overrides))
+        for case, (_, _, overrides) in cases.items()
+    }
     base = runs["1"].trace.arrays()["p_follower"]
     entries: dict = {}
     for case, run in runs.items():
@@ -98,14 +110,30 @@ def _rows(entries: dict) -> list[list[str]]:
     rows = []
     for case, e in entries.items():
         paper = e["paper"]
-        err = "baseline" if case == "1" else f"{e['mean_error_m']:.4f}" + (
-            f" ({paper['mean_error_m']:.3f})" if paper else "")  # fmt: skip
+        err = (
+            "baseline"
+            if case == "1"
+            else f"{e['mean_error_m']:.4f}" + (f" ({paper['mean_error_m']:.3f})" if paper else "")
+        )
         pen = f"{e['robot_penetrations']}, {e['robot_max_depth_m'] * 1e3:.1f} mm" + (
-            f" ({paper['penetrations']})" if paper else "")  # fmt: skip
-        proxy = (f"{e['proxy_penetrations']}, {e['proxy_max_depth_m'] * 1e3:.1f} mm"
-                 if "proxy_penetrations" in e else "no proxy")  # fmt: skip
-        rows.append([case, e["method"], e["uncertainty"], err, pen, proxy,
-                     "yes" if e["reached_goal"] else "no"])  # fmt: skip
+            f" ({paper['penetrations']})" if paper else ""
+        )
+        proxy = (
+            f"{e['proxy_penetrations']}, {e['proxy_max_depth_m'] * 1e3:.1f} mm"
+            if "proxy_penetrations" in e
+            else "no proxy"
+        )
+        rows.append(
+            [
+                case,
+                e["method"],
+                e["uncertainty"],
+                err,
+                pen,
+                proxy,
+                "yes" if e["reached_goal"] else "no",
+            ]
+        )
     return rows
 
 
@@ -115,17 +143,28 @@ def reproduce(out: Path) -> dict:
     entries, runs = _cases(CASES)
     soft, _ = _cases(SOFT_CASES)
     results: dict = {"study": "sim1", "cases": entries, "soft_gains": soft}
-    header = ["case", "method", "uncertainty", "mean error vs case 1 [m] (paper)",
-              "robot penetrations, max depth (paper)", "proxy penetrations", "reached goal"]  # fmt: skip
+    header = [
+        "case",
+        "method",
+        "uncertainty",
+        "mean error vs case 1 [m] (paper)",
+        "robot penetrations, max depth (paper)",
+        "proxy penetrations",
+        "reached goal",
+    ]
     rows, soft_rows = _rows(entries), _rows(soft)
     e2, e3 = entries["2"], entries["3"]
     reduction = 1.0 - e3["mean_error_m"] / e2["mean_error_m"]
     results["error_reduction"] = reduction
-    note = (f"Proxy framework vs classical CBF under uncertainty: mean error reduced by "
-            f"{reduction:.1%} (paper: 37.8%).")  # fmt: skip
-    soft_note = ("The paper's magnitudes, nominal K_p = 10 N/m, D_p = 6.3 N s/m (case 1 the "
-                 "baseline again): case 2's error is the paper's; case 3 reaches the paper's "
-                 "error only with a follower as soft (3s), which cuts into an obstacle.")  # fmt: skip
+    note = (
+        f"Proxy framework vs classical CBF under uncertainty: mean error reduced by "
+        f"{reduction:.1%} (paper: 37.8%)."
+    )
+    soft_note = (
+        "The paper's magnitudes, nominal K_p = 10 N/m, D_p = 6.3 N s/m (case 1 the "
+        "baseline again): case 2's error is the paper's; case 3 reaches the paper's "
+        "error only with a follower as soft (3s), which cuts into an obstacle."
+    )
     print("Simulation 1: robustness of the virtual proxy (paper Table I, Fig. 2)")
     print(text_table(header, rows))
     print(note)
@@ -133,9 +172,16 @@ def reproduce(out: Path) -> dict:
     print("With soft nominal gains (the paper's magnitudes)")
     print(text_table(header, soft_rows))
     print(soft_note)
-    table_md = ("# Simulation 1\n\n" + markdown_table(header, rows) + "\n\n" + note
-                + "\n\n## With soft nominal gains\n\n" + markdown_table(header, soft_rows)
-                + "\n\n" + soft_note)  # fmt: skip
+    table_md = (
+        "# Simulation 1\n\n"
+        + markdown_table(header, rows)
+        + "\n\n"
+        + note
+        + "\n\n## With soft nominal gains\n\n"
+        + markdown_table(header, soft_rows)
+        + "\n\n"
+        + soft_note
+    )
     write_results(out, results, table_md)
     _plot(out, runs)
     print(f"wrote {out}/results.json, table.md, trajectories.png, obstacle_distance.png")
@@ -165,8 +211,9 @@ def _plot(out: Path, runs: dict[str, RunResult]) -> None:
     for case, run in runs.items():
         arrays = run.trace.arrays()
         obstacles = [o for o in run.scene.objects if o.role == "obstacle"]
-        d = np.min([point_clearance(arrays["p_follower"], o, planar=True) for o in obstacles],
-                   axis=0)  # fmt: skip
+        d = np.min(
+            [point_clearance(arrays["p_follower"], o, planar=True) for o in obstacles], axis=0
+        )
         ax.plot(arrays["t"], d, color=colors[case], label=f"case {case} robot")
     arrays = runs["3"].trace.arrays()
     obstacles = [o for o in runs["3"].scene.objects if o.role == "obstacle"]

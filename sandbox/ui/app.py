@@ -65,10 +65,19 @@ class SandboxApp:
             `remote_arm`.
     """
 
-    def __init__(self, scene_path: Path, scenes_dir: Path, *, host: str, port: int,
-                 record: str | None = None, overrides: Sequence[str] = (),
-                 pin_loop: bool = True, remote_arm: bool = False,
-                 realtime: bool = True) -> None:  # fmt: skip
+    def __init__(
+        self,
+        scene_path: Path,
+        scenes_dir: Path,
+        *,
+        host: str,
+        port: int,
+        record: str | None = None,
+        overrides: Sequence[str] = (),
+        pin_loop: bool = True,
+        remote_arm: bool = False,
+        realtime: bool = True,
+    ) -> None:
         self.host, self.remote_arm = host, remote_arm
         self.scenes = {p.name: p for p in sorted(scenes_dir.glob("*.yaml"))}
         self.scene_path = scene_path
@@ -90,11 +99,21 @@ class SandboxApp:
         cpus = self.cpus = loop_cpus() if keep_core else None
         self._affinity = os.sched_getaffinity(0) if cpus is not None else None
         self.process = ctx.Process(
-            target=run_engine, name="sandbox-loop", daemon=False,
-            args=(str(scene_path), self.gizmo_box, self.snapshot_box, self.commands,
-                  self.stop_event, self.errors, record, self._overrides),
+            target=run_engine,
+            name="sandbox-loop",
+            daemon=False,
+            args=(
+                str(scene_path),
+                self.gizmo_box,
+                self.snapshot_box,
+                self.commands,
+                self.stop_event,
+                self.errors,
+                record,
+                self._overrides,
+            ),
             kwargs={"camera_view": self.camera_box, "cpus": cpus, "realtime": realtime},
-        )  # fmt: skip
+        )
         self.generation = 1
         self.gripper_closed = False
         self.view: SceneView | None = None
@@ -130,8 +149,9 @@ class SandboxApp:
         assert self.server is not None  # built once the server is up
         scene = self.scene
         start = start_point(scene)
-        self.layout = SnapshotLayout(len(scene.objects),
-                                     sum(o.boundary_radius is not None for o in scene.objects))  # fmt: skip
+        self.layout = SnapshotLayout(
+            len(scene.objects), sum(o.boundary_radius is not None for o in scene.objects)
+        )
         self.view = SceneView(self.server, scene, start)
         self._gizmo_at = tuple(start)  # where the driving tab last put the gizmo
         self.view.gizmo.on_update(self._on_gizmo)
@@ -142,17 +162,23 @@ class SandboxApp:
         names = tuple(o.name for o in scene.objects if o.boundary_radius is not None)
         current = self.scene_path.name if self.scene_path.name in self.scenes else ""
         self.panel = Panel(
-            self.server, names=names, config=scene.safety,
-            scenes=list(self.scenes) or [current], current_scene=current or next(iter(self.scenes), ""),
-            send=self._command, on_gripper=self._set_gripper, on_home=self._gizmo_home,
+            self.server,
+            names=names,
+            config=scene.safety,
+            scenes=list(self.scenes) or [current],
+            current_scene=current or next(iter(self.scenes), ""),
+            send=self._command,
+            on_gripper=self._set_gripper,
+            on_home=self._gizmo_home,
             on_scene=self._switch_scene,
             leader="gizmo" if gizmo_drives(scene) else scene.leader.kind,
             tremor_mm=scene.leader.operator.tremor_mm,
             on_objects=self._show_objects if self.view.object_gizmos else None,
-            allowed=self.control.allowed, camera=scene.perception.source == "camera",
+            allowed=self.control.allowed,
+            camera=scene.perception.source == "camera",
             arm=scene.robot == "franka",
             clients=self._clients if scene.robot == "franka" and not loopback(self.host) else None,
-        )  # fmt: skip
+        )
         self._send_gizmo()
 
     def _command(self, command: tuple[str, Any]) -> None:
@@ -289,9 +315,17 @@ def loopback(host: str) -> bool:
         return False
 
 
-def serve(scene_path: str | Path | None, *, scenes_dir: Path, host: str = "127.0.0.1",
-          port: int = 8080, record: str | None = None, overrides: Sequence[str] = (),
-          replay: str | None = None, remote_arm: bool = False) -> None:  # fmt: skip
+def serve(
+    scene_path: str | Path | None,
+    *,
+    scenes_dir: Path,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    record: str | None = None,
+    overrides: Sequence[str] = (),
+    replay: str | None = None,
+    remote_arm: bool = False,
+) -> None:
     """Open the sandbox page on http://host:port and run until Ctrl-C.
 
     Args:
@@ -310,12 +344,21 @@ def serve(scene_path: str | Path | None, *, scenes_dir: Path, host: str = "127.0
     app: SandboxApp | ReplayApp
     if source is not None:
         if record is not None:
-            raise SandboxError("serve --record: a recording plays back as it was recorded, "
-                               "there is nothing new to record (record with `run --record`)")  # fmt: skip
+            raise SandboxError(
+                "serve --record: a recording plays back as it was recorded, "
+                "there is nothing new to record (record with `run --record`)"
+            )
         app = ReplayApp(*source, host=host, port=port)
     else:
-        app = SandboxApp(Path(scene_path or DEFAULT_SCENE), scenes_dir, host=host, port=port,
-                         record=record, overrides=overrides, remote_arm=remote_arm)  # fmt: skip
+        app = SandboxApp(
+            Path(scene_path or DEFAULT_SCENE),
+            scenes_dir,
+            host=host,
+            port=port,
+            record=record,
+            overrides=overrides,
+            remote_arm=remote_arm,
+        )
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops as cleanly as Ctrl-C
     try:
         assert app.server is not None  # SandboxApp raises when the server does not start

@@ -22,10 +22,17 @@ import urllib.request
 from websockets.sync.client import connect
 
 CHROMIUM_FLAGS = (
-    "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-)  # fmt: skip
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+)
 
 
 def chromium_path() -> str | None:
@@ -42,18 +49,27 @@ class Browser:
             same process keeps its thread off the loop's core).
     """
 
-    def __init__(self, width: int = 1500, height: int = 950,
-                 cpus: frozenset[int] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self, width: int = 1500, height: int = 950, cpus: frozenset[int] | None = None
+    ) -> None:
         path = chromium_path()
         if path is None:
             raise RuntimeError("no chromium on PATH (Debian: apt-get install chromium)")
         self.profile = tempfile.TemporaryDirectory(prefix="sandbox-chromium-")
         self.process = subprocess.Popen(
-            [path, *CHROMIUM_FLAGS, f"--user-data-dir={self.profile.name}",
-             f"--window-size={width},{height}", "--remote-debugging-port=0", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            [
+                path,
+                *CHROMIUM_FLAGS,
+                f"--user-data-dir={self.profile.name}",
+                f"--window-size={width},{height}",
+                "--remote-debugging-port=0",
+                "about:blank",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
             preexec_fn=lambda: os.sched_setaffinity(0, cpus or range(os.cpu_count() or 1)),
-        )  # fmt: skip
+        )
         port, stderr = None, self.process.stderr
         assert stderr is not None
         deadline = time.monotonic() + 60
@@ -69,8 +85,13 @@ class Browser:
         page = next(t for t in targets if t["type"] == "page")
         self.socket = connect(page["webSocketDebuggerUrl"], max_size=None)
         self._ids = itertools.count(1)
-        self.call("Emulation.setDeviceMetricsOverride", width=width, height=height,
-                  deviceScaleFactor=1, mobile=False)  # fmt: skip
+        self.call(
+            "Emulation.setDeviceMetricsOverride",
+            width=width,
+            height=height,
+            deviceScaleFactor=1,
+            mobile=False,
+        )
 
     def call(self, method: str, **params: object) -> dict:
         """One DevTools command; returns its result (events in between are skipped)."""

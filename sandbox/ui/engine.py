@@ -68,8 +68,9 @@ class GizmoLeader:
             self.position = values[:3]
             self.gripper_closed = bool(values[3] > 0.5)
             self.t_sample = t
-        return LeaderSample(position=self.position, gripper_closed=self.gripper_closed,
-                            t=self.t_sample)  # fmt: skip
+        return LeaderSample(
+            position=self.position, gripper_closed=self.gripper_closed, t=self.t_sample
+        )
 
 
 class Engine:
@@ -87,9 +88,15 @@ class Engine:
         SandboxError: The scene's device cannot be opened, or the recording written.
     """
 
-    def __init__(self, scene: Scene, gizmo: Mailbox, snapshots: Mailbox, generation: int,
-                 record: str | None = None, camera_view: Mailbox | None = None
-                 ) -> None:  # fmt: skip
+    def __init__(
+        self,
+        scene: Scene,
+        gizmo: Mailbox,
+        snapshots: Mailbox,
+        generation: int,
+        record: str | None = None,
+        camera_view: Mailbox | None = None,
+    ) -> None:
         self.scene = scene
         self.snapshots = snapshots
         self.generation = generation
@@ -100,9 +107,14 @@ class Engine:
             return self.gizmo
 
         self.session = Session.from_scene(
-            scene, clock="wall", perception="process", judge=False, record=record,
-            leader=hand if gizmo_drives(scene) else None, camera_view=camera_view,
-        )  # fmt: skip
+            scene,
+            clock="wall",
+            perception="process",
+            judge=False,
+            record=record,
+            leader=hand if gizmo_drives(scene) else None,
+            camera_view=camera_view,
+        )
         session = self.session
         self.safety, self.follower, self.leader = session.safety, session.follower, session.leader
         self.world, self.camera, self.loop = session.world, session.camera, session.loop
@@ -171,32 +183,48 @@ class Engine:
         scene, safety = self.scene, self.safety
         n = len(safety.names)
         starts = self.tick_starts
-        rate = (len(starts) - 1) / (starts[-1] - starts[0]) if len(starts) > 1 and \
-            starts[-1] > starts[0] else 0.0  # fmt: skip
+        rate = (
+            (len(starts) - 1) / (starts[-1] - starts[0])
+            if len(starts) > 1 and starts[-1] > starts[0]
+            else 0.0
+        )
         loop, faults = self.loop, leader_faults(self.leader)
         ticks = sorted(self.tick_times)
         status = {
-            "generation": self.generation, "t": loop.k * scene.dt, "loop_hz": rate,
-            "late_ticks": self.pacer.late_ticks, "ticks": loop.k,
-            "tick_us": _quantile(ticks, 0.5), "tick_p99_us": _quantile(ticks, 0.99),
+            "generation": self.generation,
+            "t": loop.k * scene.dt,
+            "loop_hz": rate,
+            "late_ticks": self.pacer.late_ticks,
+            "ticks": loop.k,
+            "tick_us": _quantile(ticks, 0.5),
+            "tick_p99_us": _quantile(ticks, 0.99),
             "safety_us": _quantile(sorted(self.safety_times), 0.5),
-            "qp_failures": safety.qp_failures, "stale": float(loop.stale),
-            "stale_ticks": loop.stale_ticks, "rejected": loop.rejected_references,
+            "qp_failures": safety.qp_failures,
+            "stale": float(loop.stale),
+            "stale_ticks": loop.stale_ticks,
+            "rejected": loop.rejected_references,
             "bad_lines": sum(faults.get(name, 0) for name in BAD_LINES),
-            "seq_gaps": faults.get("seq_gaps", 0), "disconnects": faults.get("disconnects", 0),
-            "reconnects": faults.get("reconnects", 0), "paused": float(self.paused),
+            "seq_gaps": faults.get("seq_gaps", 0),
+            "disconnects": faults.get("disconnects", 0),
+            "reconnects": faults.get("reconnects", 0),
+            "paused": float(self.paused),
             "gripper_closed": float(loop.gripper_closed),
-            "e1": float(out.events.e1) if out else 0.0, "e3": float(out.events.e3) if out else 0.0,
-            "e4": float(out.events.e4) if out else 0.0, "rho": out.events.rho if out else 1.0,
-            **self._camera_status(), **self._arm_status(),
-        }  # fmt: skip
+            "e1": float(out.events.e1) if out else 0.0,
+            "e3": float(out.events.e3) if out else 0.0,
+            "e4": float(out.events.e4) if out else 0.0,
+            "rho": out.events.rho if out else 1.0,
+            **self._camera_status(),
+            **self._arm_status(),
+        }
         zeros = np.zeros(3)
         vectors = {
-            "p_reference": np.asarray(loop.p_reference), "p_proxy": safety.position,
+            "p_reference": np.asarray(loop.p_reference),
+            "p_proxy": safety.position,
             "p_tool": self.follower.tool_point(),
-            "u_nominal": out.u_nominal if out else zeros, "u_safe": out.u_safe if out else zeros,
+            "u_nominal": out.u_nominal if out else zeros,
+            "u_safe": out.u_safe if out else zeros,
             "f_feedback": np.array(loop.force_feedback),
-        }  # fmt: skip
+        }
         boundaries = np.zeros((n, len(PER_BOUNDARY)))
         if n:
             boundaries[:, 0:3] = safety.centers
@@ -231,15 +259,22 @@ class Engine:
     def _arm_status(self) -> dict[str, float]:
         """The real arm's link: its state, command rate, latency and state age."""
         if self.arm is None:
-            return {"arm": -1.0, "arm_hz": 0.0, "arm_latency_ms": 0.0, "arm_latency_p99_ms": 0.0,
-                    "arm_age_ms": 0.0}  # fmt: skip
+            return {
+                "arm": -1.0,
+                "arm_hz": 0.0,
+                "arm_latency_ms": 0.0,
+                "arm_latency_p99_ms": 0.0,
+                "arm_age_ms": 0.0,
+            }
         link = self.arm.link_stats()
         latency = link["latency_ms"]
         return {
-            "arm": float(ARM_STATES.index(link["status"])), "arm_hz": link["command_rate_hz"],
-            "arm_latency_ms": latency["median"] or 0.0, "arm_latency_p99_ms": latency["p99"] or 0.0,
+            "arm": float(ARM_STATES.index(link["status"])),
+            "arm_hz": link["command_rate_hz"],
+            "arm_latency_ms": latency["median"] or 0.0,
+            "arm_latency_p99_ms": latency["p99"] or 0.0,
             "arm_age_ms": link["state_age_ms"],
-        }  # fmt: skip
+        }
 
     def _poses(self) -> tuple[np.ndarray, np.ndarray]:
         robot = self.follower.body
@@ -256,11 +291,19 @@ class Engine:
         return links, objects
 
 
-def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: Any,
-               stop: Any, errors: Any, record: str | None = None,
-               overrides: Sequence[str] = (), camera_view: Mailbox | None = None,
-               cpus: tuple[int, frozenset[int]] | None = None,
-               realtime: bool = True) -> None:  # fmt: skip
+def run_engine(
+    scene_path: str,
+    gizmo: Mailbox,
+    snapshots: Mailbox,
+    commands: Any,
+    stop: Any,
+    errors: Any,
+    record: str | None = None,
+    overrides: Sequence[str] = (),
+    camera_view: Mailbox | None = None,
+    cpus: tuple[int, frozenset[int]] | None = None,
+    realtime: bool = True,
+) -> None:
     """Entry point of the loop process: run the scene until `stop` is set.
 
     Args:
@@ -307,8 +350,13 @@ def run_engine(scene_path: str, gizmo: Mailbox, snapshots: Mailbox, commands: An
                             if kind == "load":  # a new layout; a reset keeps the viewer's
                                 generation += 1
                                 scene_path = value
-                            engine = Engine(load(scene_path), gizmo, snapshots, generation,
-                                            camera_view=camera_view)  # fmt: skip
+                            engine = Engine(
+                                load(scene_path),
+                                gizmo,
+                                snapshots,
+                                generation,
+                                camera_view=camera_view,
+                            )
                         else:
                             engine.apply((kind, value))
                 start = engine.pacer.wait()

@@ -19,8 +19,16 @@ from sandbox.safety.config import METHODS, SafetyConfig
 from sandbox.ui.snapshot import Snapshot
 
 PLOT_SECONDS = 10.0
-PLOT_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2",
-               "#17becf")  # fmt: skip
+PLOT_COLORS = (
+    "#1f77b4",
+    "#d62728",
+    "#2ca02c",
+    "#ff7f0e",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+)
 
 #: (field, label, min, max, step) of the parameter sliders.
 SLIDERS = (
@@ -65,14 +73,25 @@ class Panel:
     """
 
     def __init__(
-        self, server: viser.ViserServer, *, names: tuple[str, ...], config: SafetyConfig,
-        scenes: list[str], current_scene: str, send: Callable[[tuple[str, Any]], None],
-        on_gripper: Callable[[bool], None], on_home: Callable[[], None],
-        on_scene: Callable[[str], None], leader: str = "gizmo", tremor_mm: float = 0.0,
+        self,
+        server: viser.ViserServer,
+        *,
+        names: tuple[str, ...],
+        config: SafetyConfig,
+        scenes: list[str],
+        current_scene: str,
+        send: Callable[[tuple[str, Any]], None],
+        on_gripper: Callable[[bool], None],
+        on_home: Callable[[], None],
+        on_scene: Callable[[str], None],
+        leader: str = "gizmo",
+        tremor_mm: float = 0.0,
         on_objects: Callable[[bool], None] | None = None,
-        allowed: Callable[[int | None], bool] = lambda _: True, camera: bool = False,
-        arm: bool = False, clients: Callable[[], list[int]] | None = None,
-    ) -> None:  # fmt: skip
+        allowed: Callable[[int | None], bool] = lambda _: True,
+        camera: bool = False,
+        arm: bool = False,
+        clients: Callable[[], list[int]] | None = None,
+    ) -> None:
         gui = server.gui
         self.names = names
         self.leader = leader
@@ -92,9 +111,16 @@ class Panel:
             home = add(gui.add_button("gizmo to tool point", hint="Put the gizmo on the tool"))
             on(home, lambda _: on_home(), click=True)
             if leader == "gizmo":  # a human hand on the gizmo: 9 Hz band-limited tremor
-                tremor = add(gui.add_slider("hand tremor [mm RMS]", 0.0, 5.0, 0.1,
-                                            float(np.clip(tremor_mm, 0.0, 5.0)),
-                                            hint="added to the gizmo's reference, per axis"))  # fmt: skip
+                tremor = add(
+                    gui.add_slider(
+                        "hand tremor [mm RMS]",
+                        0.0,
+                        5.0,
+                        0.1,
+                        float(np.clip(tremor_mm, 0.0, 5.0)),
+                        hint="added to the gizmo's reference, per axis",
+                    )
+                )
                 on(tremor, lambda event: send(("tremor_mm", float(event.target.value))))
         with gui.add_folder("Safety") as folder:
             self.handles.append(folder)
@@ -107,14 +133,16 @@ class Panel:
             picker = add(gui.add_dropdown("scene", scenes, initial_value=current_scene))
             on(picker, lambda event: on_scene(event.target.value))
             if on_objects is not None:
-                movers = add(gui.add_checkbox("move objects", False,
-                                              hint="A gizmo on every object: drag it"))  # fmt: skip
+                movers = add(
+                    gui.add_checkbox("move objects", False, hint="A gizmo on every object: drag it")
+                )
                 on(movers, lambda event: on_objects(bool(event.target.value)))
         if arm:
             with gui.add_folder("Arm") as folder:
                 self.handles.append(folder)
-                recover = add(gui.add_button("recover arm",
-                                             hint="the arm's error recovery after a reflex"))  # fmt: skip
+                recover = add(
+                    gui.add_button("recover arm", hint="the arm's error recovery after a reflex")
+                )
                 on(recover, lambda _: send(("recover", None)), click=True)
         with gui.add_folder("Parameters", expand_by_default=False) as folder:
             self.handles.append(folder)
@@ -126,8 +154,11 @@ class Panel:
         if camera:
             with gui.add_folder("Camera") as folder:
                 self.handles.append(folder)
-                self.camera = add(gui.add_image(np.zeros((120, 160, 3), dtype=np.uint8),
-                                                label="detections", format="jpeg"))  # fmt: skip
+                self.camera = add(
+                    gui.add_image(
+                        np.zeros((120, 160, 3), dtype=np.uint8), label="detections", format="jpeg"
+                    )
+                )
         self.status = add(gui.add_markdown("starting..."))
         self.history: deque[tuple[float, np.ndarray, np.ndarray, tuple]] = deque()
         self.plots = self._make_plots(gui)
@@ -136,8 +167,7 @@ class Panel:
         self.handles.append(handle)
         return handle
 
-    def _gated(self, handle: Any, handler: Callable[[Any], None], *, click: bool = False
-               ) -> None:  # fmt: skip
+    def _gated(self, handle: Any, handler: Callable[[Any], None], *, click: bool = False) -> None:
         """Attach `handler` to a control, run only for a change from the driving tab; another
         tab's change is refused with a notice and the control put back as it was."""
         state = {"value": getattr(handle, "value", None)}
@@ -176,27 +206,45 @@ class Panel:
         scales = {"x": uplot.Scale(time=False)}
         plots: dict[str, Any] = {}
         if n == 0:  # uPlot needs a series per plot: say so instead of plotting nothing
-            self._keep(gui.add_markdown("_No safety boundaries in this scene: no confidence "
-                                        "or delta h to plot._"))  # fmt: skip
+            self._keep(
+                gui.add_markdown(
+                    "_No safety boundaries in this scene: no confidence or delta h to plot._"
+                )
+            )
         else:
             plots = {
-                "confidence": self._keep(gui.add_uplot(
-                    data=(x,) + (x,) * n, series=series, title="confidence c_t",
-                    scales={**scales, "y": uplot.Scale(range=(0.0, 1.0))}, aspect=2.2,
-                )),
-                "delta_h": self._keep(gui.add_uplot(
-                    data=(x,) + (x,) * n, series=series, title="delta h [mm]", scales=scales,
-                    aspect=2.2,
-                )),
-            }  # fmt: skip
+                "confidence": self._keep(
+                    gui.add_uplot(
+                        data=(x,) + (x,) * n,
+                        series=series,
+                        title="confidence c_t",
+                        scales={**scales, "y": uplot.Scale(range=(0.0, 1.0))},
+                        aspect=2.2,
+                    )
+                ),
+                "delta_h": self._keep(
+                    gui.add_uplot(
+                        data=(x,) + (x,) * n,
+                        series=series,
+                        title="delta h [mm]",
+                        scales=scales,
+                        aspect=2.2,
+                    )
+                ),
+            }
         event_series = (uplot.Series(label="t [s]"),) + tuple(
             uplot.Series(label=label, stroke=PLOT_COLORS[i], width=2)
             for i, label in enumerate(("E1 sync", "E2 near (any)", "E3 input", "E4 blocked"))
         )
-        plots["events"] = self._keep(gui.add_uplot(
-            data=(x,) * 5, series=event_series, title="events (stacked, on = high)",
-            scales={**scales, "y": uplot.Scale(range=(-0.2, 4.2))}, aspect=2.2,
-        ))  # fmt: skip
+        plots["events"] = self._keep(
+            gui.add_uplot(
+                data=(x,) * 5,
+                series=event_series,
+                title="events (stacked, on = high)",
+                scales={**scales, "y": uplot.Scale(range=(-0.2, 4.2))},
+                aspect=2.2,
+            )
+        )
         return plots
 
     def remove(self) -> None:
@@ -208,10 +256,15 @@ class Panel:
         t = snap.status["t"]
         if self.history and t < self.history[-1][0]:
             self.history.clear()  # the scene was reset
-        events = (snap.status["e1"], float(np.any(snap.boundary("e2"))), snap.status["e3"],
-                  snap.status["e4"])  # fmt: skip
-        self.history.append((t, snap.boundary("confidence").copy(),
-                             snap.boundary("delta_h").copy(), events))  # fmt: skip
+        events = (
+            snap.status["e1"],
+            float(np.any(snap.boundary("e2"))),
+            snap.status["e3"],
+            snap.status["e4"],
+        )
+        self.history.append(
+            (t, snap.boundary("confidence").copy(), snap.boundary("delta_h").copy(), events)
+        )
         while self.history and self.history[0][0] < t - PLOT_SECONDS:
             self.history.popleft()
 
@@ -233,23 +286,30 @@ class Panel:
             flags.append("**paused**")
         # the follower behind its target: a reference out of reach, or a payload
         lag = float(np.linalg.norm(snap.vectors["p_proxy"] - snap.vectors["p_tool"]))
-        self.status.content = "  \n".join([
-            f"loop **{s['loop_hz']:.0f} Hz**, late ticks {int(s['late_ticks'])}, "
-            f"tick {s['tick_us']:.0f} us, safety step {s['safety_us']:.0f} us",
-            f"solver fallbacks {int(s['qp_failures'])}, t = {s['t']:.1f} s, "
-            f"tool {lag * 1e3:.0f} mm from the proxy {' '.join(flags)}",
-            leader_status(s, self.leader),
-            perception_status(s),
-            *([arm_status(s)] if s["arm"] >= 0.0 else []),
-            *([pages_status(self.clients())] if self.clients is not None else []),
-            *([f"**{self.notice}**"] if self.notice else []),
-        ])  # fmt: skip
+        self.status.content = "  \n".join(
+            [
+                f"loop **{s['loop_hz']:.0f} Hz**, late ticks {int(s['late_ticks'])}, "
+                f"tick {s['tick_us']:.0f} us, safety step {s['safety_us']:.0f} us",
+                f"solver fallbacks {int(s['qp_failures'])}, t = {s['t']:.1f} s, "
+                f"tool {lag * 1e3:.0f} mm from the proxy {' '.join(flags)}",
+                leader_status(s, self.leader),
+                perception_status(s),
+                *([arm_status(s)] if s["arm"] >= 0.0 else []),
+                *([pages_status(self.clients())] if self.clients is not None else []),
+                *([f"**{self.notice}**"] if self.notice else []),
+            ]
+        )
 
 
 #: (status field, label) of the leader's fault counters, shown when not zero.
-LEADER_COUNTERS = (("stale_ticks", "stale ticks"), ("rejected", "rejected references"),
-                   ("bad_lines", "bad lines"), ("seq_gaps", "sequence gaps"),
-                   ("disconnects", "disconnects"), ("reconnects", "reconnects"))  # fmt: skip
+LEADER_COUNTERS = (
+    ("stale_ticks", "stale ticks"),
+    ("rejected", "rejected references"),
+    ("bad_lines", "bad lines"),
+    ("seq_gaps", "sequence gaps"),
+    ("disconnects", "disconnects"),
+    ("reconnects", "reconnects"),
+)
 
 
 def perception_status(status: dict[str, float]) -> str:
@@ -257,8 +317,9 @@ def perception_status(status: dict[str, float]) -> str:
     if status["camera_hz"] < 0.0:
         return "perception ground truth"
     counts = [f"{int(status[k])} {k}" for k in ("tracked", "coasting", "lost") if status[k]]
-    return f"perception camera {status['camera_hz']:.0f} Hz" + (": " + ", ".join(counts)
-                                                                 if counts else "")  # fmt: skip
+    return f"perception camera {status['camera_hz']:.0f} Hz" + (
+        ": " + ", ".join(counts) if counts else ""
+    )
 
 
 def arm_status(status: dict[str, float]) -> str:
@@ -266,21 +327,25 @@ def arm_status(status: dict[str, float]) -> str:
     state = ("ok", "**STOPPED** (reflex): recover arm to go on", "**LOST**: no connection")
     line = f"arm {state[int(status['arm'])]}"
     if status["arm"] == 0.0:
-        line += (f": commands {status['arm_hz']:.0f} Hz, latency {status['arm_latency_ms']:.1f} "
-                 f"ms median / {status['arm_latency_p99_ms']:.1f} ms p99, state age "
-                 f"{status['arm_age_ms']:.0f} ms")  # fmt: skip
+        line += (
+            f": commands {status['arm_hz']:.0f} Hz, latency {status['arm_latency_ms']:.1f} "
+            f"ms median / {status['arm_latency_p99_ms']:.1f} ms p99, state age "
+            f"{status['arm_age_ms']:.0f} ms"
+        )
     return line
 
 
 def pages_status(clients: list[int]) -> str:
     """Who else can drive the arm: the pages connected to this server."""
-    return f"**{len(clients)} page{'' if len(clients) == 1 else 's'} connected** (ids " + \
-        ", ".join(map(str, clients)) + "): each one can drive the arm"  # fmt: skip
+    return (
+        f"**{len(clients)} page{'' if len(clients) == 1 else 's'} connected** (ids "
+        + ", ".join(map(str, clients))
+        + "): each one can drive the arm"
+    )
 
 
 def leader_status(status: dict[str, float], leader: str) -> str:
     """The status panel's leader line, e.g. `leader serial **stale**: bad lines 3, ...`."""
     stale = " **stale**" if status["stale"] else ""
-    counts = [f"{label} {int(status[field])}" for field, label in LEADER_COUNTERS
-              if status[field]]  # fmt: skip
+    counts = [f"{label} {int(status[field])}" for field, label in LEADER_COUNTERS if status[field]]
     return f"leader {leader}{stale}" + (": " + ", ".join(counts) if counts else "")

@@ -43,10 +43,18 @@ class ViewerProbe:
         self._thread.start()
         # A page reports its camera first; only then does the server count it as a tab
         # (its connect callbacks run: `sandbox.ui.tabs`).
-        camera = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0],
-                  "position": [1.0, -0.7, 0.6], "fov": 1.0, "near": 0.01, "far": 100.0,
-                  "image_height": 600, "image_width": 800, "look_at": [0.4, 0.0, 0.2],
-                  "up_direction": [0.0, 0.0, 1.0]}  # fmt: skip
+        camera = {
+            "type": "ViewerCameraMessage",
+            "wxyz": [1.0, 0.0, 0.0, 0.0],
+            "position": [1.0, -0.7, 0.6],
+            "fov": 1.0,
+            "near": 0.01,
+            "far": 100.0,
+            "image_height": 600,
+            "image_width": 800,
+            "look_at": [0.4, 0.0, 0.2],
+            "up_direction": [0.0, 0.0, 1.0],
+        }
         self.socket.send(msgspec.msgpack.encode(camera))
 
     def _receive(self) -> None:
@@ -96,15 +104,18 @@ class ViewerProbe:
 
     def set_gui(self, label: str, value: object) -> None:
         """Send what the page sends when the control `label` is changed (a button: True)."""
-        message = {"type": "GuiUpdateMessage", "uuid": self.gui[label],
-                   "updates": {"value": value}}  # fmt: skip
+        message = {"type": "GuiUpdateMessage", "uuid": self.gui[label], "updates": {"value": value}}
         self.socket.send(msgspec.msgpack.encode(message))
 
     def drag_gizmo(self, position: tuple[float, float, float], name: str = "/gizmo") -> None:
         """Send what the page sends while its transform gizmo is dragged."""
-        message = {"type": "TransformControlsUpdateMessage", "name": name,
-                   "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [float(v) for v in position],
-                   "owner": ""}  # fmt: skip
+        message = {
+            "type": "TransformControlsUpdateMessage",
+            "name": name,
+            "wxyz": [1.0, 0.0, 0.0, 0.0],
+            "position": [float(v) for v in position],
+            "owner": "",
+        }
         self.socket.send(msgspec.msgpack.encode(message))
 
     def close(self) -> None:

@@ -39,8 +39,14 @@ SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
 VIEW_HZ = 30.0  # redraws per second
 PLOT_HZ = 5.0  # plot and status refreshes per second
 SLIDER_HZ = 4.0  # timeline moves per second while playing
-VECTORS = {"p_reference": "p_reference", "p_proxy": "p_proxy", "p_tool": "p_follower",
-           "u_nominal": "u_nominal", "u_safe": "u_safe", "f_feedback": "f_feedback"}  # fmt: skip
+VECTORS = {
+    "p_reference": "p_reference",
+    "p_proxy": "p_proxy",
+    "p_tool": "p_follower",
+    "u_nominal": "u_nominal",
+    "u_safe": "u_safe",
+    "f_feedback": "f_feedback",
+}
 PER_TICK_BOUNDARY = ("confidence", "delta_h", "interaction", "e2", "h_tilde")
 
 
@@ -66,30 +72,40 @@ class Playback:
         names = [o.name for o in scene.objects if o.boundary_radius is not None]
         recorded = json.loads(metadata["boundaries"])
         if recorded != names:
-            raise RecordingError(f"{path}: recorded with the boundaries {recorded}; the scene "
-                                 f"{scene.source} has {names}: open it with its own scene")  # fmt: skip
+            raise RecordingError(
+                f"{path}: recorded with the boundaries {recorded}; the scene "
+                f"{scene.source} has {names}: open it with its own scene"
+            )
         if not messages[SCENE_TOPIC]:
-            raise RecordingError(f"{path}: it has no 3-D topics (/tf, /scene), it was recorded "
-                                 "by an older version: replay it with `run` (leader.kind: "
-                                 "replay) and `--record` a new one")  # fmt: skip
+            raise RecordingError(
+                f"{path}: it has no 3-D topics (/tf, /scene), it was recorded "
+                "by an older version: replay it with `run` (leader.kind: "
+                "replay) and `--record` a new one"
+            )
         loop = messages[LOOP_TOPIC]
         self.scene, self.path = scene, Path(path)
         self.dt = 1.0 / float(metadata["rate_hz"])
         self.t = np.array([m["t"] for m in loop], dtype=float)
         self.duration = float(self.t[-1])
         n = len(names)
-        self.vectors = {shown: _floats([m[name] for m in loop]).reshape(-1, 3)
-                        for shown, name in VECTORS.items()}  # fmt: skip
-        self.boundaries = {name: _floats([m[name] for m in loop]).reshape(-1, n)
-                           for name in PER_TICK_BOUNDARY}  # fmt: skip
-        self.flags = {name: np.array([bool(m[name]) for m in loop])
-                      for name in ("e1", "e3", "e4", "gripper_closed", "stale")}  # fmt: skip
+        self.vectors = {
+            shown: _floats([m[name] for m in loop]).reshape(-1, 3)
+            for shown, name in VECTORS.items()
+        }
+        self.boundaries = {
+            name: _floats([m[name] for m in loop]).reshape(-1, n) for name in PER_TICK_BOUNDARY
+        }
+        self.flags = {
+            name: np.array([bool(m[name]) for m in loop])
+            for name in ("e1", "e3", "e4", "gripper_closed", "stale")
+        }
         self.fallbacks = np.cumsum([not m["qp_ok"] for m in loop])
         self.stale_ticks = np.cumsum(self.flags["stale"])
         self.rejected = np.cumsum([bool(m["rejected"]) for m in loop])
         links = json.loads(metadata["frames"])[:-1]  # the last one is the tool
-        self.frames: SceneFrames = decode_frames(messages[TF_TOPIC], messages[SCENE_TOPIC],
-                                                 links, scene)  # fmt: skip
+        self.frames: SceneFrames = decode_frames(
+            messages[TF_TOPIC], messages[SCENE_TOPIC], links, scene
+        )
 
     def index(self, t: float) -> int:
         """The recorded tick at time t [s] (the nearest, within the recording)."""
@@ -101,14 +117,24 @@ class Playback:
         j = frames.at(float(self.t[i]))
         flags = self.flags
         status = dict.fromkeys(STATUS_FIELDS, 0.0)
-        status.update({
-            "generation": 1.0, "t": float(self.t[i]), "loop_hz": rate_hz, "ticks": float(i + 1),
-            "qp_failures": float(self.fallbacks[i]), "stale": float(flags["stale"][i]),
-            "stale_ticks": float(self.stale_ticks[i]), "rejected": float(self.rejected[i]),
-            "gripper_closed": float(flags["gripper_closed"][i]), "e1": float(flags["e1"][i]),
-            "e3": float(flags["e3"][i]), "e4": float(flags["e4"][i]), "rho": 1.0,
-            "camera_hz": -1.0,
-        })  # fmt: skip
+        status.update(
+            {
+                "generation": 1.0,
+                "t": float(self.t[i]),
+                "loop_hz": rate_hz,
+                "ticks": float(i + 1),
+                "qp_failures": float(self.fallbacks[i]),
+                "stale": float(flags["stale"][i]),
+                "stale_ticks": float(self.stale_ticks[i]),
+                "rejected": float(self.rejected[i]),
+                "gripper_closed": float(flags["gripper_closed"][i]),
+                "e1": float(flags["e1"][i]),
+                "e3": float(flags["e3"][i]),
+                "e4": float(flags["e4"][i]),
+                "rho": 1.0,
+                "camera_hz": -1.0,
+            }
+        )
         links = np.zeros((LINKS, 7))
         links[:, 6] = 1.0
         rows = min(LINKS, frames.links.shape[1])
@@ -127,11 +153,19 @@ class Playback:
         first = max(0, i - int(round(PLOT_SECONDS / self.dt)))
         flags, b = self.flags, self.boundaries
         return [
-            (float(self.t[k]), b["confidence"][k], b["delta_h"][k],
-             (float(flags["e1"][k]), float(np.any(b["e2"][k] > 0.5)), float(flags["e3"][k]),
-              float(flags["e4"][k])))
+            (
+                float(self.t[k]),
+                b["confidence"][k],
+                b["delta_h"][k],
+                (
+                    float(flags["e1"][k]),
+                    float(np.any(b["e2"][k] > 0.5)),
+                    float(flags["e3"][k]),
+                    float(flags["e4"][k]),
+                ),
+            )
             for k in range(i - (i - first) // step * step, i + 1, step)
-        ]  # fmt: skip
+        ]
 
 
 class ReplayPanel(Panel):
@@ -146,9 +180,16 @@ class ReplayPanel(Panel):
         on_seek: Called with the time the user moved the timeline to [s].
     """
 
-    def __init__(self, server: viser.ViserServer, *, names: tuple[str, ...], playback: Playback,
-                 on_play: Callable[[bool], None], on_speed: Callable[[float], None],
-                 on_seek: Callable[[float], None]) -> None:  # fmt: skip
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        *,
+        names: tuple[str, ...],
+        playback: Playback,
+        on_play: Callable[[bool], None],
+        on_speed: Callable[[float], None],
+        on_seek: Callable[[float], None],
+    ) -> None:
         gui = server.gui
         self.names, self.leader, self.notice = names, "replay", ""
         self.clients = None  # no arm is driven from a recording
@@ -161,8 +202,16 @@ class ReplayPanel(Panel):
             play.on_click(lambda event: on_play(event.target.value == "play"))
             speed = add(gui.add_dropdown("speed", SPEEDS, initial_value="1x"))
             speed.on_update(lambda event: on_speed(float(event.target.value.rstrip("x"))))
-            self.timeline = add(gui.add_slider("time [s]", 0.0, playback.duration, playback.dt,
-                                               0.0, hint="drag to any tick of the recording"))  # fmt: skip
+            self.timeline = add(
+                gui.add_slider(
+                    "time [s]",
+                    0.0,
+                    playback.duration,
+                    playback.dt,
+                    0.0,
+                    hint="drag to any tick of the recording",
+                )
+            )
 
             def seek(event: viser.GuiEvent) -> None:
                 if event.client is not None:  # a user's move, not the playback's own
@@ -179,12 +228,14 @@ class ReplayPanel(Panel):
         s = snap.status
         lag = float(np.linalg.norm(snap.vectors["p_proxy"] - snap.vectors["p_tool"]))
         state = f"**{speed:g}x**" if playing else "**paused**"
-        self.status.content = "  \n".join([
-            f"recording `{self.playback.path.name}`: t = {s['t']:.3f} s of "
-            f"{self.playback.duration:.1f} s, {state}",
-            f"solver fallbacks {int(s['qp_failures'])}, tool {lag * 1e3:.0f} mm from the proxy",
-            leader_status(s, self.leader),
-        ])  # fmt: skip
+        self.status.content = "  \n".join(
+            [
+                f"recording `{self.playback.path.name}`: t = {s['t']:.3f} s of "
+                f"{self.playback.duration:.1f} s, {state}",
+                f"solver fallbacks {int(s['qp_failures'])}, tool {lag * 1e3:.0f} mm from the proxy",
+                leader_status(s, self.leader),
+            ]
+        )
 
 
 class ReplayApp:
@@ -214,9 +265,14 @@ class ReplayApp:
             self.view = SceneView(self.server, scene, start_point(scene))
             self.view.gizmo.visible = False  # the recording drives the page
             names = tuple(o.name for o in scene.objects if o.boundary_radius is not None)
-            self.panel = ReplayPanel(self.server, names=names, playback=self.playback,
-                                     on_play=self._play, on_speed=self._speed,
-                                     on_seek=self._seek_to)  # fmt: skip
+            self.panel = ReplayPanel(
+                self.server,
+                names=names,
+                playback=self.playback,
+                on_play=self._play,
+                on_speed=self._speed,
+                on_seek=self._seek_to,
+            )
         except BaseException:
             self.server.stop()
             raise
@@ -290,8 +346,9 @@ class ReplayApp:
         self.server.stop()
 
 
-def replayed(scene_path: str | Path | None, replay: str | Path | None,
-             overrides: Sequence[str] = ()) -> tuple[Path, Scene] | None:  # fmt: skip
+def replayed(
+    scene_path: str | Path | None, replay: str | Path | None, overrides: Sequence[str] = ()
+) -> tuple[Path, Scene] | None:
     """The recording and scene `serve` plays back, or None for a live scene.
 
     `serve --replay FILE [SCENE]`: FILE, drawn with SCENE (default: the scene file the
@@ -315,9 +372,11 @@ def replayed(scene_path: str | Path | None, replay: str | Path | None,
         candidates = [named, recording.parent / named.name]
         scene_path = next((p for p in candidates if named.name and p.is_file()), None)
         if scene_path is None:
-            raise SandboxError(f"{recording}: the scene it was recorded with "
-                               f"({metadata.get('scene_file') or 'not named'}) is not there; "
-                               "name it: serve SCENE --replay FILE")  # fmt: skip
+            raise SandboxError(
+                f"{recording}: the scene it was recorded with "
+                f"({metadata.get('scene_file') or 'not named'}) is not there; "
+                "name it: serve SCENE --replay FILE"
+            )
     scene = load_scene(scene_path, overrides)
     check_scene(scene)
     return recording, scene

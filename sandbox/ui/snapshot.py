@@ -66,8 +66,13 @@ class SnapshotLayout:
 
     def __init__(self, n_objects: int, n_boundaries: int) -> None:
         self.n_objects, self.n_boundaries = n_objects, n_boundaries
-        sizes = [len(STATUS_FIELDS), 3 * len(VECTORS), LINKS * 7, n_objects * 7,
-                 n_boundaries * len(PER_BOUNDARY)]  # fmt: skip
+        sizes = [
+            len(STATUS_FIELDS),
+            3 * len(VECTORS),
+            LINKS * 7,
+            n_objects * 7,
+            n_boundaries * len(PER_BOUNDARY),
+        ]
         self.offsets = np.cumsum([0, *sizes])
         self.size = int(self.offsets[-1])
 

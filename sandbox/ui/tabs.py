@@ -45,8 +45,9 @@ class Control:
 
     def _connect(self, client: viser.ClientHandle) -> None:
         text = client.gui.add_markdown(WATCHING, order=-100.0)
-        button = client.gui.add_button("take control", order=-99.0,
-                                       hint="Drive the scene from this tab")  # fmt: skip
+        button = client.gui.add_button(
+            "take control", order=-99.0, hint="Drive the scene from this tab"
+        )
         button.on_click(lambda _: self.take(client.client_id))
         with self._lock:
             self._order.append(client.client_id)

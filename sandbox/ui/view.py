@@ -87,8 +87,14 @@ class SceneView:
         api = server.scene
         server.initial_camera.position = (1.05, -0.7, 0.62)
         server.initial_camera.look_at = (0.42, 0.0, 0.18)
-        api.add_grid("/ground", width=1.6, height=1.6, cell_size=0.1, section_size=0.5,
-                     position=(0.4, 0.0, 0.0))  # fmt: skip
+        api.add_grid(
+            "/ground",
+            width=1.6,
+            height=1.6,
+            cell_size=0.1,
+            section_size=0.5,
+            position=(0.4, 0.0, 0.0),
+        )
         self.links: dict[int, viser.FrameHandle] = {}
         if scene.robot in ("panda", "franka"):  # a Franka drawn with the Panda's meshes
             for row, path, transform in panda_visuals():
@@ -106,52 +112,76 @@ class SceneView:
                 continue
             if o.shape == "sphere":
                 assert o.radius is not None  # the scene loader requires it of a sphere
-                handle = api.add_icosphere(name, radius=float(o.radius), color=_rgb(o.color),
-                                           position=tuple(o.position))  # fmt: skip
+                handle = api.add_icosphere(
+                    name, radius=float(o.radius), color=_rgb(o.color), position=tuple(o.position)
+                )
             else:
                 assert o.size is not None  # the scene loader requires it of a box
-                handle = api.add_box(name, color=_rgb(o.color), dimensions=tuple(o.size),
-                                     position=tuple(o.position))  # fmt: skip
+                handle = api.add_box(
+                    name, color=_rgb(o.color), dimensions=tuple(o.size), position=tuple(o.position)
+                )
             self.objects[o.name] = handle
         self.spheres = []
         for o in scene.objects:
             if o.boundary_radius is None:
                 continue
-            self.spheres.append(api.add_icosphere(
-                f"/boundaries/{o.name}", radius=1.0, scale=float(o.boundary_radius),
-                color=BOUNDARY_COLORS["idle"], opacity=BOUNDARY_OPACITY, position=tuple(o.position),
-                cast_shadow=False, receive_shadow=False,
-            ))  # fmt: skip
+            self.spheres.append(
+                api.add_icosphere(
+                    f"/boundaries/{o.name}",
+                    radius=1.0,
+                    scale=float(o.boundary_radius),
+                    color=BOUNDARY_COLORS["idle"],
+                    opacity=BOUNDARY_OPACITY,
+                    position=tuple(o.position),
+                    cast_shadow=False,
+                    receive_shadow=False,
+                )
+            )
         self._states = ["idle"] * len(self.spheres)
         self._last_delta_h = np.zeros(len(self.spheres))
         self.proxy = api.add_icosphere("/proxy", radius=0.008, color=(230, 30, 200))
         self.tool = api.add_frame("/tool", axes_length=0.04, axes_radius=0.002)
-        self.reference = api.add_icosphere("/reference", radius=0.006, color=(40, 40, 40),
-                                           opacity=0.6)  # fmt: skip
+        self.reference = api.add_icosphere(
+            "/reference", radius=0.006, color=(40, 40, 40), opacity=0.6
+        )
         scripted = scene.leader.kind in ("scripted", "pick_and_place")
         points = scripted_path(scene)[1] if scripted else scene.leader.points
         if scripted and len(points) > 1:
             segments = np.stack([points[:-1], points[1:]], axis=1)
-            api.add_line_segments("/reference_path", segments, colors=(120, 120, 120),
-                                  thickness=0.003)  # fmt: skip
+            api.add_line_segments(
+                "/reference_path", segments, colors=(120, 120, 120), thickness=0.003
+            )
         self.gizmo = api.add_transform_controls(
-            "/gizmo", scale=0.15, disable_rotations=True, position=tuple(gizmo_start),
-            depth_test=False, visible=gizmo_drives(scene),
-        )  # fmt: skip
+            "/gizmo",
+            scale=0.15,
+            disable_rotations=True,
+            position=tuple(gizmo_start),
+            depth_test=False,
+            visible=gizmo_drives(scene),
+        )
         # One gizmo per object with a body, shown by the panel's "move objects" toggle.
         self.object_gizmos = {
             o.name: api.add_transform_controls(
-                f"/object_gizmos/{o.name}", scale=0.09, disable_rotations=True,
-                position=tuple(o.position), depth_test=False, visible=False,
+                f"/object_gizmos/{o.name}",
+                scale=0.09,
+                disable_rotations=True,
+                position=tuple(o.position),
+                depth_test=False,
+                visible=False,
             )
             for o in scene.objects
             if o.shape != "zone" and scene.robot == "panda"  # bodies the loop can move
-        }  # fmt: skip
+        }
         self._drawn = np.full((len(scene.objects), 7), np.nan)  # the object poses on the page
         self.feedback = api.add_arrows(
-            "/feedback", np.zeros((1, 2, 3)), FEEDBACK_COLOR, shaft_radius=0.002,
-            head_radius=0.005, head_length=0.012, visible=False,
-        )  # fmt: skip
+            "/feedback",
+            np.zeros((1, 2, 3)),
+            FEEDBACK_COLOR,
+            shaft_radius=0.002,
+            head_radius=0.005,
+            head_length=0.012,
+            visible=False,
+        )
 
     def update(self, snap: Snapshot) -> None:
         """Move everything to the snapshot's state (call at the viewer's rate)."""
@@ -169,8 +199,9 @@ class SceneView:
             for i, sphere in enumerate(self.spheres):
                 sphere.position = tuple(snap.boundaries[i, 0:3])
                 sphere.scale = max(float(snap.boundary("radius")[i]), 1e-4)
-                state = self.boundary_state(bool(snap.boundary("interaction")[i]), delta_h[i],
-                                            self._last_delta_h[i])  # fmt: skip
+                state = self.boundary_state(
+                    bool(snap.boundary("interaction")[i]), delta_h[i], self._last_delta_h[i]
+                )
                 if state != self._states[i]:
                     sphere.color = BOUNDARY_COLORS[state]
                     self._states[i] = state
@@ -196,8 +227,9 @@ class SceneView:
         """The feedback force as an arrow from the tool point, FEEDBACK_M_PER_N long per N."""
         shown = bool(np.linalg.norm(force) >= FEEDBACK_MIN_N)
         if shown:
-            self.feedback.points = np.array([[p_tool, p_tool + FEEDBACK_M_PER_N * force]],
-                                            dtype=np.float32)  # fmt: skip
+            self.feedback.points = np.array(
+                [[p_tool, p_tool + FEEDBACK_M_PER_N * force]], dtype=np.float32
+            )
         if shown != self.feedback.visible:
             self.feedback.visible = shown
 
