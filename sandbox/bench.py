@@ -258,7 +258,7 @@ def bench_scene(trace: SafetyTrace) -> Scene:
 def _reachable_trace(steps: int) -> tuple[SafetyTrace, Scene]:
     """A 4-boundary trace (and its bench scene) whose waypoints the Panda reaches: the
     first seed from 7 on that gives one (a long trace may draw a point out of reach)."""
-    from sandbox.session import check_scene
+    from sandbox.run.session import check_scene
 
     for seed in range(7, 57):
         trace = safety_trace(4, steps=steps, seed=seed)
@@ -285,9 +285,9 @@ def bench_tick(*, steps: int = 100_000, block: int = 1000) -> dict:
     a switch is slower (its caches are cold), which at 1000 ticks a block stays under the
     p99.9.
     """
-    from sandbox._pybullet import pybullet
     from sandbox.follower.panda import ARM_JOINTS, JOINTS, PandaFollower
-    from sandbox.session import PANDA_SUBSTEPS, Session
+    from sandbox.run.session import PANDA_SUBSTEPS, Session
+    from sandbox.sim.bullet import pybullet
 
     if PANDA_SUBSTEPS != 1:  # the replay reads one applied torque per tick
         raise SandboxError("bench tick replays one physics step per tick")

@@ -170,7 +170,7 @@ def _progress(done: int, total: int) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from sandbox.runner import run_scene, summary
+    from sandbox.run.runner import run_scene, summary
     from sandbox.scene import load_scene
 
     overrides = list(args.overrides)
@@ -243,8 +243,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    from sandbox.run.session import check_scene
     from sandbox.scene import load_scene
-    from sandbox.session import check_scene
 
     scene = load_scene(args.scene, args.overrides)
     check_scene(scene)

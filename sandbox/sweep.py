@@ -339,7 +339,7 @@ def execute(task: Task) -> dict[str, Any]:
 
     The task function of both backends.
     """
-    from sandbox.runner import run_scene
+    from sandbox.run.runner import run_scene
     from sandbox.scene import load_scene
 
     row: dict[str, Any] = {

@@ -16,10 +16,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sandbox._extensions import pure_python
-from sandbox._pybullet import connect
 from sandbox.follower import kernel
 from sandbox.follower.panda import PandaGains
-from sandbox.world import GRAVITY
+from sandbox.sim.bullet import connect
+from sandbox.sim.world import GRAVITY
 
 URDF = f"{pybullet_data.getDataPath()}/franka_panda/panda.urdf"
 DOF = 9  # 7 arm joints, 2 fingers

@@ -123,9 +123,9 @@ def test_without_the_camera_the_panel_says_ground_truth():
 def test_the_ball_task_can_be_done_by_hand_through_the_gizmo():
     """The serve engine, fed as the page feeds it (the gizmo pose and gripper at ~30 Hz,
     held in between), sorts the balls along the shipped scene's operator script."""
-    from sandbox.judges import judge_sort_halves
     from sandbox.leader.scripted import ScriptedLeader
-    from sandbox.session import scripted_path
+    from sandbox.run.judges import judge_sort_halves
+    from sandbox.run.session import scripted_path
 
     scene = load_scene(DEFAULT_SCENE)
     hand = ScriptedLeader(*scripted_path(scene))  # the shipped scene's operator, by hand
@@ -138,7 +138,7 @@ def test_the_ball_task_can_be_done_by_hand_through_the_gizmo():
                 t = k * scene.dt
                 gizmo.write(np.array([*hand.position(t), float(hand.gripper_closed(t))]))
             engine.tick(0.0)
-        from sandbox._pybullet import pybullet
+        from sandbox.sim.bullet import pybullet
 
         positions = {
             o.name: np.array(

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from sandbox.errors import SceneError
-from sandbox.judges import judge_sort_halves
-from sandbox.runner import run_scene
+from sandbox.run.judges import judge_sort_halves
+from sandbox.run.runner import run_scene
+from sandbox.run.session import scripted_path
 from sandbox.scene import load_scene, scene_from_dict
-from sandbox.session import scripted_path
 from sandbox.studies import exp2
 from sandbox.studies.exp2 import Ball, Move
 from sandbox.studies.report import scene_path

@@ -17,13 +17,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sandbox._extensions import pure_python
-from sandbox._pybullet import connect
 from sandbox.follower import kernel
 from sandbox.follower.panda import HOME, PandaFollower, PandaGains, elbow_stretch
 from sandbox.leader.scripted import ScriptedLeader
+from sandbox.run.session import Session
 from sandbox.scene import scene_from_dict
-from sandbox.session import Session
-from sandbox.world import World
+from sandbox.sim.bullet import connect
+from sandbox.sim.world import World
 
 URDF = f"{pybullet_data.getDataPath()}/franka_panda/panda.urdf"
 TOOL = "panda_grasptarget"

@@ -13,8 +13,8 @@ import pytest
 from mcap.reader import make_reader
 from test_recording import PANDA
 
-from sandbox.foxglove import SCENE_HZ
-from sandbox.runner import run_scene
+from sandbox.run.recording.foxglove import SCENE_HZ
+from sandbox.run.runner import run_scene
 from sandbox.scene import scene_from_dict
 
 BOX = {
@@ -170,7 +170,7 @@ def test_a_point_robot_recording_has_the_tool_frame_and_the_boundaries(tmp_path)
 
 def test_the_validation_catches_a_malformed_message():
     """The strict check is not vacuous: a misspelt or missing field fails it."""
-    from sandbox.foxglove import FRAME_TRANSFORMS_SCHEMA
+    from sandbox.run.recording.foxglove import FRAME_TRANSFORMS_SCHEMA
 
     validator = jsonschema.Draft202012Validator(strict(FRAME_TRANSFORMS_SCHEMA))
     good = {
@@ -193,7 +193,7 @@ def test_the_validation_catches_a_malformed_message():
 def test_the_layout_plots_recorded_fields_and_shows_the_3d_topics():
     import re
 
-    from sandbox.recording import LOOP_SCHEMA
+    from sandbox.run.recording.recorder import LOOP_SCHEMA
 
     layout = json.loads(
         (Path(__file__).resolve().parents[1] / "assets/foxglove_layout.json").read_text()

@@ -36,8 +36,8 @@ from sandbox.follower.franka import (
     rotation_error,
 )
 from sandbox.mailbox import Mailbox
+from sandbox.run.session import Session
 from sandbox.scene import scene_from_dict
-from sandbox.session import Session
 from sandbox.ui.chromium import Browser, chromium_path
 from sandbox.ui.engine import Engine
 from sandbox.ui.panel import arm_status

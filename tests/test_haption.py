@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from sandbox.leader.haption import HaptionLeader, VirtuoseLibraryError, library_path
-from sandbox.runner import run_scene
+from sandbox.run.runner import run_scene
 from sandbox.scene import scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,12 +14,12 @@ import pytest
 from sandbox.errors import ConfigError
 from sandbox.leader.base import LeaderSample
 from sandbox.leader.feedback import feedback_force
-from sandbox.loop import ControlLoop
-from sandbox.metrics import compute_metrics
 from sandbox.pacing import Pacer
+from sandbox.run.loop import ControlLoop
+from sandbox.run.metrics import compute_metrics
+from sandbox.run.session import Session
 from sandbox.safety import Boundary
 from sandbox.scene import scene_from_dict
-from sandbox.session import Session
 
 DT = 0.002
 

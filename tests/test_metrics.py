@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sandbox.metrics import distance_to_polyline, episodes, point_clearance
+from sandbox.run.metrics import distance_to_polyline, episodes, point_clearance
 from sandbox.scene import ObjectSpec
 
 

@@ -11,10 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sandbox.errors import SceneError
-from sandbox.motion import DRAG_SPEED_MAX, DragPath, ObjectPath, finite_differences
+from sandbox.run.motion import DRAG_SPEED_MAX, DragPath, ObjectPath, finite_differences
+from sandbox.run.session import Session
 from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
 from sandbox.scene import load_scene, scene_from_dict
-from sandbox.session import Session
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 DT = 0.002

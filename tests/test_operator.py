@@ -122,7 +122,7 @@ def test_the_operator_at_its_defaults_changes_nothing_bitwise():
     """Every `leader.operator` key given at its default: the same trace, to the bit, as the
     scene without the section (Simulation 1's scene, shortened)."""
     from sandbox.paths import SCENES_DIR
-    from sandbox.runner import run_scene
+    from sandbox.run.runner import run_scene
     from sandbox.scene import load_scene
 
     short = ["duration_s=2.0"]

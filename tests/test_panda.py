@@ -10,7 +10,7 @@ import pytest
 from sandbox.errors import ConfigError
 from sandbox.follower.panda import FINGER_OPEN, PandaFollower, reachable
 from sandbox.scene import Payload
-from sandbox.world import World
+from sandbox.sim.world import World
 
 CENTRE = np.array([0.45, 0.0, 0.25])
 RADIUS = 0.1

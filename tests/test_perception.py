@@ -8,7 +8,6 @@ import itertools
 import numpy as np
 import pytest
 
-from sandbox._pybullet import connect, pybullet
 from sandbox.errors import ConfigError
 from sandbox.follower.panda import PandaFollower
 from sandbox.paths import DEFAULT_SCENE
@@ -27,9 +26,10 @@ from sandbox.perception import (
     render,
 )
 from sandbox.perception.tracking import _gated_assignment
+from sandbox.run.session import boundaries_of, start_point
 from sandbox.scene import load_scene, scene_from_dict
-from sandbox.session import boundaries_of, start_point
-from sandbox.world import World
+from sandbox.sim.bullet import connect, pybullet
+from sandbox.sim.world import World
 
 FRAME_DT = 1.0 / 15.0  # the camera's rate in the scene files [s]
 R = 0.025  # ball radius of the inline scenes [m]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sandbox.follower.point import PointFollower
-from sandbox.runner import run_scene
+from sandbox.run.runner import run_scene
 from sandbox.scene import load_scene
 from sandbox.studies.report import scene_path
 

@@ -12,8 +12,8 @@ import pytest
 from mcap.reader import make_reader
 
 from sandbox.errors import SandboxError
-from sandbox.recording import read_metadata, read_recording, recording_start
-from sandbox.runner import run_scene
+from sandbox.run.recording.recorder import read_metadata, read_recording, recording_start
+from sandbox.run.runner import run_scene
 from sandbox.scene import load_scene, scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -13,9 +13,9 @@ from test_recording import PANDA, replay_scene
 from test_serve import Served, free_port
 
 from sandbox.errors import SandboxError
-from sandbox.foxglove import SCENE_HZ
-from sandbox.recording import read_recording
-from sandbox.runner import run_scene
+from sandbox.run.recording.foxglove import SCENE_HZ
+from sandbox.run.recording.recorder import read_recording
+from sandbox.run.runner import run_scene
 from sandbox.scene import scene_from_dict
 from sandbox.ui.probe import ViewerProbe
 from sandbox.ui.replay import Playback, ReplayApp, replayed

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from test_cli import sandbox, write
 
-from sandbox.runner import run_scene
+from sandbox.run.runner import run_scene
+from sandbox.run.session import build_follower
 from sandbox.scene import scene_from_dict
-from sandbox.session import build_follower
 
 FREE = {
     "version": 1,

@@ -14,7 +14,7 @@ from serial_device import EXPECTED, RATE_HZ
 
 from sandbox.errors import SandboxError
 from sandbox.leader.serial import LineError, SerialLeader, feedback_line, parse_line
-from sandbox.runner import run_scene
+from sandbox.run.runner import run_scene
 from sandbox.scene import scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]

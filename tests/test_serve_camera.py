@@ -12,8 +12,8 @@ from test_serve import ARTIFACTS, Served, free_port
 from sandbox.paths import DEFAULT_SCENE
 from sandbox.perception import Perception, read_poses
 from sandbox.perception.pipeline import annotated, pack_image, unpack_image
+from sandbox.run.session import Session
 from sandbox.scene import load_scene
-from sandbox.session import Session
 from sandbox.ui.chromium import Browser, chromium_path
 from sandbox.ui.probe import ViewerProbe
 

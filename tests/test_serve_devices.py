@@ -16,7 +16,7 @@ from serial_device import line
 from test_serve import free_port
 
 from sandbox.mailbox import Mailbox
-from sandbox.runner import run_scene
+from sandbox.run.runner import run_scene
 from sandbox.scene import scene_from_dict
 from sandbox.ui.engine import Engine
 from sandbox.ui.panel import leader_status

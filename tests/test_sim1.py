@@ -10,7 +10,7 @@ import json
 
 import numpy as np
 
-from sandbox.runner import run_scene
+from sandbox.run.runner import run_scene
 from sandbox.scene import load_scene
 from sandbox.studies import run_study
 from sandbox.studies.report import scene_path

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sandbox.errors import ConfigError
-from sandbox.runner import run_scene
+from sandbox.run.runner import run_scene
 from sandbox.safety import Boundary, SafetyConfig, SafetyLayer
 from sandbox.safety.intention import detect, lowpass3, lowpass_gain
 from sandbox.safety.kernel import KERNEL_AVAILABLE

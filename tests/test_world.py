@@ -11,7 +11,7 @@ import pytest
 from sandbox.errors import ConfigError, SceneError
 from sandbox.follower.panda import PandaFollower
 from sandbox.scene import ObjectSpec
-from sandbox.world import World
+from sandbox.sim.world import World
 
 DT = 0.002  # the physics step of every Panda run (500 Hz)
 
@@ -154,7 +154,7 @@ def test_a_zone_is_a_keep_out_sphere_with_no_body_kept_by_the_proxy_and_judged_o
     """A zone has no body in the world (nothing to touch), its boundary is kept like any
     other, and the run judges it on the tool point: its clearance is the tool point's
     distance to the zone's sphere."""
-    from sandbox.runner import run_scene
+    from sandbox.run.runner import run_scene
     from sandbox.scene import scene_from_dict
 
     zone = {
@@ -192,7 +192,7 @@ def test_a_zone_is_a_keep_out_sphere_with_no_body_kept_by_the_proxy_and_judged_o
     assert m["min_clearance_m"]["keep_out"] == pytest.approx(distance.min(), abs=1e-12)
     # the tool follows the proxy held at the sphere: it grazes it by its tracking error
     assert -0.001 < m["min_clearance_m"]["keep_out"] < 0.001
-    from sandbox.metrics import episodes
+    from sandbox.run.metrics import episodes
 
     assert m["collisions"] == episodes(distance < 0.0)  # entering the zone is a contact
     bad = scene_from_dict(

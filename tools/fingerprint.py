@@ -48,7 +48,7 @@ def _trace_hashes(trace) -> dict[str, str]:
 
 
 def _run(scene) -> dict:
-    from sandbox.runner import run_scene
+    from sandbox.run.runner import run_scene
 
     result = run_scene(scene)
     return {"metrics": _strip(result.metrics), "trace": _trace_hashes(result.trace)}
@@ -87,7 +87,7 @@ def replay(folder: Path) -> dict:
     from mcap.reader import make_reader
 
     from sandbox.paths import SCENES_DIR
-    from sandbox.runner import run_scene
+    from sandbox.run.runner import run_scene
     from sandbox.scene import load_scene
 
     print("replay", file=sys.stderr, flush=True)

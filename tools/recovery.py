@@ -19,7 +19,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sandbox.paths import SCENES_DIR  # noqa: E402
-from sandbox.runner import run_scene  # noqa: E402
+from sandbox.run.runner import run_scene  # noqa: E402
 from sandbox.safety import Boundary, SafetyConfig, SafetyLayer  # noqa: E402
 from sandbox.scene import load_scene  # noqa: E402
 

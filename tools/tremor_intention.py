@@ -37,7 +37,7 @@ EVENTS = ("e1", "e2", "e3", "e4", "interaction")
 def holds(scene) -> list[tuple[str, float, float]]:
     """(object, start, end) [s] of every hold of the scripted leader at an object ball, up to
     the gripper's closing (then the ball is held and its boundary off)."""
-    from sandbox.session import scripted_path
+    from sandbox.run.session import scripted_path
 
     objects = [o for o in scene.objects if o.role == "object"]
     times, points, events = scripted_path(scene)  # the planned path of pick_and_place too
@@ -59,7 +59,7 @@ def holds(scene) -> list[tuple[str, float, float]]:
 
 
 def run(level: float, seed: int, intention_filter: str):
-    from sandbox.runner import run_scene
+    from sandbox.run.runner import run_scene
     from sandbox.scene import load_scene
 
     scene = load_scene(

@@ -527,8 +527,8 @@ class ArmPoses:
     model, kinematic only (a PyBullet client of its own, no world, nothing simulated)."""
 
     def __init__(self) -> None:
-        from sandbox._pybullet import connect
         from sandbox.follower.panda import _load_panda
+        from sandbox.sim.bullet import connect
 
         self._client = connect()
         self._body = _load_panda(self._client)

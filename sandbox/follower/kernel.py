@@ -63,7 +63,7 @@ from typing import TYPE_CHECKING, Literal, Protocol, cast, overload
 from sandbox._extensions import optional_extension
 
 if TYPE_CHECKING:
-    from sandbox._pybullet import BulletClient
+    from sandbox.sim.bullet import BulletClient
 
 __all__ = [
     "KERNEL_AVAILABLE",

@@ -64,12 +64,12 @@ from pathlib import Path
 import numpy as np
 import pybullet_data
 
-from sandbox._pybullet import BulletClient, connect, pybullet
 from sandbox.errors import ConfigError
 from sandbox.follower import kernel
 from sandbox.follower.base import RobotBody
 from sandbox.scene import Payload
-from sandbox.world import GRAVITY, World
+from sandbox.sim.bullet import BulletClient, connect, pybullet
+from sandbox.sim.world import GRAVITY, World
 
 PANDA_URDF = "franka_panda/panda.urdf"
 ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)

@@ -32,11 +32,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sandbox._pybullet import pybullet
 from sandbox.errors import ConfigError
 from sandbox.follower.base import RobotBody
 from sandbox.scene import CameraSpec, ObjectSpec
-from sandbox.world import World
+from sandbox.sim.bullet import pybullet
+from sandbox.sim.world import World
 
 #: Near and far clipping planes [m]. The near plane is closer than anything a table camera
 #: sees; 5 m reaches well past the workspace. Depth resolution is not the limit: PyBullet's

@@ -1,7 +1,7 @@
 """Ball tracking: one identity per scene ball, in the safety layer's boundary order.
 
 The safety layer holds one boundary per scene object with a `boundary_radius`, in scene
-order (`sandbox.session.boundaries_of`), and takes their centres and velocities
+order (`sandbox.run.session.boundaries_of`), and takes their centres and velocities
 (`SafetyLayer.set_boundary_centers(centers (n, 3), velocities (n, 3))`). A `BallTracker`
 built from the scene's objects keeps one track per sphere, started at its scene position,
 and answers `centers()` and `velocities()` in that boundary order; boundary objects that are

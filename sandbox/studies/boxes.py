@@ -35,9 +35,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from sandbox.runner import run_scene
+from sandbox.run.runner import run_scene
+from sandbox.run.session import RunResult
 from sandbox.scene import ObjectSpec, Scene, ScriptedLeaderSpec, load_scene
-from sandbox.session import RunResult
 from sandbox.studies.report import (
     draw_objects_xy,
     markdown_table,
@@ -254,9 +254,9 @@ def gripper_radius(
         The largest such distance over all directions [m], and its direction [deg] (from
         the box centre to the tool point, from world x towards y).
     """
-    from sandbox._pybullet import pybullet
     from sandbox.follower.panda import PandaFollower
-    from sandbox.world import World
+    from sandbox.sim.bullet import pybullet
+    from sandbox.sim.world import World
 
     box = ObjectSpec(
         name="box",
@@ -398,7 +398,7 @@ def _plot_xy(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
 
 
 def _plot_error(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
-    from sandbox.metrics import distance_to_polyline
+    from sandbox.run.metrics import distance_to_polyline
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
     for method, run in runs.items():

@@ -42,9 +42,9 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sandbox.runner import run_scene
+from sandbox.run.runner import run_scene
+from sandbox.run.session import RunResult
 from sandbox.scene import ObjectSpec, PandaFollowerSpec, load_scene
-from sandbox.session import RunResult
 from sandbox.studies.report import (
     markdown_table,
     save_figure,
@@ -118,9 +118,9 @@ def disturbance_force(sets: list[str]) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         (k,) tick times [s] and (k, 3) the force on the hand [N].
     """
-    from sandbox._pybullet import pybullet
     from sandbox.follower.panda import PandaFollower
-    from sandbox.session import Session
+    from sandbox.run.session import Session
+    from sandbox.sim.bullet import pybullet
 
     scene = load_scene(scene_path(SCENE), sets)
     assert isinstance(scene.follower, PandaFollowerSpec)

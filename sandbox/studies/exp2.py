@@ -32,9 +32,9 @@ import numpy as np
 
 from sandbox.leader import planner
 from sandbox.leader.planner import plan
-from sandbox.runner import run_scene
+from sandbox.run.runner import run_scene
+from sandbox.run.session import RunResult
 from sandbox.scene import load_scene
-from sandbox.session import RunResult
 from sandbox.studies.report import (
     markdown_table,
     save_figure,

@@ -19,10 +19,10 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sandbox.metrics import episodes, point_clearance
-from sandbox.runner import run_scene
+from sandbox.run.metrics import episodes, point_clearance
+from sandbox.run.runner import run_scene
+from sandbox.run.session import RunResult
 from sandbox.scene import load_scene
-from sandbox.session import RunResult
 from sandbox.studies.report import (
     draw_objects_xy,
     markdown_table,

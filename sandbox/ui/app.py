@@ -27,8 +27,8 @@ from sandbox.errors import SandboxError
 from sandbox.mailbox import Mailbox
 from sandbox.pacing import loop_cpus, pin
 from sandbox.perception.pipeline import VIEW_CAPACITY, unpack_image
+from sandbox.run.session import check_scene, start_point
 from sandbox.scene import Scene, load_scene
-from sandbox.session import check_scene, start_point
 from sandbox.ui.engine import gizmo_drives, run_engine
 from sandbox.ui.panel import Panel
 from sandbox.ui.snapshot import Snapshot, SnapshotLayout
@@ -48,7 +48,7 @@ class SandboxApp:
         scenes_dir: The folder the scene picker lists (only its *.yaml files).
         host: Interface to bind; 127.0.0.1 unless the user asks for another.
         port: TCP port.
-        record: Record the first scene's ticks to this MCAP file (`sandbox.recording`).
+        record: Record the first scene's ticks to this MCAP file (`sandbox.run.recording.recorder`).
         overrides: `--set` overrides (KEY=VALUE) of the first scene; they apply to it each
             time it is opened, not to the other scenes of the picker.
         pin_loop: Keep a core for the loop process (`sandbox.pacing.loop_cpus`) where there

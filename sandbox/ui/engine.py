@@ -29,8 +29,8 @@ from sandbox.errors import SandboxError
 from sandbox.leader.base import LeaderSample, leader_faults
 from sandbox.mailbox import Mailbox
 from sandbox.pacing import OFF_LOOP_ENV, pin
+from sandbox.run.session import Session, with_operator
 from sandbox.scene import Scene, load_scene
-from sandbox.session import Session, with_operator
 from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, Snapshot, SnapshotLayout
 
 SNAPSHOT_HZ = 30.0

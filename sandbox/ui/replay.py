@@ -3,7 +3,7 @@ a speed (0.25x to 4x) and a timeline to scrub.
 
 `serve --replay FILE` (or `serve` of a scene whose leader is `replay`) starts no loop: the
 recording holds every tick's loop state (`/loop`, at the scene's rate) and the scene at
-50 Hz (`/tf`, `/scene`: the arm's links, the balls, the safety spheres, `sandbox.foxglove`),
+50 Hz (`/tf`, `/scene`: the arm's links, the balls, the safety spheres, `sandbox.run.recording.foxglove`),
 so the page shows any tick by looking it up. Seeking costs a lookup and one redraw, not a
 re-simulation: the proxy, the tool, the reference and the plots are those of the recorded
 tick at the slider's time; the arm, the balls and the spheres those of the last 50 Hz frame
@@ -27,10 +27,10 @@ import numpy as np
 import viser
 
 from sandbox.errors import SandboxError
-from sandbox.foxglove import SCENE_TOPIC, TF_TOPIC, SceneFrames, decode_frames
-from sandbox.recording import LOOP_TOPIC, RecordingError, read_messages, read_metadata
+from sandbox.run.recording.foxglove import SCENE_TOPIC, TF_TOPIC, SceneFrames, decode_frames
+from sandbox.run.recording.recorder import LOOP_TOPIC, RecordingError, read_messages, read_metadata
+from sandbox.run.session import check_scene, start_point
 from sandbox.scene import ReplayLeaderSpec, Scene, load_scene
-from sandbox.session import check_scene, start_point
 from sandbox.ui.panel import PLOT_SECONDS, Panel, leader_status
 from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, STATUS_FIELDS, Snapshot
 from sandbox.ui.view import SceneView

@@ -5,7 +5,7 @@ from pybullet_data's own visual meshes, one frame per link posed from the snapsh
 page shows exactly the robot the loop simulates. An orange arrow at the tool shows the haptic
 feedback force (what the safety layer takes from the operator, `sandbox.leader.feedback`);
 the gizmo is hidden when a device or a recording drives the scene. Every object with a body
-has a gizmo of its own too, shown by the panel's "move objects" toggle (`sandbox.motion`).
+has a gizmo of its own too, shown by the panel's "move objects" toggle (`sandbox.run.motion`).
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ import viser
 
 from sandbox.follower.kernel import urdf_attribute
 from sandbox.follower.panda import urdf_path
+from sandbox.run.session import scripted_path
 from sandbox.scene import Scene
-from sandbox.session import scripted_path
 from sandbox.ui.engine import gizmo_drives
 from sandbox.ui.snapshot import Snapshot
 

@@ -10,19 +10,19 @@ Topics, one message of each per tick, log time = recording start + tick time:
 - `/leader` (`sandbox.LeaderSample`): what the leader gave the loop this tick: `t` (tick
   time [s]), `sample_t` (when the source produced it [s] or null), `position` (world [m];
   a non-finite value is written as null), `gripper_closed`, `stale`.
-- `/loop` (`sandbox.LoopState`): the tick's recorded quantities (`sandbox.tick.QUANTITIES`
+- `/loop` (`sandbox.LoopState`): the tick's recorded quantities (`sandbox.run.tick.QUANTITIES`
   with `recorded`): `t`, `p_reference` (the reference used, held while stale), `p_proxy`,
   `v_proxy`, `p_follower`, `u_nominal`, `u_safe`, per boundary `h_tilde`, `confidence`,
   `delta_h`, `interaction`, `e2` (in the order of the metadata's `boundaries`), the events
   `e1`, `e3`, `e4`, `qp_ok`, `solve_path`, `gripper_closed`, `stale`, `rejected`,
   `f_feedback`.
 
-Metadata `sandbox.recording`: `format_version`, `scene`, `scene_file`, `robot`, `rate_hz`,
+Metadata `sandbox.run.recording.recorder`: `format_version`, `scene`, `scene_file`, `robot`, `rate_hz`,
 `start` (the run's start point, JSON) and `boundaries` (JSON list of names).
 
 With the live session at hand (`Session.from_scene(record=...)`), 50 times a second it also
 writes `/tf` (`foxglove.FrameTransforms`) and `/scene` (`foxglove.SceneUpdate`), Foxglove's
-well-known schemas, so Foxglove's 3-D panel draws the run (`sandbox.foxglove`); the metadata
+well-known schemas, so Foxglove's 3-D panel draws the run (`sandbox.run.recording.foxglove`); the metadata
 then has `frames` (JSON list of the `/tf` child frames).
 
 `leader.kind: replay` plays the `/leader` topic back through the same loop (`ReplayLeader`);
@@ -46,20 +46,20 @@ from mcap.reader import McapReader, make_reader
 from mcap.writer import Writer
 
 from sandbox.errors import SandboxError
-from sandbox.foxglove import (
+from sandbox.run.recording.foxglove import (
     FRAME_TRANSFORMS_SCHEMA,
     SCENE_TOPIC,
     SCENE_UPDATE_SCHEMA,
     TF_TOPIC,
     SceneWriter,
 )
-from sandbox.tick import QUANTITIES, Tick, json_schema, json_value
+from sandbox.run.tick import QUANTITIES, Tick, json_schema, json_value
 
 if TYPE_CHECKING:
     from sandbox.scene import Scene
 
 FORMAT_VERSION = "1"
-METADATA = "sandbox.recording"
+METADATA = "sandbox.run.recording.recorder"
 LEADER_TOPIC, LOOP_TOPIC = "/leader", "/loop"
 
 _VEC3 = {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3}
@@ -218,7 +218,7 @@ def recording_start(path: str | Path) -> np.ndarray:
 
 
 def read_metadata(path: str | Path) -> dict[str, str]:
-    """The `sandbox.recording` metadata of a recording (its ticks are not read).
+    """The `sandbox.run.recording.recorder` metadata of a recording (its ticks are not read).
 
     Raises:
         RecordingError: As `read_recording`.

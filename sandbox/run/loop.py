@@ -6,7 +6,7 @@ In the `direct` framework there is no proxy: before each step the safety layer i
 follower's own tool-point state, and the safe input, read through the nominal (unit) mass,
 is the tool acceleration the follower is commanded.
 
-Every tick ends with one `Tick` record (`sandbox.tick`), handed to the loop's listeners:
+Every tick ends with one `Tick` record (`sandbox.run.tick`), handed to the loop's listeners:
 the run's `Trace`, the recorder, the object handling and the judges. The clock is simulated (tick k is at t = k dt); `serve` and device runs pace the same ticks
 to the wall (`sandbox.pacing`).
 
@@ -34,8 +34,8 @@ from sandbox.errors import ConfigError
 from sandbox.follower.base import Follower
 from sandbox.leader.base import Leader, LeaderSample
 from sandbox.leader.feedback import feedback_force
+from sandbox.run.tick import Tick, Trace, Vec3
 from sandbox.safety import SafetyLayer
-from sandbox.tick import Tick, Trace, Vec3
 
 #: Called with every tick's record once the tick is done (trace, recorder, judges, ...).
 Listener = Callable[[Tick], object]

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sandbox.run.tick import SOLVE_PATHS, Trace
 from sandbox.scene import ObjectSpec, Scene
-from sandbox.tick import SOLVE_PATHS, Trace
 
 VIOLATION_TOLERANCE = 1e-3  # [m] h~ below minus this counts as a boundary violation
 

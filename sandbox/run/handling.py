@@ -1,6 +1,6 @@
 """Objects in the loop: grasp assist, boundaries that follow the objects, held-object rules.
 
-A listener of the control loop (`ControlLoop(listeners=...)`, built by `sandbox.session`
+A listener of the control loop (`ControlLoop(listeners=...)`, built by `sandbox.run.session`
 for headless runs and `serve` alike), called after every tick, it keeps the safety layer's
 boundaries in step with the PyBullet world:
 
@@ -13,7 +13,7 @@ boundaries in step with the PyBullet world:
 - **Moving boundaries.** Every tick the boundary centres are set to the objects' true
   centres and velocities (`SafetyLayer.set_boundary_centers`), or, with `perception.source:
   camera`, to what the perception pipeline last reported (`centers_source`).
-- **Moving obstacles** (`sandbox.motion`). An object with `waypoints` follows them, and in
+- **Moving obstacles** (`sandbox.run.motion`). An object with `waypoints` follows them, and in
   `serve` an object dragged by its gizmo follows the drag (`drag`): every tick its body is
   put where its path is on the next tick, and its boundary gets the centre's velocity and
   acceleration as finite differences of the path, which the barrier's prediction of the
@@ -39,11 +39,11 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from sandbox.follower.base import Follower, RobotBody
-from sandbox.motion import DragPath, ObjectPath, Vec3, finite_differences
+from sandbox.run.motion import DragPath, ObjectPath, Vec3, finite_differences
+from sandbox.run.tick import Tick
 from sandbox.safety import SafetyLayer
 from sandbox.scene import Scene
-from sandbox.tick import Tick
-from sandbox.world import World
+from sandbox.sim.world import World
 
 MOVE_TOLERANCE = 1e-5  # [m] a ball that moved less keeps its boundary where it was
 UPRIGHT = (0.0, 0.0, 0.0, 1.0)  # the orientation objects are created with (x, y, z, w)

@@ -2,7 +2,7 @@
 
 pybullet prints its build time on stderr when imported and `argv[0]=` on stdout when a
 client connects; a command line should print one clean message. Import pybullet from here
-(`from sandbox._pybullet import pybullet, connect`) before anything else imports it.
+(`from sandbox.sim.bullet import pybullet, connect`) before anything else imports it.
 """
 
 from __future__ import annotations

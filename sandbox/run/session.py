@@ -4,7 +4,7 @@
 layer with the scene's boundaries, the follower (and for the Panda its PyBullet world), the
 perception pipeline and object handling of a Panda scene, the judges, an optional recorder,
 and the `ControlLoop` that ties them together. Every entry point builds through it: `run`
-and the studies (`Session.run`, through `sandbox.runner.run_scene`), `serve`'s loop process
+and the studies (`Session.run`, through `sandbox.run.runner.run_scene`), `serve`'s loop process
 (`sandbox.ui.engine.Engine`), `bench tick`, and the tests. A session is a context manager:
 leaving it releases the device, finishes the recording, stops the camera and disconnects
 PyBullet.
@@ -36,13 +36,14 @@ import numpy as np
 
 from sandbox.errors import SandboxError, SceneError
 from sandbox.follower.base import Follower
-from sandbox.handling import CameraCenters, ObjectHandling
-from sandbox.judges import ContactJudge, judge_sort_halves
 from sandbox.leader.base import Leader, close_leader, leader_faults
 from sandbox.leader.scripted import ScriptedLeader
-from sandbox.loop import ControlLoop, Listener
-from sandbox.metrics import compute_metrics, point_clearance
 from sandbox.pacing import Pacer
+from sandbox.run.handling import CameraCenters, ObjectHandling
+from sandbox.run.judges import ContactJudge, judge_sort_halves
+from sandbox.run.loop import ControlLoop, Listener
+from sandbox.run.metrics import compute_metrics, point_clearance
+from sandbox.run.tick import Trace
 from sandbox.safety import Boundary, SafetyLayer
 from sandbox.scene import (
     DeviceLeaderSpec,
@@ -57,15 +58,14 @@ from sandbox.scene import (
     SerialLeaderSpec,
 )
 from sandbox.scene.model import PLANAR_ROBOTS
-from sandbox.tick import Trace
 
 if TYPE_CHECKING:
     from sandbox.follower.franka import FrankaFollower
     from sandbox.leader.haption import HaptionLeader
     from sandbox.leader.serial import SerialLeader
     from sandbox.mailbox import Mailbox
-    from sandbox.recording import Recorder
-    from sandbox.world import World
+    from sandbox.run.recording.recorder import Recorder
+    from sandbox.sim.world import World
 
 PANDA_SUBSTEPS = 1  # physics steps per control tick (the physics at the 500 Hz control rate)
 DEFAULT_START = (0.45, 0.0, 0.3)  # [m] tool point when a scene's leader gives no waypoint
@@ -130,7 +130,7 @@ def start_point(scene: Scene) -> np.ndarray:
 
         return np.array(START, dtype=float)
     if isinstance(leader, ReplayLeaderSpec):
-        from sandbox.recording import recording_start
+        from sandbox.run.recording.recorder import recording_start
 
         return recording_start(leader.file)
     return np.array(DEFAULT_START, dtype=float)
@@ -212,7 +212,7 @@ def build_leader(scene: Scene, start: np.ndarray) -> Leader:
         speed = spec.operator.speed_scale  # times divided by it (exactly 1: unchanged)
         leader = ScriptedLeader(times / speed, points, [(t / speed, c) for t, c in events])
     elif isinstance(spec, ReplayLeaderSpec):
-        from sandbox.leader.replay import ReplayLeader
+        from sandbox.run.recording.replay import ReplayLeader
 
         leader = ReplayLeader(spec.file)
     elif isinstance(spec, SerialLeaderSpec | HaptionLeaderSpec):
@@ -318,7 +318,7 @@ def build_follower(scene: Scene) -> tuple[Follower, World | None]:
     if isinstance(spec, PandaFollowerSpec):
         check_reach(scene)
         from sandbox.follower.panda import PandaFollower
-        from sandbox.world import World
+        from sandbox.sim.world import World
 
         world = World(scene.objects, dt_physics=scene.dt / PANDA_SUBSTEPS)
         follower = PandaFollower(
@@ -498,8 +498,8 @@ class Session:
                 listeners.append(self.judge)
         self.follower.reset(start)
         if record is not None:
-            from sandbox.foxglove import SceneWriter
-            from sandbox.recording import Recorder
+            from sandbox.run.recording.foxglove import SceneWriter
+            from sandbox.run.recording.recorder import Recorder
 
             scene_writer = SceneWriter(scene, self.safety, self.follower, self.world)
             self.recorder = Recorder(record, scene, start, self.safety.names, scene_writer)

@@ -33,10 +33,10 @@ import numpy as np
 
 if TYPE_CHECKING:
     from sandbox.follower.base import Follower
+    from sandbox.run.tick import Tick
     from sandbox.safety import SafetyLayer
     from sandbox.scene import Scene
-    from sandbox.tick import Tick
-    from sandbox.world import World
+    from sandbox.sim.world import World
 
 TF_TOPIC, SCENE_TOPIC = "/tf", "/scene"
 SCENE_HZ = 50.0  # rate of the 3-D topics [Hz]

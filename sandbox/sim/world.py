@@ -23,9 +23,9 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import pybullet_data
 
-from sandbox._pybullet import BulletClient, connect, pybullet
 from sandbox.errors import ConfigError
 from sandbox.scene import ObjectSpec
+from sandbox.sim.bullet import BulletClient, connect, pybullet
 
 GRAVITY = -9.81  # [m/s^2] along world z
 
@@ -218,7 +218,7 @@ class World:
         orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
     ) -> None:
         """Put object `name` at `position` [m] with linear `velocity` [m/s] and no spin (a
-        moving obstacle, `sandbox.motion`: the next physics step starts from there).
+        moving obstacle, `sandbox.run.motion`: the next physics step starts from there).
 
         Args:
             name: An object with a body (not a zone; unchecked, for the tick).

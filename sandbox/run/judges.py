@@ -11,10 +11,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sandbox.handling import ObjectHandling
+from sandbox.run.handling import ObjectHandling
+from sandbox.run.tick import Tick
 from sandbox.scene import ObjectSpec, Scene
-from sandbox.tick import Tick
-from sandbox.world import World
+from sandbox.sim.world import World
 
 
 class ContactJudge:

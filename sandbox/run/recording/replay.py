@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from sandbox.leader.base import LeaderSample
-from sandbox.recording import Recording, read_recording
+from sandbox.run.recording.recorder import Recording, read_recording
 
 TIME_TOLERANCE = 1e-9  # [s] a tick time this close to a recorded one is that tick
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from sandbox.run.session import RunResult, Session
 from sandbox.scene import Scene
-from sandbox.session import RunResult, Session
 
 
 def run_scene(
@@ -28,7 +28,7 @@ def run_scene(
         scene: The scene (overrides already applied).
         out_dir: If given, write `metrics.json` and `trace.npz` there.
         progress: Called as progress(done, total) after every tick.
-        record: If given, record every tick to this MCAP file (`sandbox.recording`).
+        record: If given, record every tick to this MCAP file (`sandbox.run.recording.recorder`).
 
     Returns:
         The trace and the metrics.

@@ -1,0 +1,2 @@
+"""The simulated world: PyBullet connected quietly (`bullet`) and the table, its objects,
+contacts and clearances (`world`)."""
