@@ -1,6 +1,6 @@
 """`python -m sandbox sweep SPEC`: many headless runs of one scene, and their statistics.
 
-A sweep (CONTRACT section 6) is a grid of `--set` values times `runs` random draws per
+A sweep (`docs/sweeps.md`) is a grid of `--set` values times `runs` random draws per
 configuration. Every run is a `run` of the scene with a list of `--set` overrides, and its
 seed is derived from the spec's seed, the configuration index and the run index alone, so
 any single run can be run again by itself: `python -m sandbox run SCENE --set ...` with the
@@ -14,8 +14,9 @@ Outputs in `DIR/NAME/`:
 - `summary.csv`, `summary.md`: per configuration, the rates with their Wilson 95 % intervals
   and the medians of the numeric metrics;
 - `spec.yaml`: the spec as run, with the package version;
-- `RATE_vs_KEY.png`: each rate against each grid axis, one line per method, the intervals as
-  error bars.
+- `RATE_vs_KEY.png`: each rate against each grid axis, one line per value of the other grid
+  key (the method first), each with its own marker and shifted a little sideways, one panel
+  per combination of any further keys, the Wilson intervals as error bars.
 
 Backends: `local` (a process pool over the machine's cores) and `ray` (Ray Core tasks, on a
 running cluster with `--address` or a local instance), both running `execute`.
@@ -86,7 +87,7 @@ class Draw:
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """A validated sweep spec (CONTRACT section 6)."""
+    """A validated sweep spec (`docs/sweeps.md`, "The spec file")."""
 
     source: str
     name: str
@@ -440,7 +441,7 @@ def summarize(
     obstacles: Sequence[str],
     objects: Sequence[str],
 ) -> list[dict[str, Any]]:
-    """One summary row per configuration (CONTRACT section 6)."""
+    """One summary row per configuration (`docs/metrics.md`, "A sweep's outputs")."""
     out = []
     for c, grid_values in enumerate(spec.configurations()):
         mine = [r for r in rows if int(r["config"]) == c]
@@ -569,15 +570,103 @@ def _markdown(spec: SweepSpec, summary: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plots(spec: SweepSpec, summary: Sequence[dict[str, Any]], out: Path) -> list[str]:
-    """Each rate against each grid axis (but the method's): one line per combination of the
-    other grid values (the method first), Wilson intervals as error bars. With the method
-    the only grid axis, each rate against it; with no grid, none."""
+#: Markers of a panel's lines, in order (their colours follow matplotlib's cycle).
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">")
+#: A panel's lines spread over this fraction of the x axis' smallest step, so that equal
+#: rates at the same grid value lie side by side instead of on top of each other.
+DODGE = 0.4
+PANEL_COLUMNS = 3  # panels per row, at most
+
+
+def _label(keys: Sequence[str], values: Sequence[Any]) -> str:
+    return ", ".join(f"{key.rsplit('.', 1)[-1]}={v}" for key, v in zip(keys, values, strict=True))
+
+
+def rate_figure(spec: SweepSpec, summary: Sequence[dict[str, Any]], rate: str, axis: str) -> Any:
+    """One rate against one grid axis, as a matplotlib figure (`_plots` writes it).
+
+    The other grid keys (the method first) split the configurations: the first gives the
+    lines of a panel, each with its own marker and colour, shifted sideways around the grid
+    value by up to `DODGE` of the axis' smallest step; every combination of the rest gets a
+    panel of its own. Every configuration is a point with its Wilson interval as error bar.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    others = sorted((k for k in spec.grid_keys if k != axis), key=lambda k: k != METHOD_KEY)
+    line_keys, panel_keys = others[:1], others[1:]
+    xs = list(dict.fromkeys(s[axis] for s in summary))
+    numeric = all(_float(x) is not None for x in xs)
+    positions = [float(x) for x in xs] if numeric else [float(i) for i in range(len(xs))]
+    distinct = sorted(set(positions))
+    step = min(np.diff(distinct)) if len(distinct) > 1 else 1.0
+    lines = list(dict.fromkeys(tuple(s[k] for k in line_keys) for s in summary))
+    panels = list(dict.fromkeys(tuple(s[k] for k in panel_keys) for s in summary))
+    shifts = (
+        (np.arange(len(lines)) / (len(lines) - 1) - 0.5) * DODGE * step
+        if len(lines) > 1
+        else np.zeros(1)
+    )
+    columns = min(PANEL_COLUMNS, len(panels))
+    rows = math.ceil(len(panels) / columns)
+    fig, grid = plt.subplots(
+        rows, columns, figsize=(1.6 + 3.6 * columns, 0.9 + 2.8 * rows), squeeze=False
+    )
+    for p, (ax, panel) in enumerate(zip(grid.flat, panels, strict=False)):
+        for i, line in enumerate(lines):
+            ys, lows, highs = [], [], []
+            for x in xs:
+                match = [
+                    s
+                    for s in summary
+                    if s[axis] == x
+                    and s[rate] != ""
+                    and tuple(s[k] for k in line_keys) == line
+                    and tuple(s[k] for k in panel_keys) == panel
+                ]
+                n = sum(s["runs"] - s["failed"] for s in match)
+                k = sum(round(s[rate] * (s["runs"] - s["failed"])) for s in match)
+                low, high = wilson(k, n)
+                y = k / n if n else math.nan
+                ys.append(y)
+                lows.append(y - low if n else 0.0)
+                highs.append(high - y if n else 0.0)
+            ax.errorbar(
+                [x + shifts[i] for x in positions],
+                ys,
+                yerr=[lows, highs],
+                marker=MARKERS[i % len(MARKERS)],
+                color=f"C{i % 10}",
+                markersize=5,
+                capsize=2,
+                linewidth=1.2,
+                label=_label(line_keys, line) or None,
+            )
+        ax.set_xticks(positions, [str(x) for x in xs])
+        ax.set_xlim(distinct[0] - 0.5 * step, distinct[-1] + 0.5 * step)
+        ax.set_ylim(-0.05, 1.05)
+        ax.grid(alpha=0.3)
+        if panel_keys:
+            ax.set_title(_label(panel_keys, panel), fontsize=8)
+        if p % columns == 0:
+            ax.set_ylabel(rate.replace("_", " ") + " rate")
+        if p + columns >= len(panels):  # nothing below it
+            ax.set_xlabel(axis)
+    for ax in grid.flat[len(panels) :]:
+        ax.remove()
+    if line_keys:
+        grid.flat[columns - 1].legend(
+            fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0
+        )
+    fig.suptitle(f"{spec.name}: {rate.replace('_', ' ')} (Wilson 95 %)", fontsize=9)
+    return fig
+
+
+def _plots(spec: SweepSpec, summary: Sequence[dict[str, Any]], out: Path) -> list[str]:
+    """Each rate against each grid axis (but the method's), drawn by `rate_figure`. With the
+    method the only grid axis, each rate against it; with no grid, none."""
     from sandbox.studies.report import save_figure
 
     axes = [k for k in spec.grid_keys if k != METHOD_KEY] or [
@@ -588,44 +677,8 @@ def _plots(spec: SweepSpec, summary: Sequence[dict[str, Any]], out: Path) -> lis
         if all(s[rate] == "" for s in summary):
             continue
         for axis in axes:
-            others = sorted((k for k in spec.grid_keys if k != axis), key=lambda k: k != METHOD_KEY)
-            fig, ax = plt.subplots(figsize=(6.0, 4.0))
-            xs = list(dict.fromkeys(s[axis] for s in summary))
-            numeric = all(_float(x) is not None for x in xs)
-            positions = [float(x) for x in xs] if numeric else list(range(len(xs)))
-            lines = list(dict.fromkeys(tuple(s[k] for k in others) for s in summary))
-            for line in lines:
-                ys, lows, highs = [], [], []
-                for x in xs:
-                    match = [
-                        s
-                        for s in summary
-                        if s[axis] == x and s[rate] != "" and tuple(s[k] for k in others) == line
-                    ]
-                    n = sum(s["runs"] - s["failed"] for s in match)
-                    k = sum(round(s[rate] * (s["runs"] - s["failed"])) for s in match)
-                    low, high = wilson(k, n)
-                    p = k / n if n else math.nan
-                    ys.append(p)
-                    lows.append(p - low if n else 0.0)
-                    highs.append(high - p if n else 0.0)
-                label = ", ".join(
-                    f"{key.rsplit('.', 1)[-1]}={v}" for key, v in zip(others, line, strict=True)
-                )
-                ax.errorbar(
-                    positions, ys, yerr=[lows, highs], marker="o", capsize=3, label=label or None
-                )
-            if not numeric:
-                ax.set_xticks(positions, [str(x) for x in xs])
-            ax.set_xlabel(axis)
-            ax.set_ylabel(rate.replace("_", " ") + " rate")
-            ax.set_ylim(-0.05, 1.05)
-            ax.grid(alpha=0.3)
-            if others:
-                ax.legend(fontsize=7)
-            ax.set_title(f"{spec.name}: {rate.replace('_', ' ')} (Wilson 95 %)", fontsize=9)
             name = f"{rate}_vs_{re.sub(r'[^A-Za-z0-9]+', '_', axis).strip('_')}.png"
-            save_figure(fig, out / name)
+            save_figure(rate_figure(spec, summary, rate, axis), out / name)
             written.append(name)
     return written
 

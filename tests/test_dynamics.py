@@ -18,7 +18,6 @@ from hypothesis import strategies as st
 from sandbox._extensions import pure_python
 from sandbox.follower import kernel
 from sandbox.follower.panda import PandaGains
-from sandbox.sim.bullet import connect
 from sandbox.sim.world import GRAVITY
 
 URDF = f"{pybullet_data.getDataPath()}/franka_panda/panda.urdf"
@@ -29,24 +28,7 @@ BEYOND_LIMITS = 0.2  # [rad]
 # of the same arithmetic on doubles differ by rounding (measured: <= 3e-15 relative).
 RTOL, ATOL = 1e-9, 1e-12
 
-needs_kernel = pytest.mark.skipif(
-    not kernel.KERNEL_AVAILABLE,
-    reason="the C dynamics: not built, or SANDBOX_PURE_PYTHON is set",
-)
-
-
-@pytest.fixture(scope="module")
-def panda():
-    """A Panda in a DIRECT client with the world's gravity; its body id and joint limits."""
-    client = connect()
-    client.setGravity(0.0, 0.0, GRAVITY)
-    client.setAdditionalSearchPath(pybullet_data.getDataPath())
-    body = client.loadURDF("franka_panda/panda.urdf", [0.0, 0.0, 0.0], useFixedBase=True)
-    movable = [j for j in range(client.getNumJoints(body)) if client.getJointInfo(body, j)[2] != 4]
-    infos = [client.getJointInfo(body, j) for j in movable]
-    lower, upper, speed = (np.array([info[i] for info in infos]) for i in (8, 9, 11))
-    yield client, body, (lower, upper, speed)
-    client.disconnect()
+needs_kernel = pytest.mark.needs_kernel("follower")  # tests/conftest.py, as is `panda`
 
 
 @pytest.fixture(scope="module", params=[pytest.param("c", marks=needs_kernel), "python"])

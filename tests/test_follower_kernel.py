@@ -22,7 +22,6 @@ from sandbox.follower.panda import HOME, PandaFollower, PandaGains, elbow_stretc
 from sandbox.leader.scripted import ScriptedLeader
 from sandbox.run.session import Session
 from sandbox.scene import scene_from_dict
-from sandbox.sim.bullet import connect
 from sandbox.sim.world import World
 
 URDF = f"{pybullet_data.getDataPath()}/franka_panda/panda.urdf"
@@ -37,20 +36,7 @@ FK_ROUNDING = 1e-14
 # The rounding of a joint angle of up to ~3 rad, summed over seven joints [rad].
 JOINT_ROUNDING = 1e-15
 
-needs_kernel = pytest.mark.skipif(
-    not kernel.KERNEL_AVAILABLE,
-    reason="compares the C chain with the Python one: not built, or SANDBOX_PURE_PYTHON is set",
-)
-
-
-@pytest.fixture(scope="module")
-def panda():
-    """A Panda alone in a DIRECT client, and its body id."""
-    client = connect()
-    client.setAdditionalSearchPath(pybullet_data.getDataPath())
-    body = client.loadURDF("franka_panda/panda.urdf", [0.0, 0.0, 0.0], useFixedBase=True)
-    yield client, body
-    client.disconnect()
+needs_kernel = pytest.mark.needs_kernel("follower")  # tests/conftest.py, as is `panda`
 
 
 def random_joints(rng: np.random.Generator) -> tuple[list[float], list[float]]:
@@ -80,7 +66,7 @@ def test_the_rate_is_the_finite_difference(pairs, per_second):
 
 
 def test_the_chain_is_pybullets_kinematics_of_the_urdf(panda):
-    client, body = panda
+    client, body, _ = panda
     chain = kernel.load_chain(URDF, TOOL)
     assert chain.n == 7
     rng = np.random.default_rng(3)
@@ -352,7 +338,7 @@ def test_the_pd_tends_to_the_explicit_one_as_the_step_shrinks():
     assert errors[0] > 9 * errors[1] > 81 * errors[2] > 0  # O(dt)
 
 
-def test_the_explicit_pd_would_be_unstable_at_500_hz_where_the_panda_holds_still(panda):
+def test_the_explicit_pd_would_be_unstable_at_500_hz_where_the_panda_holds_still():
     """The reason for the step-stable form, and that it holds: at [0.4, -0.15, 0.2] the
     damping of the joints-1-and-3 mode exceeds 2 per 2-ms step."""
     with World((), dt_physics=0.002) as world:

@@ -38,7 +38,7 @@ from sandbox.follower.franka import (
 from sandbox.mailbox import Mailbox
 from sandbox.run.session import Session
 from sandbox.scene import scene_from_dict
-from sandbox.ui.chromium import Browser, chromium_path
+from sandbox.ui.chromium import Browser
 from sandbox.ui.engine import Engine
 from sandbox.ui.panel import arm_status
 from sandbox.ui.snapshot import SnapshotLayout
@@ -49,6 +49,8 @@ TRACK_TOL = 0.005  # [m] the tool point's largest distance to a 0.1 m/s proxy
 REST_TOL = 0.001  # [m] its largest drift while the proxy rests
 #: franky-sim's arm clock against the wall's, below which the tracking is not judged
 MIN_CLOCK_RATE = 0.8
+#: the share of the loop's ticks that may start late before the link's rate is not judged
+MAX_LATE_SHARE = 0.1
 X, Z = 0.5, 0.4  # the paths run along y at this x and height [m]
 
 
@@ -95,6 +97,21 @@ def require_real_time(result) -> None:
         )
 
 
+def require_loop_on_time(result) -> None:
+    """Skip the link's command-rate check when this process could not keep its own schedule:
+    the link thread shares the machine with the loop, and where more than MAX_LATE_SHARE of
+    the loop's ticks started over a period late (measured: under 1 % on a quiet machine,
+    19-33 % with two or three busy loops on its core) the rate it reaches measures the
+    machine. A link that waited for each 30 ms motion sends at ~8 Hz with the loop on time
+    (no tick late), so the check still catches it."""
+    late, steps = result.metrics["late_ticks"], result.metrics["steps"]
+    if late > MAX_LATE_SHARE * steps:
+        pytest.skip(
+            f"{late} of the loop's {steps} ticks started late: the machine is too busy to judge "
+            "the link's command rate"
+        )
+
+
 def sweep(y0: float, y1: float, speed: float = 0.1) -> list:
     """Rest 0.3 s at y0, go to y1 at `speed`, rest after."""
     t = abs(y1 - y0) / speed
@@ -114,10 +131,12 @@ def test_the_tool_point_follows_a_proxy_at_0_1_m_s_and_holds_still_when_it_rests
     assert np.ptp(p_f[rest], axis=0).max() <= REST_TOL
     assert np.linalg.norm(p_f[rest] - p_p[rest], axis=1).max() <= REST_TOL
     link = result.metrics["follower"]
-    assert link["status"] == "ok" and link["command_rate_hz"] > 100.0
+    assert link["status"] == "ok"
     assert link["latency_ms"]["median"] is not None and link["latency_ms"]["median"] > 0.0
     assert result.metrics["collisions"] is None  # no geometry of a real arm's links
     assert result.metrics["late_ticks"] is not None  # a real arm runs on the wall clock
+    require_loop_on_time(result)
+    assert link["command_rate_hz"] > 100.0  # a motion streamed per tick, not per motion
 
 
 def test_a_fixed_boundary_on_the_path_keeps_the_tool_point_out(host):
@@ -344,11 +363,8 @@ def test_the_direct_framework_drives_the_arm_to_the_reference_and_the_gripper_cl
     assert p_f[:, 1].max() - p_f[:, 1].min() > 0.09
 
 
+@pytest.mark.usefixtures("chromium")  # tests/conftest.py
 def test_the_browser_page_shows_the_arm_and_says_when_it_is_lost(tmp_path):
-    if chromium_path() is None:
-        if os.environ.get("CI"):
-            pytest.fail("CI must install Debian's chromium for the browser test")
-        pytest.skip("no chromium on this machine (apt-get install chromium)")
     with franky_sim() as (address, server):
         data = franka_scene(address, [(0.0, [X, 0.0, Z])])
         data["leader"]["kind"] = "gizmo"

@@ -13,13 +13,14 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from sandbox.leader.haption import HaptionLeader, VirtuoseLibraryError, library_path
+from sandbox.leader.haption import HaptionLeader, VirtuoseAPI, VirtuoseLibraryError, library_path
 from sandbox.run.runner import run_scene
 from sandbox.scene import scene_from_dict
 
@@ -41,6 +42,8 @@ CONFIGURE = [
     "virtSetCommandType(VC, 3)",
     "virtSetPowerOn(VC, 1)",
 ]
+TIME_STEP = 0.002  # the leaders' exchange period here [s]
+IO_THREAD = "Haption Virtuose at "  # how the leader's I/O thread is named
 
 
 @pytest.fixture(scope="module")
@@ -73,11 +76,83 @@ def log_lines(lib: ctypes.CDLL) -> list[str]:
     return lib.stub_log().decode().splitlines()
 
 
-def wait_for(condition, timeout: float = 2.0) -> None:
+def wait_for(condition, timeout: float = 60.0) -> None:
+    """Poll `condition` until it holds; the timeout only stops a hang (a loaded machine may
+    take seconds for what takes milliseconds on a quiet one)."""
     deadline = time.monotonic() + timeout
     while not condition():
         assert time.monotonic() < deadline, "timed out"
         time.sleep(0.005)
+
+
+@pytest.fixture
+def io_waits(monkeypatch) -> list[float]:
+    """Every wait [s] a Haption I/O thread asks `time.sleep` for during the test: its read
+    schedule as the code sets it, which a loaded machine cannot change (it only wakes the
+    thread later than asked)."""
+    waits: list[float] = []
+    sleep = time.sleep
+
+    def recorded(seconds: float) -> None:
+        if threading.current_thread().name.startswith(IO_THREAD):
+            waits.append(seconds)
+        sleep(seconds)
+
+    monkeypatch.setattr(time, "sleep", recorded)
+    return waits
+
+
+class HeldRead:
+    """Holds the device's `at`-th position read on the I/O thread until the control loop has
+    sampled the leader `ticks` times meanwhile: a loop that waited for a device read would
+    never get there (the hold then gives up after 60 s, and the count says so).
+
+    `events` lists what the I/O thread did in order: "read" (a position read begun),
+    "released" (the held read returning), "write" (a feedback force sent).
+    """
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch, *, at: int, ticks: int) -> None:
+        self.at, self.ticks = at, ticks
+        self.reads = 0
+        self.events: list[str] = []
+        self.during: list = []  # the loop's samples while the read was held
+        self.after: list = []  # and after it
+        self._state = "before"
+        self._release = threading.Event()
+        position, sample, set_force = (
+            VirtuoseAPI.position,
+            HaptionLeader.sample,
+            VirtuoseAPI.set_force,
+        )
+
+        def held_position(api, context):
+            self.reads += 1
+            self.events.append("read")
+            if self.reads == self.at:
+                self._state = "held"
+                self._release.wait(60.0)
+                self._state = "after"
+                self.events.append("released")
+            return position(api, context)
+
+        def counted_sample(leader, t):
+            result = sample(leader, t)
+            if self._state == "held":
+                self.during.append(result)
+                if len(self.during) >= self.ticks:
+                    self._release.set()
+            elif self._state == "after":
+                self.after.append(result)
+            return result
+
+        def logged_set_force(api, context, force):
+            if threading.current_thread().name.startswith(IO_THREAD):
+                self.events.append("write")
+            return set_force(api, context, force)
+
+        monkeypatch.setattr(VirtuoseAPI, "position", held_position)
+        monkeypatch.setattr(HaptionLeader, "sample", counted_sample)
+        monkeypatch.setattr(VirtuoseAPI, "set_force", logged_set_force)
 
 
 def test_the_error_without_the_library_says_what_to_install_and_where_to_point(monkeypatch):
@@ -121,7 +196,7 @@ def test_a_library_that_is_not_the_virtuose_api_is_named(tmp_path):
     assert str(info.value).startswith(f"cannot load Haption's VirtuoseAPI library {junk} (")
 
 
-def test_binding_reads_the_pose_and_button_and_writes_the_force(stub):
+def test_binding_reads_the_pose_and_button_and_writes_the_force(stub, io_waits):
     path, lib = stub
     lib.stub_clear_log()
     lib.stub_fail(0, 0)
@@ -131,7 +206,7 @@ def test_binding_reads_the_pose_and_button_and_writes_the_force(stub):
         library=path,
         address="10.0.0.7#5000",
         start=(0.4, 0.0, 0.2),
-        time_step=0.002,
+        time_step=TIME_STEP,
         scale=2.0,
         offset=(0.4, 0.0, 0.2),
     )
@@ -147,9 +222,14 @@ def test_binding_reads_the_pose_and_button_and_writes_the_force(stub):
         wait_for(
             lambda: "virtSetForce(VC, [1.000 -2.500 3.250 0.000 0.000 0.000])" in log_lines(lib)
         )
-        calls = lib.stub_position_calls()
-        time.sleep(0.2)
-        assert 40 <= lib.stub_position_calls() - calls <= 110  # every time step, 2 ms
+        # a read every time step, judged on the schedule, not on how many reads a loaded
+        # machine let happen in a given time: never a wait longer than one step between two
+        # reads, and never more reads than steps (no spinning, no bursts)
+        calls, start = lib.stub_position_calls(), time.monotonic()
+        wait_for(lambda: lib.stub_position_calls() - calls >= 50)
+        reads, elapsed = lib.stub_position_calls() - calls, time.monotonic() - start
+        assert io_waits and max(io_waits) <= TIME_STEP
+        assert reads <= elapsed / TIME_STEP + 10
         assert lib.stub_button_calls() >= lib.stub_position_calls() - 1
 
         lib.stub_fail(1, 1)  # the controller goes away: reads and reopening fail
@@ -172,9 +252,10 @@ def test_binding_reads_the_pose_and_button_and_writes_the_force(stub):
     assert "BAD_CONTEXT" not in lib.stub_log().decode()
 
 
-def test_headless_run_follows_the_device_and_pushes_back_at_a_boundary(stub):
+def test_headless_run_follows_the_device_and_pushes_back_at_a_boundary(stub, io_waits, monkeypatch):
     """The device holds its handle 0.3 m ahead, through a boundary: the proxy stops at it and
-    the feedback force pushes the operator's hand back."""
+    the feedback force pushes the operator's hand back. One device read is held for 150 loop
+    ticks (0.3 s): the loop never waits for the device."""
     path, lib = stub
     lib.stub_clear_log()
     lib.stub_fail(0, 0)
@@ -207,15 +288,26 @@ def test_headless_run_follows_the_device_and_pushes_back_at_a_boundary(stub):
         },
         "inline",
     )
+    held = HeldRead(monkeypatch, at=100, ticks=150)
+    start = time.monotonic()
     result = run_scene(scene)
+    elapsed = time.monotonic() - start
     forces = [line for line in log_lines(lib) if line.startswith("virtSetForce(")]
     fx = [float(line.split("[")[1].split()[0]) for line in forces[:-1]]  # the last is the 0
-    assert len(forces) > 300 and min(fx) == pytest.approx(-4.0, abs=1e-3)  # saturated
+    assert min(fx) == pytest.approx(-4.0, abs=1e-3)  # saturated
     assert fx[-1] < -1.0  # still pushing back while the handle is held through the boundary
     p_f = result.trace.arrays()["p_follower"]
     assert 0.09 < p_f[-1, 0] < 0.1  # stopped at the boundary, 0.1 m from the start
     leader = result.metrics["leader"]
-    assert leader["kind"] == "haption" and leader["samples"] > 500
-    assert leader["disconnects"] == 0
-    # never waited for the device: no tick near the device's timeout (typical: tens of us)
-    assert result.trace.arrays()["tick_us"].max() < 0.5 * scene.leader.timeout_s * 1e6
+    assert leader["kind"] == "haption" and leader["disconnects"] == 0
+    # never waited for the device: 150 ticks ran while one read was held, the last of them
+    # (paced: at least 0.19 s after the hold began, past the 0.1 s timeout) holding the
+    # reference as stale, and the reads went on after it: the loop sampled fresh ones again
+    assert len(held.during) >= 150 and held.during[-1].stale
+    assert any(not sample.stale for sample in held.after)
+    # the forces the loop sent meanwhile went out as one, right after the held read
+    released = held.events.index("released")
+    assert held.events[released + 1 : released + 3] == ["write", "read"]
+    # read every time step, on the schedule (as in the binding's test above)
+    assert io_waits and max(io_waits) <= TIME_STEP
+    assert held.at < leader["samples"] <= elapsed / TIME_STEP + 10

@@ -4,6 +4,7 @@ scene, tracking through motion, occlusion and same-colour passes, and the camera
 from __future__ import annotations
 
 import itertools
+import time
 
 import numpy as np
 import pytest
@@ -468,8 +469,10 @@ def test_the_perception_process_tracks_what_it_is_sent():
     ):
         assert process.latest() is None
         place(world, "a", [0.5, -0.1, R])  # 11 cm: within the gate 0.02 m + 1 m/s * 0.5 s
+        submitted = time.perf_counter()
         process.submit(read_poses(world, t=0.5))
         result = process.latest(timeout=60.0)
+        waited = time.perf_counter() - submitted
         assert result is not None
         assert result.names == ("a", "b")
         assert result.status == ("tracked", "tracked")
@@ -477,7 +480,10 @@ def test_the_perception_process_tracks_what_it_is_sent():
         np.testing.assert_allclose(result.centers[1], [0.5, 0.1, R], atol=1e-3)
         # alpha-beta from the scene position: 0.7 of the way, velocity beta * residual / dt
         np.testing.assert_allclose(result.centers[0], [0.485, -0.07, R], atol=2e-3)
-        assert 0.0 < result.capture_s < 1.0 and result.detect_s < 1.0
+        # the stages' costs, in seconds: spent on this frame, so within the wait for it
+        # (perf_counter is the same clock in both processes; a loaded machine lengthens both)
+        assert result.capture_s > 0.0 and result.detect_s >= 0.0
+        assert result.capture_s + result.detect_s + result.track_s <= waited
         assert process.latest() is None  # nothing new
     assert not process.is_alive()
     np.testing.assert_allclose(

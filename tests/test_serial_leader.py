@@ -1,4 +1,4 @@
-"""The serial leader (CONTRACT section 5): its line parser, and a headless run that follows a
+"""The serial leader (docs/devices.md): its line parser, and a headless run that follows a
 device process on a real pseudo-terminal through garbage, a silence and a replug."""
 
 from __future__ import annotations
@@ -143,14 +143,28 @@ def test_the_follower_follows_the_device_to_the_path_end(device_run) -> None:
 
 
 def test_the_loop_is_paced_and_never_waits_for_the_device(device_run) -> None:
-    """Paced to the wall clock (never faster), every tick run, and no tick as long as the
-    device's timeout: a tick that waited for a read through the silences and the unplug
-    would last that long at least (typical ticks last tens of microseconds)."""
+    """Paced to the wall clock (never faster), every tick run, and the loop ticks on while
+    the device says nothing: judged on what the ticks saw, not on their wall-clock length,
+    which a loaded machine stretches at random.
+
+    A loop that waited for the device's next line would see no silence (its sample would be
+    fresh when the wait ended) and would never end after the unplug; one that waited a
+    while in every tick (a read with a timeout) would have fault ticks that long. So: the
+    silence is a run of stale ticks at least 0.1 s long, the last one runs from the unplug to
+    the run's end, and the typical (median) tick of every fault lasts under a tenth of the
+    device's timeout: typical ticks last tens of microseconds, and a busy machine
+    preempts a few ticks, not most of them."""
     result = device_run[0]
     metrics = result.metrics
     assert metrics["steps"] == round(DURATION_S * RATE_HZ)
     assert metrics["wall_time_s"] >= 0.99 * DURATION_S
-    assert result.trace.arrays()["tick_us"].max() < 0.1 * 1e6  # timeout_s = 0.1
+    a = result.trace.arrays()
+    episodes = stale_episodes(a["stale"])
+    silence, unplugged = episodes[1], episodes[-1]
+    assert silence[1] - silence[0] + 1 >= 0.1 * RATE_HZ
+    assert unplugged[1] == metrics["steps"] - 1
+    for first, last in episodes:
+        assert np.median(a["tick_us"][first : last + 1]) < 0.1 * 0.1 * 1e6  # timeout_s = 0.1
 
 
 def test_every_fault_is_counted(device_run) -> None:

@@ -3,7 +3,6 @@ headless Chromium on the page, and a websocket client that drags the gizmo like 
 
 from __future__ import annotations
 
-import os
 import signal
 import socket
 import subprocess
@@ -14,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sandbox.ui.chromium import Browser, chromium_path
+from sandbox.ui.chromium import Browser
 from sandbox.ui.probe import ViewerProbe
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -133,11 +132,8 @@ def drawn_fractions(png_path: Path) -> tuple[float, int, int]:
     return drawn, red, grey
 
 
+@pytest.mark.usefixtures("chromium")  # tests/conftest.py
 def test_page_renders_the_scene_and_the_plots(served):
-    if chromium_path() is None:
-        if os.environ.get("CI"):
-            pytest.fail("CI must install Debian's chromium for the browser test")
-        pytest.skip("no chromium on this machine (apt-get install chromium)")
     ARTIFACTS.mkdir(exist_ok=True)
     shot = ARTIFACTS / "serve.png"
     browser = Browser(1500, 950)

@@ -13,10 +13,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from test_cli import ROOT, sandbox
 
-from sandbox.sweep import RATES, run_seed, wilson
+from sandbox.sweep import RATES, SweepSpec, rate_figure, run_seed, wilson
 
 SCENE = """\
 version: 1
@@ -89,6 +90,57 @@ def test_run_seeds_depend_on_the_seed_the_configuration_and_the_run_alone():
     seeds = {run_seed(1, c, r) for c in range(5) for r in range(5)}
     assert len(seeds) == 25
     assert run_seed(1, 2, 3) == run_seed(1, 2, 3) != run_seed(2, 2, 3)
+
+
+def grid_summary(grid: tuple) -> tuple[SweepSpec, list[dict]]:
+    """A spec of `grid` and its summary with every rate 1 in 4 runs out of 4: all the
+    configurations' points fall on the same values."""
+    spec = SweepSpec("spec.yaml", "plot", Path("scene.yaml"), 4, 0, grid, (), {})
+    summary = [
+        {
+            "config": c,
+            **values,
+            "runs": 4,
+            "failed": 0,
+            **{rate: 1.0 for rate in RATES},
+            **{f"{rate}_low": 0.51 for rate in RATES},
+            **{f"{rate}_high": 1.0 for rate in RATES},
+        }
+        for c, values in enumerate(spec.configurations())
+    ]
+    return spec, summary
+
+
+def test_a_rate_plot_shows_every_configuration_apart():
+    """Equal rates at one grid value do not hide each other: each line of a panel has its
+    own marker and x positions (a small shift around the grid value), keeps its error bars,
+    and the further grid keys get panels of their own."""
+    import matplotlib.pyplot as plt
+
+    tremor = ("leader.operator.tremor_mm", (0.0, 1.0, 2.0))
+    spec, summary = grid_summary((("safety.method", ("ia-acbf", "cbf", "none")), tremor))
+    fig = rate_figure(spec, summary, "reached_goal", tremor[0])
+    try:
+        [ax] = fig.axes
+        bars = ax.containers
+        assert len(bars) == 3  # a line per method
+        xs = [bar.lines[0].get_xdata() for bar in bars]
+        assert len({x for line in xs for x in line}) == 9  # no point on another's
+        for line in xs:
+            assert np.abs(np.asarray(line) - [0.0, 1.0, 2.0]).max() < 0.25  # at its value
+        assert len({bar.lines[0].get_marker() for bar in bars}) == 3
+        assert all(bar.has_yerr for bar in bars)
+        assert all(np.allclose(bar.lines[0].get_ydata(), 1.0) for bar in bars)
+    finally:
+        plt.close(fig)
+    c2 = ("safety.options.c2", (0.8, 0.9))
+    spec, summary = grid_summary((("safety.method", ("ia-acbf", "cbf")), c2, tremor))
+    fig = rate_figure(spec, summary, "collision_free", tremor[0])
+    try:
+        assert [ax.get_title() for ax in fig.axes] == ["c2=0.8", "c2=0.9"]
+        assert [len(ax.containers) for ax in fig.axes] == [2, 2]  # the methods in each
+    finally:
+        plt.close(fig)
 
 
 def test_a_sweep_is_deterministic_over_worker_counts_and_reruns_alone(tmp_path):

@@ -3,7 +3,6 @@ process, and websocket clients speaking the page's protocol (`ViewerProbe`)."""
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -15,7 +14,7 @@ from test_serve import ARTIFACTS, drawn_fractions, free_port
 
 from sandbox.paths import DEFAULT_SCENE, SCENES_DIR
 from sandbox.ui.app import SandboxApp
-from sandbox.ui.chromium import Browser, chromium_path
+from sandbox.ui.chromium import Browser
 from sandbox.ui.probe import ViewerProbe
 from sandbox.ui.tabs import DRIVING, WATCHING
 
@@ -148,11 +147,8 @@ def settled_shot(browser: Browser, path: Path, ready: Callable[[Path], bool]) ->
         time.sleep(2.0)
 
 
+@pytest.mark.usefixtures("chromium")  # tests/conftest.py
 def test_the_page_shows_a_gizmo_on_every_object(app):
-    if chromium_path() is None:
-        if os.environ.get("CI"):
-            pytest.fail("CI must install Debian's chromium for the browser test")
-        pytest.skip("no chromium on this machine (apt-get install chromium)")
     ARTIFACTS.mkdir(exist_ok=True)
     before, after = ARTIFACTS / "serve_objects_off.png", ARTIFACTS / "serve_moving.png"
     driver = tab(app)  # the first tab drives; the browser's tab watches

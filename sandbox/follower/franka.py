@@ -369,22 +369,6 @@ class FrankaFollower:
             **self.faults,
         }
 
-    def status_line(self) -> str:
-        """One line for the page: the link's state, rate and latency."""
-        s = self.link_stats()
-        if s["status"] != "ok":
-            return f"franka {self.host}: {s['status'].upper()}: {s['error']}"
-        latency = s["latency_ms"]
-        shown = (
-            f"{latency['median']:.1f} ms median, {latency['p99']:.1f} ms p99"
-            if latency["median"] is not None
-            else "-"
-        )
-        return (
-            f"franka {self.host}: ok, {s['command_rate_hz']:.0f} Hz commands, latency {shown}, "
-            f"state age {s['state_age_ms']:.0f} ms"
-        )
-
     def recover(self) -> None:
         """Ask the link to recover the arm from its error (automatic error recovery, or a new
         connection when the old one was closed); the status says how it went."""

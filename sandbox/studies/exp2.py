@@ -201,6 +201,7 @@ def reproduce(out: Path) -> dict:
     print(text_table(header, rows))
     write_results(out, summary, markdown_table(header, rows))
     plot(results, out)
+    print(f"wrote {out}/results.json, table.md, " + ", ".join(PLOTS))
     return summary
 
 
