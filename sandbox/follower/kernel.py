@@ -14,11 +14,10 @@ and one damped-least-squares IK step towards a tool pose:
 `q' = q + J^T (J J^T + lambda^2 I)^-1 [p* - p; e_o]`, with `e_o = 1/2 sum_k R_k x R*_k`
 (columns of the current and the target rotation), the rotation vector of the error for
 small errors. The follower calls it once per control period, warm started from the previous
-target, where the target has moved by a few millimetres: the step lands within ~10 um of it.
-`Chain.ik_step` adds what the follower needs to be safe anywhere: a posture pull in the
-null space, a damping that grows with the error, and a per-joint step limit.
-Replacing PyBullet's `getLinkState` and `calculateInverseKinematics` this way removed ~40 us
-of the ~135 us of a tick here (measured in the tick; isolated, they cost 6 and 11 us).
+target, where the target has moved by a few millimetres. `Chain.ik_step` adds what the
+follower needs to be safe anywhere: a posture pull in the null space, a damping that grows
+with the error, and a per-joint step limit. It takes the place of PyBullet's `getLinkState`
+and `calculateInverseKinematics` on the tick.
 
 **Dynamics** (`Dynamics`): the joint-space mass matrix M(q) (composite-rigid-body
 algorithm) and the bias h(q, qdot) = C(q, qdot) qdot + g(q) (recursive Newton-Euler at zero
@@ -27,20 +26,17 @@ builds it from a body PyBullet loaded: the URDF's tree and joint frames, PyBulle
 and inertias (by default it computes them from the collision shapes, not the URDF's
 `<inertia>`), the links on fixed joints folded into the bodies they are fixed to. It gives
 PyBullet's `calculateMassMatrix` and `calculateInverseDynamics` (zero acceleration) to
-~3e-15 of their largest entry, in C in 1.1 and 0.6 us instead of 3.0 and 1.6 (measured
-here). `Dynamics.stable_pd` is the joint PD on the model's M and h in one call, without
-making them Python objects (1.5 us for all three).
+~3e-15 of their largest entry. `Dynamics.stable_pd` is the joint PD on the model's M and h
+in one call, without making them Python objects.
 
 **Joint PD** (`stable_pd`): eq. (11), `tau = K_f (q_p - q_f) + D_f (qdot_p - qdot_f) +
-h(q_f, qdot_f)` (SPEC section 7; `h`: gravity and Coriolis), evaluated on the state at the
-start of a physics step, as an explicit controller does, is unstable on the Panda at
-500 Hz with DESIGN.md's gains: when joint 2 is near 0, joints 1 and 3 turn about nearly the
-same axis, and the mode where they counter-rotate moves link 2 alone, whose inertia is
-small. Its damping per step, D dt / M, then reaches 2.4-3.1 (more than 2: each step
-overshoots), and the two joints oscillate by 0.01-0.03 rad (measured at [0.4, -0.15, 0.2]
-and [0.55, 0, 0.25]). `stable_pd` is the same PD evaluated on the state at the *end* of the
-step, as the simulator's semi-implicit Euler step reaches it (`qdot' = qdot + dt M^-1
-(tau - h)`, `q' = q + dt qdot'`). Solving for `tau`:
+h(q_f, qdot_f)` (`h`: gravity and Coriolis), evaluated on the state at the start of a
+physics step, as an explicit controller does, is unstable on the Panda at 500 Hz with the
+follower's gains: when joint 2 is near 0, joints 1 and 3 turn about nearly the same axis,
+and the mode where they counter-rotate moves link 2 alone, whose inertia is small, so its
+damping per step, D dt / M, exceeds 2 (`docs/follower.md`). `stable_pd` is the same PD
+evaluated on the state at the *end* of the step, as the simulator's semi-implicit Euler step
+reaches it (`qdot' = qdot + dt M^-1 (tau - h)`, `q' = q + dt qdot'`). Solving for `tau`:
 
     tau = h + M A^-1 (K_f (q_p - q_f - dt qdot_f) + D_f (qdot_p - qdot_f)),
     A = M + dt D_f + dt^2 K_f,

@@ -1,55 +1,38 @@
-"""The follower: PyBullet's Franka Panda, torque-controlled along a tool-point target (SPEC 7).
+"""The follower: PyBullet's Franka Panda, torque-controlled along a tool-point target.
 
 Tool point: link 11 `panda_grasptarget` of pybullet_data's `franka_panda/panda.urdf`, between
 the fingertips (7 mm above their ends). The gripper is held pointing straight down; `yaw`
 turns it about world z (0: the fingers open along world y).
 
-Joint-space tracking, eq. (11) with SPEC's sign fix:
+Joint-space tracking, eq. (11) with the damping on the velocity error,
+`tau = K_f (q_p - q_f) + D_f (qdot_p - qdot_f) + h(q_f, qdot_f)`:
 
-- Once per control period (`command`), `q_p` by inverse kinematics of the target with the
-  fixed orientation: one damped-least-squares step on the URDF's chain
-  (`sandbox.follower.kernel.Chain.ik_step`), warm started from the previous `q_p`. On a
-  target moving at 0.3 m/s it lands within 0.7 um of it. What keeps it well behaved where
-  the operator takes it (the gizmo goes anywhere):
-  - a pull of the arm's redundancy towards `HOME`'s in the Jacobian's null space, with a
-    1-s time constant (`IK_POSTURE_TIME_CONSTANT`): minimum-norm steps alone are not
-    cyclic, and on repeated 0.15-m circles the elbow wandered 2 rad in 20 s; with the pull
-    the posture stays within 0.05 rad of where `reset` put it;
-  - a damping that grows with the error (Levenberg-Marquardt) and a step scaled to the
-    joints' speed limits (URDF): a reference dragged out of reach had joint 7 spinning at
-    92 rad/s; now the arm reaches towards it at its speed limits and stops at the edge;
-  - Franka's joint ranges (the URDF's soft limits), with joint 4 kept at or below
-    `elbow_stretch()`, where the arm is longest: an elbow that straightened beyond it at
-    the edge of the reach could not bend back, and the arm stayed stuck 0.25 m out.
-- `qdot_p` is the finite difference of successive `q_p` over the control period: exact for
-  the IK's own trajectory, consistent with the orientation hold, and free (the Jacobian
-  pseudo-inverse of the target velocity costs ~40 us more per period here).
+- Once per control period (`command`), `q_p` by one damped-least-squares IK step towards the
+  target with the fixed orientation, on the URDF's chain (`kernel.Chain.ik_step`), warm
+  started from the previous `q_p`: a pull of the redundancy towards `HOME`'s posture in the
+  null space (`IK_POSTURE_TIME_CONSTANT`), a damping that grows with the error, a step
+  scaled to the joints' speed limits, and Franka's joint ranges with joint 4 kept at or
+  below `elbow_stretch()`.
+- `qdot_p` is the finite difference of successive `q_p` over the control period.
 - At every physics step (`step`; one per control period in every run, `substeps`), the
   joint PD with Coriolis and gravity on the period's `q_p`, `qdot_p`, discretized so that it
-  is stable at the step (`sandbox.follower.kernel.stable_pd`: evaluated explicitly,
-  DESIGN.md's gains make joints 1 and 3 oscillate at 500 Hz), clipped to the URDF's effort
-  limits. M and h are the kernel's `Dynamics` of the loaded body (PyBullet's
-  `calculateMassMatrix` and `calculateInverseDynamics` to rounding, at a third of their
-  cost), both at every step, in one call. PyBullet clears TORQUE_CONTROL forces after every
-  `stepSimulation`, so a torque is sent before each step.
+  is stable at the step (`sandbox.follower.kernel.stable_pd`), clipped to the URDF's effort
+  limits. M and h are the kernel's `Dynamics` of the loaded body, both at every step, in one
+  call. PyBullet clears TORQUE_CONTROL forces after every `stepSimulation`, so a torque is
+  sent before each step.
 
-`command_acceleration` is the `direct` framework (SPEC section 6): operational-space control
-of the tool point through the nominal model, its torque held over the period. Any payload
-is unknown to both controllers: they use the plain Panda model, so it acts as a disturbance.
-Near a singularity (a reference out of reach) its task-space inertia is capped
-(`_OSC_EIGENVALUE_FLOOR`), and a joint past its speed limit is braked; neither acts in the
-paper's studies.
+`command_acceleration` is the `direct` framework: operational-space control of the tool
+point through the nominal model, its torque held over the period. Any payload is unknown to
+both controllers: they use the plain Panda model, so it acts as a disturbance. Near a
+singularity (a reference out of reach) its task-space inertia is capped
+(`_OSC_EIGENVALUE_FLOOR`), and a joint past its speed limit is braked.
 
 The tool point and its velocity are the chain's forward kinematics of the joint state, read
-once per physics step (PyBullet's `getLinkState` gives the same to 3e-7 m, at several times
-the cost).
+once per physics step. `reachable` tells whether a tool point can be reached with the
+downward orientation. The per-period path calls `pybullet` with `physicsClientId` directly
+and does its 7-element arithmetic on Python floats.
 
-`reachable` tells whether a tool point can be reached with the downward orientation.
-
-The per-period path is written for speed, measured on the 2-core development machine: it
-calls `pybullet` with `physicsClientId` directly (`BulletClient`'s attribute lookup costs ~3
-us per call) and does its 7-element arithmetic on Python floats (numpy's per-call overhead
-made the PD 11 us instead of 3 us).
+Why each piece is the way it is, with the measurements: `docs/follower.md`.
 """
 
 from __future__ import annotations
@@ -67,7 +50,7 @@ import pybullet_data
 from sandbox.errors import ConfigError
 from sandbox.follower import kernel
 from sandbox.follower.base import RobotBody
-from sandbox.scene import Payload
+from sandbox.follower.robots import Payload
 from sandbox.sim.bullet import BulletClient, connect, pybullet
 from sandbox.sim.world import GRAVITY, World
 
@@ -122,8 +105,8 @@ _OSC_EIGENVALUE_FLOOR = 0.03
 class PandaGains:
     """Gains of the Panda's controllers.
 
-    The joint gains are DESIGN.md's, stable with the PD recomputed at every 1 kHz physics
-    step; a large damping on joint 7 diverges.
+    The joint gains are stable with the step-stable PD (`kernel.stable_pd`), and with the
+    explicit PD at 1 kHz; a large damping on joint 7 diverges (`docs/follower.md`).
 
     Attributes:
         joint_kp: K_f of eq. (11), one per arm joint [N m/rad].
@@ -283,11 +266,6 @@ class PandaFollower:
     def gripper_closed(self) -> bool:
         """The last gripper command."""
         return self._gripper_closed
-
-    @property
-    def joint_target(self) -> np.ndarray:
-        """The IK joint target q_p of the current period, (7,) [rad]."""
-        return np.array(self._q_target)
 
     def reset(self, tool_point: np.ndarray | Sequence[float]) -> None:
         """Put the robot at rest with its tool point at `tool_point`.
@@ -466,7 +444,8 @@ class PandaFollower:
             client.resetBaseVelocity(self._payload_body, [0.0] * 3, [0.0] * 3)
 
     def _joint_pd(self) -> list[float]:
-        """Eq. (11) with SPEC's sign, plus Coriolis and gravity, step-stable, clipped.
+        """Eq. (11), damping on the velocity error, plus Coriolis and gravity, step-stable,
+        clipped.
 
         `sandbox.follower.kernel.stable_pd` gives the discretization; M and h are the plain
         Panda's (`kernel.Dynamics`), both computed at every step, in one call.

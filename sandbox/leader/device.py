@@ -6,7 +6,7 @@ The I/O thread connects, reads the device, writes the latest feedback force and,
 device fails, counts the disconnect and keeps trying to reconnect: nothing a device does can
 stall or crash the loop.
 
-Device to world: `world = offset + scale * device` (CONTRACT section 5); forces go back on
+Device to world: `world = offset + scale * device` (`docs/devices.md`); forces go back on
 the same axes (the mapping has no rotation), their size set by the scene's `feedback_scale`.
 """
 

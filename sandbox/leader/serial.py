@@ -1,4 +1,4 @@
-"""Serial leader: custom devices speaking the line protocol of CONTRACT section 5 (pyserial).
+"""Serial leader: custom devices speaking the `$LDR`/`$FBK` line protocol (pyserial).
 
 Device to host, one ASCII line per sample, up to 1 kHz::
 
@@ -112,7 +112,7 @@ class SerialLeader(DeviceLeader):
             A stable alias (`/dev/serial/by-id/...`) lets a replugged device come back.
         baud: Bit rate [bit/s] (ignored by USB CDC devices).
         start: (3,) world reference held until the first valid line [m].
-        scale, offset, timeout_s: The device-to-world map and staleness (CONTRACT section 5).
+        scale, offset, timeout_s: The device-to-world map and staleness (`docs/devices.md`).
 
     Call `start()` to open the port; `close()` to release it.
     """

@@ -10,13 +10,9 @@ GPU) and turns the depth buffer into metric depth.
 (built by `World`, so their shapes and colours are the simulation's) and the Panda from
 pybullet_data. Before a capture the simulation's state is copied into it: a `PoseSnapshot`
 (`read_poses`: the objects' base poses and the robot's joint angles). PyBullet keeps the GIL
-while it renders (measured: a rendering thread stalls a 500 Hz loop in the same process for
-up to 80 ms), so a loop paced to the wall clock renders in another process
-(`sandbox.perception.pipeline.PerceptionProcess`); a headless run may render in its own.
-
-Costs measured on the 2-core development machine, 320 x 240, medians: `capture` 24 ms
-without the robot, 51 ms with it (its meshes); `read_poses` 29 us (four balls and the
-Panda's joints), `set_poses` 10 us without the robot, 42 us with it.
+while it renders, so a rendering thread would stall a loop in the same process: a loop paced
+to the wall clock renders in another process (`pipeline.PerceptionProcess`); a headless run
+may render in its own. The costs: `docs/perception.md`.
 
 Conventions: pixel (u, v) is column u and row v of the image, row 0 at the top (where in the
 pixel the renderer samples: see `PinholeCamera.look_at`); the camera frame is OpenCV's

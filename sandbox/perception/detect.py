@@ -32,25 +32,20 @@ The pipeline, per colour class (one per distinct colour of the scene's spheres):
    along the view ray through the blob's centroid, pushed back by the radius: the camera
    sees the ball's near surface.
 
-   Measured on `scenes/ball_classification.yaml` with its default camera (320 x 240, 60 deg,
-   the balls 66-151 px): centre error 0.1-0.4 mm, radius 1.0-1.5 mm too small. The radius
-   bias is the renderer's: it draws a sphere as a polyhedron inscribed in it, whose surface
-   lies on average 3.5-5 % of the radius inside. Half of a ball hidden: the same accuracy.
-   The fallback: centre 0.4-0.8 mm, radius within 0.9 mm.
+   The radius comes out slightly small on rendered frames: PyBullet draws a sphere as a
+   polyhedron inscribed in it (the errors: `docs/perception.md`).
 
 4. **Plausibility**: a blob whose fitted radius is outside the class's `radius_range` (half
    the smallest to 1.5 times the largest radius of the scene's balls of that colour) or whose
    fit residual exceeds `MAX_RMS_FRACTION` (5 %) of its radius is not a ball: it is dropped,
-   and the tracker coasts. Measured: a rendered ball leaves ~1.2 % (its facets), a box of a
-   ball's colour ~12 %, two balls overlapping in the image ~16 % (and a radius of 54 mm).
-   A real depth camera's noise (millimetres at 1 m) would need a looser bound.
+   and the tracker coasts (what the residuals of balls, boxes and overlapping balls are:
+   `docs/perception.md`).
 
 `confidence` in [0, 1] is the visible fraction (pixels over the area of the projected
 disc) times a fit quality 1 / (1 + (rms / (0.05 r))^2), halved for the fallback: a score to
 rank and gate detections, not a probability.
 
-Cost: ~5 ms per frame of 320 x 240 with four balls in two colours on the development machine
-(about 1 ms per class for the mask, 0.5 ms per class for the blobs, the rest the fits).
+Its cost per frame: `docs/perception.md`.
 """
 
 from __future__ import annotations

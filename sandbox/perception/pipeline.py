@@ -1,9 +1,8 @@
 """Camera -> detection -> tracking, in the caller's process or in a process of its own.
 
 `Perception.step(poses)` renders the scene as a `PoseSnapshot` shows it, detects the balls and
-updates the tracker: one synchronous call of ~30 ms without the robot in the camera's world,
-~57 ms with it (capture 24 / 51 ms, detection 5 ms, tracking 0.2 ms on the development
-machine). It is deterministic: a headless run calls it every `1 / camera.rate_hz` of simulated
+updates the tracker: one synchronous call of tens of milliseconds (`docs/perception.md`).
+It is deterministic: a headless run calls it every `1 / camera.rate_hz` of simulated
 time, and its clock does not notice the cost.
 
 `PerceptionProcess` runs the same `Perception` in a spawned process for a loop paced to the

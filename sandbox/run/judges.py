@@ -1,7 +1,7 @@
 """Judging a run: what the robot touched and how close it came (per tick), and the task.
 
 The safety layer never sees these: they use the objects' roles and true geometry, which are
-for judging only (SPEC section 5).
+for judging only (the layer sees boundaries alone).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ class ContactJudge:
     A listener of the control loop, after the object handling. An object held in the
     gripper (`handling.held`) is left out of the clearances while held (nan), and its own
     contacts count as the robot's: a held ball touching an obstacle is a collision
-    (CONTRACT section 3). A zone has no body: it is judged on the tool point at the start of
+    (`docs/metrics.md`). A zone has no body: it is judged on the tool point at the start of
     the tick, against its safety sphere (entering it is a contact).
 
     Args:
@@ -79,7 +79,7 @@ TABLE_MARGIN = 0.25
 
 
 def judge_sort_halves(scene: Scene, positions: dict[str, np.ndarray]) -> bool:
-    """The `sort_halves` task (CONTRACT section 1): at the end, the movable objects on each
+    """The `sort_halves` task (`docs/scenes.md`): at the end, the movable objects on each
     side of the split share one colour and none was dropped off the table.
 
     "Off the table": a centre below z = 0 (fell through or off the ground plane) or more

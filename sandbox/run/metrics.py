@@ -1,4 +1,4 @@
-"""What a run measures (SPEC section 8) and its `metrics.json` (CONTRACT section 3)."""
+"""What a run measures: its `metrics.json` (every field: `docs/metrics.md`)."""
 
 from __future__ import annotations
 
@@ -103,7 +103,7 @@ def compute_metrics(
             are measured to [m]; None: the scene's leader waypoints.
 
     Returns:
-        The metrics as a JSON-ready dict, keys as in CONTRACT section 3, plus `solve_paths`,
+        The metrics as a JSON-ready dict (`docs/metrics.md`), among them `solve_paths`,
         `late_ticks` (None when not paced) and `leader`: its kind, `stale_ticks`,
         `stale_episodes`, `rejected_references` (non-finite references replaced by the held
         one) and the device's counters.

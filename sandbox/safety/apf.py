@@ -1,4 +1,4 @@
-"""Artificial potential field baseline (SPEC section 6): Khatib-style repulsion on the proxy."""
+"""Artificial potential field baseline: Khatib-style repulsion on the proxy (`docs/safety.md`)."""
 
 from __future__ import annotations
 

@@ -4,8 +4,8 @@ For boundary i with centre c_i, initial radius r0_i and adaptation Delta h_i (pa
 
     h_i = ||p - c_i|| - r0_i,    h~_i = h_i + Delta h_i,    psi_i = d h~_i / dt + alpha1 h~_i,
 
-and the condition of SPEC section 3 is dpsi/dt + alpha2 psi >= 0 (the paper's eq. 24 is
-psi's first order). Taken literally in continuous time, the row lets the proxy, which moves
+and the condition is dpsi/dt + alpha2 psi >= 0 (the paper's eq. 24 is psi's first order;
+`docs/safety.md`). Taken literally in continuous time, the row lets the proxy, which moves
 in 2 ms semi-implicit Euler steps
 
     v+ = v + dt u / m,    p+ = p + dt v+,
@@ -32,7 +32,9 @@ and keeps a fixed boundary invariant *exactly* in discrete time, whatever the re
 psi_{k+1} >= lambda psi_k >= 0 and h~_{k+1} (1 + alpha1 dt) = h~_k + dt psi_{k+1} >= h~_k >= 0
 for a proxy that starts outside at rest (psi_0 = alpha1 h~_0). The only thing given away is
 the term ||dt^2 u / m||^2 / (2 ||e_c||) of the tangent bound (~2e-6 m at 100 N); the curvature
-of the sphere is kept through e_c, and as dt -> 0 the row becomes SPEC's continuous row.
+of the sphere is kept through e_c, and as dt -> 0 the row becomes the continuous-time row
+(n^T / m) u >= n^T c_ddot - (||w||^2 - (n^T w)^2) / d - (alpha1 + alpha2) n^T w
+- alpha1 alpha2 h~, with d = ||e|| and n = e / d.
 """
 
 from __future__ import annotations

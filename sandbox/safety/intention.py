@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 
 class Events(NamedTuple):
-    """The four events of the intention detection of one tick (SPEC section 4).
+    """The four events of the intention detection of one tick (eqs. 14-17).
 
     Attributes:
         e1: Proxy and follower synchronised, ||p_p - p_f|| <= p_ref, eq. (14).
@@ -171,8 +171,8 @@ class IntentionState:
 
     Two phases per boundary, growth (interaction) and decay (avoidance). On a phase switch
     the phase starts from the confidence reached, c0 <- c_t, with its time t <- 0; within a
-    phase t grows by dt every tick (SPEC section 5: the paper's pseudo-code resets t on every
-    decay tick, which would freeze the decay; this follows the text). Initially: decay
+    phase t grows by dt every tick (the paper's pseudo-code resets t on every decay tick,
+    which would freeze the decay; this follows the text). Initially: decay
     phase, c = c0 = 0, t = 0, Delta h = 0 (the Algorithm's Initialize line).
 
     Args:

@@ -1,4 +1,4 @@
-"""`--set KEY=VALUE` overrides of a parsed scene, by dotted path (CONTRACT section 2)."""
+"""`--set KEY=VALUE` overrides of a parsed scene, by dotted path (`docs/scenes.md`)."""
 
 from __future__ import annotations
 

@@ -1,18 +1,16 @@
-"""The PyBullet world: ground plane, scene objects, contacts and clearances (SPEC sections 7-8).
+"""The PyBullet world: ground plane, scene objects, contacts and clearances.
 
 A `World` owns one PyBullet client in DIRECT mode. Every call goes through that client, never
 the global default one, so several worlds can live in one process (tests, studies run side by
 side). The ground is the collision plane z = 0; objects are placed by their centre in world
-coordinates (CONTRACT section 1). Movable objects are dynamic bodies with their mass, the
-others are static (mass 0); a `zone` is a keep-out sphere with no body (its safety boundary
-is all there is of it). The robot is loaded into the same client by its follower.
+coordinates (`docs/scenes.md`, "Conventions"). Movable objects are dynamic bodies with their
+mass, the others are static (mass 0); a `zone` is a keep-out sphere with no body (its safety
+boundary is all there is of it). The robot is loaded into the same client by its follower.
 
-Cost of the queries (measured on the 2-core development machine, DIRECT mode):
-`getClosestPoints` culls robot links by their bounding boxes inside Bullet, so `clearances`
-costs about 10 us per object whose box is farther than `max_distance` from every robot link
-and up to about 50 us per object when all eleven links are within `max_distance`. Keep
-`max_distance` small (a few centimetres to a decimetre) when calling it every tick. `contacts`
-is one `getContactPoints` call, about 5 us.
+`clearances` is one `getClosestPoints` call per object, which Bullet culls by the links'
+bounding boxes, so its cost grows with how many links are within `max_distance`: keep it
+small (a few centimetres to a decimetre) when calling it every tick. `contacts` is one
+`getContactPoints` call. Their costs: `docs/performance.md`, "PyBullet's own costs".
 """
 
 from __future__ import annotations
@@ -327,8 +325,8 @@ class World:
         for spheres and box faces, up to 0.7 mm too large near a box corner, which Bullet
         rounds by its 1 mm margin).
         Objects farther than `max_distance` from every link are not measured: they get
-        `max_distance` itself, a lower bound of their clearance. Cost: see the module
-        docstring.
+        `max_distance` itself, a lower bound of their clearance. Cost: `docs/performance.md`,
+        "PyBullet's own costs".
 
         Args:
             robot_body_id: Body id of the robot.

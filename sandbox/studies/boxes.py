@@ -8,8 +8,8 @@ two layouts and differ only in their scene file and the paper's figures.
 What is measured, per method (all from the follower's tool point, the Panda's
 `panda_grasptarget`):
 
-- `max_path_error_m`: SPEC section 8's path error, the largest distance to the operator's
-  line (the leader's polyline);
+- `max_path_error_m`: the run's path error (`docs/metrics.md`), the largest distance to
+  the operator's line (the leader's polyline);
 - `max_tracking_error_m`: the largest distance to the operator's reference at the same
   instant. A robot trapped in front of the boxes is close to the line but falls ever further
   behind the reference; the paper's CBF figure in Simulation 2 (0.189 m, "trapped in a local
@@ -35,9 +35,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
+from sandbox.leader.kinds import ScriptedLeaderSpec
 from sandbox.run.runner import run_scene
 from sandbox.run.session import RunResult
-from sandbox.scene import ObjectSpec, Scene, ScriptedLeaderSpec, load_scene
+from sandbox.scene import ObjectSpec, Scene, load_scene
 from sandbox.studies.report import (
     draw_objects_xy,
     markdown_table,
@@ -184,7 +185,7 @@ def reproduce_boxes(study: BoxStudy, out: Path) -> dict:
         paper_rows = _rows(results["paper_layout"]["methods"])
     notes = [
         "Max path error: distance from the follower's tool point to the operator's line "
-        "(SPEC section 8). Max tracking error: distance to the operator's reference at the "
+        "(docs/metrics.md). Max tracking error: distance to the operator's reference at the "
         "same instant; a trapped robot's grows as the reference moves on, as the paper's "
         "CBF figure in Simulation 2 does.",
         *study.notes,

@@ -30,9 +30,9 @@ The nominal gains (K_p = 400 N/m, D_p = 40 N s/m) are the same in every case, so
 proxy is a slower, less damped filter of the operator's motion than the 1-kg one. The paper
 keeps the barrier of case 3 for case 4, and its heavier proxy comes closer to the obstacle:
 a barrier written for 1 kg asks for forces that brake 1 kg, and 5 kg brakes five times less
-(the paper's remedy: raise the barrier gains with the mass). SPEC's row `n^T u / m_p >= ...`
-with the proxy's own mass (case 5) stops the heavy proxy at the boundary as surely as the
-light one (docs/studies.md).
+(the paper's remedy: raise the barrier gains with the mass). The barrier row
+`n^T u / m_p >= ...` (`docs/safety.md`) with the proxy's own mass (case 5) stops the heavy
+proxy at the boundary as surely as the light one (docs/studies.md).
 """
 
 from __future__ import annotations
@@ -42,9 +42,10 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from sandbox.follower.robots import PandaFollowerSpec
 from sandbox.run.runner import run_scene
 from sandbox.run.session import RunResult
-from sandbox.scene import ObjectSpec, PandaFollowerSpec, load_scene
+from sandbox.scene import ObjectSpec, load_scene
 from sandbox.studies.report import (
     markdown_table,
     save_figure,
