@@ -7,16 +7,27 @@ not against constants. Nothing here is asserted by the tests.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from sandbox.errors import SandboxError, SceneError
-from sandbox.safety import Boundary, SafetyConfig, SafetyLayer, barrier_rows
-from sandbox.safety.config import Method
+from sandbox.registry import METHODS
+from sandbox.safety import (
+    Boundary,
+    FilterInput,
+    FilterMethod,
+    SafetyConfig,
+    SafetyLayer,
+    barrier_rows,
+)
 from sandbox.safety.layer import KERNEL_AVAILABLE, KernelChoice
+from sandbox.safety.methods import Method
 from sandbox.safety.qp import QPFailure, SafetyQP
 from sandbox.scene import Scene, scene_from_dict
 
@@ -96,7 +107,7 @@ def bench_safety(
     *,
     steps: int = 100_000,
     python_steps: int = 10_000,
-    method: Method = "ia-acbf",
+    method: str = "ia-acbf",
     kernels: tuple[KernelChoice, ...] | None = None,
 ) -> dict:
     """Time whole safety steps on each path of the tick, and OSQP alone on the same rows.
@@ -193,8 +204,86 @@ def _time_steps(
     return step_times, osqp_times, active
 
 
+class _Passthrough:
+    """A Python method that hands u_no through: what the Python-method path itself costs."""
+
+    def filter(self, x: FilterInput) -> np.ndarray:
+        return x.nominal
+
+
+class _Damper:
+    """A small numpy method: the nominal input's pull toward every boundary within 5 cm of
+    the proxy scaled down by its distance (the example plugin's idea, without its rows)."""
+
+    def filter(self, x: FilterInput) -> np.ndarray:
+        offset = x.position - x.centers  # (n, 3)
+        distance = np.linalg.norm(offset, axis=1)
+        normal = offset / distance[:, None]
+        h = distance - x.radii
+        u = x.nominal.copy()
+        for n_i, h_i in zip(normal, h, strict=True):
+            toward = float(u @ n_i)
+            if toward < 0.0 and h_i < 0.05:
+                u -= (1.0 - max(h_i, 0.0) / 0.05) * toward * n_i
+        return u
+
+
+#: The Python methods `bench safety` times, registered under these names for the run.
+PYTHON_METHODS = {"bench-passthrough": _Passthrough, "bench-damper": _Damper}
+
+
+def _make(cls: type, options: Mapping[str, Any]) -> FilterMethod:
+    return cls()
+
+
+def bench_python_method(n_boundaries: int = 4, *, steps: int = 20_000) -> list[dict]:
+    """Time whole safety steps of Python methods (`docs/plugins.md`) against the C kernel's
+    `none`, the same step without a filter, on the same trace.
+
+    Returns:
+        One row per method: `method`, `step_us` (its whole safety step), `over_none_us` (the
+        medians' difference: what the Python path adds to a tick).
+    """
+    for name, cls in PYTHON_METHODS.items():
+        if name not in METHODS:
+            METHODS.register(Method(name, cls.__doc__ or "", make=functools.partial(_make, cls)))
+    trace = safety_trace(n_boundaries, steps=steps)
+    rows = []
+    baseline = _stats(_time_steps(trace, SafetyConfig(method="none"), "auto", None, steps)[0])
+    for name in ("none", *PYTHON_METHODS):
+        config = SafetyConfig(method=name)
+        step = (
+            baseline
+            if name == "none"
+            else _stats(_time_steps(trace, config, "auto", None, steps)[0])
+        )
+        rows.append(
+            {
+                "method": name,
+                "boundaries": n_boundaries,
+                "step_us": step,
+                "over_none_us": step["median"] - baseline["median"],
+            }
+        )
+    return rows
+
+
 def run_safety_benchmarks(counts: tuple[int, ...] = (1, 4, 16, 64)) -> list[dict]:
     return [bench_safety(n) for n in counts]
+
+
+def format_python_methods(rows: list[dict]) -> str:
+    lines = [
+        f"Python methods: whole safety step at 500 Hz, {rows[0]['boundaries']} boundaries [us]",
+        f"{'method':>18} {'median':>8} {'p99':>8} {'p99.9':>8} {'max':>8} {'over none':>10}",
+    ]
+    for r in rows:
+        s = r["step_us"]
+        lines.append(
+            f"{r['method']:>18} {s['median']:>8.1f} {s['p99']:>8.1f} {s['p99.9']:>8.1f} "
+            f"{s['max']:>8.1f} {r['over_none_us']:>10.1f}"
+        )
+    return "\n".join(lines)
 
 
 def format_safety(results: list[dict]) -> str:
@@ -286,7 +375,8 @@ def bench_tick(*, steps: int = 100_000, block: int = 1000) -> dict:
     p99.9.
     """
     from sandbox.follower.panda import ARM_JOINTS, JOINTS, PandaFollower
-    from sandbox.run.session import PANDA_SUBSTEPS, Session
+    from sandbox.follower.robots import PANDA_SUBSTEPS
+    from sandbox.run.session import Session
     from sandbox.sim.bullet import pybullet
 
     if PANDA_SUBSTEPS != 1:  # the replay reads one applied torque per tick

@@ -1,4 +1,4 @@
-"""The command line (CONTRACT section 2).
+"""The command line (`docs/cli.md`).
 
 Exit status: 0 when the command did its job, 2 for invalid input (one message on stderr,
 no traceback), 1 for an internal error.
@@ -12,6 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from sandbox.errors import SandboxError
+from sandbox.registry import METHODS
 
 STUDIES = ("sim1", "sim2", "sim3", "exp1", "exp2")
 
@@ -29,7 +30,7 @@ def _parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="one headless run of a scene with its leader")
     run.add_argument("scene", help="scene file (YAML)")
-    run.add_argument("--method", choices=("ia-acbf", "cbf", "apf", "none"))
+    run.add_argument("--method", choices=METHODS.names())
     run.add_argument("--framework", choices=("proxy", "direct"))
     run.add_argument("--duration", type=float, help="simulated seconds (default: the scene's)")
     run.add_argument(
@@ -98,7 +99,7 @@ def _parser() -> argparse.ArgumentParser:
     )
 
     sweep = sub.add_parser("sweep", help="many runs of a scene over a grid and random draws")
-    sweep.add_argument("spec", help="sweep spec file (YAML, CONTRACT section 6)")
+    sweep.add_argument("spec", help="sweep spec file (YAML, docs/sweeps.md)")
     sweep.add_argument(
         "--backend",
         choices=("local", "ray"),
@@ -155,6 +156,7 @@ def _parser() -> argparse.ArgumentParser:
     check.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
 
     sub.add_parser("schema", help="print the JSON Schema of scene files (for editors)")
+    sub.add_parser("plugins", help="the installed plugins: leader kinds and safety methods")
     return parser
 
 
@@ -223,6 +225,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     results: dict = {}
     if args.which in ("safety", "all"):
         results["safety"] = bench.run_safety_benchmarks()
+        results["python_methods"] = bench.bench_python_method()
     if args.which in ("tick", "all"):
         results["tick"] = bench.bench_tick()
     if args.which in ("serve", "all"):
@@ -235,6 +238,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print(json.dumps(results, indent=2))
     else:
         texts = [bench.format_safety(results["safety"])] if "safety" in results else []
+        if "python_methods" in results:
+            texts.append(bench.format_python_methods(results["python_methods"]))
         texts += [bench.format_tick(results["tick"])] if "tick" in results else []
         texts += [bench.format_serve(results["serve"])] if "serve" in results else []
         texts += [bench.format_sweep(results["sweep"])] if "sweep" in results else []
@@ -263,6 +268,23 @@ def _cmd_schema(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_plugins(args: argparse.Namespace) -> int:
+    from sandbox.registry import LEADERS
+
+    found = [info for registry in (LEADERS, METHODS) for info in registry.plugins]
+    if not found:
+        print("no plugins installed (entry-point groups sandbox.leaders, sandbox.methods)")
+        return 0
+    rows = [("group", "name", "package", "version", "status")]
+    rows += [(p.group, p.name, p.package, p.version, p.error if p.error else "ok") for p in found]
+    widths = [max(len(row[i]) for row in rows) for i in range(4)]
+    for row in rows:
+        print(
+            "  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=False)) + "  " + row[4]
+        )
+    return 0
+
+
 def _cmd_serve(args: argparse.Namespace) -> int:
     from sandbox.paths import SCENES_DIR
     from sandbox.ui.app import serve
@@ -288,6 +310,7 @@ COMMANDS = {
     "bench": _cmd_bench,
     "check": _cmd_check,
     "schema": _cmd_schema,
+    "plugins": _cmd_plugins,
 }
 
 

@@ -1,5 +1,5 @@
 """The barrier rows against their definition: the discrete psi recursion, the continuous-time
-row of SPEC section 3 as dt -> 0, and forward invariance of fixed boundaries."""
+row of docs/safety.md as dt -> 0, and forward invariance of fixed boundaries."""
 
 from __future__ import annotations
 
@@ -75,7 +75,7 @@ def test_discrete_psi_is_the_finite_difference_of_h():
 
 
 def spec_bound(p, v, c, cd, cdd, r):
-    """SPEC section 3's continuous row: (n^T/m) u >= this."""
+    """The continuous row of docs/safety.md: (n^T/m) u >= this."""
     d = np.linalg.norm(p - c)
     n = (p - c) / d
     w = v - cd
@@ -85,7 +85,7 @@ def spec_bound(p, v, c, cd, cdd, r):
 
 
 def test_row_tends_to_the_continuous_row_of_the_spec():
-    """As dt -> 0 the discrete bound converges to SPEC's, curvature term included, at O(dt)."""
+    """As dt -> 0 the discrete bound converges to the continuous one, curvature term included, at O(dt)."""
     rng = np.random.default_rng(3)
     for _ in range(30):
         p, v, c, cd, cdd, r = random_state(rng)

@@ -97,7 +97,7 @@ def test_confidence_follows_eqs_18_and_19_through_phase_switches():
 
 
 def test_decay_time_is_not_reset_every_tick():
-    """SPEC 5: t grows within the decay phase (the paper's pseudo-code would freeze it)."""
+    """t grows within the decay phase (the paper's pseudo-code would freeze it)."""
     state = IntentionState(1)
     p = params()
     for _ in range(1000):

@@ -43,10 +43,7 @@ ARRAY_FIELDS = (
     "interaction",
 )
 
-needs_kernel = pytest.mark.skipif(
-    not KERNEL_AVAILABLE,
-    reason="compares the C kernel with the Python one: not built, or SANDBOX_PURE_PYTHON is set",
-)
+needs_kernel = pytest.mark.needs_kernel("safety")  # tests/conftest.py
 #: Every kernel class this run has: the Python one, and the C one when available.
 KERNEL_TYPES = [PyKernel] + ([kernels.CKernel] if KERNEL_AVAILABLE else [])
 LAYER_KERNELS = ["python"] + (["c"] if KERNEL_AVAILABLE else [])
@@ -495,7 +492,7 @@ def test_configure_takes_exactly_the_config_fields(kernel_type):
     with pytest.raises(TypeError, match="unexpected keyword argument 'model_mass'"):
         kernel.configure(**config, model_mass=1.0)
     with pytest.raises(
-        ValueError, match="method must be one of ia-acbf, cbf, apf, none, got 'mpc'"
+        ValueError, match="method must be one of ia-acbf, cbf, apf, none, external, got .mpc."
     ):
         kernel.configure(**{**config, "method": "mpc"})
     with pytest.raises(ValueError, match="proxy_mass and barrier_mass must be positive"):

@@ -19,7 +19,7 @@ from sandbox.scene import load_scene, scene_from_dict
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 DT = 0.002
 RADIUS = 0.06
-KEPT = -1e-3  # [m] h~ on every tick, SPEC section 3
+KEPT = -1e-3  # [m] h~ on every tick (docs/safety.md)
 
 
 def run_layer(

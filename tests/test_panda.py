@@ -9,7 +9,7 @@ import pytest
 
 from sandbox.errors import ConfigError
 from sandbox.follower.panda import FINGER_OPEN, PandaFollower, reachable
-from sandbox.scene import Payload
+from sandbox.follower.robots import Payload
 from sandbox.sim.world import World
 
 CENTRE = np.array([0.45, 0.0, 0.25])

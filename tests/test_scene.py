@@ -285,8 +285,8 @@ def test_haption_leader_and_feedback_keys() -> None:
     [
         (
             {**waypoints(0), "speed": 1},
-            "leader.speed: unknown key; allowed: kind, waypoints, gripper, port, baud, scale, "
-            "offset, timeout_s, library, address, gripper_button, file, moves, "
+            "leader.speed: unknown key; allowed: kind, waypoints, gripper, start, port, baud, "
+            "scale, offset, timeout_s, library, address, gripper_button, moves, file, "
             "feedback_scale, feedback_limit, operator",
         ),
         (
@@ -454,8 +454,8 @@ BAD = [
     ({"version": 1, "name": "t"}, "leader: required key missing"),
     (
         scene(leader={"kind": "joystick"}),
-        "leader.kind: 'joystick' is not allowed; allowed: scripted, gizmo, serial, haption, replay, "
-        "pick_and_place",
+        "leader.kind: 'joystick' is not allowed; allowed: scripted, gizmo, serial, haption, "
+        "pick_and_place, replay",
     ),
     (scene(leader={}), "leader.waypoints: required key missing for kind 'scripted'"),
     (

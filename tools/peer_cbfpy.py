@@ -11,7 +11,7 @@ runs the trace; every tick's proxy state z = (p, v) and nominal input u_no are k
 cbfpy's `CBF.safety_filter(z, u_no)` (JIT-compiled, x64, single-threaded, its default
 relaxed QP) is timed on the same states. cbfpy's barrier is the continuous-time one
 (h = |p - c| - r, alpha(h) = alpha1 h, alpha_2(h) = alpha2 h with our gains), ours the
-discrete exponential one (SPEC), so the inputs differ slightly; the script reports how much
+discrete exponential one (docs/safety.md), so the inputs differ slightly; the script reports how much
 (the median of |u_cbfpy - u_ours|) beside the times.
 
 Prints a markdown table: per boundary count, median, p99, p99.9 and max of each [us].

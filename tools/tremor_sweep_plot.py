@@ -3,7 +3,7 @@
     python -m sandbox sweep sweeps/tremor_robustness.yaml --workers 2
     python tools/tremor_sweep_plot.py results/sweeps/tremor-robustness [--out docs]
 
-Reads the sweep's `summary.csv` (CONTRACT section 6) and writes `tremor_sweep.png` to --out:
+Reads the sweep's `summary.csv` (docs/sweeps.md) and writes `tremor_sweep.png` to --out:
 task success, obstacles kept and objects reached, each with its Wilson 95 % interval, against
 the tremor RMS per axis, for `intention_filter: none` and `lowpass-hysteresis`.
 """

@@ -1,9 +1,9 @@
 """The one interface every leader source implements.
 
 A leader is sampled by the control loop once per tick and must answer at once (sample and
-hold, SPEC section 1). Sources that talk to hardware (`serial`, `haption`) do their I/O on a
-thread of their own and keep the latest valid value (`sandbox.leader.device`); the loop only
-ever reads that value.
+hold: a stale or missing sample never stalls the loop). Sources that talk to hardware
+(`serial`, `haption`) do their I/O on a thread of their own and keep the latest valid value
+(`sandbox.leader.device`); the loop only ever reads that value.
 
 Optional capabilities, each looked up once by the loop:
 
@@ -32,12 +32,14 @@ class LeaderSample(NamedTuple):
         t: When the source produced this value, on the clock of the `sample(t)` call [s]
             (earlier than that call for a device sample that arrived before the tick);
             None when the source cannot tell (e.g. no sample yet).
+        yaw: The gripper's yaw about world z [rad]; None: keep the current one.
     """
 
     position: np.ndarray | tuple[float, float, float]
     gripper_closed: bool = False
     stale: bool = False
     t: float | None = None
+    yaw: float | None = None
 
 
 class Leader(Protocol):

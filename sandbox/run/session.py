@@ -1,7 +1,7 @@
 """A scene built into everything its run needs: the one place runs are put together.
 
-`Session.from_scene(scene)` builds, in this order, the leader (a device opened), the safety
-layer with the scene's boundaries, the follower (and for the Panda its PyBullet world), the
+`Session.from_scene(scene)` builds, in this order, the safety layer with the scene's
+boundaries, the leader (a device opened), the follower (and for the Panda its PyBullet world), the
 perception pipeline and object handling of a Panda scene, the judges, an optional recorder,
 and the `ControlLoop` that ties them together. Every entry point builds through it: `run`
 and the studies (`Session.run`, through `sandbox.run.runner.run_scene`), `serve`'s loop process
@@ -9,23 +9,24 @@ and the studies (`Session.run`, through `sandbox.run.runner.run_scene`), `serve`
 leaving it releases the device, finishes the recording, stops the camera and disconnects
 PyBullet.
 
+Each part is built by its kind's entry in the registries (`sandbox.registry`: `LEADERS`,
+`METHODS`, `ROBOTS`); nothing here names a kind.
+
 The clock: scripted and replay runs go as fast as they can on the simulated clock; a run
-whose leader is a device (serial, haption) is paced to the wall clock at `rate_hz`, since the
-device streams in real time; so is every run of a real arm (`robot: franka`), whatever the
-clock asked; `serve` is always paced.
+whose leader streams in real time (a device) is paced to the wall clock at `rate_hz`; so is
+every run of a real arm, whatever the clock asked; `serve` is always paced.
 
 A real arm has no PyBullet world: its boundaries come from the scene's objects (virtual
 obstacles), and the judges that need the robot's true geometry (link-object clearance,
 contacts) report null instead of inventing it; the tool point's clearance is reported as
-`tool_clearance_m`. A headless run ends early when the arm stops or is lost (`ArmError`, exit
-status 1), its trace and metrics written up to that tick.
+`tool_clearance_m`. A headless run ends early when the arm stops or is lost (its entry's
+`failure`, exit status 1), or when a plugin's leader or method fails (`PluginError`, exit
+status 1: the proxy braked at that tick), its trace and metrics written up to that tick.
 """
 
 from __future__ import annotations
 
-import functools
 import json
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,45 +35,36 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from sandbox.errors import SandboxError, SceneError
+from sandbox.errors import ConfigError, SandboxError, SceneError
 from sandbox.follower.base import Follower
+from sandbox.follower.robots import Robot
 from sandbox.leader.base import Leader, close_leader, leader_faults
-from sandbox.leader.scripted import ScriptedLeader
+from sandbox.leader.kinds import PluginLeader, ScriptedPath, start_of
 from sandbox.pacing import Pacer
+from sandbox.registry import LEADERS, METHODS, ROBOTS
 from sandbox.run.handling import CameraCenters, ObjectHandling
 from sandbox.run.judges import ContactJudge, judge_sort_halves
 from sandbox.run.loop import ControlLoop, Listener
 from sandbox.run.metrics import compute_metrics, point_clearance
 from sandbox.run.tick import Trace
 from sandbox.safety import Boundary, SafetyLayer
-from sandbox.scene import (
-    DeviceLeaderSpec,
-    FrankaFollowerSpec,
-    HaptionLeaderSpec,
-    PandaFollowerSpec,
-    PickPlaceLeaderSpec,
-    Point2DFollowerSpec,
-    ReplayLeaderSpec,
-    Scene,
-    ScriptedLeaderSpec,
-    SerialLeaderSpec,
-)
-from sandbox.scene.model import PLANAR_ROBOTS
+from sandbox.scene import Scene
 
 if TYPE_CHECKING:
-    from sandbox.follower.franka import FrankaFollower
-    from sandbox.leader.haption import HaptionLeader
-    from sandbox.leader.serial import SerialLeader
     from sandbox.mailbox import Mailbox
     from sandbox.run.recording.recorder import Recorder
     from sandbox.sim.world import World
 
-PANDA_SUBSTEPS = 1  # physics steps per control tick (the physics at the 500 Hz control rate)
-DEFAULT_START = (0.45, 0.0, 0.3)  # [m] tool point when a scene's leader gives no waypoint
-
 #: A session's clock: `auto` paces device leaders to the wall and runs the rest as fast as
 #: possible; `simulated` never waits; `wall` paces every tick.
 Clock = Literal["auto", "simulated", "wall"]
+
+
+class PluginError(SandboxError):
+    """A plugin's leader or method failed during a run (exit status 1): the proxy braked
+    (or the reference was held) and the run ended at that tick."""
+
+    exit_status = 1
 
 
 @dataclass
@@ -107,90 +99,61 @@ def boundaries_of(scene: Scene) -> list[Boundary]:
     ]
 
 
-def arm_halted(arm: FrankaFollower, *, auto_recover: bool) -> bool:
-    """Whether a headless run of a real arm ends here: the arm is lost, or stopped (a reflex)
-    and the scene does not ask to recover (then recovery is asked, and the run goes on)."""
-    if arm.status == "lost":
-        return True
-    if arm.status == "stopped":
-        if not auto_recover:
-            return True
-        arm.recover()
-    return False
-
-
 def start_point(scene: Scene) -> np.ndarray:
-    """(3,) where a run starts [m]: the leader's first waypoint, else where a replayed
-    recording started, else `DEFAULT_START`."""
-    leader = scene.leader
-    if len(leader.points):
-        return np.array(leader.points[0], dtype=float)
-    if isinstance(leader, PickPlaceLeaderSpec):
-        from sandbox.leader.planner import START
+    """(3,) where a run starts [m] (`sandbox.leader.kinds.start_of`)."""
+    return start_of(scene)
 
-        return np.array(START, dtype=float)
-    if isinstance(leader, ReplayLeaderSpec):
-        from sandbox.run.recording.recorder import recording_start
 
-        return recording_start(leader.file)
-    return np.array(DEFAULT_START, dtype=float)
+def scripted_path(scene: Scene) -> ScriptedPath:
+    """The scripted path of the scene's leader: (k,) times [s], (k, 3) points [m] and
+    (t [s], closed) gripper events.
+
+    Raises:
+        SceneError: The kind has no scripted path, or a pick-and-place move names no
+            movable sphere.
+    """
+    path = LEADERS[scene.leader.kind].path
+    if path is None:
+        raise SceneError(scene.source, "leader.kind", f"{scene.leader.kind!r} has no scripted path")
+    return path(scene)
+
+
+def reference_path(scene: Scene) -> np.ndarray:
+    """(m, 3) the polyline a run's path errors are measured to: the leader's scripted path,
+    else its waypoints [m]."""
+    path = LEADERS[scene.leader.kind].path
+    return path(scene)[1] if path is not None else scene.leader.points
 
 
 def check_scene(scene: Scene) -> None:
     """What a scene file cannot say for itself, checked before a run (`check`, `serve`):
-    every zone has its boundary, a Panda's leader stays within reach, a Franka's workspace
-    box is a box.
+    every zone has its boundary, the robot's own checks (a Panda's reach, a Franka's
+    workspace box), and a plugin method's `safety.options` (its factory is called once).
 
     Raises:
         SceneError: Naming the key.
     """
     boundaries_of(scene)
-    check_reach(scene)
-    check_workspace(scene)
+    ROBOTS[scene.robot].check(scene)
+    plugin_options(scene)
 
 
-def check_workspace(scene: Scene) -> None:
-    """Refuse a Franka workspace whose low corner is not below its high corner on every axis.
-
-    Raises:
-        SceneError: Naming `follower.workspace_high`.
-    """
-    spec = scene.follower
-    if isinstance(spec, FrankaFollowerSpec) and not np.all(
-        spec.workspace_low < spec.workspace_high
-    ):
-        raise SceneError(
-            scene.source,
-            "follower.workspace_high",
-            f"{spec.workspace_high.tolist()} must exceed workspace_low "
-            f"{spec.workspace_low.tolist()} on every axis",
-        )
-
-
-def check_reach(scene: Scene) -> None:
-    """Refuse a Panda scene whose leader leaves the arm's reach (gripper pointing down).
+def plugin_options(scene: Scene) -> None:
+    """Refuse options a plugin's method or leader does not take: their factories are called
+    once (a plugin leader is built, then closed).
 
     Raises:
-        SceneError: Naming the first waypoint out of reach.
+        SceneError: Naming `safety.options` or `leader.options`, with the plugin's message.
     """
-    if not isinstance(scene.follower, PandaFollowerSpec):
-        return
-    from sandbox.follower.panda import reachable
-
-    yaw = math.radians(scene.follower.gripper_yaw_deg)
-    planned = isinstance(scene.leader, PickPlaceLeaderSpec)
-    points = scripted_path(scene)[1] if planned else scene.leader.points
-    for i, point in enumerate(points):
-        if not reachable(point, yaw=yaw):
-            shown = ", ".join(f"{x:g}" for x in point)
-            where = f"the planned path's waypoint {i}, " if planned else ""
-            raise SceneError(
-                scene.source,
-                "leader.moves" if planned else f"leader.waypoints[{i}].p",
-                f"{where}[{shown}] is out of the Panda's reach with the gripper pointing down; "
-                "reachable points lie within about 0.85 m of the shoulder (0, 0, 0.333) and "
-                "0.15 m or more from the base axis, above the ground",
-            )
+    entry = METHODS[scene.safety.method]
+    if not entry.in_kernel:
+        try:
+            entry.build(scene.safety.options)
+        except ConfigError as e:
+            raise SceneError(scene.source, "safety.options", str(e)) from e
+    kind = LEADERS[scene.leader.kind]
+    if kind.plugin is not None and kind.build is not None:
+        close_leader(kind.build(scene, start_of(scene)))
 
 
 def build_leader(scene: Scene, start: np.ndarray) -> Leader:
@@ -202,65 +165,18 @@ def build_leader(scene: Scene, start: np.ndarray) -> Leader:
         start: (3,) the reference a device leader holds until its first sample [m].
 
     Raises:
-        SandboxError: A gizmo leader; a device that cannot be opened (`DeviceError`); a
-            missing VirtuoseAPI library; an unreadable recording.
+        SandboxError: A leader only the browser drives; a device that cannot be opened
+            (`DeviceError`); a missing VirtuoseAPI library; an unreadable recording; a
+            plugin's options refused (`SceneError` naming `leader.options`).
     """
-    spec = scene.leader
-    leader: Leader
-    if isinstance(spec, ScriptedLeaderSpec | PickPlaceLeaderSpec):
-        times, points, events = scripted_path(scene)
-        speed = spec.operator.speed_scale  # times divided by it (exactly 1: unchanged)
-        leader = ScriptedLeader(times / speed, points, [(t / speed, c) for t, c in events])
-    elif isinstance(spec, ReplayLeaderSpec):
-        from sandbox.run.recording.replay import ReplayLeader
-
-        leader = ReplayLeader(spec.file)
-    elif isinstance(spec, SerialLeaderSpec | HaptionLeaderSpec):
-        leader = _device(scene, spec, start)
-    else:
+    kind = LEADERS[scene.leader.kind]
+    if kind.build is None:
+        runnable = ", ".join(name for name, k in LEADERS.items() if k.build is not None)
         raise SandboxError(
             f"{scene.source}: leader.kind: a headless run needs a leader that runs without the "
-            f"browser (scripted, serial, haption or replay), got {spec.kind!r}"
+            f"browser ({runnable}), got {scene.leader.kind!r}"
         )
-    return with_operator(scene, leader)
-
-
-def scripted_path(scene: Scene) -> tuple[np.ndarray, np.ndarray, list[tuple[float, bool]]]:
-    """The path of a scripted or pick-and-place leader: (k,) times [s], (k, 3) points [m]
-    and (t [s], closed) gripper events. A pick-and-place operator plans it from the objects
-    where the scene puts them (`sandbox.leader.planner`).
-
-    Raises:
-        SceneError: A move names no movable sphere of the scene.
-    """
-    spec = scene.leader
-    if isinstance(spec, ScriptedLeaderSpec):
-        return spec.times, spec.points, [(e.t, e.action == "close") for e in spec.gripper]
-    assert isinstance(spec, PickPlaceLeaderSpec)
-    from sandbox.leader.planner import START, Ball, plan
-
-    balls = {o.name: o for o in scene.objects if o.shape == "sphere" and o.movable}
-    for i, move in enumerate(spec.moves):
-        for role in ("ball", "over"):
-            name = getattr(move, role)
-            if name not in balls:
-                raise SceneError(
-                    scene.source,
-                    f"leader.moves[{i}].{role}",
-                    f"{name!r} is not a movable sphere of the scene; movable "
-                    f"spheres: {', '.join(balls) or 'none'}",
-                )
-    script = plan(
-        [
-            Ball(o.name, float(o.position[0]), float(o.position[1]), float(o.radius or 0.0))
-            for o in balls.values()
-        ],
-        [(m.ball, m.over) for m in spec.moves],
-        start=spec.points[0] if len(spec.points) else START,
-    )
-    times = np.array([w["t"] for w in script.waypoints])
-    points = np.array([w["p"] for w in script.waypoints])
-    return times, points, [(g["t"], g["action"] == "close") for g in script.gripper]
+    return with_operator(scene, kind.build(scene, start))
 
 
 def with_operator(scene: Scene, leader: Leader) -> Leader:
@@ -270,94 +186,36 @@ def with_operator(scene: Scene, leader: Leader) -> Leader:
         return leader
     from sandbox.leader.operator import HumanOperator
 
-    planar = scene.robot in PLANAR_ROBOTS
-    return HumanOperator(leader, model, scene.dt, planar=planar)
-
-
-def _device(scene: Scene, spec: SerialLeaderSpec | HaptionLeaderSpec, start: np.ndarray) -> Leader:
-    """A device leader, opened."""
-    device: SerialLeader | HaptionLeader
-    if isinstance(spec, SerialLeaderSpec):
-        from sandbox.leader.serial import SerialLeader
-
-        device = SerialLeader(
-            spec.port,
-            baud=spec.baud,
-            start=start.tolist(),
-            scale=spec.scale,
-            offset=spec.offset.tolist(),
-            timeout_s=spec.timeout_s,
-        )
-    else:
-        from sandbox.leader.haption import HaptionLeader, library_path
-
-        device = HaptionLeader(
-            library=library_path(spec.library),
-            address=spec.address,
-            time_step=scene.dt,
-            gripper_button=spec.gripper_button,
-            start=start.tolist(),
-            scale=spec.scale,
-            offset=spec.offset.tolist(),
-            timeout_s=spec.timeout_s,
-        )
-    device.start()
-    return device
+    return HumanOperator(leader, model, scene.dt, planar=ROBOTS[scene.robot].planar)
 
 
 def build_follower(scene: Scene) -> tuple[Follower, World | None]:
-    """The scene's robot (and, for the Panda, the PyBullet world it lives in; a real arm,
-    `franka`, has none).
+    """The scene's robot (and the simulated world it lives in; a point robot or a real arm
+    has none), by its entry in `sandbox.follower.robots.ROBOTS`.
 
     Raises:
-        SceneError: A Panda scene whose leader leaves the arm's reach; a Franka workspace
-            that is no box.
+        SceneError: The robot's checks (a Panda path out of reach, a Franka workspace that
+            is no box).
         SandboxError: A Franka that does not answer, or franky not installed.
     """
-    spec = scene.follower
-    if isinstance(spec, PandaFollowerSpec):
-        check_reach(scene)
-        from sandbox.follower.panda import PandaFollower
-        from sandbox.sim.world import World
+    return ROBOTS[scene.robot].build(scene)
 
-        world = World(scene.objects, dt_physics=scene.dt / PANDA_SUBSTEPS)
-        follower = PandaFollower(
-            world,
-            rate_hz=scene.rate_hz,
-            substeps=PANDA_SUBSTEPS,
-            payload=spec.payload,
-            yaw=math.radians(spec.gripper_yaw_deg),
-        )
-        return follower, world
-    if isinstance(spec, FrankaFollowerSpec):
-        check_workspace(scene)
-        from sandbox.follower.franka import ArmLimits, FrankaFollower
 
-        limits = ArmLimits(
-            low=spec.workspace_low,
-            high=spec.workspace_high,
-            max_speed=spec.max_speed,
-            max_acceleration=spec.max_acceleration,
-            gain=spec.gain,
-        )
-        try:
-            return FrankaFollower(spec.host, dt=scene.dt, limits=limits), None
-        except SandboxError as e:  # the arm does not answer: name the file it came from
-            raise SandboxError(f"{scene.source}: {e}") from e
-    from sandbox.follower.point import PointFollower
+def plugin_leader_of(leader: Leader) -> PluginLeader | None:
+    """A plugin's leader, also behind the human operator model; else None."""
+    from sandbox.leader.operator import HumanOperator
 
-    assert isinstance(spec, Point2DFollowerSpec)  # the scene's robot picks its spec
-    disturbance = spec.disturbance
-    follower_point = PointFollower(
-        dt=scene.dt,
-        mass_error=spec.mass_error,
-        amplitude=disturbance.amplitude if disturbance else 0.0,
-        omega=disturbance.omega if disturbance else 1.0,
-        stiffness=spec.stiffness,
-        damping=spec.damping,
-        planar=spec.planar,
-    )
-    return follower_point, None
+    if isinstance(leader, HumanOperator):
+        leader = leader.leader
+    return leader if isinstance(leader, PluginLeader) else None
+
+
+def plugin_error(leader: Leader, safety: SafetyLayer) -> str | None:
+    """What a plugin's leader or method said when it failed, or None."""
+    plugin_leader = plugin_leader_of(leader)
+    if plugin_leader is not None and plugin_leader.error is not None:
+        return plugin_leader.error
+    return safety.method_error
 
 
 def _camera_centers(
@@ -403,6 +261,7 @@ class Session:
 
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
+        self.robot: Robot = ROBOTS[scene.robot]
         self.start = start_point(scene)
         self.steps = int(round(scene.duration_s * scene.rate_hz))
         self.world: World | None = None
@@ -471,15 +330,20 @@ class Session:
         camera_view: Mailbox | None,
     ) -> None:
         scene, start = self.scene, self.start
-        planned = isinstance(scene.leader, ScriptedLeaderSpec | PickPlaceLeaderSpec)
-        self.reference_path = scripted_path(scene)[1] if planned else scene.leader.points
+        self.reference_path = reference_path(scene)
+        try:
+            self.safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
+        except ConfigError as e:  # a plugin method's factory refused its options
+            raise SceneError(scene.source, "safety.options", str(e)) from e
         self._leader = (
             with_operator(scene, leader(start))
             if leader is not None
             else build_leader(scene, start)
         )
-        self.safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
-        self.follower, self.world = build_follower(scene)
+        self.follower, self.world = self.robot.build(scene)
+        failing = plugin_leader_of(self._leader)
+        if failing is not None:  # when it fails, the proxy brakes that very tick
+            failing.on_error = self.safety.halt
         listeners: list[Listener] = []
         if self.world is not None:
             if scene.perception.source == "camera" and self.safety.names:
@@ -513,20 +377,18 @@ class Session:
             feedback_scale=scene.leader.feedback_scale,
             feedback_limit=scene.leader.feedback_limit,
         )
-        arm = isinstance(scene.follower, FrankaFollowerSpec)  # a real arm: always the wall
         paced = (
             clock == "wall"
-            or arm
-            or (clock == "auto" and isinstance(scene.leader, DeviceLeaderSpec))
+            or self.robot.real  # a real arm: always the wall
+            or (clock == "auto" and LEADERS[scene.leader.kind].realtime)
         )
         self.pacer = Pacer(scene.dt) if paced else None
 
-    def _arm(self) -> FrankaFollower | None:
-        """The follower if it is a real arm."""
-        from sandbox.follower.franka import FrankaFollower
-
-        follower = getattr(self, "follower", None)
-        return follower if isinstance(follower, FrankaFollower) else None
+    def _plugins(self) -> bool:
+        """Whether the leader or the method is a plugin's (then a run watches them)."""
+        return LEADERS[self.scene.leader.kind].plugin is not None or not (
+            self.safety.method_entry.in_kernel
+        )
 
     @property
     def leader(self) -> Leader:
@@ -546,15 +408,21 @@ class Session:
             out_dir: If given, write `metrics.json` and `trace.npz` there.
 
         Returns:
-            The trace and the metrics (CONTRACT section 3).
+            The trace and the metrics (`docs/metrics.md`).
         """
-        scene, world = self.scene, self.world
+        scene, world, robot = self.scene, self.world, self.robot
         pace = self.pacer.wait if self.pacer is not None else None
-        arm = self._arm()
-        until = None
-        if arm is not None:
-            auto = isinstance(scene.follower, FrankaFollowerSpec) and scene.follower.auto_recover
-            until = functools.partial(arm_halted, arm, auto_recover=auto)
+        halted = robot.halted
+        plugins = self._plugins()
+        until: Callable[[], bool] | None = None
+        if halted is not None or plugins:
+
+            def until() -> bool:
+                arm_halted = halted is not None and halted(self.follower, scene)
+                return arm_halted or (
+                    plugins and plugin_error(self.leader, self.safety) is not None
+                )
+
         wall0 = time.perf_counter()
         trace = self.loop.run(self.steps, progress, pace=pace, until=until)
         wall = time.perf_counter() - wall0
@@ -564,12 +432,11 @@ class Session:
         else:  # a point robot or a real arm: nothing moves
             final = {o.name: o.position for o in scene.objects if o.movable}
         p_f = trace.arrays()["p_follower"]
-        planar = scene.robot in PLANAR_ROBOTS  # point robots: judged on the tool point
-        tool = {o.name: point_clearance(p_f, o, planar=planar) for o in scene.objects}
+        tool = {o.name: point_clearance(p_f, o, planar=robot.planar) for o in scene.objects}
         contact: dict[str, np.ndarray] | None
         if self.judge is not None:
             clearance, contact = self.judge.clearance, self.judge.contact
-        elif arm is not None:  # no true geometry of a real arm's links
+        elif robot.real:  # no true geometry of a real arm's links
             clearance = {name: np.full(trace.length, np.nan) for name in tool}
             contact = None
         else:
@@ -589,23 +456,24 @@ class Session:
             late_ticks=self.pacer.late_ticks if self.pacer else None,
             reference_path=self.reference_path,
         )
-        if arm is not None:
+        if robot.real:
             metrics["tool_clearance_m"] = {
                 name: float(np.min(c)) if len(c) else None for name, c in tool.items()
             }
-            metrics["follower"] = {"kind": "franka", "host": arm.host, **arm.link_stats()}
+        if robot.report is not None:
+            metrics["follower"] = robot.report(self.follower)
         if out_dir is not None:
             out = Path(out_dir)
             out.mkdir(parents=True, exist_ok=True)
             (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
             trace.save(out / "trace.npz")
-        if arm is not None and arm.status != "ok":
-            from sandbox.follower.franka import ArmError
-
-            raise ArmError(
-                f"{scene.source}: franka at {arm.host} {arm.status} at "
-                f"t = {trace.length * scene.dt:.3f} s: {arm.error}"
-            )
+        t_end = trace.length * scene.dt
+        failure = robot.failure(self.follower, scene, t_end) if robot.failure else None
+        if failure is not None:
+            raise failure
+        error = plugin_error(self.leader, self.safety) if plugins else None
+        if error is not None:
+            raise PluginError(f"{scene.source}: {error} (at t = {t_end:.3f} s; the proxy braked)")
         return RunResult(scene=scene, trace=trace, metrics=metrics, clearance=clearance)
 
     def close(self) -> None:
@@ -616,9 +484,9 @@ class Session:
         self._closed = True
         if self._leader is not None:
             close_leader(self._leader)
-        arm = self._arm()
-        if arm is not None:  # stop the arm's motion first
-            arm.close()
+        close = getattr(getattr(self, "follower", None), "close", None)
+        if close is not None:  # a real arm: stop its motion first
+            close()
         if self.recorder is not None:
             self.recorder.close()
         if self.camera is not None:

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
 Vec3 = Sequence[float] | np.ndarray
 
 #: How a tick's filter found u_p (`StepResult.solve_path`); the trace stores the index.
-SOLVE_PATHS = ("free", "closed-form", "osqp", "fallback", "active-set")
+SOLVE_PATHS = ("free", "closed-form", "osqp", "fallback", "active-set", "method")
 
 
 class Tick(NamedTuple):

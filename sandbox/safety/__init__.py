@@ -7,9 +7,21 @@ transcription `_kernel.Kernel` when built (same interface, same floats);
 `SANDBOX_PURE_PYTHON=1` selects the Python one.
 """
 
+from sandbox.registry import METHODS
 from sandbox.safety.barrier import Boundary, barrier_rows
 from sandbox.safety.config import SafetyConfig
 from sandbox.safety.intention import Events
 from sandbox.safety.layer import SafetyLayer, StepResult
+from sandbox.safety.methods import FilterInput, FilterMethod
 
-__all__ = ["Boundary", "Events", "SafetyConfig", "SafetyLayer", "StepResult", "barrier_rows"]
+__all__ = [
+    "METHODS",
+    "Boundary",
+    "Events",
+    "FilterInput",
+    "FilterMethod",
+    "SafetyConfig",
+    "SafetyLayer",
+    "StepResult",
+    "barrier_rows",
+]

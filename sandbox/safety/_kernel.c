@@ -51,9 +51,10 @@
 #define STATIONARITY_TOL 1e-20 /* qp._STATIONARITY_TOL */
 #define ACTIVE_SET_MAX_STEPS 50 /* qp.ACTIVE_SET_MAX_STEPS */
 
-enum { METHOD_IA_ACBF, METHOD_CBF, METHOD_APF, METHOD_NONE };
-static const char *const METHOD_NAMES[] = {"ia-acbf", "cbf", "apf", "none"};
-#define N_METHODS 4
+/* kernel.KERNEL_METHODS; external: the safe input is the caller's (a Python method) */
+enum { METHOD_IA_ACBF, METHOD_CBF, METHOD_APF, METHOD_NONE, METHOD_EXTERNAL };
+static const char *const METHOD_NAMES[] = {"ia-acbf", "cbf", "apf", "none", "external"};
+#define N_METHODS 5
 enum { FILTER_NONE, FILTER_LOWPASS_HYSTERESIS };
 static const char *const INTENTION_FILTER_NAMES[] = {"none", "lowpass-hysteresis"};
 #define N_INTENTION_FILTERS 2
@@ -315,7 +316,7 @@ cached_doubles(const KernelObject *k, size_t offset, PyObject **cache)
 /* -- the tick ---------------------------------------------------------------------------- */
 
 /* PyKernel._update_reference: filtered finite-difference reference velocity v_r and
- * acceleration a_r (SPEC section 2). The first sample has no difference: both stay. */
+ * acceleration a_r (kernel.py). The first sample has no difference: both stay. */
 static void
 update_reference(KernelObject *k, const double r[3], double v_r[3], double a_r[3])
 {
@@ -1265,7 +1266,7 @@ PyDoc_STRVAR(step_doc,
 "--\n\n"
 "One tick: the reference filter, the nominal input (eq. 10), the barrier\n"
 "rows, and the safe input by method (ia-acbf / cbf: free check, closed-form projection and\n"
-"active set; apf: repulsion; none: u_no), then finish().\n\n"
+"active set; apf: repulsion; none: u_no; external: always pending), then finish().\n\n"
 "Returns the tick's result tuple, or None when the filter needs OSQP or the braking fallback\n"
 "(u_no unsafe and the active set reports infeasible or degenerate rows or leaves the box, or\n"
 "non-finite inputs): read pending() and call finish().");
@@ -1294,7 +1295,7 @@ Kernel_step(KernelObject *self, PyObject *const *args, Py_ssize_t nargs)
         memcpy(self->p_follower, p_follower, sizeof p_follower);
 
     update_reference(self, r, v_r, a_r);
-    /* Nominal input, eq. (10) with the reference acceleration (SPEC section 2). */
+    /* Nominal input, eq. (10) with the reference acceleration. */
     double *u_no = self->u_nominal;
     for (int j = 0; j < 3; j++)
         u_no[j] = self->mff * a_r[j] + self->cfg.damping * (v_r[j] - self->v[j]) +
@@ -1325,6 +1326,9 @@ Kernel_step(KernelObject *self, PyObject *const *args, Py_ssize_t nargs)
             u_safe[j] = u_no[j] + force[j];
         return finish_tick(self, u_safe, self->path_free, 1);
     }
+    case METHOD_EXTERNAL: /* the caller's filter */
+        self->pending = 1;
+        Py_RETURN_NONE;
     default: /* none */
         return finish_tick(self, u_no, self->path_free, 1);
     }
@@ -1554,7 +1558,14 @@ PyInit__kernel(void)
         return NULL;
     PyObject *result_fields = PyTuple_New(N_RESULT);
     PyObject *config_fields = PyTuple_New(N_CONFIG);
-    int failed = result_fields == NULL || config_fields == NULL;
+    PyObject *methods = PyTuple_New(N_METHODS);
+    int failed = result_fields == NULL || config_fields == NULL || methods == NULL;
+    for (Py_ssize_t i = 0; i < N_METHODS && !failed; i++) {
+        PyObject *name = PyUnicode_InternFromString(METHOD_NAMES[i]);
+        failed = name == NULL;
+        if (!failed)
+            PyTuple_SET_ITEM(methods, i, name);
+    }
     for (Py_ssize_t i = 0; i < N_RESULT && !failed; i++) {
         PyObject *name = PyUnicode_InternFromString(RESULT_NAMES[i]);
         failed = name == NULL;
@@ -1569,13 +1580,16 @@ PyInit__kernel(void)
     }
     if (failed || PyModule_AddObjectRef(module, "Kernel", (PyObject *)&KernelType) < 0 ||
         PyModule_AddObjectRef(module, "RESULT_FIELDS", result_fields) < 0 ||
-        PyModule_AddObjectRef(module, "CONFIG_FIELDS", config_fields) < 0) {
+        PyModule_AddObjectRef(module, "CONFIG_FIELDS", config_fields) < 0 ||
+        PyModule_AddObjectRef(module, "METHODS", methods) < 0) {
         Py_XDECREF(result_fields);
         Py_XDECREF(config_fields);
+        Py_XDECREF(methods);
         Py_DECREF(module);
         return NULL;
     }
     Py_DECREF(result_fields);
     Py_DECREF(config_fields);
+    Py_DECREF(methods);
     return module;
 }

@@ -2,24 +2,25 @@
 
 Where the paper gives a value it is the default and the docstring says so. Where it is silent
 (the nominal gains, the barrier rates, r, D, k, c1, c2 and the saturations), the default is
-ours, chosen to reproduce the paper's behaviour, and `docs/safety.md` explains the choice.
+ours, chosen to reproduce the paper's behaviour; `docs/safety.md` gives the measurements
+behind each choice.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
 
 from sandbox.errors import ConfigError
+from sandbox.registry import METHODS
 
-Method = Literal["ia-acbf", "cbf", "apf", "none"]
 IntentionFilter = Literal["none", "lowpass-hysteresis"]
 Recovery = Literal["safe", "paper"]
 Framework = Literal["proxy", "direct"]
 
-METHODS: tuple[str, ...] = ("ia-acbf", "cbf", "apf", "none")
 FRAMEWORKS: tuple[str, ...] = ("proxy", "direct")
 INTENTION_FILTERS: tuple[str, ...] = ("none", "lowpass-hysteresis")
 RECOVERIES: tuple[str, ...] = ("safe", "paper")
@@ -82,11 +83,12 @@ FIELD_RANGES: dict[str, Range] = {
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """Parameters of the safety layer (SPEC sections 2-6).
+    """Parameters of the safety layer (`docs/safety.md`).
 
     Attributes:
         method: `ia-acbf` (adaptive boundaries), `cbf` (fixed boundaries), `apf`
-            (potential field added to the nominal input) or `none` (no filter).
+            (potential field added to the nominal input), `none` (no filter), or an
+            installed plugin's method (`python -m sandbox plugins`).
         framework: `proxy` (the filter acts on the virtual proxy, paper Sec. III) or
             `direct` (the filter acts on the robot's own state through its nominal model,
             the paper's "classical CBF" cases). The layer itself is the same; the control
@@ -102,7 +104,7 @@ class SafetyConfig:
         reference_filter_hz: Cut-off of the first-order filter on the finite-difference
             reference velocity and acceleration [Hz]. Ours.
         reference_acceleration: Use the filtered reference acceleration as the
-            feed-forward term M_p a_r of eq. (10); False uses 0 (SPEC section 2).
+            feed-forward term M_p a_r of eq. (10); False uses 0.
         alpha1: Rate of the first barrier order, psi = dh/dt + alpha1 h [1/s]. Ours: the
             proxy may approach a boundary at up to alpha1 h.
         alpha2: Rate of the second order, dpsi/dt + alpha2 psi >= 0 [1/s]. Ours.
@@ -119,20 +121,12 @@ class SafetyConfig:
             (Event 3 also on this tick's ||u_no||); Event 2 held from h~ <= h_ref until
             both h~ and h~ low-passed exceed h_ref + `h_ref_hysteresis`; and the interaction
             with a boundary also needs the operator's reference inside it (a boundary
-            shrinks no further than where the operator points). On jittered ball layouts
-            with up to 2 mm RMS of tremor it sorts 30/30 (`none`: 0/30 at 2 mm), no
-            obstacle's boundary shrinks, and Delta h reaches 40 mm 4-9 % later than without
-            tremor.
+            shrinks no further than where the operator points).
         intention_filter_hz: Cut-off of the first-order low-pass filters on u_no, u_p and h~
-            with `lowpass-hysteresis` [Hz]. Ours: 1 Hz, a decade below the tremor band
-            (9 Hz attenuated 19 dB), and its 0.16-s lag is a quarter of the 0.6 s the
-            confidence needs to reach c2. Measured: 2 mm of tremor makes Event 4 flip
-            32 times/s with `none`, 0 times/s with 1 Hz.
+            with `lowpass-hysteresis` [Hz]. Ours: a decade below the tremor band, with a lag
+            a quarter of the time the confidence needs to reach c2.
         h_ref_hysteresis: Width of Event 2's hysteresis with `lowpass-hysteresis` [m]: a held
-            Event 2 ends when h~ and h~ low-passed are both > h_ref + this. Ours: 0.01;
-            with 2 mm of tremor, Event 2 ended 1.2 times/s in the holds at 0.005 (Delta h
-            reached 40 mm 0.5-1.0 s late), 0-0.4 times/s at 0.01 (4-9 % late); 0.02 (before
-            the reference rule) let an obstacle's boundary shrink in 2 of 30 jittered runs.
+            Event 2 ends when h~ and h~ low-passed are both > h_ref + this. Ours.
         recovery: How a shrunk boundary grows back (Delta h decreasing, eq. 20). `safe`
             (the default, ours): by at most k a tick and only as far as the proxy leaves
             room, so that h~ >= 0 and the barrier's psi = dh~/dt + alpha1 h~ >= 0 still hold
@@ -141,7 +135,7 @@ class SafetyConfig:
             can put the proxy inside the boundary, which then pushes it out
             (`docs/safety.md`, "Recovery").
         growth_rate: r of the confidence growth, eq. (18) [1/s]. Ours: c reaches c2 = 0.95
-            after 0.6 s of continuous interaction, and only 0.92 after 0.5 s.
+            after 0.6 s of continuous interaction.
         decay_rate: D of the confidence decay, eq. (19) [1/s]. Ours: 1 -> c1 in 1 s.
         learning_gain: k of the boundary adaptation, eq. (20) [m per tick]. Ours: the
             boundary shrinks at 0.04 m/s at 500 Hz, slower than a proxy held within h_ref of
@@ -156,14 +150,16 @@ class SafetyConfig:
         apf_influence: rho0, the distance from the boundary surface within which the
             repulsion acts [m]. Ours.
         qp_eps: Absolute and relative tolerance of OSQP. 1e-8 makes it exact enough that the
-            barrier is not violated by the solver (DESIGN.md).
+            barrier is not violated by the solver (`docs/safety.md`).
         fast_path: Solve the QP in closed form when at most two rows are active, checked by
             the KKT conditions, else by the exact active set (`qp.solve_active_set`), and
             call OSQP only when that reports infeasible or degenerate rows or an answer
             leaves the box. Same result within 1e-6. False: OSQP on every unsafe u_no.
+        options: A plugin method's own parameters, handed to its factory (the built-in
+            methods take none and ignore them).
     """
 
-    method: Method = "ia-acbf"
+    method: str = "ia-acbf"
     framework: Framework = "proxy"
     proxy_mass: float = 1.0
     barrier_mass: float | None = None
@@ -193,10 +189,12 @@ class SafetyConfig:
     apf_influence: float = 0.05
     qp_eps: float = 1e-8
     fast_path: bool = True
+    options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        METHODS.get_entry(self.method)
+        if not isinstance(self.options, Mapping):
+            raise ConfigError(f"options must be a mapping, got {self.options!r}")
         if self.intention_filter not in INTENTION_FILTERS:
             raise ConfigError(
                 f"intention_filter must be one of {', '.join(INTENTION_FILTERS)}, "

@@ -107,7 +107,9 @@ CONFIG_FIELDS: tuple[str, ...] = (
     "fast_path",
 )
 
-_METHODS = ("ia-acbf", "cbf", "apf", "none")
+#: The methods the kernels implement; `external`: the caller's (a Python method), the tick
+#: always left pending for `finish` (the C kernel's `METHODS` is the same tuple).
+KERNEL_METHODS: tuple[str, ...] = ("ia-acbf", "cbf", "apf", "none", "external")
 _INTENTION_FILTERS = ("none", "lowpass-hysteresis")
 _RECOVERIES = ("safe", "paper")
 _DOUBLE_FIELDS = (
@@ -195,8 +197,8 @@ class PyKernel:
         if unknown:
             raise TypeError(f"configure() got an unexpected keyword argument {unknown[0]!r}")
         method = config["method"]
-        if method not in _METHODS:
-            raise ValueError(f"method must be one of {', '.join(_METHODS)}, got {method!r}")
+        if method not in KERNEL_METHODS:
+            raise ValueError(f"method must be one of {', '.join(KERNEL_METHODS)}, got {method!r}")
         intention_filter = config["intention_filter"]
         if intention_filter not in _INTENTION_FILTERS:
             raise ValueError(
@@ -401,7 +403,7 @@ class PyKernel:
         (vrx, vry, vrz), (arx, ary, arz) = self._update_reference(rx, ry, rz)
         (px, py, pz), (vx, vy, vz) = self._p, self._v
         kp, kd, mff = self._stiffness, self._damping, self._mff
-        u_no = (  # eq. (10) with the reference acceleration (SPEC section 2)
+        u_no = (  # eq. (10) with the reference acceleration a_r
             mff * arx + kd * (vrx - vx) + kp * (rx - px),
             mff * ary + kd * (vry - vy) + kp * (ry - py),
             mff * arz + kd * (vrz - vz) + kp * (rz - pz),
@@ -435,6 +437,9 @@ class PyKernel:
                 if solution is not None:
                     return self._finish(tick, solution.u, solution.path, True)
             self._pending = tick  # OSQP or the braking fallback: the caller's
+            return None
+        if method == "external":  # the safe input is the caller's
+            self._pending = tick
             return None
         if method == "apf":
             force = repulsion(
@@ -471,7 +476,7 @@ class PyKernel:
     def _update_reference(
         self, rx: float, ry: float, rz: float
     ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """Filtered finite-difference reference velocity and acceleration (SPEC section 2).
+        """Filtered finite-difference reference velocity and acceleration.
 
         The first sample has no difference: both stay as they are.
         """
@@ -640,10 +645,11 @@ _kernel = optional_extension("sandbox.safety._kernel")
 if _kernel is not None and (
     getattr(_kernel, "RESULT_FIELDS", None) != RESULT_FIELDS
     or getattr(_kernel, "CONFIG_FIELDS", None) != CONFIG_FIELDS
+    or getattr(_kernel, "METHODS", None) != KERNEL_METHODS
 ):
     raise ImportError(
         "sandbox.safety._kernel was built from another version of _kernel.c (its "
-        "RESULT_FIELDS or CONFIG_FIELDS differ): rebuild it (pip install ., or python setup.py "
+        "RESULT_FIELDS, CONFIG_FIELDS or METHODS differ): rebuild it (pip install ., or python setup.py "
         "build_ext --inplace), or set SANDBOX_PURE_PYTHON=1"
     )
 

@@ -1,12 +1,13 @@
 """The safety layer: virtual proxy, nominal PD, barrier QP and IA-ACBF, one `step` per tick.
 
-One tick (SPEC sections 2-5):
+One tick (`docs/safety.md`):
 
 1. Reference velocity and acceleration: filtered finite differences of the leader samples.
-2. Nominal input, eq. (10) as SPEC section 2 corrects it:
+2. Nominal input, eq. (10) with the reference acceleration in place of the proxy's own:
    u_no = M_p a_r + D_p (v_r - v_p) + K_p (p_r - p_p).
 3. Safe input by method: `ia-acbf` and `cbf` project u_no on the barrier rows (eq. 5),
-   `apf` adds the repulsion, `none` passes u_no through.
+   `apf` adds the repulsion, `none` passes u_no through; a plugin's Python method
+   (`methods.py`) gives it from a `FilterInput`, the kernel running in its `external` mode.
 4. Proxy integration, semi-implicit Euler: v <- v + dt u_p / m_p, p <- p + dt v (eq. 9).
 5. Intention detection at the new state, then confidence and Delta h (eqs. 14-21). The
    Delta h computed in tick k shapes the barrier of tick k + 1.
@@ -21,7 +22,9 @@ the kernel's closed forms do not decide (`_filter`), and the counters. Arrays ap
 edges: `StepResult` turns a field of the kernel's result tuple into a read-only numpy array
 when it is first read.
 
-When the QP has no solution (or its inputs are not finite) the proxy brakes: the safe input
+When the QP has no solution (or its inputs are not finite), or a Python method raises or
+returns anything but 3 finite numbers (`method_error` then names it, and it is not called
+again), the proxy brakes: the safe input
 is the one that stops it within the tick, u = -m_p v / dt, clipped to `u_max` if set. A
 stopped proxy stays where it is, which is safe for fixed boundaries. The tick is flagged
 (`qp_ok = False`) and counted in `qp_failures`; the next tick tries the QP again.
@@ -38,6 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from sandbox.errors import ConfigError
+from sandbox.registry import METHODS
 from sandbox.safety.barrier import Boundary
 from sandbox.safety.config import ADAPTATION_FIELDS, SafetyConfig, check_adaptation
 from sandbox.safety.intention import AdaptationParams, Events, IntentionState
@@ -49,6 +53,7 @@ from sandbox.safety.kernel import (
     Kernel,
     PyKernel,
 )
+from sandbox.safety.methods import FilterInput, FilterMethod
 from sandbox.safety.qp import QPFailure, SafetyQP, SolvePath
 
 #: Which kernel a SafetyLayer runs: `auto` (C when available), `python`, `c`.
@@ -121,8 +126,8 @@ class StepResult:
         interaction: (n,) transient intention, True = object interaction.
         events: Events 1-4 of this tick.
         qp_ok: False when the braking fallback was used.
-        solve_path: `free` (u_no was safe or no filter), `closed-form`, `active-set`, `osqp`
-            or `fallback`.
+        solve_path: `free` (u_no was safe or no filter), `closed-form`, `active-set`, `osqp`,
+            `method` (a Python method's input) or `fallback`.
 
     Every field is kept in one tuple `_raw`, the kernel's result as it returns it (its items
     named by `RESULT_FIELDS`), and converted when first read.
@@ -196,7 +201,7 @@ class SafetyLayer:
     run it.
 
     Args:
-        config: Parameters (SPEC defaults).
+        config: Parameters (the documented defaults).
         boundaries: The spherical safety boundaries; the layer knows nothing else about the
             objects (not which are to be grasped).
         initial_position: (3,) proxy start, at rest [m].
@@ -230,6 +235,8 @@ class SafetyLayer:
         self._kernel = kernel_type([float(b.radius) for b in self.boundaries], dt)
         zero = [(0.0, 0.0, 0.0)] * n
         self._kernel.set_centers([tuple(b.center.tolist()) for b in self.boundaries], zero, zero)
+        self._center_velocities = zero
+        self._geometry: tuple | None = None  # a Python method's boundaries, built when read
         self.qp: SafetyQP | None = None
         self.qp_failures = 0
         self.ticks = 0
@@ -266,12 +273,26 @@ class SafetyLayer:
                 eps=config.qp_eps,
                 fast_path=config.fast_path,
             )
-        self._kernel.configure(**{name: getattr(config, name) for name in CONFIG_FIELDS})
+        entry = METHODS.get_entry(config.method)
+        method = None if entry.in_kernel else entry.build(config.options)
+        values = {name: getattr(config, name) for name in CONFIG_FIELDS}
+        values["method"] = config.method if method is None else "external"
+        self._kernel.configure(**values)
+        self._method, self.method_entry = method, entry
+        self.method_error: str | None = None
         self._kernel.set_params(*params)
         self.params = params
-        if config.method != "ia-acbf":
+        if not entry.adapts:
             growing, c0, t, confidence, _ = self._kernel.intention()
             self._kernel.set_intention(growing, c0, t, confidence, [0.0] * len(self.boundaries))
+
+    def halt(self, reason: str) -> None:
+        """Brake the proxy from the next step on, and say why (`method_error`): what a run
+        does when a plugin's leader fails. `update_config` lifts it."""
+        values = {name: getattr(self._config, name) for name in CONFIG_FIELDS}
+        self._kernel.configure(**{**values, "method": "external"})
+        self._method = _HALTED
+        self.method_error = reason
 
     # -- state -----------------------------------------------------------------------------
 
@@ -351,11 +372,14 @@ class SafetyLayer:
         """
         n = len(self.boundaries)
         zero = [(0.0, 0.0, 0.0)] * n
+        rates = zero if velocities is None else _rows3(velocities, n, "velocities")
         self._kernel.set_centers(
             _rows3(centers, n, "centers"),
-            zero if velocities is None else _rows3(velocities, n, "velocities"),
+            rates,
             zero if accelerations is None else _rows3(accelerations, n, "accelerations"),
         )
+        self._center_velocities = rates  # for a Python method's FilterInput
+        self._geometry = None
 
     def set_boundary_enabled(self, name: str, enabled: bool) -> None:
         """Switch a boundary's row on or off (off: it no longer constrains the proxy)."""
@@ -363,6 +387,7 @@ class SafetyLayer:
         flags = list(self._kernel.enabled)
         flags[i] = bool(enabled)
         self._kernel.set_enabled(flags)
+        self._geometry = None
 
     def set_boundary_margin(self, name: str, margin: float) -> None:
         """Grow a boundary's radius by `margin` on top of r0 (e.g. the radius of a held ball).
@@ -384,6 +409,7 @@ class SafetyLayer:
         margins = list(self._kernel.margins)
         margins[i] = float(margin)
         self._kernel.set_margins(margins)
+        self._geometry = None
 
     def set_boundary_radius(self, name: str, radius: float) -> None:
         """Change a boundary's initial radius r0 (e.g. a re-measured object).
@@ -412,6 +438,7 @@ class SafetyLayer:
             raise ConfigError(f"radius {radius!r}: {e}") from e
         self.boundaries = tuple(boundaries)
         self._kernel.set_r0([float(b.radius) for b in self.boundaries])
+        self._geometry = None
         self._kernel.set_params(*params)
         self.params = params
         growing, c0, t, confidence, delta_h = self._kernel.intention()
@@ -444,12 +471,71 @@ class SafetyLayer:
             What the step computed; the layer's state is updated.
         """
         raw = self._kernel.step(p_reference, p_follower)
-        if raw is None:  # u_no unsafe and no closed form, or non-finite: OSQP or the brake
+        if raw is None:  # u_no unsafe and no closed form, non-finite, or a Python method
             u_no, A, b = self._kernel.pending()
-            u_p, path, qp_ok = self._filter(u_no, A, b)
+            if self._method is None:
+                u_p, path, qp_ok = self._filter(u_no, A, b)
+            else:
+                u_p, path, qp_ok = self._external(self._method, u_no, p_reference)
             raw = self._kernel.finish(*u_p, path, qp_ok)
         self.ticks += 1
         return StepResult._from_raw(raw)
+
+    def _external(
+        self, method: FilterMethod, u_no: Sequence[float], p_reference: Any
+    ) -> tuple[tuple[float, float, float], SolvePath, bool]:
+        """The safe input of a Python method, its solve path and whether it is not the
+        fallback. A method that raises, or gives anything but 3 finite numbers, is
+        `method_error` from then on and the proxy brakes (the caller ends the run, or
+        switches methods)."""
+        if self.method_error is None:
+            if self._geometry is None:
+                self._geometry = self._filter_geometry()
+            centers, velocities, radii, names = self._geometry
+            x = FilterInput(
+                t=self.ticks * self.dt,
+                dt=self.dt,
+                mass=self._config.proxy_mass,
+                position=np.array(self._kernel.position),
+                velocity=np.array(self._kernel.velocity),
+                reference=np.array(p_reference, dtype=float).reshape(3),
+                nominal=np.array(u_no),
+                centers=centers,
+                velocities=velocities,
+                radii=radii,
+                names=names,
+            )
+            try:
+                u = np.asarray(method.filter(x), dtype=float)
+                if u.shape != (3,) or not np.all(np.isfinite(u)):
+                    raise ValueError(f"filter() must return 3 finite numbers, got {u!r}")
+                ux, uy, uz = u.tolist()
+                return (ux, uy, uz), "method", True
+            except Exception as e:  # a plugin's failure: brake, and say so once
+                self.method_error = f"{self.method_entry.label}: {type(e).__name__}: {e}"
+        return self._brake(), "fallback", False
+
+    def _filter_geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+        """The boundaries that are on, as a Python method sees them: (n, 3) centres [m],
+        (n, 3) their velocities [m/s], (n,) radii r0 + margin [m], their names; read-only."""
+        pick = [i for i, e in enumerate(self._kernel.enabled) if e]
+        centers = np.array(self._kernel.centers, dtype=float).reshape(-1, 3)[pick]
+        velocities = np.array(self._center_velocities, dtype=float).reshape(-1, 3)[pick]
+        radii = np.add(self._kernel.r0, self._kernel.margins)[pick]
+        for array in (centers, velocities, radii):
+            array.setflags(write=False)
+        return centers, velocities, radii, tuple(self.names[i] for i in pick)
+
+    def _brake(self) -> tuple[float, float, float]:
+        """The fallback: the input that stops the proxy within the tick, within `u_max`."""
+        self.qp_failures += 1
+        k, u_max = -self._config.proxy_mass / self.dt, self._config.u_max
+        vx, vy, vz = self._kernel.velocity
+        brake = (k * vx, k * vy, k * vz)
+        if u_max is not None:
+            bx, by, bz = (min(max(x, -u_max), u_max) for x in brake)
+            return bx, by, bz
+        return brake
 
     def _filter(
         self, u_no: Sequence[float], A: Sequence, b: Sequence[float]
@@ -465,13 +551,17 @@ class SafetyLayer:
                 return solution.u, solution.path, True
             except QPFailure:
                 pass
-        self.qp_failures += 1
-        k, u_max = -self._config.proxy_mass / self.dt, self._config.u_max
-        vx, vy, vz = self._kernel.velocity
-        brake = (k * vx, k * vy, k * vz)
-        if u_max is not None:
-            brake = tuple(min(max(x, -u_max), u_max) for x in brake)
-        return brake, "fallback", False
+        return self._brake(), "fallback", False
+
+
+class _Halted:
+    """The method of a halted layer: `_external` brakes before it could be called."""
+
+    def filter(self, x: FilterInput) -> Any:
+        raise AssertionError("a halted layer brakes")
+
+
+_HALTED = _Halted()
 
 
 def _kernel_type(choice: str) -> type:

@@ -34,7 +34,7 @@ import osqp
 import scipy.sparse as sp
 
 #: How a tick's safe input was obtained.
-SolvePath = Literal["free", "closed-form", "osqp", "fallback", "active-set"]
+SolvePath = Literal["free", "closed-form", "osqp", "fallback", "active-set", "method"]
 
 _FEASIBILITY_TOL = 1e-9  # [m/s^2] slack accepted on a row by the closed form's KKT check
 _DEPENDENT_TOL = 1e-12  # a row is in the active rows' span when |z|^2 <= this (|a|^2 + |N r|^2)

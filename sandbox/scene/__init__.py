@@ -1,11 +1,11 @@
-"""Scene files (CONTRACT section 1): YAML -> frozen dataclasses.
+"""Scene files (`docs/scenes.md`): YAML -> frozen dataclasses.
 
 `load_scene` reads a file, applies `--set KEY=VALUE` overrides and validates the whole scene;
 `scene_from_dict` validates an already parsed mapping; `apply_overrides` only applies
 overrides; `scene_schema` is the JSON Schema of scene files (`python -m sandbox schema`).
 
-- `model.py`: the frozen dataclasses, one field per key, one class per leader and follower
-  kind;
+- `model.py`: the frozen dataclasses, one field per key; the leader and follower kinds'
+  own classes are their registries' (`sandbox.leader.kinds`, `sandbox.follower.robots`);
 - `keys.py`: how a key is defined (`key(...)`: value kind, unit, range, default, where it is
   allowed, description), once, and resolved per mapping;
 - `reading.py`, `loading.py`: YAML with line-aware errors; `load_scene`;
@@ -20,39 +20,23 @@ from __future__ import annotations
 from sandbox.scene.loading import load_scene, read_scene_data
 from sandbox.scene.model import (
     AXES,
-    DEVICE_KINDS,
     FOLLOWER_SPECS,
     GRIPPER_ACTIONS,
-    LEADER_KINDS,
     LEADER_SPECS,
     PERCEPTION_SOURCES,
-    ROBOTS,
+    ROBOT_NAMES,
     ROLES,
     SCENE_VERSION,
     SHAPES,
     TASK_KINDS,
     CameraSpec,
-    DeviceLeaderSpec,
-    Disturbance,
     FollowerSpec,
-    FrankaFollowerSpec,
-    GizmoLeaderSpec,
     GripperEvent,
-    HaptionLeaderSpec,
     LeaderSpec,
-    MoveSpec,
     ObjectSpec,
     OperatorSpec,
-    PandaFollowerSpec,
-    Payload,
     PerceptionSpec,
-    PickPlaceLeaderSpec,
-    Point2DFollowerSpec,
-    Point3DFollowerSpec,
-    ReplayLeaderSpec,
     Scene,
-    ScriptedLeaderSpec,
-    SerialLeaderSpec,
     TaskSpec,
     Waypoint,
 )
@@ -62,40 +46,24 @@ from sandbox.scene.validate import scene_from_dict
 
 __all__ = [
     "AXES",
-    "DEVICE_KINDS",
     "FOLLOWER_SPECS",
     "GRIPPER_ACTIONS",
-    "LEADER_KINDS",
     "LEADER_SPECS",
     "OVERRIDE_SOURCE",
     "PERCEPTION_SOURCES",
-    "ROBOTS",
+    "ROBOT_NAMES",
     "ROLES",
     "SCENE_VERSION",
     "SHAPES",
     "TASK_KINDS",
     "CameraSpec",
-    "DeviceLeaderSpec",
-    "Disturbance",
     "FollowerSpec",
-    "FrankaFollowerSpec",
-    "GizmoLeaderSpec",
     "GripperEvent",
-    "HaptionLeaderSpec",
     "LeaderSpec",
-    "MoveSpec",
     "ObjectSpec",
     "OperatorSpec",
-    "PandaFollowerSpec",
-    "PickPlaceLeaderSpec",
-    "Payload",
     "PerceptionSpec",
-    "Point2DFollowerSpec",
-    "Point3DFollowerSpec",
-    "ReplayLeaderSpec",
     "Scene",
-    "ScriptedLeaderSpec",
-    "SerialLeaderSpec",
     "TaskSpec",
     "Waypoint",
     "apply_overrides",

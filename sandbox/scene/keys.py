@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import MISSING, dataclass
 from typing import Any
 
@@ -67,7 +67,7 @@ class Flag(Value):
 class Choice(Value):
     """One of `allowed`."""
 
-    allowed: tuple[str, ...]
+    allowed: Sequence[str]
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ class Point(Value):
     """A point [m] as a read-only (3,) array; z is stored as 0 when the scene's `robot` is
     one of `planar_for` (robots that live in the x-y plane)."""
 
-    planar_for: tuple[str, ...] = ()
+    planar_for: Sequence[str] = ()
     unit: str = "m"
 
 
@@ -145,6 +145,11 @@ class Variant(Value):
 
 
 @dataclass(frozen=True)
+class Options(Value):
+    """A mapping of a plugin's own parameters, checked by the plugin (any keys)."""
+
+
+@dataclass(frozen=True)
 class Safety(Value):
     """A mapping of `SafetyConfig` fields, checked by `SafetyConfig` itself."""
 
@@ -189,7 +194,9 @@ class Key:
     @property
     def null_is_absent(self) -> bool:
         """`key: null` is the same as leaving the key out: optional mappings and lists."""
-        return not self.required and isinstance(self.value, Section | Items | Variant | Safety)
+        return not self.required and isinstance(
+            self.value, Section | Items | Variant | Safety | Options
+        )
 
     @property
     def unit(self) -> str:
@@ -343,7 +350,7 @@ def layout_of(spec: type) -> Layout:
     if by is not None:
         discriminator = keys[by].value
         assert isinstance(discriminator, Choice), f"{spec.__name__}.{by}: a Choice"
-        kinds = discriminator.allowed
+        kinds = tuple(discriminator.allowed)
     rules = []
     for name, k in keys.items():
         own = k.only_for.get(by) if by is not None else None

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from sandbox.errors import SceneError
-from sandbox.scene.model import ReplayLeaderSpec, Scene
+from sandbox.scene.model import Scene
 from sandbox.scene.overrides import OVERRIDE_SOURCE, apply_overrides_traced
 from sandbox.scene.problems import is_within
 from sandbox.scene.reading import read_yaml
@@ -51,20 +51,17 @@ def load_scene(path: str | Path, overrides: Sequence[str] = ()) -> Scene:
     source = str(path)
     data, touched = apply_overrides_traced(read_scene_data(path), overrides, OVERRIDE_SOURCE)
     try:
-        return _resolve_replay_file(scene_from_dict(data, source), Path(path).parent)
+        return _relative_to(scene_from_dict(data, source), Path(path).parent)
     except SceneError as e:
         if any(is_within(e.key, key) for key in touched):
             raise SceneError(OVERRIDE_SOURCE, e.key, e.message) from None
         raise
 
 
-def _resolve_replay_file(scene: Scene, folder: Path) -> Scene:
-    """The scene with a replay leader's relative `file` made relative to `folder`; must exist."""
-    if not isinstance(scene.leader, ReplayLeaderSpec):
+def _relative_to(scene: Scene, folder: Path) -> Scene:
+    """The scene with its leader's files made relative to `folder` (the scene file's), by
+    the leader's own `relative_to` (a replay's recording); checked there."""
+    relative_to = getattr(scene.leader, "relative_to", None)
+    if relative_to is None:
         return scene
-    file = Path(scene.leader.file)
-    if not file.is_absolute():
-        file = folder / file
-    if not file.is_file():
-        raise SceneError(scene.source, "leader.file", f"no such file: {file}")
-    return dataclasses.replace(scene, leader=dataclasses.replace(scene.leader, file=str(file)))
+    return dataclasses.replace(scene, leader=relative_to(folder, scene.source))

@@ -1,4 +1,4 @@
-"""The scene model (CONTRACT section 1): frozen dataclasses, one field per scene key.
+"""The scene model (`docs/scenes.md`): frozen dataclasses, one field per scene key.
 
 Each field is declared once with `key(...)` (`sandbox.scene.keys`): its name, default, value
 kind (unit, range or allowed values), where it is allowed and what it means. Leaders and
@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import functools
 import typing
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 import numpy as np
 
 from sandbox.errors import ConfigError
+from sandbox.registry import LEADERS, ROBOTS
 from sandbox.safety.config import SafetyConfig
 from sandbox.scene.keys import (
     Adaptation,
@@ -76,22 +78,6 @@ def non_negative(unit: str = "") -> Number:
 
 
 @dataclass(frozen=True, kw_only=True)
-class Payload:
-    """Unmodelled swinging payload hung from the Panda's hand (Experiment 1)."""
-
-    mass: float = key(positive("kg"), doc="Mass of the payload")
-    length: float = key(positive("m"), doc="Pendulum length below the hand")
-
-
-@dataclass(frozen=True, kw_only=True)
-class Disturbance:
-    """point2d external force f_ext = amplitude * sin(omega * t) on each axis (Simulation 1)."""
-
-    amplitude: float = key(non_negative("N"), doc="Amplitude of f_ext on each axis")
-    omega: float = key(non_negative("rad/s"), doc="Angular frequency of f_ext")
-
-
-@dataclass(frozen=True, kw_only=True)
 class FollowerSpec:
     """The `follower:` section; one subclass per robot (`FOLLOWER_SPECS`).
 
@@ -102,108 +88,48 @@ class FollowerSpec:
     planar: ClassVar[bool] = False
 
 
-@dataclass(frozen=True, kw_only=True)
-class PandaFollowerSpec(FollowerSpec):
-    """The PyBullet Franka Panda."""
+class _Names(Sequence[str]):
+    """Names read from a registry when first needed (the robots: `sandbox.registry.ROBOTS`)."""
 
-    payload: Payload | None = key(
-        Section(Payload), default=None, doc="Unmodelled swinging payload hung from the hand"
-    )
-    gripper_yaw_deg: float = key(
-        Number(unit="deg", low=-180.0, high=180.0),
-        default=0.0,
-        doc="Turn of the downward gripper about world z; 0 opens the fingers along world y",
-    )
+    def __init__(self, names: Callable[[], Iterable[str]]) -> None:
+        self._names = names
 
+    def _all(self) -> tuple[str, ...]:
+        return tuple(self._names())
 
-@dataclass(frozen=True, kw_only=True)
-class Point2DFollowerSpec(FollowerSpec):
-    """The 2-D double integrator of Simulation 1 (nominal mass 1 kg)."""
+    def __getitem__(self, i: Any) -> Any:
+        return self._all()[i]
 
-    planar: ClassVar[bool] = True
-    mass_error: float = key(
-        Number(unit="kg", low=-1.0, low_open=True),
-        default=0.0,
-        doc="Delta m added to the nominal mass 1",
-    )
-    disturbance: Disturbance | None = key(
-        Section(Disturbance),
-        default=None,
-        doc="External force f_ext = amplitude * sin(omega * t) on each axis",
-    )
-    stiffness: float = key(
-        positive("N/m"),
-        default=2500.0,
-        doc="K_f of the PD that tracks the proxy (nominal mass 1 kg); 2500: 50 rad/s",
-    )
-    damping: float = key(
-        non_negative("N s/m"),
-        default=100.0,
-        doc="D_f of the PD that tracks the proxy; 100: critical damping with 2500 N/m",
-    )
+    def __len__(self) -> int:
+        return len(self._all())
+
+    __hash__ = object.__hash__
+    __eq__ = object.__eq__
 
 
-@dataclass(frozen=True, kw_only=True)
-class Point3DFollowerSpec(Point2DFollowerSpec):
-    """A tool point in space behind the proxy (the paper's Simulations 2-3 as it gives them):
-    the double integrator of Simulation 1 in 3-D, its collisions judged between the tool
-    point and the objects' true geometry."""
+class _Specs(Mapping[str, type]):
+    """kind -> its spec dataclass, read from a registry's entries (`spec`) when needed."""
 
-    planar: ClassVar[bool] = False
+    def __init__(self, registry: Mapping[str, Any]) -> None:
+        self._registry = registry
 
+    def __getitem__(self, kind: str) -> type:
+        return self._registry[kind].spec
 
-@dataclass(frozen=True, kw_only=True)
-class FrankaFollowerSpec(FollowerSpec):
-    """A Franka arm over libfranka's network protocol (`sandbox.follower.franka`), tool point
-    at its end effector, orientation held downward. Its limits are applied before anything is
-    sent to the arm, and lie below Franka's own (1.7 m/s, 13 m/s^2)."""
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._registry)
 
-    host: str = key(
-        Text(),
-        default="127.0.0.1",
-        doc="The arm's address (its FCI); the default 127.0.0.1 is a local franky-sim",
-    )
-    workspace_low: np.ndarray = key(
-        Vector(),
-        default_factory=lambda: frozen([0.2, -0.5, 0.05]),
-        doc="Low corner of the box the tool point is kept in, arm base frame",
-    )
-    workspace_high: np.ndarray = key(
-        Vector(),
-        default_factory=lambda: frozen([0.8, 0.5, 0.8]),
-        doc="High corner of the box the tool point is kept in, arm base frame",
-    )
-    max_speed: float = key(
-        Number(unit="m/s", low=0.0, low_open=True, high=1.0),
-        default=0.5,
-        doc="Largest tool-point speed sent to the arm",
-    )
-    max_acceleration: float = key(
-        Number(unit="m/s^2", low=0.0, low_open=True, high=8.0),
-        default=4.0,
-        doc="Largest change of the sent tool-point velocity per second",
-    )
-    gain: float = key(
-        Number(unit="1/s", low=0.0, low_open=True, high=80.0),
-        default=40.0,
-        doc="Position feedback of the velocity sent: v = v_proxy + gain (p_proxy - p_f)",
-    )
-    auto_recover: bool = key(
-        Flag(),
-        default=False,
-        doc="Headless runs: recover from the arm's reflex and go on, instead of ending the run",
-    )
+    def __len__(self) -> int:
+        return len(self._registry)
+
+    __hash__ = object.__hash__
+    __eq__ = object.__eq__
 
 
-#: robot -> its follower spec; the `robot` key's allowed values.
-FOLLOWER_SPECS: dict[str, type[FollowerSpec]] = {
-    "panda": PandaFollowerSpec,
-    "point2d": Point2DFollowerSpec,
-    "point3d": Point3DFollowerSpec,
-    "franka": FrankaFollowerSpec,
-}
-ROBOTS: tuple[str, ...] = tuple(FOLLOWER_SPECS)
-PLANAR_ROBOTS: tuple[str, ...] = tuple(r for r, spec in FOLLOWER_SPECS.items() if spec.planar)
+#: robot -> its follower spec (`sandbox.follower.robots`); the `robot` key's allowed values.
+FOLLOWER_SPECS: Mapping[str, type] = _Specs(ROBOTS)
+ROBOT_NAMES: Sequence[str] = _Names(lambda: ROBOTS)
+PLANAR_ROBOTS: Sequence[str] = _Names(lambda: (r for r, e in ROBOTS.items() if e.planar))
 POINT = Point(planar_for=PLANAR_ROBOTS)
 
 
@@ -290,117 +216,16 @@ class LeaderSpec:
         return frozen([w.p for w in self.waypoints]) if self.waypoints else frozen(np.zeros((0, 3)))
 
 
-@dataclass(frozen=True, kw_only=True)
-class ScriptedLeaderSpec(LeaderSpec):
-    """Piecewise-linear waypoints in time, held after the last; gripper events (Panda)."""
-
-    kind: str = field(default="scripted", init=False)
-    waypoints: tuple[Waypoint, ...] = key(
-        WAYPOINTS, doc="The path: piecewise-linear in time, held after the last waypoint"
-    )
-    gripper: tuple[GripperEvent, ...] = key(
-        Items(GripperEvent, times="t"),
-        default=(),
-        only_for={"robot": ("panda", "franka")},
-        doc="Gripper events, in time order",
-    )
-
-
-@dataclass(frozen=True, kw_only=True)
-class GizmoLeaderSpec(LeaderSpec):
-    """The browser's transform gizmo (`serve`)."""
-
-    kind: str = field(default="gizmo", init=False)
-
-
-@dataclass(frozen=True, kw_only=True)
-class DeviceLeaderSpec(LeaderSpec):
-    """A leader device streaming in real time: world = offset + scale * device."""
-
-    scale: float = key(positive(), default=1.0, doc="world = offset + scale * device")
-    offset: np.ndarray = key(
-        POINT, default_factory=lambda: frozen(np.zeros(3)), doc="world = offset + scale * device"
-    )
-    timeout_s: float = key(
-        positive("s"), default=0.1, doc="No valid sample for this long makes the leader stale"
-    )
-
-
-@dataclass(frozen=True, kw_only=True)
-class SerialLeaderSpec(DeviceLeaderSpec):
-    """A device speaking the `$LDR`/`$FBK` protocol on a serial port (CONTRACT section 5)."""
-
-    kind: str = field(default="serial", init=False)
-    port: str = key(
-        Text(), doc="Serial device (/dev/ttyACM0, COM3) or a pyserial URL (socket://host:port)"
-    )
-    baud: int = key(Integer(unit="bit/s", low=0, low_open=True), default=115200, doc="Bit rate")
-
-
-@dataclass(frozen=True, kw_only=True)
-class HaptionLeaderSpec(DeviceLeaderSpec):
-    """A Haption Virtuose arm through its VirtuoseAPI library, with force feedback."""
-
-    kind: str = field(default="haption", init=False)
-    library: str | None = key(
-        Text(),
-        default=None,
-        doc="The VirtuoseAPI shared library; absent: $SANDBOX_VIRTUOSE_LIB",
-    )
-    address: str = key(
-        Text(), default="127.0.0.1#53210", doc="The controller, ip#port as virtOpen takes it"
-    )
-    gripper_button: int = key(
-        Integer(low=0), default=1, doc="The button that closes the gripper while pressed"
-    )
-
-
-@dataclass(frozen=True, kw_only=True)
-class ReplayLeaderSpec(LeaderSpec):
-    """The leader samples of a recording (`run --record`), played back."""
-
-    kind: str = field(default="replay", init=False)
-    file: str = key(Text(), doc="The recording (MCAP), relative to the scene file")
-
-
-@dataclass(frozen=True, kw_only=True)
-class MoveSpec:
-    """One move of the pick-and-place operator."""
-
-    ball: str = key(Text(), doc="The ball to pick (a movable sphere)")
-    over: str = key(Text(), doc="The ball to carry it over; it is put down beyond it")
-
-
-@dataclass(frozen=True, kw_only=True)
-class PickPlaceLeaderSpec(LeaderSpec):
-    """A scripted operator that plans its path from where the balls are
-    (`sandbox.leader.planner`): for each move, pick the ball, carry it low over the other
-    and put it down beyond it. The first waypoint, if any, is where it starts."""
-
-    kind: str = field(default="pick_and_place", init=False)
-    moves: tuple[MoveSpec, ...] = key(
-        Items(MoveSpec, non_empty=True),
-        only_for={"robot": ("panda",)},
-        doc="The moves, in order",
-    )
-
-
-#: kind -> its leader spec; the `leader.kind` key's allowed values.
-LEADER_SPECS: dict[str, type[LeaderSpec]] = {
-    spec.kind: spec
-    for spec in (
-        ScriptedLeaderSpec,
-        GizmoLeaderSpec,
-        SerialLeaderSpec,
-        HaptionLeaderSpec,
-        ReplayLeaderSpec,
-        PickPlaceLeaderSpec,
-    )
-}
-LEADER_KINDS: tuple[str, ...] = tuple(LEADER_SPECS)
-DEVICE_KINDS: tuple[str, ...] = tuple(
-    kind for kind, spec in LEADER_SPECS.items() if issubclass(spec, DeviceLeaderSpec)
+START = key(
+    POINT,
+    default=None,
+    doc="The tool point at t = 0, when no waypoint gives it; absent: the project's default",
 )
+
+
+#: kind -> its leader spec (`sandbox.leader.kinds`, plugins' included); the `leader.kind`
+#: key's allowed values.
+LEADER_SPECS: Mapping[str, type] = _Specs(LEADERS)
 
 
 # --- objects, perception, task -------------------------------------------------------------
@@ -580,7 +405,7 @@ class Scene:
     name: str = key(Text(), doc="Name of the scene (out/NAME of a run)")
     description: str = key(Text(allow_empty=True), default="", doc="What the scene shows")
     robot: str = key(
-        Choice(ROBOTS),
+        Choice(ROBOT_NAMES),
         default="panda",
         doc="panda: the PyBullet Franka Panda; point2d: the 2-D double integrator (Sim 1); "
         "point3d: a 3-D tool point (Sims 2-3 as the paper gives them); franka: a Franka arm "
@@ -595,7 +420,7 @@ class Scene:
     )
     follower: FollowerSpec = key(
         Variant(FOLLOWER_SPECS, by="robot"),
-        default_factory=PandaFollowerSpec,
+        default_factory=lambda: FOLLOWER_SPECS["panda"](),
         doc="The robot's own parameters; the keys depend on the robot",
     )
     leader: LeaderSpec = key(

@@ -25,11 +25,12 @@ import inspect
 import json
 import re
 import typing
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
+from sandbox.registry import METHODS
 from sandbox.safety import config
 from sandbox.safety.config import FIELD_RANGES, SafetyConfig
 from sandbox.scene.keys import (
@@ -43,6 +44,7 @@ from sandbox.scene.keys import (
     Key,
     Layout,
     Number,
+    Options,
     Point,
     Rule,
     Safety,
@@ -230,6 +232,8 @@ def _value_schema(key: Key) -> tuple[dict[str, Any], list[_Restriction]]:
         if value.non_empty:
             schema["minItems"] = 1
         return schema, [r._replace(path=("[]", *r.path)) for r in pending]
+    if isinstance(value, Options):
+        return {"type": ["object", "null"] if nullable else "object"}, []
     if isinstance(value, Safety):
         schema = _safety_schema(config.field_names(), defaults=True)
         return {**schema, "type": ["object", "null"] if nullable else "object"}, []
@@ -333,13 +337,18 @@ def _safety_schema(names: Iterable[str], *, defaults: bool) -> dict[str, Any]:
     properties = {}
     for name in names:
         schema = _annotation_schema(hints[name])
+        if name == "method":  # the built-in methods and the installed plugins'
+            schema = {"enum": list(METHODS.names())}
         if name in FIELD_RANGES:
             low, high, low_open = FIELD_RANGES[name]
             schema.update(_bounds(low, high, low_open, False))
         if docs.get(name):
             schema = {"description": docs[name], **schema}
         if defaults:
-            schema["default"] = fields[name].default
+            field = fields[name]
+            factory = field.default_factory
+            has_factory = factory is not dataclasses.MISSING
+            schema["default"] = factory() if has_factory else field.default  # type: ignore[operator]
         properties[name] = schema
     return {"type": "object", "properties": properties, "additionalProperties": False}
 
@@ -349,6 +358,8 @@ def _annotation_schema(hint: Any) -> dict[str, Any]:
     args = typing.get_args(hint)
     if typing.get_origin(hint) is Literal:
         return {"enum": list(args)}
+    if typing.get_origin(hint) is Mapping:
+        return {"type": "object"}
     simple = {bool: "boolean", int: "integer", float: "number", str: "string"}
     if hint in simple:
         return {"type": simple[hint]}

@@ -23,6 +23,7 @@ from typing import Any, Literal
 import numpy as np
 
 from sandbox.errors import ConfigError, SceneError
+from sandbox.registry import METHODS
 from sandbox.safety import config
 from sandbox.safety.config import SafetyConfig
 from sandbox.scene.keys import (
@@ -35,6 +36,7 @@ from sandbox.scene.keys import (
     Items,
     Layout,
     Number,
+    Options,
     Point,
     Safety,
     Section,
@@ -298,6 +300,8 @@ def _check_safety(kind: Safety, at: At, value: object, context: Context) -> Safe
     data = _known(at, value, config.field_names())
     hints = _safety_types()
     given = {name: _typed(at.child(name), raw, hints[name]) for name, raw in data.items()}
+    if "method" in given:  # the built-ins and the installed plugins'
+        given["method"] = _choice(at.child("method"), given["method"], allowed=METHODS.names())
     try:
         return SafetyConfig(**given)
     except ConfigError as e:
@@ -317,6 +321,12 @@ def _check_adaptation(
     return given
 
 
+def _check_options(kind: Options, at: At, value: object, context: Context) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        at.fail(f"must be a mapping of the plugin's parameters, got {value!r}")
+    return dict(value)
+
+
 _CHECKS: dict[type[Value], Callable[..., Any]] = {
     Number: _check_number,
     Integer: _check_integer,
@@ -332,6 +342,7 @@ _CHECKS: dict[type[Value], Callable[..., Any]] = {
     Items: _check_items,
     Safety: _check_safety,
     Adaptation: _check_adaptation,
+    Options: _check_options,
 }
 
 

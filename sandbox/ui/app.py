@@ -1,7 +1,7 @@
 """`python -m sandbox serve`: the viser server in this process, the 500 Hz loop in another.
 
-Measured here, a viser server in the same process as a 500 Hz Python loop stalls ticks for up
-to tens of milliseconds (GIL contention), so the loop runs in its own process (DESIGN.md).
+A viser server in the same process as a 500 Hz Python loop stalls ticks for up to tens of
+milliseconds (GIL contention, `docs/performance.md`), so the loop runs in its own process.
 The page's gizmo pose and gripper go to the loop as latest values, settings as commands; the
 loop publishes snapshots that this process draws at the viewer's rate. A slow or closed
 browser tab only slows this process, never the loop.
@@ -27,6 +27,7 @@ from sandbox.errors import SandboxError
 from sandbox.mailbox import Mailbox
 from sandbox.pacing import loop_cpus, pin
 from sandbox.perception.pipeline import VIEW_CAPACITY, unpack_image
+from sandbox.registry import ROBOTS
 from sandbox.run.session import check_scene, start_point
 from sandbox.scene import Scene, load_scene
 from sandbox.ui.engine import gizmo_drives, run_engine
@@ -90,12 +91,13 @@ class SandboxApp:
         self.commands = ctx.Queue()
         self.stop_event = ctx.Event()
         self.errors = ctx.Queue()  # a SandboxError of the loop process (a device that fails)
+        self.notices = ctx.Queue()  # (line, method) of a plugin that failed in the loop
         # Not a daemon: the loop process starts the perception process of a scene with
         # `perception.source: camera`, and daemons may not have children. `close` stops it.
         # The loop keeps a core to itself where there are two (`sandbox.pacing`); this
         # process, its viser threads and the browser it serves keep to the others. Not with a
         # real arm: the arm's link thread and libfranka's own run beside the loop.
-        keep_core = pin_loop and self.scene.robot != "franka"
+        keep_core = pin_loop and not ROBOTS[self.scene.robot].real
         cpus = self.cpus = loop_cpus() if keep_core else None
         self._affinity = os.sched_getaffinity(0) if cpus is not None else None
         self.process = ctx.Process(
@@ -111,6 +113,7 @@ class SandboxApp:
                 self.errors,
                 record,
                 self._overrides,
+                self.notices,
             ),
             kwargs={"camera_view": self.camera_box, "cpus": cpus, "realtime": realtime},
         )
@@ -137,7 +140,8 @@ class SandboxApp:
     def _load(self, path: Path) -> Scene:
         scene = load_scene(path, self._overrides if path.resolve() == self._first else ())
         check_scene(scene)
-        if scene.robot == "franka" and not loopback(self.host) and not self.remote_arm:
+        real = ROBOTS[scene.robot].real
+        if real and not loopback(self.host) and not self.remote_arm:
             raise SandboxError(
                 f"{path}: robot: franka: refusing to serve a real arm on {self.host}, where "
                 "anyone who opens the page can drive it; serve it on 127.0.0.1, or pass "
@@ -149,6 +153,7 @@ class SandboxApp:
         assert self.server is not None  # built once the server is up
         scene = self.scene
         start = start_point(scene)
+        real = ROBOTS[scene.robot].real
         self.layout = SnapshotLayout(
             len(scene.objects), sum(o.boundary_radius is not None for o in scene.objects)
         )
@@ -176,8 +181,8 @@ class SandboxApp:
             on_objects=self._show_objects if self.view.object_gizmos else None,
             allowed=self.control.allowed,
             camera=scene.perception.source == "camera",
-            arm=scene.robot == "franka",
-            clients=self._clients if scene.robot == "franka" and not loopback(self.host) else None,
+            arm=real,
+            clients=self._clients if real and not loopback(self.host) else None,
         )
         self._send_gizmo()
 
@@ -281,6 +286,10 @@ class SandboxApp:
                             self.panel.refresh(snap)
                             next_plot = now + 1.0 / PLOT_HZ
                             self._show_camera()
+                with contextlib.suppress(queue.Empty):
+                    notice, method = self.notices.get_nowait()
+                    if self.panel is not None:
+                        self.panel.fell_back(notice, method)
                 time.sleep(1.0 / VIEW_HZ)
             if not self._closed:  # the loop process ended by itself: say why, if it can
                 with contextlib.suppress(queue.Empty):

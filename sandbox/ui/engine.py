@@ -29,7 +29,8 @@ from sandbox.errors import SandboxError
 from sandbox.leader.base import LeaderSample, leader_faults
 from sandbox.mailbox import Mailbox
 from sandbox.pacing import OFF_LOOP_ENV, pin
-from sandbox.run.session import Session, with_operator
+from sandbox.registry import LEADERS
+from sandbox.run.session import Session, plugin_error, plugin_leader_of, with_operator
 from sandbox.scene import Scene, load_scene
 from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, Snapshot, SnapshotLayout
 
@@ -38,6 +39,7 @@ COMMAND_EVERY = 10  # ticks between two looks at the command queue (20 ms at 500
 LOOP_NICENESS = -10  # the loop process's priority, if the OS allows raising it
 #: A real arm's link states, as the snapshot's `arm` field counts them.
 ARM_STATES = ("ok", "stopped", "lost")
+FALLBACK_METHOD = "cbf"  # what a failing plugin method is replaced by in `serve`
 STATS_WINDOW = 500  # ticks behind the status medians (1 s at 500 Hz)
 BAD_LINES = ("bad_checksum", "bad_format", "non_finite")  # device counters shown as "bad"
 
@@ -45,7 +47,8 @@ BAD_LINES = ("bad_checksum", "bad_format", "non_finite")  # device counters show
 def gizmo_drives(scene: Scene) -> bool:
     """Whether `serve` drives the scene with the gizmo (the scene names no device or
     recording: its scripted, pick-and-place or gizmo leader is replaced by the gizmo)."""
-    return scene.leader.kind in ("scripted", "pick_and_place", "gizmo")
+    kind = LEADERS[scene.leader.kind]
+    return kind.path is not None or kind.build is None
 
 
 class GizmoLeader:
@@ -123,11 +126,13 @@ class Engine:
         self.pacer = session.pacer
         self.layout = SnapshotLayout(len(scene.objects), len(self.safety.names))
         self.paused = False
+        self._failure: str | None = None  # the plugin failure last reported
         self.tick_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.safety_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.tick_starts: deque[float] = deque(maxlen=STATS_WINDOW)
         self.camera_counts: deque[tuple[float, int]] = deque()  # (wall time, frames)
-        self.arm = session._arm()  # a real arm: drawn from its measured joint positions
+        # a real arm: drawn from its measured joint positions
+        self.arm: Any = session.follower if session.robot.real else None
         self.arm_poses = None
         if self.arm is not None:
             from sandbox.follower.franka import ArmPoses
@@ -176,6 +181,23 @@ class Engine:
         tick = self.loop.tick()
         self.tick_times.append(tick.tick_us)
         self.safety_times.append(tick.safety_us)
+
+    def fall_back(self) -> str | None:
+        """A plugin that failed: a method is replaced by `FALLBACK_METHOD`; a leader stays
+        held (stale) and the brake is lifted. Returns the line to show, once per failure."""
+        error = plugin_error(self.leader, self.safety)
+        if error is None or error == self._failure:
+            return None
+        self._failure = error
+        leader = plugin_leader_of(self.leader)
+        if leader is not None and leader.error is not None:  # the reference stays held
+            self.safety.update_config(self.safety.config)  # the proxy braked; lift the brake
+        else:
+            config = self.safety.config.replace(method=FALLBACK_METHOD)
+            self.safety.update_config(config)  # the proxy braked; cbf from the next tick
+            error = f"{error}; the method is now {FALLBACK_METHOD}"
+        print(f"sandbox: {error}", file=sys.stderr, flush=True)
+        return error
 
     def publish(self) -> None:
         last = self.loop.last
@@ -300,6 +322,7 @@ def run_engine(
     errors: Any,
     record: str | None = None,
     overrides: Sequence[str] = (),
+    notices: Any = None,
     camera_view: Mailbox | None = None,
     cpus: tuple[int, frozenset[int]] | None = None,
     realtime: bool = True,
@@ -318,6 +341,7 @@ def run_engine(
             not open) before the process ends.
         record: Record the first scene to this MCAP file.
         overrides: `--set` overrides of the first scene, applied whenever it is (re)loaded.
+        notices: Queue that gets (line, method) when a plugin fails (`Engine.fall_back`).
         camera_view: Mailbox for the camera's annotated frames, to the viewer.
         cpus: (the loop's CPU, the others) from `pacing.loop_cpus`: this process keeps to
             the first, the processes it starts (the camera's) to the others; None: no pinning.
@@ -364,6 +388,9 @@ def run_engine(
                     engine.tick(start)
                 if k % publish_every == 0:
                     engine.publish()
+                    failure = engine.fall_back()
+                    if failure is not None:
+                        notices.put((failure, engine.safety.config.method))
                 collector.between_ticks()
                 k += 1
     except KeyboardInterrupt:  # Ctrl-C reaches the whole process group; the parent stops us

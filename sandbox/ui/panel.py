@@ -15,7 +15,8 @@ import viser
 import viser.uplot as uplot
 
 from sandbox.errors import SandboxError
-from sandbox.safety.config import METHODS, SafetyConfig
+from sandbox.registry import METHODS
+from sandbox.safety.config import SafetyConfig
 from sandbox.ui.snapshot import Snapshot
 
 PLOT_SECONDS = 10.0
@@ -124,8 +125,9 @@ class Panel:
                 on(tremor, lambda event: send(("tremor_mm", float(event.target.value))))
         with gui.add_folder("Safety") as folder:
             self.handles.append(folder)
-            method = add(gui.add_dropdown("method", METHODS, initial_value=config.method))
+            method = add(gui.add_dropdown("method", METHODS.names(), initial_value=config.method))
             on(method, lambda event: self._change("method", event.target.value))
+            self.method = method
             pause = add(gui.add_checkbox("paused", False))
             on(pause, lambda event: send(("pause", event.target.value)))
             reset = add(gui.add_button("reset scene"))
@@ -173,6 +175,9 @@ class Panel:
         state = {"value": getattr(handle, "value", None)}
 
         def gated(event: Any) -> None:
+            if event.client_id is None:  # the server set it (`fell_back`): nothing to send
+                state["value"] = getattr(handle, "value", None)
+                return
             if self.allowed(event.client_id):
                 state["value"] = getattr(handle, "value", None)
                 handler(event)
@@ -185,6 +190,12 @@ class Panel:
 
     def _on_slider(self, field: str) -> Callable[[Any], None]:
         return lambda event: self._change(field, float(event.target.value))
+
+    def fell_back(self, notice: str, method: str) -> None:
+        """The loop replaced a failing plugin method by `method`: show why, and the method."""
+        self.config = self.config.replace(method=method)
+        self.method.value = method
+        self.notice = notice
 
     def _change(self, field: str, value: Any) -> None:
         """Send a setting to the loop if it makes a valid configuration, else say why not."""

@@ -29,8 +29,9 @@ import viser
 from sandbox.errors import SandboxError
 from sandbox.run.recording.foxglove import SCENE_TOPIC, TF_TOPIC, SceneFrames, decode_frames
 from sandbox.run.recording.recorder import LOOP_TOPIC, RecordingError, read_messages, read_metadata
+from sandbox.run.recording.replay import ReplayLeaderSpec
 from sandbox.run.session import check_scene, start_point
-from sandbox.scene import ReplayLeaderSpec, Scene, load_scene
+from sandbox.scene import Scene, load_scene
 from sandbox.ui.panel import PLOT_SECONDS, Panel, leader_status
 from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, STATUS_FIELDS, Snapshot
 from sandbox.ui.view import SceneView

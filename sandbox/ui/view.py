@@ -18,13 +18,11 @@ import trimesh
 import viser
 
 from sandbox.follower.kernel import urdf_attribute
-from sandbox.follower.panda import urdf_path
-from sandbox.run.session import scripted_path
+from sandbox.registry import LEADERS, ROBOTS
+from sandbox.run.session import reference_path
 from sandbox.scene import Scene
 from sandbox.ui.engine import gizmo_drives
 from sandbox.ui.snapshot import Snapshot
-
-PANDA_URDF = Path(urdf_path())
 
 #: Boundary states and their colours (r, g, b) on the page.
 BOUNDARY_COLORS = {
@@ -49,13 +47,20 @@ def _rgb(color: tuple[float, float, float]) -> tuple[int, int, int]:
     return int(round(255 * r)), int(round(255 * g)), int(round(255 * b))
 
 
-def panda_visuals() -> list[tuple[int, Path, np.ndarray]]:
-    """(snapshot link row, mesh file, 4x4 visual origin) of every Panda link with a mesh.
+def urdf_visuals(urdf: str | Path) -> list[tuple[int, Path, np.ndarray]]:
+    """(snapshot link row, mesh file, 4x4 visual origin) of every link of a URDF with a mesh.
 
-    Row 0 is the base (panda_link0), row i + 1 is PyBullet link i (joint i's child).
+    Row 0 is the base (the root link), row i + 1 is PyBullet link i (joint i's child).
     """
-    root = ET.parse(PANDA_URDF).getroot()
-    order = ["panda_link0"] + [urdf_attribute(j, "link", "child") for j in root.findall("joint")]
+    urdf = Path(urdf)
+    root = ET.parse(urdf).getroot()
+    children = [urdf_attribute(j, "link", "child") for j in root.findall("joint")]
+    base = next(
+        urdf_attribute(link, "name")
+        for link in root.findall("link")
+        if urdf_attribute(link, "name") not in children
+    )
+    order = [base, *children]
     visuals = []
     for link in root.findall("link"):
         visual = link.find("visual")
@@ -68,7 +73,7 @@ def panda_visuals() -> list[tuple[int, Path, np.ndarray]]:
         roll, pitch, yaw = rpy
         transform = trimesh.transformations.euler_matrix(roll, pitch, yaw, axes="sxyz")
         transform[:3, 3] = xyz
-        path = PANDA_URDF.parent / urdf_attribute(mesh, "filename").removeprefix("package://")
+        path = urdf.parent / urdf_attribute(mesh, "filename").removeprefix("package://")
         visuals.append((order.index(urdf_attribute(link, "name")), path, transform))
     return visuals
 
@@ -96,8 +101,9 @@ class SceneView:
             position=(0.4, 0.0, 0.0),
         )
         self.links: dict[int, viser.FrameHandle] = {}
-        if scene.robot in ("panda", "franka"):  # a Franka drawn with the Panda's meshes
-            for row, path, transform in panda_visuals():
+        robot = ROBOTS[scene.robot]
+        if robot.urdf is not None:  # the robot's visual meshes, one frame per link
+            for row, path, transform in urdf_visuals(robot.urdf()):
                 if row not in self.links:
                     self.links[row] = api.add_frame(f"/panda/link{row}", show_axes=False)
                 # force="mesh" makes it a Trimesh; trimesh annotates load() as any Geometry
@@ -144,8 +150,8 @@ class SceneView:
         self.reference = api.add_icosphere(
             "/reference", radius=0.006, color=(40, 40, 40), opacity=0.6
         )
-        scripted = scene.leader.kind in ("scripted", "pick_and_place")
-        points = scripted_path(scene)[1] if scripted else scene.leader.points
+        scripted = LEADERS[scene.leader.kind].path is not None
+        points = reference_path(scene)
         if scripted and len(points) > 1:
             segments = np.stack([points[:-1], points[1:]], axis=1)
             api.add_line_segments(
@@ -170,7 +176,7 @@ class SceneView:
                 visible=False,
             )
             for o in scene.objects
-            if o.shape != "zone" and scene.robot == "panda"  # bodies the loop can move
+            if o.shape != "zone" and robot.simulated  # bodies the loop can move
         }
         self._drawn = np.full((len(scene.objects), 7), np.nan)  # the object poses on the page
         self.feedback = api.add_arrows(

@@ -8,14 +8,42 @@ the loop does what it did when recording and the follower retraces the recorded 
 from __future__ import annotations
 
 import bisect
+import dataclasses
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from sandbox.leader.base import LeaderSample
-from sandbox.run.recording.recorder import Recording, read_recording
+from sandbox.errors import SceneError
+from sandbox.leader.base import Leader, LeaderSample
+from sandbox.leader.kinds import LeaderKind
+from sandbox.run.recording.recorder import Recording, read_recording, recording_start
+from sandbox.scene import Scene
+from sandbox.scene.keys import Text, key
+from sandbox.scene.model import LeaderSpec
 
 TIME_TOLERANCE = 1e-9  # [s] a tick time this close to a recorded one is that tick
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReplayLeaderSpec(LeaderSpec):
+    """The leader samples of a recording (`run --record`), played back."""
+
+    kind: str = field(default="replay", init=False)
+    file: str = key(Text(), doc="The recording (MCAP), relative to the scene file")
+
+    def relative_to(self, folder: Path, source: str) -> ReplayLeaderSpec:
+        """The recording's path made relative to the scene file's folder; it must exist.
+
+        Raises:
+            SceneError: No such file, naming `leader.file`.
+        """
+        file = Path(self.file)
+        if not file.is_absolute():
+            file = folder / file
+        if not file.is_file():
+            raise SceneError(source, "leader.file", f"no such file: {file}")
+        return dataclasses.replace(self, file=str(file))
 
 
 class ReplayLeader:
@@ -47,3 +75,19 @@ class ReplayLeader:
             stale=bool(rec.stale[i]),
             t=None if np.isnan(sample_t) else sample_t,
         )
+
+
+def _replay(scene: Scene, start: np.ndarray) -> Leader:
+    spec = scene.leader
+    assert isinstance(spec, ReplayLeaderSpec)
+    return ReplayLeader(spec.file)
+
+
+def _recorded_start(scene: Scene) -> np.ndarray:
+    spec = scene.leader
+    assert isinstance(spec, ReplayLeaderSpec)
+    return recording_start(spec.file)
+
+
+#: The `replay` leader kind (`sandbox.leader.kinds.LEADERS` loads it from here).
+KINDS = (LeaderKind("replay", ReplayLeaderSpec, _replay, start=_recorded_start),)
