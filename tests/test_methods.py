@@ -130,3 +130,19 @@ def test_options_go_to_the_factory_and_its_refusal_is_a_config_error(plugin):
     with pytest.raises(ConfigError, match=r"unknown options \['speed'\]; allowed: gain"):
         SafetyLayer(SafetyConfig(method="passthrough", options={"speed": 1}), BOUNDARIES)
     SafetyLayer(SafetyConfig(method="passthrough", options={"gain": 2}), BOUNDARIES)
+
+
+def test_a_method_registered_in_the_interpreter_runs_and_a_taken_name_is_refused(plugin):
+    from sandbox.safety.methods import Method
+
+    METHODS.register(Method("halved", "u_no halved", make=lambda options: Halved()))
+    layer = SafetyLayer(SafetyConfig(method="halved"), BOUNDARIES, references(1)[0])
+    out = layer.step(references(2)[1])
+    assert np.array_equal(out.u_safe, 0.5 * out.u_nominal) and out.solve_path == "method"
+    with pytest.raises(ConfigError, match="method 'cbf' is taken; taken: ia-acbf, cbf"):
+        METHODS.register(Method("cbf", "not the kernel's", make=lambda options: Halved()))
+
+
+class Halved:
+    def filter(self, x: FilterInput) -> np.ndarray:
+        return 0.5 * x.nominal
