@@ -412,16 +412,14 @@ class Session:
         """
         scene, world, robot = self.scene, self.world, self.robot
         pace = self.pacer.wait if self.pacer is not None else None
-        halted = robot.halted
+        halted, safety = robot.halted, self.safety
         plugins = self._plugins()
         until: Callable[[], bool] | None = None
-        if halted is not None or plugins:
+        if halted is not None or plugins:  # a failing plugin has halted the layer
 
             def until() -> bool:
                 arm_halted = halted is not None and halted(self.follower, scene)
-                return arm_halted or (
-                    plugins and plugin_error(self.leader, self.safety) is not None
-                )
+                return arm_halted or safety.method_error is not None
 
         wall0 = time.perf_counter()
         trace = self.loop.run(self.steps, progress, pace=pace, until=until)
