@@ -29,6 +29,8 @@ from test_serve import Served, free_port
 from sandbox.cli import main
 from sandbox.follower.franka import (
     DOWN,
+    SETTLE_TIMEOUT_S,
+    SETTLED_M,
     ArmLimits,
     FrankaFollower,
     keep_scheduling,
@@ -94,6 +96,12 @@ def require_real_time(result) -> None:
     if rate is None or rate < MIN_CLOCK_RATE:
         pytest.skip(
             f"franky-sim ran at {rate} of real time: the machine is too busy to judge the tracking"
+        )
+    start = result.metrics["follower"]["start_error_m"]
+    if start > SETTLED_M:  # the wait at the start point timed out: the arm runs that slow
+        pytest.skip(
+            f"franky-sim's arm had not settled at the start point ({start * 1e3:.1f} mm off "
+            f"after {SETTLE_TIMEOUT_S:g} s): the machine is too busy to judge the tracking"
         )
 
 

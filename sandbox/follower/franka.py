@@ -203,6 +203,7 @@ class FrankaFollower:
         self._sends: deque[float] = deque(maxlen=WINDOW)
         self.status = "ok"  # ok | stopped (a reflex, a control exception) | lost
         self.error: str | None = None  # why the arm stopped, while it is stopped
+        self.start_error_m = 0.0  # the tool point's distance from the start point [m] (`reset`)
         self.faults = {"reflexes": 0, "recoveries": 0, "lost": 0, "replans": 0}
         self._replans = 0  # planner failures since the last motion sent
         self._thread: threading.Thread | None = None
@@ -280,6 +281,8 @@ class FrankaFollower:
                 if np.linalg.norm(p_f - target) < SETTLED_M and np.linalg.norm(v_f) < SETTLED_M:
                     break
             time.sleep(self.dt)
+        # how far from the start point the run begins (beyond SETTLED_M: the wait timed out)
+        self.start_error_m = float(np.linalg.norm(self._state[0] - target))
         if self.status != "ok":
             raise ArmError(
                 f"franka at {self.host}: {self.status} at the start point ({self.error})"
@@ -355,6 +358,7 @@ class FrankaFollower:
         return {
             "status": self.status,
             "error": self.error,
+            "start_error_m": self.start_error_m,
             "command_rate_hz": float(rate),
             # the arm's clock against the wall's since the run started: 1 for a real arm; a
             # franky-sim server on a busy machine runs slower, and its arm follows as much later
