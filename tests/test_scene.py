@@ -477,7 +477,7 @@ BAD = [
     ),
     (
         scene(leader={"waypoints": [{"t": 0, "q": [0.4, 0.0, 0.2]}]}),
-        "leader.waypoints[0].q: unknown key; allowed: t, p",
+        "leader.waypoints[0].q: unknown key; allowed: t, p, yaw_deg",
     ),
     (
         scene(leader={**waypoints(0), "gripper": [{"t": 1, "action": "grab"}]}),

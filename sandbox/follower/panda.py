@@ -200,9 +200,7 @@ class PandaFollower:
         self._ik_iterations = ik_iterations
         self._rest = HOME.tolist()
         self._posture_gain = 1.0 / (rate_hz * ik_iterations * IK_POSTURE_TIME_CONSTANT)
-        self._orientation = downward_orientation(yaw)
-        self._rotation_rows = tuple(pybullet.getMatrixFromQuaternion(self._orientation))
-        self._rotation = np.array(self._rotation_rows).reshape(3, 3)
+        self.set_yaw(yaw)
         client = world.client
         self._body = _load_panda(client)
         self._body_facts = RobotBody(
@@ -294,12 +292,21 @@ class PandaFollower:
                 f" pointing down (IK error {error:.4f} m > {REACH_TOLERANCE} m)"
             )
 
+    def set_yaw(self, yaw: float) -> None:
+        """Turn the downward gripper's target about world z to `yaw` [rad] (`downward_orientation`);
+        the tracking keeps joint 7 within its limits, so a yaw beyond them is met as far as
+        they allow."""
+        self.yaw = yaw
+        self._orientation = downward_orientation(yaw)
+        self._rotation_rows = tuple(pybullet.getMatrixFromQuaternion(self._orientation))
+        self._rotation = np.array(self._rotation_rows).reshape(3, 3)
+
     def command(self, p_target: Sequence[float], v_target: Sequence[float] | None = None) -> None:
         """Set the joint-space tracking target for the coming period, eq. (11).
 
         Args:
-            p_target: Tool-point target p_p, (3,) [m]; the orientation is the fixed
-                downward one.
+            p_target: Tool-point target p_p, (3,) [m]; the orientation is the downward one
+                at the yaw of `set_yaw`.
             v_target: Target velocity (3,) [m/s], taken for the `Follower` protocol and not
                 used: qdot_p is the finite difference of successive q_p (module docstring).
         """

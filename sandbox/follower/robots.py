@@ -160,6 +160,7 @@ class Robot:
             point, drawn as the tool point alone.
         simulated: It lives in the simulated world with the objects' bodies (which the
             loop can move).
+        yaw: yaw(scene) -> the gripper's yaw about world z at the start [rad].
     """
 
     name: str
@@ -172,6 +173,7 @@ class Robot:
     failure: Callable[[Any, Scene, float], Exception | None] | None = None
     urdf: Callable[[], str] | None = None
     simulated: bool = False
+    yaw: Callable[[Scene], float] = lambda scene: 0.0
 
     @property
     def planar(self) -> bool:
@@ -315,6 +317,12 @@ def _arm_failure(arm: Any, scene: Scene, t: float) -> Exception | None:
     )
 
 
+def _panda_yaw(scene: Scene) -> float:
+    spec = scene.follower
+    assert isinstance(spec, PandaFollowerSpec)
+    return math.radians(spec.gripper_yaw_deg)
+
+
 def _panda_urdf() -> str:
     from sandbox.follower.panda import urdf_path
 
@@ -322,7 +330,15 @@ def _panda_urdf() -> str:
 
 
 BUILTIN: tuple[Robot, ...] = (
-    Robot("panda", PandaFollowerSpec, _panda, check=check_reach, urdf=_panda_urdf, simulated=True),
+    Robot(
+        "panda",
+        PandaFollowerSpec,
+        _panda,
+        check=check_reach,
+        urdf=_panda_urdf,
+        simulated=True,
+        yaw=_panda_yaw,
+    ),
     Robot("point2d", Point2DFollowerSpec, _point),
     Robot("point3d", Point3DFollowerSpec, _point),
     Robot(

@@ -15,6 +15,7 @@ Optional capabilities, each looked up once by the loop:
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -64,3 +65,12 @@ def leader_faults(leader: Leader) -> dict[str, int]:
     """A leader's fault counters by name (empty for sources that cannot fail)."""
     faults = getattr(leader, "faults", None)
     return dict(faults()) if faults is not None else {}
+
+
+def yaw_of(qx: float, qy: float, qz: float, qw: float) -> float | None:
+    """The turn about z [rad] of a rotation given as a quaternion (any norm): the yaw of
+    its z-y-x Euler angles, in [-pi, pi]; None when it is not finite or is zero."""
+    norm = qx * qx + qy * qy + qz * qz + qw * qw
+    if not (math.isfinite(norm) and norm > 0.0):
+        return None
+    return math.atan2(2.0 * (qw * qz + qx * qy), norm - 2.0 * (qy * qy + qz * qz))

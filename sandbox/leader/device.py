@@ -42,6 +42,8 @@ class DeviceLeader(ABC):
         scale: World metres per device metre.
         offset: (3,) world point of the device origin [m].
         timeout_s: No valid sample for this long makes the leader stale [s].
+        yaw_offset: Added to the device's own yaw about z (a serial line's optional field,
+            a Haption's orientation) to give the gripper's yaw [rad]: the scene's.
         name: What the device is, for messages and the I/O thread, e.g. `serial port COM3`.
         hint: How to fix a device that does not open, ending the `DeviceError` message.
 
@@ -61,6 +63,7 @@ class DeviceLeader(ABC):
         timeout_s: float,
         name: str,
         hint: str,
+        yaw_offset: float = 0.0,
     ) -> None:
         if not scale > 0:
             raise ConfigError(f"{name}: scale must be > 0 (world m per device m), got {scale}")
@@ -71,10 +74,12 @@ class DeviceLeader(ABC):
             raise ConfigError(f"{name}: offset must be 3 numbers [m], got {offset_m.tolist()}")
         self.scale, self.offset = float(scale), offset_m
         self.timeout_s = float(timeout_s)
+        self.yaw_offset = float(yaw_offset)  # the scene's gripper yaw a device's is added to
         self.name, self.hint = name, hint
         self._held = LeaderSample(position=np.array(start, dtype=float), stale=True)
-        # (world position tuple, gripper closed, monotonic arrival [s]) or None: no sample yet
-        self._latest: tuple[tuple[float, float, float], bool, float] | None = None
+        # (world position tuple, gripper closed, monotonic arrival [s], yaw [rad] or None) or
+        # None: no sample yet
+        self._latest: tuple[tuple[float, float, float], bool, float, float | None] | None = None
         self._force: tuple[int, tuple[float, float, float]] | None = None  # (tick, force [N])
         self._force_tick = 0
         self._counts: Counter[str] = Counter({name: 0 for name in self.FAULTS})
@@ -100,13 +105,14 @@ class DeviceLeader(ABC):
         latest = self._latest
         if latest is None:
             return self._held
-        position, closed, arrived = latest
+        position, closed, arrived, yaw = latest
         age = time.monotonic() - arrived
         return LeaderSample(
             position=np.array(position),
             gripper_closed=closed,
             stale=age > self.timeout_s,
             t=t - age,
+            yaw=yaw,
         )
 
     def send_force(self, force: np.ndarray) -> None:
@@ -127,11 +133,16 @@ class DeviceLeader(ABC):
 
     # --- the I/O thread ---------------------------------------------------------------------
 
-    def _publish(self, device: Sequence[float], gripper_closed: bool) -> None:
-        """Store one valid device sample (device frame [m]) as the latest, in world frame."""
+    def _publish(
+        self, device: Sequence[float], gripper_closed: bool, yaw: float | None = None
+    ) -> None:
+        """Store one valid device sample (device frame [m]; the device's yaw about its z
+        [rad], None: it gives none) as the latest, in world frame (the yaw added to the
+        scene's gripper yaw)."""
         s, o = self.scale, self.offset
         world = (o[0] + s * device[0], o[1] + s * device[1], o[2] + s * device[2])
-        self._latest = (world, gripper_closed, time.monotonic())
+        turned = None if yaw is None else self.yaw_offset + yaw
+        self._latest = (world, gripper_closed, time.monotonic(), turned)
 
     def _count(self, name: str, n: int = 1) -> None:
         self._counts[name] += n

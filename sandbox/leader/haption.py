@@ -34,6 +34,7 @@ import time
 from collections.abc import Sequence
 
 from sandbox.errors import SandboxError
+from sandbox.leader.base import yaw_of
 from sandbox.leader.device import DeviceLeader
 
 LIBRARY_ENV = "SANDBOX_VIRTUOSE_LIB"
@@ -187,6 +188,7 @@ class HaptionLeader(DeviceLeader):
         time_step: Period of the exchange with the controller [s] (the loop's dt).
         gripper_button: The button that closes the gripper while pressed.
         scale, offset, timeout_s: The device-to-world map and staleness.
+        yaw_offset: The scene's gripper yaw the device's turn about its z is added to [rad].
 
     Raises:
         VirtuoseLibraryError: The library cannot be loaded.
@@ -205,12 +207,14 @@ class HaptionLeader(DeviceLeader):
         scale: float = 1.0,
         offset: Sequence[float] = (0.0, 0.0, 0.0),
         timeout_s: float = 0.1,
+        yaw_offset: float = 0.0,
     ) -> None:
         super().__init__(
             start=start,
             scale=scale,
             offset=offset,
             timeout_s=timeout_s,
+            yaw_offset=yaw_offset,
             name=f"Haption Virtuose at {address}",
             hint="check that the controller is on and leader.address is its ip#port",
         )
@@ -255,7 +259,7 @@ class HaptionLeader(DeviceLeader):
             self._count("non_finite")
             return
         self._count("samples")
-        self._publish(pose[:3], closed)
+        self._publish(pose[:3], closed, yaw_of(*pose[3:7]))
 
     def _write_force(self, force: tuple[float, float, float]) -> None:
         assert self._context is not None

@@ -21,7 +21,7 @@ import numpy as np
 
 from sandbox.errors import ConfigError, SceneError
 from sandbox.leader.base import Leader, LeaderSample
-from sandbox.registry import LEADERS, PluginInfo
+from sandbox.registry import LEADERS, ROBOTS, PluginInfo
 from sandbox.scene.keys import Integer, Items, Options, Text, key
 from sandbox.scene.model import (
     POINT,
@@ -234,7 +234,8 @@ def _scripted(scene: Scene, start: np.ndarray) -> Leader:
     assert path is not None
     times, points, events = path(scene)
     speed = scene.leader.operator.speed_scale  # times divided by it (exactly 1: unchanged)
-    return ScriptedLeader(times / speed, points, [(t / speed, c) for t, c in events])
+    yaws = scene.leader.yaws(ROBOTS[scene.robot].yaw(scene)) if path is scripted_path else None
+    return ScriptedLeader(times / speed, points, [(t / speed, c) for t, c in events], yaws)
 
 
 def _planner_start(scene: Scene) -> np.ndarray:
@@ -243,13 +244,17 @@ def _planner_start(scene: Scene) -> np.ndarray:
     return np.array(START, dtype=float)
 
 
-def _device_mapping(spec: DeviceLeaderSpec, start: np.ndarray) -> dict[str, Any]:
-    """What every device leader takes: the held start and world = offset + scale * device."""
+def _device_mapping(scene: Scene, start: np.ndarray) -> dict[str, Any]:
+    """What every device leader takes: the held start, world = offset + scale * device, and
+    the scene's gripper yaw a device's own is added to."""
+    spec = scene.leader
+    assert isinstance(spec, DeviceLeaderSpec)
     return {
         "start": start.tolist(),
         "scale": spec.scale,
         "offset": spec.offset.tolist(),
         "timeout_s": spec.timeout_s,
+        "yaw_offset": ROBOTS[scene.robot].yaw(scene),
     }
 
 
@@ -258,7 +263,7 @@ def _serial(scene: Scene, start: np.ndarray) -> Leader:
 
     spec = scene.leader
     assert isinstance(spec, SerialLeaderSpec)
-    device = SerialLeader(spec.port, baud=spec.baud, **_device_mapping(spec, start))
+    device = SerialLeader(spec.port, baud=spec.baud, **_device_mapping(scene, start))
     device.start()
     return device
 
@@ -273,7 +278,7 @@ def _haption(scene: Scene, start: np.ndarray) -> Leader:
         address=spec.address,
         time_step=scene.dt,
         gripper_button=spec.gripper_button,
-        **_device_mapping(spec, start),
+        **_device_mapping(scene, start),
     )
     device.start()
     return device

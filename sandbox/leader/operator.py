@@ -146,10 +146,11 @@ class HumanOperator:
         if self._tremor is not None:
             offset = self._tremor.next()
             sample = LeaderSample(
-                position=np.asarray(sample.position, dtype=float) + offset,
-                gripper_closed=sample.gripper_closed,
-                stale=sample.stale,
-                t=sample.t,
+                np.asarray(sample.position, dtype=float) + offset,
+                sample.gripper_closed,
+                sample.stale,
+                sample.t,
+                sample.yaw,
             )
         self._last = (t, sample)
         return sample

@@ -19,6 +19,8 @@ class ScriptedLeader:
         points: (k, 3) waypoints [m].
         gripper: (t [s], closed) events; the gripper holds the state of the last event
             at or before the sample time (open before the first).
+        yaws: (k,) the gripper's yaw at the waypoints [rad], interpolated like the points;
+            None: the samples say nothing of the yaw.
 
     Raises:
         ConfigError: When the points are not 3-D, times and points differ in number or are
@@ -30,6 +32,7 @@ class ScriptedLeader:
         times: np.ndarray | Sequence[float],
         points: np.ndarray | Sequence[Sequence[float]],
         gripper: Sequence[tuple[float, bool]] = (),
+        yaws: np.ndarray | Sequence[float] | None = None,
     ) -> None:
         self.times = np.asarray(times, dtype=float).reshape(-1)
         points = np.asarray(points, dtype=float)
@@ -51,6 +54,12 @@ class ScriptedLeader:
         self._gripper = sorted(gripper)
         self._t = self.times.tolist()
         self._p = [tuple(p) for p in self.points.tolist()]
+        self._yaw: list[tuple[float, float, float]] | None = None
+        if yaws is not None:
+            yaws = np.asarray(yaws, dtype=float).reshape(-1)
+            if len(yaws) != len(self.times) or not np.all(np.isfinite(yaws)):
+                raise ConfigError(f"yaws must be {len(self.times)} finite angles [rad], got {yaws}")
+            self._yaw = [(y, 0.0, 0.0) for y in yaws.tolist()]  # interpolated as points
 
     def position(self, t: float) -> np.ndarray:
         """(3,) reference at time t [m]."""
@@ -68,9 +77,14 @@ class ScriptedLeader:
             closed = state
         return closed
 
+    def yaw(self, t: float) -> float | None:
+        """The gripper's yaw at time t [rad], None without yaws."""
+        return None if self._yaw is None else interpolate(self._t, self._yaw, t)[0]
+
     def sample(self, t: float) -> LeaderSample:
         # a tuple of floats, as the loop reads it (an array would be built and read back)
-        return LeaderSample(interpolate(self._t, self._p, t), self.gripper_closed(t), False, t)
+        position = interpolate(self._t, self._p, t)
+        return LeaderSample(position, self.gripper_closed(t), False, t, self.yaw(t))
 
 
 def interpolate(

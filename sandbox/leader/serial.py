@@ -2,7 +2,7 @@
 
 Device to host, one ASCII line per sample, up to 1 kHz::
 
-    $LDR,<seq>,<x>,<y>,<z>,<grip>*<CS>\\r\\n
+    $LDR,<seq>,<x>,<y>,<z>,<grip>[,<yaw>]*<CS>\\r\\n
 
 Host to device, at most once per control tick::
 
@@ -60,6 +60,7 @@ class LeaderLine:
     seq: int
     position: tuple[float, float, float]  # device frame [m]
     gripper_closed: bool
+    yaw: float | None = None  # about the device's z [rad]; None: the line has none
 
 
 class LineError(ValueError):
@@ -89,19 +90,22 @@ def parse_line(line: bytes) -> LeaderLine:
     if checksum(payload) != expected:
         raise LineError("bad_checksum", f"got {expected:02X}, computed {checksum(payload):02X}")
     fields = payload.split(b",")
-    if len(fields) != 6 or fields[0] != b"LDR":
-        raise LineError("bad_format", f"{len(fields)} fields, not LDR + 5")
+    if len(fields) not in (6, 7) or fields[0] != b"LDR":
+        raise LineError("bad_format", f"{len(fields)} fields, not LDR + 5 or 6")
     try:
         seq = int(fields[1])
         x, y, z = (float(f) for f in fields[2:5])
         grip = int(fields[5])
+        yaw = float(fields[6]) if len(fields) == 7 else None
     except ValueError:
         raise LineError("bad_format", "a field is not a number") from None
     if not 0 <= seq < SEQ_MODULUS or grip not in (0, 1):
         raise LineError("bad_format", "seq outside 32 bits or grip not 0/1")
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise LineError("non_finite", "a coordinate is not finite")
-    return LeaderLine(seq=seq, position=(x, y, z), gripper_closed=grip == 1)
+    if yaw is not None and not math.isfinite(yaw):
+        raise LineError("non_finite", "the yaw is not finite")
+    return LeaderLine(seq=seq, position=(x, y, z), gripper_closed=grip == 1, yaw=yaw)
 
 
 class SerialLeader(DeviceLeader):
@@ -113,6 +117,7 @@ class SerialLeader(DeviceLeader):
         baud: Bit rate [bit/s] (ignored by USB CDC devices).
         start: (3,) world reference held until the first valid line [m].
         scale, offset, timeout_s: The device-to-world map and staleness (`docs/devices.md`).
+        yaw_offset: The scene's gripper yaw the line's optional yaw is added to [rad].
 
     Call `start()` to open the port; `close()` to release it.
     """
@@ -138,12 +143,14 @@ class SerialLeader(DeviceLeader):
         scale: float = 1.0,
         offset: Sequence[float] = (0.0, 0.0, 0.0),
         timeout_s: float = 0.1,
+        yaw_offset: float = 0.0,
     ) -> None:
         super().__init__(
             start=start,
             scale=scale,
             offset=offset,
             timeout_s=timeout_s,
+            yaw_offset=yaw_offset,
             name=f"serial port {port}",
             hint="check that the device is plugged in and leader.port names it "
             "(ls /dev/serial/by-id/ on Linux)",
@@ -198,7 +205,7 @@ class SerialLeader(DeviceLeader):
             self._count("seq_gaps")
         self._last_seq = parsed.seq
         self._count("samples")
-        self._publish(parsed.position, parsed.gripper_closed)
+        self._publish(parsed.position, parsed.gripper_closed, parsed.yaw)
 
     def _write_force(self, force: tuple[float, float, float]) -> None:
         port = self._port

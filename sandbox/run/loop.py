@@ -131,6 +131,8 @@ class ControlLoop:
         self.force_feedback = (0.0, 0.0, 0.0)  # of the last tick [N]
         self.stale = self.rejected = False  # of the last tick
         self.stale_ticks = self.rejected_references = 0
+        self._set_yaw = getattr(follower, "set_yaw", None)  # a gripper that turns
+        self._yaw_sent = safety.yaw
 
     def tick(self) -> Tick:
         """Advance one control period and hand its record to the listeners."""
@@ -149,6 +151,10 @@ class ControlLoop:
             follower.command_acceleration(out.u_safe / self.safety.config.proxy_mass)
         else:
             follower.command(*out.proxy_state())
+        yaw = self.safety.turn(None if sample.stale else sample.yaw)
+        if yaw != self._yaw_sent and self._set_yaw is not None:
+            self._set_yaw(yaw)
+            self._yaw_sent = yaw
         closed = self.gripper_closed if sample.stale else sample.gripper_closed
         if closed != self.gripper_closed:
             follower.set_gripper(closed)
@@ -180,6 +186,7 @@ class ControlLoop:
                 self.force_feedback,
                 (t3 - t0) * 1e-3,
                 (t2 - t1) * 1e-3,
+                yaw,
             ),
         )
         for listener in self.listeners:

@@ -332,7 +332,13 @@ class Session:
         scene, start = self.scene, self.start
         self.reference_path = reference_path(scene)
         try:
-            self.safety = SafetyLayer(scene.safety, boundaries_of(scene), start, dt=scene.dt)
+            self.safety = SafetyLayer(
+                scene.safety,
+                boundaries_of(scene),
+                start,
+                dt=scene.dt,
+                initial_yaw=self.robot.yaw(scene),
+            )
         except ConfigError as e:  # a plugin method's factory refused its options
             raise SceneError(scene.source, "safety.options", str(e)) from e
         self._leader = (

@@ -50,6 +50,7 @@ class Tick(NamedTuple):
         f_feedback: (3,) haptic feedback force [N].
         tick_us: Wall time of the tick [us].
         safety_us: Wall time of the safety step [us].
+        yaw: The proxy's gripper yaw about world z after the tick [rad].
     """
 
     k: int
@@ -65,6 +66,7 @@ class Tick(NamedTuple):
     f_feedback: tuple[float, float, float]
     tick_us: float
     safety_us: float
+    yaw: float
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,14 @@ QUANTITIES: tuple[Quantity, ...] = (
     Quantity("p_proxy", "vector", "float", "m", "proxy position after the step", _step("position")),
     Quantity(
         "v_proxy", "vector", "float", "m/s", "proxy velocity after the step", _step("velocity")
+    ),
+    Quantity(
+        "yaw",
+        "scalar",
+        "float",
+        "rad",
+        "the proxy's gripper yaw about world z after the tick",
+        lambda tick: tick.yaw,
     ),
     Quantity(
         "p_follower",

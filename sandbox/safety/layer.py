@@ -55,6 +55,7 @@ from sandbox.safety.kernel import (
 )
 from sandbox.safety.methods import FilterInput, FilterMethod
 from sandbox.safety.qp import QPFailure, SafetyQP, SolvePath
+from sandbox.safety.yaw import YawProxy
 
 #: Which kernel a SafetyLayer runs: `auto` (C when available), `python`, `c`.
 KernelChoice = Literal["auto", "python", "c"]
@@ -208,6 +209,8 @@ class SafetyLayer:
         dt: Tick [s]; `config.alpha2 * dt` must be below 1.
         kernel: `auto` runs the C kernel when it is built and SANDBOX_PURE_PYTHON is not
             set, the Python kernel otherwise; `python` or `c` choose (`c` fails without it).
+        initial_yaw: The gripper's yaw about world z the proxy starts with, at rest [rad]
+            (`turn`).
 
     Raises:
         ConfigError: Invalid arguments (duplicate names, bad shapes, a too long tick,
@@ -222,6 +225,7 @@ class SafetyLayer:
         *,
         dt: float = 0.002,
         kernel: KernelChoice = "auto",
+        initial_yaw: float = 0.0,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ConfigError(f"dt must be a positive number of seconds, got {dt!r}")
@@ -241,6 +245,7 @@ class SafetyLayer:
         self.qp_failures = 0
         self.ticks = 0
         self._config = config
+        self._yaw = YawProxy(initial_yaw, dt)
         self._apply_config(config, previous=None)
         self.reset(initial_position)
 
@@ -280,6 +285,13 @@ class SafetyLayer:
         self._kernel.configure(**values)
         self._method, self.method_entry = method, entry
         self.method_error: str | None = None
+        self._yaw.configure(
+            mass=config.proxy_mass,
+            stiffness=config.stiffness,
+            damping=config.damping,
+            filter_gain=1.0 - math.exp(-2.0 * math.pi * config.reference_filter_hz * self.dt),
+            feedforward=config.reference_acceleration,
+        )
         self._kernel.set_params(*params)
         self.params = params
         if not entry.adapts:
@@ -311,10 +323,11 @@ class SafetyLayer:
         state.confidence, state.delta_h = list(confidence), list(delta_h)
         return state
 
-    def reset(self, position: np.ndarray | Sequence[float]) -> None:
-        """Put the proxy at rest at `position` and forget the reference history and the
-        intention filter's."""
+    def reset(self, position: np.ndarray | Sequence[float], yaw: float | None = None) -> None:
+        """Put the proxy at rest at `position` (and `yaw` [rad], None: its current one) and
+        forget the reference history and the intention filter's."""
         self._kernel.reset(_vec3(position, "position"))
+        self._yaw.reset(self._yaw.yaw if yaw is None else yaw)
 
     def set_state(
         self, position: np.ndarray | Sequence[float], velocity: np.ndarray | Sequence[float]
@@ -536,6 +549,27 @@ class SafetyLayer:
             bx, by, bz = (min(max(x, -u_max), u_max) for x in brake)
             return bx, by, bz
         return brake
+
+    def turn(self, yaw_reference: float | None) -> float:
+        """Advance the gripper's yaw one tick (`yaw.YawProxy`), after `step`.
+
+        Args:
+            yaw_reference: The leader's yaw [rad]; None (or not finite): the held one.
+
+        Returns:
+            The proxy's yaw after the tick [rad].
+        """
+        return self._yaw.step(yaw_reference)
+
+    @property
+    def yaw(self) -> float:
+        """The proxy's yaw about world z [rad]."""
+        return self._yaw.yaw
+
+    @property
+    def yaw_reference(self) -> float:
+        """The yaw reference in force [rad]."""
+        return self._yaw.reference
 
     def _filter(
         self, u_no: Sequence[float], A: Sequence, b: Sequence[float]

@@ -10,6 +10,7 @@ freely.
 from __future__ import annotations
 
 import functools
+import math
 import typing
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -142,6 +143,12 @@ class Waypoint:
 
     t: float = key(non_negative("s"), doc="Time; strictly after the previous waypoint's")
     p: np.ndarray = key(POINT, doc="Tool-point reference, world frame")
+    yaw_deg: float | None = key(
+        Number(unit="deg", low=-180.0, high=180.0, nullable=True),
+        default=None,
+        doc="The gripper's yaw about world z, interpolated like p; absent: the previous "
+        "waypoint's (the first's: follower.gripper_yaw_deg)",
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -214,6 +221,17 @@ class LeaderSpec:
     def points(self) -> np.ndarray:
         """(k, 3) waypoints [m]."""
         return frozen([w.p for w in self.waypoints]) if self.waypoints else frozen(np.zeros((0, 3)))
+
+    def yaws(self, initial: float) -> np.ndarray | None:
+        """(k,) the waypoints' gripper yaw [rad], a waypoint without `yaw_deg` taking the
+        previous one's (the first: `initial` [rad]); None when no waypoint gives one."""
+        if all(w.yaw_deg is None for w in self.waypoints):
+            return None
+        yaws, yaw = [], initial
+        for w in self.waypoints:
+            yaw = yaw if w.yaw_deg is None else math.radians(w.yaw_deg)
+            yaws.append(yaw)
+        return frozen(yaws)
 
 
 START = key(

@@ -24,17 +24,18 @@ import numpy as np
 import viser
 
 from sandbox.errors import SandboxError
+from sandbox.leader.base import yaw_of
 from sandbox.mailbox import Mailbox
 from sandbox.pacing import loop_cpus, pin
 from sandbox.perception.pipeline import VIEW_CAPACITY, unpack_image
 from sandbox.registry import ROBOTS
 from sandbox.run.session import check_scene, start_point
 from sandbox.scene import Scene, load_scene
-from sandbox.ui.engine import gizmo_drives, run_engine
+from sandbox.ui.engine import GIZMO_VALUES, gizmo_drives, run_engine
 from sandbox.ui.panel import Panel
 from sandbox.ui.snapshot import Snapshot, SnapshotLayout
 from sandbox.ui.tabs import Control
-from sandbox.ui.view import SceneView
+from sandbox.ui.view import SceneView, gizmo_wxyz
 
 VIEW_HZ = 30.0
 PLOT_HZ = 5.0
@@ -85,7 +86,7 @@ class SandboxApp:
         self._first, self._overrides = scene_path.resolve(), tuple(overrides)
         self.scene = self._load(scene_path)
         ctx = mp.get_context("spawn")  # no forked PyBullet or viser threads in the child
-        self.gizmo_box = Mailbox(4, ctx)
+        self.gizmo_box = Mailbox(GIZMO_VALUES, ctx)
         self.snapshot_box = Mailbox(SNAPSHOT_CAPACITY, ctx)
         self.camera_box = Mailbox(VIEW_CAPACITY, ctx)  # annotated camera frames
         self.commands = ctx.Queue()
@@ -159,6 +160,7 @@ class SandboxApp:
         )
         self.view = SceneView(self.server, scene, start)
         self._gizmo_at = tuple(start)  # where the driving tab last put the gizmo
+        self._gizmo_yaw = ROBOTS[scene.robot].yaw(scene)  # and how it turned it about z [rad]
         self.view.gizmo.on_update(self._on_gizmo)
         self.objects_shown = False
         self._object_at: dict[str, tuple[float, float, float]] = {}
@@ -194,10 +196,19 @@ class SandboxApp:
 
     def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
         assert self.view is not None
+        gizmo = self.view.gizmo
         if not self.control.allowed(event.client_id):  # another tab's: put it back
-            self.view.gizmo.position = self._gizmo_at
+            gizmo.position = self._gizmo_at
+            gizmo.wxyz = gizmo_wxyz(self._gizmo_yaw)
             return
-        self._gizmo_at = tuple(self.view.gizmo.position)
+        self._gizmo_at = tuple(gizmo.position)
+        w, x, y, z = gizmo.wxyz
+        yaw = yaw_of(x, y, z, w)
+        if yaw is not None:
+            self._gizmo_yaw = yaw
+        upright = gizmo_wxyz(self._gizmo_yaw)
+        if not np.allclose(gizmo.wxyz, upright, atol=1e-6):  # its other rotations ignored
+            gizmo.wxyz = upright
         self._send_gizmo()
 
     def _on_object_gizmo(self, name: str) -> Callable[[viser.TransformControlsEvent], None]:
@@ -230,7 +241,7 @@ class SandboxApp:
     def _send_gizmo(self) -> None:
         assert self.view is not None
         x, y, z = self.view.gizmo.position
-        self.gizmo_box.write(np.array([x, y, z, float(self.gripper_closed)]))
+        self.gizmo_box.write(np.array([x, y, z, float(self.gripper_closed), self._gizmo_yaw]))
 
     def _set_gripper(self, closed: bool) -> None:
         self.gripper_closed = closed

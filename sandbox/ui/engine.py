@@ -39,6 +39,7 @@ COMMAND_EVERY = 10  # ticks between two looks at the command queue (20 ms at 500
 LOOP_NICENESS = -10  # the loop process's priority, if the OS allows raising it
 #: A real arm's link states, as the snapshot's `arm` field counts them.
 ARM_STATES = ("ok", "stopped", "lost")
+GIZMO_VALUES = 5  # [x, y, z, gripper, yaw] from the viewer's gizmo
 FALLBACK_METHOD = "cbf"  # what a failing plugin method is replaced by in `serve`
 STATS_WINDOW = 500  # ticks behind the status medians (1 s at 500 Hz)
 BAD_LINES = ("bad_checksum", "bad_format", "non_finite")  # device counters shown as "bad"
@@ -54,25 +55,31 @@ def gizmo_drives(scene: Scene) -> bool:
 class GizmoLeader:
     """The leader of `serve`: the pose the browser's transform gizmo was last dragged to.
 
-    The viewer writes [x, y, z, gripper] into `mailbox`; `sample` reads the latest value
-    (a few microseconds, never blocking) and holds it between drags.
+    The viewer writes [x, y, z, gripper, yaw] into `mailbox` (`GIZMO_VALUES`: the gizmo's
+    position [m], the gripper command, its turn about z [rad]; a writer without the yaw
+    leaves it out); `sample` reads the latest value (a few microseconds, never blocking)
+    and holds it between drags.
     """
 
     def __init__(self, mailbox: Mailbox, start: np.ndarray) -> None:
         self.mailbox = mailbox
         self.position = np.array(start, dtype=float)
         self.gripper_closed = False
-
+        self.yaw: float | None = None  # None until the first drag: the scene's yaw holds
         self.t_sample: float | None = None  # loop time the last drag arrived [s]
 
     def sample(self, t: float) -> LeaderSample:
         values = self.mailbox.read()
-        if values is not None and len(values) == 4 and np.all(np.isfinite(values)):
+        if values is not None and len(values) in (4, 5) and np.all(np.isfinite(values)):
             self.position = values[:3]
             self.gripper_closed = bool(values[3] > 0.5)
+            self.yaw = float(values[4]) if len(values) == 5 else None  # 4: no turn given
             self.t_sample = t
         return LeaderSample(
-            position=self.position, gripper_closed=self.gripper_closed, t=self.t_sample
+            position=self.position,
+            gripper_closed=self.gripper_closed,
+            t=self.t_sample,
+            yaw=self.yaw,
         )
 
 

@@ -107,12 +107,17 @@ class ViewerProbe:
         message = {"type": "GuiUpdateMessage", "uuid": self.gui[label], "updates": {"value": value}}
         self.socket.send(msgspec.msgpack.encode(message))
 
-    def drag_gizmo(self, position: tuple[float, float, float], name: str = "/gizmo") -> None:
-        """Send what the page sends while its transform gizmo is dragged."""
+    def drag_gizmo(
+        self,
+        position: tuple[float, float, float],
+        name: str = "/gizmo",
+        wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0),
+    ) -> None:
+        """Send what the page sends while its transform gizmo is dragged (and turned)."""
         message = {
             "type": "TransformControlsUpdateMessage",
             "name": name,
-            "wxyz": [1.0, 0.0, 0.0, 0.0],
+            "wxyz": [float(v) for v in wxyz],
             "position": [float(v) for v in position],
             "owner": "",
         }

@@ -10,6 +10,7 @@ has a gizmo of its own too, shown by the panel's "move objects" toggle (`sandbox
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -76,6 +77,11 @@ def urdf_visuals(urdf: str | Path) -> list[tuple[int, Path, np.ndarray]]:
         path = urdf.parent / urdf_attribute(mesh, "filename").removeprefix("package://")
         visuals.append((order.index(urdf_attribute(link, "name")), path, transform))
     return visuals
+
+
+def gizmo_wxyz(yaw: float) -> tuple[float, float, float, float]:
+    """The gizmo's orientation for the gripper's yaw [rad]: a turn about world z."""
+    return math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)
 
 
 class SceneView:
@@ -157,10 +163,10 @@ class SceneView:
             api.add_line_segments(
                 "/reference_path", segments, colors=(120, 120, 120), thickness=0.003
             )
-        self.gizmo = api.add_transform_controls(
+        self.gizmo = api.add_transform_controls(  # turned about z only (`gizmo_wxyz`)
             "/gizmo",
             scale=0.15,
-            disable_rotations=True,
+            wxyz=gizmo_wxyz(ROBOTS[scene.robot].yaw(scene)),
             position=tuple(gizmo_start),
             depth_test=False,
             visible=gizmo_drives(scene),

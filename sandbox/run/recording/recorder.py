@@ -9,7 +9,8 @@ Topics, one message of each per tick, log time = recording start + tick time:
 
 - `/leader` (`sandbox.LeaderSample`): what the leader gave the loop this tick: `t` (tick
   time [s]), `sample_t` (when the source produced it [s] or null), `position` (world [m];
-  a non-finite value is written as null), `gripper_closed`, `stale`.
+  a non-finite value is written as null), `gripper_closed`, `stale`, `yaw` (the gripper's
+  yaw [rad] or null; recordings without it read as null).
 - `/loop` (`sandbox.LoopState`): the tick's recorded quantities (`sandbox.run.tick.QUANTITIES`
   with `recorded`): `t`, `p_reference` (the reference used, held while stale), `p_proxy`,
   `v_proxy`, `p_follower`, `u_nominal`, `u_safe`, per boundary `h_tilde`, `confidence`,
@@ -17,7 +18,7 @@ Topics, one message of each per tick, log time = recording start + tick time:
   `e1`, `e3`, `e4`, `qp_ok`, `solve_path`, `gripper_closed`, `stale`, `rejected`,
   `f_feedback`.
 
-Metadata `sandbox.run.recording.recorder`: `format_version`, `scene`, `scene_file`, `robot`, `rate_hz`,
+Metadata `sandbox.recording`: `format_version`, `scene`, `scene_file`, `robot`, `rate_hz`,
 `start` (the run's start point, JSON) and `boundaries` (JSON list of names).
 
 With the live session at hand (`Session.from_scene(record=...)`), 50 times a second it also
@@ -59,7 +60,7 @@ if TYPE_CHECKING:
     from sandbox.scene import Scene
 
 FORMAT_VERSION = "1"
-METADATA = "sandbox.run.recording.recorder"
+METADATA = "sandbox.recording"  # the metadata record's name: the format's, whatever the module
 LEADER_TOPIC, LOOP_TOPIC = "/leader", "/loop"
 
 _VEC3 = {"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3}
@@ -73,6 +74,7 @@ LEADER_SCHEMA: dict[str, Any] = {
         "position": {**_VEC3, "description": "world reference [m]; null: not finite"},
         "gripper_closed": {"type": "boolean"},
         "stale": {"type": "boolean"},
+        "yaw": {"type": ["number", "null"], "description": "gripper yaw [rad]; null: none given"},
     },
 }
 LOOP_SCHEMA: dict[str, Any] = {
@@ -158,6 +160,7 @@ class Recorder:
             "position": _vec(sample.position),
             "gripper_closed": bool(sample.gripper_closed),
             "stale": bool(sample.stale),
+            "yaw": None if sample.yaw is None else float(sample.yaw),
         }
         state = {q.name: json_value(q, q.value(tick)) for q in _RECORDED}
         for channel, message in ((self._leader_channel, leader), (self._loop_channel, state)):
@@ -194,6 +197,9 @@ class Recording:
     position: np.ndarray  # (k, 3) leader positions [m], nan where not finite
     gripper_closed: np.ndarray  # (k,) bool
     stale: np.ndarray  # (k,) bool
+    yaw: (
+        np.ndarray
+    )  # (k,) the leader's yaw [rad], nan where it gave none (or before it was recorded)
     p_follower: np.ndarray  # (k, 3) [m]
     p_proxy: np.ndarray  # (k, 3) [m]
 
@@ -218,7 +224,7 @@ def recording_start(path: str | Path) -> np.ndarray:
 
 
 def read_metadata(path: str | Path) -> dict[str, str]:
-    """The `sandbox.run.recording.recorder` metadata of a recording (its ticks are not read).
+    """The `sandbox.recording` metadata of a recording (its ticks are not read).
 
     Raises:
         RecordingError: As `read_recording`.
@@ -294,6 +300,7 @@ def read_recording(path: str | Path) -> Recording:
         position=np.array([_nan(m["position"]) for m in leader]).reshape(-1, 3),
         gripper_closed=np.array([m["gripper_closed"] for m in leader], dtype=bool),
         stale=np.array([m["stale"] for m in leader], dtype=bool),
+        yaw=np.array([math.nan if m.get("yaw") is None else m["yaw"] for m in leader]),
         p_follower=np.array([_nan(m["p_follower"]) for m in loop]).reshape(-1, 3),
         p_proxy=np.array([_nan(m["p_proxy"]) for m in loop]).reshape(-1, 3),
     )

@@ -68,12 +68,13 @@ class ReplayLeader:
     def sample(self, t: float) -> LeaderSample:
         rec = self.recording
         i = max(bisect.bisect_right(self._t, t + TIME_TOLERANCE) - 1, 0)
-        sample_t = float(rec.sample_t[i])
+        sample_t, yaw = float(rec.sample_t[i]), float(rec.yaw[i])
         return LeaderSample(
             position=rec.position[i].copy(),
             gripper_closed=bool(rec.gripper_closed[i]),
             stale=bool(rec.stale[i]),
             t=None if np.isnan(sample_t) else sample_t,
+            yaw=None if np.isnan(yaw) else yaw,
         )
 
 
