@@ -29,7 +29,6 @@ from test_serve import Served, free_port
 from sandbox.cli import main
 from sandbox.follower.franka import (
     DOWN,
-    SETTLE_TIMEOUT_S,
     SETTLED_M,
     ArmLimits,
     FrankaFollower,
@@ -97,12 +96,6 @@ def require_real_time(result) -> None:
         pytest.skip(
             f"franky-sim ran at {rate} of real time: the machine is too busy to judge the tracking"
         )
-    start = result.metrics["follower"]["start_error_m"]
-    if start > SETTLED_M:  # the wait at the start point timed out: the arm runs that slow
-        pytest.skip(
-            f"franky-sim's arm had not settled at the start point ({start * 1e3:.1f} mm off "
-            f"after {SETTLE_TIMEOUT_S:g} s): the machine is too busy to judge the tracking"
-        )
 
 
 def require_loop_on_time(result) -> None:
@@ -132,6 +125,10 @@ def test_the_tool_point_follows_a_proxy_at_0_1_m_s_and_holds_still_when_it_rests
     a = result.trace.arrays()
     t, p_f, p_p = a["t"], a["p_follower"], a["p_proxy"]
     error = np.linalg.norm(p_f - p_p, axis=1)
+    if result.metrics["follower"]["start_error_m"] > SETTLED_M:
+        # the settle wait at the start timed out (seen in 2 of some 10 full-suite runs, the
+        # arm 11.4 mm off at t = 0, never alone): judged once the arm has caught up
+        error = error[int(np.argmax(error <= TRACK_TOL)) :]
     assert error.max() <= TRACK_TOL
     moving = (t > 0.4) & (t < 2.2)
     assert p_f[moving, 1].max() - p_f[moving, 1].min() > 0.15  # it did move along

@@ -214,3 +214,55 @@ def scene_data(scene) -> dict:
         "duration_s": 0.1,
         "leader": {"waypoints": [{"t": 0.0, "p": [0.45, -0.15, 0.2]}]},
     }
+
+
+@pytest.mark.parametrize("height", [0.09, 0.05, 0.02])
+def test_the_ground_clearance_is_the_lowest_link_point_s_height(height):
+    """The links but the base: the lowest point of their geometry is a fingertip's."""
+    with World((), dt_physics=DT) as world:
+        follower = PandaFollower(world)
+        follower.reset([0.45, 0.0, height])
+        body = follower.body
+        clearance, touching = world.ground_clearance(body.body_id, body.base_links)
+        assert clearance == pytest.approx(lowest_finger_vertex(follower)[2], abs=2e-4)
+        assert not touching
+        # the base stands on the ground: left out, it is not a table contact
+        assert world.ground_clearance(body.body_id, ())[0] < 1e-3
+
+
+def test_a_hand_pushed_into_the_ground_is_a_table_contact():
+    from sandbox.run.runner import run_scene
+    from sandbox.scene import scene_from_dict
+
+    scene = scene_from_dict(
+        {
+            "version": 1,
+            "name": "press",
+            "robot": "panda",
+            "duration_s": 2.0,
+            "safety": {"method": "none"},
+            "leader": {
+                "kind": "scripted",
+                "waypoints": [
+                    {"t": 0.0, "p": [0.45, 0.0, 0.1]},
+                    {"t": 1.0, "p": [0.45, 0.0, 0.001]},
+                ],
+            },
+        },
+        "inline",
+    )
+    metrics = run_scene(scene).metrics
+    assert metrics["table_contacts"] >= 1
+    assert metrics["min_table_clearance_m"] < 1e-3  # touching (the ground does not give)
+    point = scene_from_dict({**scene_dict_point3d()}, "inline")
+    assert run_scene(point).metrics["table_contacts"] is None  # a point robot has no links
+
+
+def scene_dict_point3d() -> dict:
+    return {
+        "version": 1,
+        "name": "point",
+        "robot": "point3d",
+        "duration_s": 0.2,
+        "leader": {"kind": "scripted", "waypoints": [{"t": 0.0, "p": [0.4, 0.0, 0.2]}]},
+    }

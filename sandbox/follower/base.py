@@ -21,6 +21,8 @@ class RobotBody:
         hand_link: The link a grasped object is fixed to.
         finger_links: The two links that must both touch an object to grasp it.
         links: Links drawn on the page: the base (-1) then links 0 .. links - 2.
+        base_links: The links that stand on the ground (its contacts with them are not
+            table contacts).
     """
 
     body_id: int
@@ -29,6 +31,7 @@ class RobotBody:
     hand_link: int
     finger_links: tuple[int, int]
     links: int
+    base_links: tuple[int, ...] = (-1,)
 
 
 class Follower(Protocol):

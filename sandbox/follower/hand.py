@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sandbox.sim.world import ROBOT_COLLISION_MARGIN
+
 HAND_SPHERES = Path(__file__).parent / "panda_hand_spheres.json"
 
 #: Where the meshes sit: the tool point is 0.105 m from the hand's origin along its z, each
@@ -41,7 +43,7 @@ FINGER_BULGE = 0.004  # [m] the fingers'
 TOLERANCE = 0.0008  # [m] how far a surface sample may lie outside the spheres
 #: [m] PyBullet collides with a convex hull grown by this margin (its closest points lie
 #: 1.0 mm beyond the hull's faces, measured): the spheres are grown by it too.
-BULLET_MARGIN = 0.001
+BULLET_MARGIN = ROBOT_COLLISION_MARGIN
 
 
 @dataclass(frozen=True)

@@ -210,6 +210,7 @@ class PandaFollower:
             hand_link=HAND_LINK,
             finger_links=FINGER_LINKS,
             links=LINKS,
+            base_links=(-1, 0),  # panda_link0 and panda_link1
         )
         _, _, self._effort, speed = (limit.tolist() for limit in _arm_limits(client, self._body))
         self._lower, self._upper = (limit.tolist() for limit in tracking_limits())

@@ -18,7 +18,8 @@ from sandbox.sim.world import World
 
 
 class ContactJudge:
-    """Per-tick clearance and contact of the robot with every object (true geometry).
+    """Per-tick clearance and contact of the robot with every object and with the table
+    (the ground, its base's links left out), on true geometry.
 
     A listener of the control loop, after the object handling. An object held in the
     gripper (`handling.held`) is left out of the clearances while held (nan), and its own
@@ -32,6 +33,8 @@ class ContactJudge:
         objects: The objects to judge.
         steps: Ticks of the run (rows of `clearance` and `contact`).
         handling: The run's object handling, if any (who holds what).
+        base_links: The robot's links that stand on the ground, left out of the table's
+            clearance and contacts (`RobotBody.base_links`).
     """
 
     MAX_DISTANCE = 0.1  # [m] clearances beyond this are recorded as this (a lower bound)
@@ -43,6 +46,7 @@ class ContactJudge:
         objects: Sequence[ObjectSpec],
         steps: int,
         handling: ObjectHandling | None = None,
+        base_links: tuple[int, ...] = (-1,),
     ) -> None:
         self.world, self.body_id = world, body_id
         self.names = tuple(o.name for o in objects if o.shape != "zone")
@@ -55,6 +59,9 @@ class ContactJudge:
         every = (*self.names, *self.zones)
         self.clearance = {name: np.full(steps, np.nan) for name in every}
         self.contact = {name: np.zeros(steps, dtype=bool) for name in every}
+        self.base_links = base_links
+        self.table_clearance = np.full(steps, np.nan)  # (k,) [m], the links but the base
+        self.table_contact = np.zeros(steps, dtype=bool)
 
     def __call__(self, tick: Tick) -> None:
         k = tick.k
@@ -71,6 +78,11 @@ class ContactJudge:
             depth = math.dist(tick.p_follower, center) - radius
             self.clearance[name][k] = min(depth, self.MAX_DISTANCE)
             self.contact[name][k] = depth < 0.0
+        if k < len(self.table_clearance):  # the run's steps (a caller may tick on past them)
+            height, on_table = self.world.ground_clearance(
+                self.body_id, self.base_links, self.MAX_DISTANCE
+            )
+            self.table_clearance[k], self.table_contact[k] = height, on_table
 
 
 #: A movable object whose centre ends outside the table is dropped: beyond this distance

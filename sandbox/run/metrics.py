@@ -85,6 +85,7 @@ def compute_metrics(
     leader_faults: dict[str, int] | None = None,
     late_ticks: int | None = None,
     reference_path: np.ndarray | None = None,
+    table: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict:
     """The `metrics.json` of a run.
 
@@ -101,6 +102,9 @@ def compute_metrics(
         late_ticks: Ticks that started over a period late, for runs paced to the wall.
         reference_path: (m, 3) the leader's reference path, the polyline the path errors
             are measured to [m]; None: the scene's leader waypoints.
+        table: (k,) the height of the robot's links above the ground per tick [m] (its base
+            left out) and (k,) whether they touched it; None: not judged (a point robot, a
+            real arm): `table_contacts` and `min_table_clearance_m` are then null.
 
     Returns:
         The metrics as a JSON-ready dict (`docs/metrics.md`), among them `solve_paths`,
@@ -140,6 +144,10 @@ def compute_metrics(
         "collisions": None
         if contact is None
         else int(sum(episodes(contact[name]) for name in obstacles if name in contact)),
+        "table_contacts": None if table is None else episodes(table[1]),
+        "min_table_clearance_m": float(np.nanmin(table[0]))
+        if table is not None and np.any(~np.isnan(table[0]))
+        else None,
         "min_boundary_margin_m": float(np.min(h[np.isfinite(h)])) if h.size else None,
         "boundary_violations": int(np.count_nonzero(np.any(h < -VIOLATION_TOLERANCE, axis=1)))
         if h.size

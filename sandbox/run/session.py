@@ -362,8 +362,14 @@ class Session:
             listeners.append(self.handling)
             if judge:
                 assert self.follower.body is not None
+                body = self.follower.body
                 self.judge = ContactJudge(
-                    self.world, self.follower.body.body_id, scene.objects, self.steps, self.handling
+                    self.world,
+                    body.body_id,
+                    scene.objects,
+                    self.steps,
+                    self.handling,
+                    base_links=body.base_links,
                 )
                 listeners.append(self.judge)
         self.follower.reset(start)
@@ -446,6 +452,12 @@ class Session:
         else:
             clearance = tool
             contact = {name: c < 0.0 for name, c in clearance.items()}
+        table = None  # the table judged: a robot with links in the simulated world
+        if self.judge is not None:
+            table = (
+                self.judge.table_clearance[: trace.length],
+                self.judge.table_contact[: trace.length],
+            )
         task_success = None
         if scene.task is not None and scene.task.kind == "sort_halves":
             task_success = judge_sort_halves(scene, final)
@@ -459,6 +471,7 @@ class Session:
             leader_faults=leader_faults(self.leader),
             late_ticks=self.pacer.late_ticks if self.pacer else None,
             reference_path=self.reference_path,
+            table=table,
         )
         if robot.real:
             metrics["tool_clearance_m"] = {

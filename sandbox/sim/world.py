@@ -350,6 +350,27 @@ class World:
             result[name] = min(nearest + ROBOT_COLLISION_MARGIN, max_distance)
         return result
 
+    def ground_clearance(
+        self, robot_body_id: int, skip: Iterable[int], max_distance: float = 0.1
+    ) -> tuple[float, bool]:
+        """How high above the ground the robot's links are, but the `skip`ped ones (its base):
+        the smallest distance of their true geometry to the plane z = 0 [m] (negative: below
+        it; `max_distance` when none is nearer), and whether any of them touches it (a
+        contact point at distance <= 0, as `contacts`)."""
+        skipped = frozenset(skip)
+        cid, ground = self._cid, self._ground
+        points = pybullet.getClosestPoints(
+            bodyA=robot_body_id, bodyB=ground, distance=max_distance, physicsClientId=cid
+        )
+        nearest = min((p[8] for p in points if p[3] not in skipped), default=math.inf)
+        touching = any(
+            p[3] not in skipped and p[8] <= 0.0
+            for p in pybullet.getContactPoints(
+                bodyA=robot_body_id, bodyB=ground, physicsClientId=cid
+            )
+        )
+        return min(nearest + ROBOT_COLLISION_MARGIN, max_distance), touching
+
     def close(self) -> None:
         """Disconnect the PyBullet client; the world is unusable afterwards."""
         if self._client is not None:
