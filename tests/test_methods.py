@@ -146,3 +146,12 @@ def test_a_method_registered_in_the_interpreter_runs_and_a_taken_name_is_refused
 class Halved:
     def filter(self, x: FilterInput) -> np.ndarray:
         return 0.5 * x.nominal
+
+
+def test_a_python_method_is_kept_through_other_parameters_and_rebuilt_for_its_own(plugin):
+    layer = SafetyLayer(SafetyConfig(method="passthrough"), BOUNDARIES, references(1)[0])
+    first = layer._method
+    layer.update_config(layer.config.replace(stiffness=300.0))
+    assert layer._method is first  # its state survives a slider
+    layer.update_config(layer.config.replace(options={"gain": 2}))
+    assert layer._method is not first

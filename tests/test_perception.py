@@ -11,6 +11,7 @@ import pytest
 
 from sandbox.errors import ConfigError
 from sandbox.follower.panda import PandaFollower
+from sandbox.leader.kinds import start_of
 from sandbox.paths import DEFAULT_SCENE
 from sandbox.perception import (
     BallDetector,
@@ -27,7 +28,7 @@ from sandbox.perception import (
     render,
 )
 from sandbox.perception.tracking import _gated_assignment
-from sandbox.run.session import boundaries_of, start_point
+from sandbox.run.session import boundaries_of
 from sandbox.scene import load_scene, scene_from_dict
 from sandbox.sim.bullet import connect, pybullet
 from sandbox.sim.world import World
@@ -218,7 +219,7 @@ def test_shipped_scene_balls_within_5_mm_in_centre_and_3_mm_in_radius(robot):
         body = None
         if robot:  # the Panda at the scene's start, its hand in the image above the balls
             follower = PandaFollower(world)
-            follower.reset(start_point(scene))
+            follower.reset(start_of(scene))
             body = follower.body
         with CameraRig(scene.objects, scene.perception.camera, robot=body) as rig:
             frame = rig.capture_poses(read_poses(world, body))

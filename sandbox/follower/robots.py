@@ -9,7 +9,6 @@ and franky are imported by the builders, so a point robot's run never loads PyBu
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,7 +18,6 @@ import numpy as np
 
 from sandbox.errors import SandboxError, SceneError
 from sandbox.follower.base import Follower
-from sandbox.registry import ROBOTS
 from sandbox.scene.keys import Flag, Number, Section, Text, Vector, key
 from sandbox.scene.model import FollowerSpec, Scene, frozen, non_negative, positive
 
@@ -353,9 +351,3 @@ BUILTIN: tuple[Robot, ...] = (
         urdf=_panda_urdf,  # a Franka is drawn with the Panda's meshes
     ),
 )
-
-
-@functools.cache
-def planar_robots() -> tuple[str, ...]:
-    """The robots that live in the x-y plane."""
-    return tuple(name for name, robot in ROBOTS.items() if robot.planar)

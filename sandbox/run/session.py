@@ -99,11 +99,6 @@ def boundaries_of(scene: Scene) -> list[Boundary]:
     ]
 
 
-def start_point(scene: Scene) -> np.ndarray:
-    """(3,) where a run starts [m] (`sandbox.leader.kinds.start_of`)."""
-    return start_of(scene)
-
-
 def scripted_path(scene: Scene) -> ScriptedPath:
     """The scripted path of the scene's leader: (k,) times [s], (k, 3) points [m] and
     (t [s], closed) gripper events.
@@ -210,14 +205,6 @@ def plugin_leader_of(leader: Leader) -> PluginLeader | None:
     return leader if isinstance(leader, PluginLeader) else None
 
 
-def plugin_error(leader: Leader, safety: SafetyLayer) -> str | None:
-    """What a plugin's leader or method said when it failed, or None."""
-    plugin_leader = plugin_leader_of(leader)
-    if plugin_leader is not None and plugin_leader.error is not None:
-        return plugin_leader.error
-    return safety.method_error
-
-
 def _camera_centers(
     scene: Scene,
     world: World,
@@ -262,7 +249,7 @@ class Session:
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
         self.robot: Robot = ROBOTS[scene.robot]
-        self.start = start_point(scene)
+        self.start = start_of(scene)
         self.steps = int(round(scene.duration_s * scene.rate_hz))
         self.world: World | None = None
         self.handling: ObjectHandling | None = None
@@ -488,7 +475,7 @@ class Session:
         failure = robot.failure(self.follower, scene, t_end) if robot.failure else None
         if failure is not None:
             raise failure
-        error = plugin_error(self.leader, self.safety) if plugins else None
+        error = safety.method_error  # a plugin's method, or its leader (it halted the layer)
         if error is not None:
             raise PluginError(f"{scene.source}: {error} (at t = {t_end:.3f} s; the proxy braked)")
         return RunResult(scene=scene, trace=trace, metrics=metrics, clearance=clearance)

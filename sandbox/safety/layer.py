@@ -246,6 +246,8 @@ class SafetyLayer:
         self.ticks = 0
         self._config = config
         self._yaw = YawProxy(initial_yaw, dt)
+        self._method: FilterMethod | None = None  # a Python method's, None: the kernel's
+        self.method_error: str | None = None  # why a Python method (or a leader) failed
         self._apply_config(config, previous=None)
         self.reset(initial_position)
 
@@ -279,12 +281,17 @@ class SafetyLayer:
                 fast_path=config.fast_path,
             )
         entry = METHODS.get_entry(config.method)
-        method = None if entry.in_kernel else entry.build(config.options)
+        kept = (  # a Python method keeps its state through other parameters' changes
+            previous is not None
+            and (previous.method, previous.options) == (config.method, config.options)
+            and self.method_error is None
+        )
+        method = None if entry.in_kernel else self._method if kept else entry.build(config.options)
         values = {name: getattr(config, name) for name in CONFIG_FIELDS}
         values["method"] = config.method if method is None else "external"
         self._kernel.configure(**values)
         self._method, self.method_entry = method, entry
-        self.method_error: str | None = None
+        self.method_error = None
         self._yaw.configure(
             mass=config.proxy_mass,
             stiffness=config.stiffness,
@@ -565,11 +572,6 @@ class SafetyLayer:
     def yaw(self) -> float:
         """The proxy's yaw about world z [rad]."""
         return self._yaw.yaw
-
-    @property
-    def yaw_reference(self) -> float:
-        """The yaw reference in force [rad]."""
-        return self._yaw.reference
 
     def _filter(
         self, u_no: Sequence[float], A: Sequence, b: Sequence[float]

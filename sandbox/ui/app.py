@@ -25,11 +25,12 @@ import viser
 
 from sandbox.errors import SandboxError
 from sandbox.leader.base import yaw_of
+from sandbox.leader.kinds import start_of
 from sandbox.mailbox import Mailbox
 from sandbox.pacing import loop_cpus, pin
 from sandbox.perception.pipeline import VIEW_CAPACITY, unpack_image
 from sandbox.registry import ROBOTS
-from sandbox.run.session import check_scene, start_point
+from sandbox.run.session import check_scene
 from sandbox.scene import Scene, load_scene
 from sandbox.ui.engine import GIZMO_VALUES, gizmo_drives, run_engine
 from sandbox.ui.panel import Panel
@@ -153,7 +154,7 @@ class SandboxApp:
     def _build(self) -> None:
         assert self.server is not None  # built once the server is up
         scene = self.scene
-        start = start_point(scene)
+        start = start_of(scene)
         real = ROBOTS[scene.robot].real
         self.layout = SnapshotLayout(
             len(scene.objects), sum(o.boundary_radius is not None for o in scene.objects)

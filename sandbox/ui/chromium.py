@@ -55,7 +55,11 @@ class Browser:
         path = chromium_path()
         if path is None:
             raise RuntimeError("no chromium on PATH (Debian: apt-get install chromium)")
-        self.profile = tempfile.TemporaryDirectory(prefix="sandbox-chromium-")
+        # Chromium's helper processes may still write to the profile as the browser exits:
+        # whatever they leave is left (no error), in the system's temporary folder
+        self.profile = tempfile.TemporaryDirectory(
+            prefix="sandbox-chromium-", ignore_cleanup_errors=True
+        )
         self.process = subprocess.Popen(
             [
                 path,

@@ -30,7 +30,7 @@ from sandbox.leader.base import LeaderSample, leader_faults
 from sandbox.mailbox import Mailbox
 from sandbox.pacing import OFF_LOOP_ENV, pin
 from sandbox.registry import LEADERS
-from sandbox.run.session import Session, plugin_error, plugin_leader_of, with_operator
+from sandbox.run.session import Session, plugin_leader_of, with_operator
 from sandbox.scene import Scene, load_scene
 from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, Snapshot, SnapshotLayout
 
@@ -133,7 +133,6 @@ class Engine:
         self.pacer = session.pacer
         self.layout = SnapshotLayout(len(scene.objects), len(self.safety.names))
         self.paused = False
-        self._failure: str | None = None  # the plugin failure last reported
         self.tick_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.safety_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.tick_starts: deque[float] = deque(maxlen=STATS_WINDOW)
@@ -192,10 +191,9 @@ class Engine:
     def fall_back(self) -> str | None:
         """A plugin that failed: a method is replaced by `FALLBACK_METHOD`; a leader stays
         held (stale) and the brake is lifted. Returns the line to show, once per failure."""
-        error = plugin_error(self.leader, self.safety)
-        if error is None or error == self._failure:
+        error = self.safety.method_error  # a failed plugin leader halted the layer too
+        if error is None:  # (cleared below: each failure is said once)
             return None
-        self._failure = error
         leader = plugin_leader_of(self.leader)
         if leader is not None and leader.error is not None:  # the reference stays held
             self.safety.update_config(self.safety.config)  # the proxy braked; lift the brake

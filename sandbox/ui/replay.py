@@ -27,10 +27,11 @@ import numpy as np
 import viser
 
 from sandbox.errors import SandboxError
+from sandbox.leader.kinds import start_of
 from sandbox.run.recording.foxglove import SCENE_TOPIC, TF_TOPIC, SceneFrames, decode_frames
 from sandbox.run.recording.recorder import LOOP_TOPIC, RecordingError, read_messages, read_metadata
 from sandbox.run.recording.replay import ReplayLeaderSpec
-from sandbox.run.session import check_scene, start_point
+from sandbox.run.session import check_scene
 from sandbox.scene import Scene, load_scene
 from sandbox.ui.panel import PLOT_SECONDS, Panel, leader_status
 from sandbox.ui.snapshot import LINKS, PER_BOUNDARY, STATUS_FIELDS, Snapshot
@@ -263,7 +264,7 @@ class ReplayApp:
         self.views_drawn = 0
         self.server = viser.ViserServer(host=host, port=port, label="IA-ACBF sandbox")
         try:
-            self.view = SceneView(self.server, scene, start_point(scene))
+            self.view = SceneView(self.server, scene, start_of(scene))
             self.view.gizmo.visible = False  # the recording drives the page
             names = tuple(o.name for o in scene.objects if o.boundary_radius is not None)
             self.panel = ReplayPanel(
