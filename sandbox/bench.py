@@ -28,6 +28,7 @@ from sandbox.safety import (
 )
 from sandbox.safety.layer import KERNEL_AVAILABLE, KernelChoice
 from sandbox.safety.methods import Method
+from sandbox.safety.physical import Limits, Obstacle
 from sandbox.safety.qp import QPFailure, SafetyQP
 from sandbox.scene import Scene, scene_from_dict
 
@@ -52,6 +53,8 @@ class SafetyTrace:
     dt: float
     times: np.ndarray
     waypoints: np.ndarray
+    yaws: np.ndarray | None = None  # (k,) the yaw reference per tick [rad]
+    obstacles: tuple[Obstacle, ...] = ()  # with the Panda's hand: the balls' true shapes
 
 
 def safety_trace(
@@ -90,6 +93,38 @@ def safety_trace(
     return SafetyTrace(boundaries, references, dt, times, points)
 
 
+def hand_trace(*, steps: int = 5000, seed: int = 7, dt: float = 0.002) -> SafetyTrace:
+    """The ball task's four balls (`studies.exp2.LAYOUT`, r0 = 0.05 m) and an operator who
+    alternately reaches into a ball's centre, pushes there for a leg and goes back out to a
+    free point above the table, turning the hand to a new yaw every leg: the safety step
+    with the Panda hand's physical barriers (its spheres against the four balls, the table,
+    the workspace box and the reach sphere), the fingers open."""
+    from sandbox.studies.exp2 import LAYOUT
+
+    rng = np.random.default_rng(seed)
+    centers = np.array([[b.x, b.y, b.radius] for b in LAYOUT])
+    boundaries = tuple(
+        Boundary(name=b.name, center=c, radius=0.05) for b, c in zip(LAYOUT, centers, strict=True)
+    )
+    obstacles = tuple(
+        Obstacle(b.name, "sphere", c, b.radius) for b, c in zip(LAYOUT, centers, strict=True)
+    )
+    low, high = np.array([0.35, -0.25, 0.08]), np.array([0.65, 0.25, 0.3])
+    waypoints, yaws = [rng.uniform(low, high)], [0.0]
+    while len(waypoints) * LEG_S < steps * dt + LEG_S:
+        target = centers[rng.integers(len(centers))]
+        waypoints += [target, target, rng.uniform(low, high)]
+        yaw = float(rng.uniform(-1.5, 1.5))
+        yaws += [yaw, yaw, yaw]
+    times = np.arange(len(waypoints)) * LEG_S
+    t = np.arange(steps) * dt
+    points = np.array(waypoints)
+    references = np.stack([np.interp(t, times, points[:, j]) for j in range(3)], 1)
+    return SafetyTrace(
+        boundaries, references, dt, times, points, np.interp(t, times, yaws), obstacles
+    )
+
+
 def _stats(samples_s: list[float]) -> dict[str, float]:
     """Median, p99, p99.9 and the largest of samples [s], in us, and their count."""
     us = np.asarray(samples_s) * 1e6
@@ -109,10 +144,14 @@ def bench_safety(
     python_steps: int = 10_000,
     method: str = "ia-acbf",
     kernels: tuple[KernelChoice, ...] | None = None,
+    hand: bool = False,
 ) -> dict:
     """Time whole safety steps on each path of the tick, and OSQP alone on the same rows.
 
     Args:
+        n_boundaries: Boundaries of `safety_trace`; with `hand`, ignored (the ball task's 4).
+        hand: The ball task with the Panda hand's physical barriers (`hand_trace`); OSQP
+            is not timed alone.
         steps: Ticks of the trace (the worst case needs many: 10^5 by default).
         python_steps: Ticks the Python kernel is timed on (the trace's first ones).
         kernels: The paths to time, `c` (the compiled kernel; OSQP is timed on its ticks)
@@ -129,9 +168,10 @@ def bench_safety(
     if kernels is None:
         available: tuple[KernelChoice, ...] = ("c", "python") if KERNEL_AVAILABLE else ("python",)
         kernels = available
-    trace = safety_trace(n_boundaries, steps=steps)
+    trace = hand_trace(steps=steps) if hand else safety_trace(n_boundaries, steps=steps)
+    n_boundaries = len(trace.boundaries)
     config = SafetyConfig(method=method)
-    osqp = SafetyQP(n_boundaries, eps=config.qp_eps, fast_path=False)
+    osqp = None if hand else SafetyQP(n_boundaries, eps=config.qp_eps, fast_path=False)
     by_kernel, osqp_times, active = {}, [], 0
     for i, kernel in enumerate(kernels):  # the same trace on each path, OSQP on the first
         limit = python_steps if kernel == "python" else steps
@@ -144,7 +184,7 @@ def bench_safety(
     default = "c" if KERNEL_AVAILABLE and "c" in by_kernel else kernels[0]
     both = "c" in by_kernel and "python" in by_kernel
     return {
-        "boundaries": n_boundaries,
+        "boundaries": f"{n_boundaries} + hand" if hand else n_boundaries,
         "ticks": steps,
         "filter_active_share": active / steps,
         "kernel": default,
@@ -167,17 +207,37 @@ def _time_steps(
     """Step times [s] over the trace's first `limit` ticks; with `osqp`: also OSQP's on the
     active ticks' rows."""
     n_boundaries = len(trace.boundaries)
-    layer = SafetyLayer(config, trace.boundaries, trace.references[0], dt=trace.dt, kernel=kernel)
+    collision, limits = None, None
+    if trace.obstacles:  # the Panda's hand among the balls, on the table, in its workspace
+        from sandbox.follower.hand import collision_model
+        from sandbox.follower.robots import PANDA_REACH, PANDA_WORKSPACE
+
+        low, high = PANDA_WORKSPACE
+        collision = collision_model()
+        limits = Limits(0.0, low, high, PANDA_REACH[0], PANDA_REACH[1])
+    layer = SafetyLayer(
+        config,
+        trace.boundaries,
+        trace.references[0],
+        dt=trace.dt,
+        kernel=kernel,
+        collision=collision,
+        obstacles=trace.obstacles,
+        limits=limits,
+    )
+    if collision is not None:
+        layer.set_opening(0.04)
+    yaws = trace.yaws if trace.yaws is not None else np.full(len(trace.references), None)
     step_times, osqp_times, active = [], [], 0
     clock = time.perf_counter
     zeros = [(0.0, 0.0, 0.0)] * n_boundaries
-    for p_ref in trace.references[:limit]:
+    for p_ref, yaw in zip(trace.references[:limit], yaws[:limit].tolist(), strict=False):
         if osqp is not None:
             p, v = layer.position.tolist(), layer.velocity.tolist()
             radii = layer.radii.tolist()
             centers = layer.centers.tolist()
         t0 = clock()
-        out = layer.step(p_ref)
+        out = layer.step(p_ref, None, yaw)
         step_times.append(clock() - t0)
         if out.solve_path == "free":
             continue
@@ -269,7 +329,11 @@ def bench_python_method(n_boundaries: int = 4, *, steps: int = 20_000) -> list[d
 
 
 def run_safety_benchmarks(counts: tuple[int, ...] = (1, 4, 16, 64)) -> list[dict]:
-    return [bench_safety(n) for n in counts]
+    """`bench_safety` for each boundary count, and the ball task with the hand's physical
+    barriers after the 4-boundary row."""
+    rows = [bench_safety(n) for n in counts]
+    at = counts.index(4) + 1 if 4 in counts else len(rows)
+    return [*rows[:at], bench_safety(4, hand=True), *rows[at:]]
 
 
 def format_python_methods(rows: list[dict]) -> str:
@@ -304,7 +368,7 @@ def format_safety(results: list[dict]) -> str:
         f"{r['boundaries']}: {r['python_over_c']:.1f}x"
         for r in results
         if r["python_over_c"] is not None
-    ]
+    ]  # "4 + hand": the ball task's 4 balls, the hand's spheres, the table and the workspace
     if ratios:
         lines.append(f"kernel: step median python / c  {', '.join(ratios)}")
     else:

@@ -22,6 +22,7 @@ rate_hz: 500
 duration_s: 6.0
 
 safety:
+  physical_barriers: false       # the paper's layer alone, as the paper's study (docs/studies.md)
   method: cbf
   framework: proxy
   proxy_mass: 1.0

@@ -13,6 +13,7 @@ rate_hz: 500
 duration_s: 10.0
 
 safety:
+  physical_barriers: false       # the paper's layer alone, as the paper's study (docs/studies.md)
   method: ia-acbf
   framework: proxy
   apf_gain: 3.0e-8               # the repulsion that lets APF through the paper's gap (docs/studies.md)

@@ -24,6 +24,7 @@ rate_hz: 500
 duration_s: 10.0
 
 safety:
+  physical_barriers: false       # the paper's layer alone, as the paper's study (docs/studies.md)
   method: ia-acbf
   framework: proxy
 

@@ -68,6 +68,7 @@ def franka_scene(
     method: str = "none",
     objects: tuple = (),
     duration: float | None = None,
+    physical_barriers: bool = True,
     **follower,
 ) -> dict:
     return {
@@ -75,7 +76,7 @@ def franka_scene(
         "name": "franka",
         "robot": "franka",
         "duration_s": duration if duration is not None else waypoints[-1][0] + 0.6,
-        "safety": {"method": method},
+        "safety": {"method": method, "physical_barriers": physical_barriers},
         "follower": {"host": host, **follower},
         "objects": list(objects),
         "leader": {"kind": "scripted", "waypoints": [{"t": t, "p": p} for t, p in waypoints]},
@@ -166,7 +167,12 @@ def test_holding_against_an_object_shrinks_its_boundary_and_the_arm_reaches_it(h
         "boundary_radius": 0.06,
     }
     path = [(0.0, [X, -0.15, Z]), (1.5, [X, 0.0, Z])]  # to the ball's centre, then held
-    result = run(franka_scene(host, path, method="ia-acbf", objects=(ball,), duration=6.0))
+    # the paper's layer: with the physical barriers the closed fingers, which lie along the
+    # path, stop at the ball's surface (tests/test_physical.py)
+    scene = franka_scene(
+        host, path, method="ia-acbf", objects=(ball,), duration=6.0, physical_barriers=False
+    )
+    result = run(scene)
     m = result.metrics
     assert m["max_delta_h_m"]["ball"] > 0.04
     assert m["tool_clearance_m"]["ball"] <= 0.0  # the tool point got inside the ball's radius

@@ -115,3 +115,23 @@ def test_the_palm_stays_clear_of_a_ball_held_at_the_tool_point():
     model = hand.load()
     palm = model.spheres(hand.MAX_OPENING)[: len(model.hand)]
     assert outside(palm, np.zeros((1, 3)))[0] >= 0.025 + 0.005
+
+
+def test_the_arm_reaches_its_whole_workspace():
+    """Every point of the Panda's default workspace box inside its reach sphere is reachable
+    with the gripper down, at yaw 0 and turned (sampled), so the follower can always be
+    where the physical barriers keep the proxy."""
+    from sandbox.follower.panda import reachable
+    from sandbox.follower.robots import PANDA_REACH, PANDA_WORKSPACE
+
+    rng = np.random.default_rng(5)
+    (low, high), (centre, radius) = PANDA_WORKSPACE, PANDA_REACH
+    points = []
+    while len(points) < 60:
+        p = rng.uniform(low, high)
+        if np.linalg.norm(p - centre) <= radius:
+            points.append(p)
+    corners = [np.clip(centre + radius * d / np.linalg.norm(d), low, high) for d in np.eye(3)]
+    for i, p in enumerate([*points, *corners]):
+        yaw = 0.0 if i % 2 == 0 else 1.5
+        assert reachable(p, yaw=yaw), (p, yaw)

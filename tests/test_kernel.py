@@ -5,8 +5,12 @@ it: both run side by side on the same inputs and must agree on every field of ev
 the bit: the benchmark traces with 1, 4 and 16 boundaries under every method, with the
 follower known on some ticks, boundaries that move, switch off and on, grow by a margin and
 change radius, and the configuration changed mid-run; and the braking fallback of an
-infeasible QP. Without the C kernel (not built, or SANDBOX_PURE_PYTHON set) the comparisons
-are skipped and the rest runs on the Python kernel.
+infeasible QP. With the physical barriers (physical.py) on: the Panda hand's spheres and
+random ones among moving sphere and box objects, the table, the workspace and the reach
+sphere, the yaw turning (and blocked) and the gripper opening, under every method, with
+pending() compared whenever a tick waits for the caller. Without the C kernel (not built,
+or SANDBOX_PURE_PYTHON set) the comparisons are skipped and the rest runs on the Python
+kernel.
 """
 
 from __future__ import annotations
@@ -26,11 +30,18 @@ from hypothesis import strategies as st
 from sandbox._extensions import PURE_PYTHON_ENV, pure_python
 from sandbox.bench import safety_trace
 from sandbox.errors import ConfigError
-from sandbox.safety import Boundary, SafetyConfig, SafetyLayer, StepResult
+from sandbox.safety import Boundary, SafetyConfig, SafetyLayer, StepResult, physical
 from sandbox.safety import kernel as kernels
 from sandbox.safety.config import field_names
 from sandbox.safety.intention import Events
-from sandbox.safety.kernel import CONFIG_FIELDS, KERNEL_AVAILABLE, RESULT_FIELDS, PyKernel
+from sandbox.safety.kernel import (
+    CONFIG_FIELDS,
+    KERNEL_AVAILABLE,
+    KERNEL_METHODS,
+    RESULT_FIELDS,
+    PyKernel,
+)
+from sandbox.safety.qp import QPFailure, SafetyQP
 
 ARRAY_FIELDS = (
     "u_nominal",
@@ -560,3 +571,473 @@ def test_intention_read_from_the_kernel_is_a_copy(kernel):
     assert delta_h > 0 and layer.radii[0] == pytest.approx(0.05 - delta_h, rel=1e-12, abs=1e-12)
     layer.intention.delta_h[0] = 0.0  # a copy: the layer is unchanged
     assert layer.intention.delta_h[0] == delta_h
+
+
+# -- the physical barriers (physical.py) ------------------------------------------------------
+
+_MARGIN, _ACTIVE, _BLOCKED = (
+    RESULT_FIELDS.index(name) for name in ("physical_margin", "physical_active", "yaw_blocked")
+)
+_SOLVE_PATH = RESULT_FIELDS.index("solve_path")
+
+
+def physical_kernel(kernel_type, method="ia-acbf", u_max=None, r0=(0.04, 0.05)):
+    """A kernel configured with SafetyConfig's defaults, the physical barriers on, and
+    `method` (`external` is a kernel method, not a SafetyConfig one)."""
+    config = SafetyConfig(method="cbf" if method == "external" else method, u_max=u_max)
+    assert config.physical_barriers
+    kernel = kernel_type(list(r0), 0.002)
+    kernel.configure(
+        **{**{name: getattr(config, name) for name in CONFIG_FIELDS}, "method": method}
+    )
+    return kernel
+
+
+def physical_pair(method="ia-acbf", u_max=None, r0=(0.04, 0.05)):
+    """PyKernel and the C kernel configured alike (`physical_kernel`)."""
+    return [physical_kernel(t, method, u_max, r0) for t in (PyKernel, kernels.CKernel)]
+
+
+class Caller:
+    """What `SafetyLayer.step` does with a pending tick, for two kernels at once: the
+    external method's input (u_no scaled by `gain`, or, on the ticks `fails` picks, a
+    failure: the brake with qp_ok False), else OSQP on the rows in force (the brake when it
+    fails). Both kernels must ask alike."""
+
+    def __init__(self, u_max, mass=1.0, dt=0.002, gain=1.2, fails=lambda tick: False):
+        self.u_max, self.mass, self.dt, self.gain, self.fails = u_max, mass, dt, gain, fails
+        self.asked = self.again = 0
+
+    def brake(self, kernel):
+        k = -self.mass / self.dt
+        u = [k * v for v in kernel.velocity]
+        if self.u_max is not None:
+            u = [min(max(x, -self.u_max), self.u_max) for x in u]
+        return tuple(u), "fallback", False
+
+    def answer(self, kernel, tick):
+        target, A, b = kernel.pending()
+        if kernel.awaiting_method:
+            if self.fails(tick):
+                return self.brake(kernel)
+            return tuple(self.gain * x for x in target), "method", True
+        if not (all(map(math.isfinite, target)) and all(map(math.isfinite, b))):
+            return self.brake(kernel)
+        try:
+            solution = SafetyQP(len(A), u_max=self.u_max).solve(target, A, b, force_osqp=True)
+        except QPFailure:
+            return self.brake(kernel)
+        return solution.u, solution.path, True
+
+    def tick(self, py, c, p_ref, tick):
+        """One tick of both kernels; their results (equal) and pending() agree to the bit."""
+        raws = [py.step(p_ref), c.step(p_ref)]
+        asked = 0
+        while raws[0] is None or raws[1] is None:
+            assert raws[0] is None and raws[1] is None, (tick, raws)
+            assert py.awaiting_method is c.awaiting_method
+            assert same_raw(py.pending(), c.pending()), (tick, py.pending(), c.pending())
+            u, path, qp_ok = self.answer(py, tick)
+            raws = [py.finish(*u, path, qp_ok), c.finish(*u, path, qp_ok)]
+            asked += 1
+        self.asked += asked > 0
+        self.again += asked > 1
+        assert raws[0] == raws[1], (tick, [(x, y) for x, y in zip(*raws, strict=True) if x != y])
+        assert same_raw(raws[0], raws[1]), (tick, raws)
+        return raws[0]
+
+
+class Hand:
+    """The gripper's yaw and opening as `SafetyLayer.step` hands them to the kernel: the yaw
+    turns towards a reference at a bounded rate and stops where the kernel blocked it."""
+
+    def __init__(self, yaw=0.0, opening=0.0):
+        self.before = self.yaw = self.after = yaw
+        self.opening, self.rate = opening, 0.0
+
+    def send(self, kernels_, yaw_reference, rate=0.0, max_turn=0.004):
+        self.rate = rate
+        self.opening = min(0.04, max(0.0, self.opening + 0.002 * rate))
+        self.after = self.yaw + max(-max_turn, min(max_turn, yaw_reference - self.yaw))
+        for kernel in kernels_:
+            kernel.set_hand(self.before, self.yaw, self.after, self.opening, self.rate)
+
+    def commit(self, raw):
+        self.before, self.yaw = self.yaw, self.yaw if raw[_BLOCKED] else self.after
+
+
+@pytest.fixture
+def physical_calls(monkeypatch):
+    """How often the Python kernel grew U (`physical.grow`) and bounded the reach sphere's
+    row (`physical.bound_reach`)."""
+    calls = {"grow": 0, "bound_reach": 0}
+    for name in calls:
+        original = getattr(physical, name)
+
+        def counted(*args, _original=original, _name=name):
+            calls[_name] += 1
+            return _original(*args)
+
+        monkeypatch.setattr(physical, name, counted)
+    return calls
+
+
+PANDA_OBJECTS = (  # a ball to grasp, a box beside it, a ball in the air, one disabled
+    ((0.0, 0.025, 0.0, 0.0), (0.5, 0.0, 0.025)),
+    ((1.0, 0.04, 0.03, 0.05), (0.5, 0.16, 0.05)),
+    ((0.0, 0.03, 0.0, 0.0), (0.5, -0.3, 0.15)),
+    ((1.0, 0.05, 0.05, 0.05), (0.45, 0.05, 0.2)),
+)
+
+
+@needs_kernel
+@pytest.mark.parametrize(
+    "method, u_max",
+    [("ia-acbf", None), ("cbf", 60.0), ("apf", None), ("none", None), ("external", None)],
+)
+def test_c_and_python_agree_with_the_panda_hand(method, u_max, physical_calls):
+    """The Panda's 113 spheres (the fingers moving with the opening) down onto a ball, closing
+    on it between the pads, away sideways while opening (the fingers leave it), turning
+    against a box (the yaw blocked), out of the workspace and the reach sphere, and then a
+    ball rolling at the resting proxy; a table, a disabled object, two boundaries."""
+    from sandbox.follower.hand import collision_model
+
+    model = collision_model()
+    assert model.spheres.shape == (113, 7)
+    py, c = physical_pair(method, u_max)
+    shapes, centers = zip(*PANDA_OBJECTS, strict=True)
+    at_rest = [(0.0, 0.0, 0.0)] * len(shapes)
+    for kernel in (py, c):
+        kernel.set_centers([(0.35, -0.15, 0.3), (0.65, 0.1, 0.35)], at_rest[:2], at_rest[:2])
+        kernel.set_collision(model.spheres, model.gap)
+        kernel.set_objects(shapes)
+        kernel.set_object_centers(centers, at_rest, at_rest)
+        kernel.set_object_enabled([True, True, True, False])
+        kernel.set_limits(
+            *physical.Limits(
+                0.0, [0.2, -0.3, -np.inf], [0.72, 0.3, 0.5], [0, 0, 0.33], 0.8
+            ).kernel_limits()
+        )
+        kernel.reset((0.5, 0.0, 0.25))
+    assert py.object_centers == c.object_centers == centers
+    caller, hand = Caller(u_max), Hand(opening=0.04)
+    seen = {"blocked": 0, "active": 0, "between": 0, "paths": set()}
+    for k in range(900):
+        rate, yaw_reference = 0.0, 0.0
+        if k < 200:  # down onto the ball, open
+            p_ref = (0.5, 0.0, 0.25 - 0.225 * min(1.0, k / 150))
+        elif k < 320:  # closing on it: between the pads, no barrier to the fingers
+            p_ref, rate = (0.5, 0.0, 0.025), -0.15
+        elif k < 480:  # off sideways, opening: the fingers leave the ball
+            p_ref, rate = (0.5, -0.08 * min(1.0, (k - 320) / 80), 0.06), 0.1
+        elif k < 650:  # up towards the box, turning
+            p_ref, yaw_reference = (0.5, 0.09, 0.11), 1.2
+        elif k < 780:  # out of the workspace and the reach
+            p_ref, yaw_reference = (0.85, 0.0, 0.1 - 0.1 * math.sin(0.002 * k)), 0.3
+        else:  # the ball in the air rolls at the resting proxy, the first one moves
+            p_ref, yaw_reference = (0.55, -0.2, 0.15), 0.3
+        if k == 780:
+            for kernel in (py, c):
+                kernel.set_object_centers(
+                    [(0.75, -0.2, 0.15), *centers[1:]],
+                    [(-0.4, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.05, 0.0), (0.0, 0.0, 0.0)],
+                    [(0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.2), (0.0, 0.0, 0.0)],
+                )
+        hand.send((py, c), yaw_reference, rate)
+        raw = caller.tick(py, c, p_ref, k)
+        hand.commit(raw)
+        seen["blocked"] += raw[_BLOCKED]
+        seen["active"] += raw[_ACTIVE]
+        seen["between"] += any(py._scene.between)
+        seen["paths"].add(raw[_SOLVE_PATH])
+    assert py.position == c.position and py.velocity == c.velocity
+    # every part of the physical barriers acted
+    assert seen["blocked"] and seen["active"] > 100 and seen["between"] > 100
+    assert physical_calls["grow"] > 10
+    if u_max is None:
+        assert physical_calls["bound_reach"] > 10
+    else:  # OSQP, and ticks where its answer needed more rows and OSQP again
+        assert "osqp" in seen["paths"] and caller.again > 0
+    if method == "external":
+        assert caller.asked == 900 and "method" in seen["paths"]
+
+
+@needs_kernel
+@settings(max_examples=25, deadline=None)
+@given(
+    fixed=st.lists(
+        st.tuples(*[st.floats(-0.04, 0.04)] * 3, st.floats(0.0, 0.02)), min_size=1, max_size=5
+    ),
+    fingers=st.lists(
+        st.tuples(
+            st.floats(-0.01, 0.01),
+            st.floats(0.0, 0.01),
+            st.floats(-0.03, 0.02),
+            st.floats(0.003, 0.01),
+        ),
+        max_size=3,
+    ),
+    objects=st.lists(
+        st.tuples(
+            st.sampled_from([0.0, 1.0]),
+            st.tuples(*[st.floats(0.01, 0.05)] * 3),
+            st.tuples(st.floats(-0.12, 0.12), st.floats(-0.12, 0.12), st.floats(-0.05, 0.15)),
+            st.tuples(*[st.floats(-0.3, 0.3)] * 3),
+            st.booleans(),
+        ),
+        min_size=1,
+        max_size=4,
+    ),
+    method=st.sampled_from(KERNEL_METHODS),
+    u_max=st.sampled_from([None, 40.0]),
+    turn=st.floats(-1.5, 1.5),
+)
+def test_c_and_python_agree_with_random_physical_barriers(
+    fixed, fingers, objects, method, u_max, turn
+):
+    """Random spheres (fixed and fingers' pairs), sphere and box objects moving at random
+    (with an acceleration on every other tick), some disabled, the table, the workspace and
+    the reach sphere, the yaw turning and the gripper opening and closing, under every
+    method: the same result on every tick, and the same pending() whenever one is asked."""
+    spheres = [(0.04, 0.0, 0.02, 0.01, 0.0, 0.0, 0.0)]  # off the axis: the turn moves it
+    spheres += [(x, y, z, r, 0.0, 0.0, 0.0) for x, y, z, r in fixed]
+    for x, y, z, r in fingers:  # a pair, moving apart as the gripper opens
+        spheres += [(x, y, z, r, 0.0, 1.0, 0.0), (x, -y, z, r, 0.0, -1.0, 0.0)]
+    center = np.array([0.45, 0.0, 0.1])
+    start = np.array([o[2] for o in objects]) + center
+    velocities = [o[3] for o in objects]
+    py, c = physical_pair(method, u_max)
+    for kernel in (py, c):
+        kernel.set_centers([(0.3, 0.2, 0.3), (0.6, -0.2, 0.2)], [(0.0,) * 3] * 2, [(0.0,) * 3] * 2)
+        kernel.set_collision(spheres, (0.02, -0.03, 0.03))
+        kernel.set_objects([(o[0], *o[1]) for o in objects])
+        kernel.set_object_enabled([o[4] for o in objects])
+        kernel.set_limits(0.0, (0.3, -0.16, -math.inf), (0.62, 0.16, 0.35), (0.0, 0.0, 0.3), 0.6)
+        kernel.reset(tuple(center + [0.0, 0.0, 0.1]))
+    caller = Caller(u_max, fails=lambda k: k % 53 == 17)
+    hand = Hand(opening=0.02)
+    for k in range(300):
+        t = 0.002 * k
+        accelerations = [(0.0, 0.0, -1.0 if k % 2 else 0.0)] * len(objects)
+        for kernel in (py, c):
+            kernel.set_object_centers(
+                [tuple(s + t * np.array(v)) for s, v in zip(start, velocities, strict=True)],
+                velocities,
+                accelerations,
+            )
+        hand.send((py, c), turn, 0.05 * math.sin(7.0 * t))
+        p_ref = center + [
+            0.15 * math.sin(5.0 * t),
+            0.12 * math.sin(3.0 * t),
+            0.1 * math.cos(4.0 * t),
+        ]
+        raw = caller.tick(py, c, p_ref, k)
+        hand.commit(raw)
+        if raw[_BLOCKED]:
+            event("yaw blocked")
+        if raw[_ACTIVE]:
+            event("a physical row active")
+    if caller.again:
+        event("pending twice in a tick")
+    assert py.object_centers == c.object_centers
+    assert py.position == c.position and py.velocity == c.velocity
+
+
+@needs_kernel
+def test_finish_may_ask_for_the_callers_solver_again(physical_calls):
+    """A ball rushing at the resting proxy: its row pushes the input out of the box, OSQP's
+    answer (in the box) is longer than the U the rows were chosen for, U grows and the
+    projection needs OSQP again: `finish` returns None in both."""
+    direction = np.array([1.0, 0.2, 0.0]) / math.hypot(1.0, 0.2)
+    p0 = np.array([0.5, 0.0, 0.2])
+    py, c = physical_pair("cbf", 20.0, r0=(0.04,))
+    finished_twice = 0
+    for speed in np.linspace(0.6, 0.85, 26):
+        for kernel in (py, c):
+            kernel.set_centers([(1.0, 1.0, 1.0)], [(0.0,) * 3], [(0.0,) * 3])
+            kernel.set_collision([(0.0,) * 7], (0.0, 0.0, 0.0))
+            kernel.set_objects([(0.0, 0.03, 0.0, 0.0), (0.0, 0.03, 0.0, 0.0)])
+            kernel.set_object_centers(
+                [tuple(p0 + 0.05 * direction), tuple(p0 - [0.0, 0.06, 0.0])],
+                [tuple(-speed * direction), (0.0, 0.0, 0.0)],
+                [(0.0, 0.0, 0.0)] * 2,
+            )
+            kernel.reset(tuple(p0))
+        caller = Caller(20.0)
+        raw = caller.tick(py, c, tuple(p0), 0)
+        finished_twice += caller.again
+        assert raw[_MARGIN] < math.inf
+    assert finished_twice > 3
+
+
+PHYSICAL_MISUSE = [  # (method, arguments, exception): 2 objects set up
+    ("set_collision", ([(0.0,) * 6], (0.0, 0.0, 0.0)), ValueError),  # 6 numbers
+    ("set_collision", ([(0.0,) * 7, (0.0,) * 8], (0.0, 0.0, 0.0)), ValueError),
+    ("set_collision", ([(0.01,) * 7], (0.0, 0.0)), ValueError),  # a gap of 2
+    ("set_collision", (5, (0.0, 0.0, 0.0)), TypeError),
+    ("set_collision", ([5], (0.0, 0.0, 0.0)), TypeError),
+    ("set_collision", ([[0.01] * 6 + ["x"]], (0.0, 0.0, 0.0)), TypeError),
+    ("set_collision", ([(0.01,) * 7], None), TypeError),
+    ("set_collision", ([(0.01,) * 7],), TypeError),  # one argument
+    ("set_objects", ([(2.0, 0.1, 0.0, 0.0)],), ValueError),  # an unknown kind
+    ("set_objects", ([(0.0, 0.1, 0.0, 0.0), (0.5, 0.1, 0.0, 0.0)],), ValueError),
+    ("set_objects", ([(0.0, 0.1, 0.0)],), ValueError),
+    ("set_objects", (None,), TypeError),
+    ("set_objects", ([(0.0, "r", 0.0, 0.0)],), TypeError),
+    ("set_object_centers", ([(0.1, 0.0, 0.0)], [(0.0,) * 3] * 2, [(0.0,) * 3] * 2), ValueError),
+    ("set_object_centers", ([(0.1,) * 3] * 2, [(0.0, 0.0)] * 2, [(0.0,) * 3] * 2), ValueError),
+    ("set_object_centers", ([(0.1,) * 3] * 2, [(0.0,) * 3] * 2, None), TypeError),
+    ("set_object_centers", ([(0.1, "x", 0.0)] * 2, [(0.0,) * 3] * 2, [(0.0,) * 3] * 2), TypeError),
+    ("set_object_enabled", ([True],), ValueError),
+    ("set_object_enabled", ([True, False, True],), ValueError),
+    ("set_object_enabled", (3,), TypeError),
+    ("set_limits", (0.3, (0.0, 0.0), (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), 1.0), ValueError),
+    ("set_limits", ("x", (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), 1.0), TypeError),
+    ("set_limits", (0.3, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), None), TypeError),
+    ("set_limits", (0.3, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 7, 1.0), TypeError),
+    ("set_hand", (0.5, 0.5, 0.6, 0.02, "fast"), TypeError),
+    ("set_hand", (0.5, 0.5, 0.6, 0.02), TypeError),  # 4 arguments
+]
+
+
+def physical_scene(kernel):
+    """A point robot with a finger pair near two objects, a table and a workspace."""
+    kernel.set_centers([(1.0, 1.0, 1.0), (0.9, 1.0, 1.0)], [(0.0,) * 3] * 2, [(0.0,) * 3] * 2)
+    kernel.set_collision(
+        [(0.0, 0.0, 0.02, 0.01, 0.0, 0.0, 0.0), (0.0, 0.01, 0.0, 0.005, 0.0, 1.0, 0.0)],
+        (0.02, -0.02, 0.02),
+    )
+    kernel.set_objects([(0.0, 0.03, 0.0, 0.0), (1.0, 0.02, 0.03, 0.04)])
+    kernel.set_object_centers(
+        [(0.45, 0.0, 0.1), (0.4, 0.05, 0.1)], [(0.0, 0.1, 0.0)] * 2, [(0.0,) * 3] * 2
+    )
+    kernel.set_limits(0.0, (0.2, -0.3, -math.inf), (0.7, 0.3, 0.5), (0.0, 0.0, 0.3), 0.7)
+    kernel.set_hand(0.1, 0.1, 0.12, 0.01, 0.02)
+    kernel.reset((0.45, 0.0, 0.15))
+
+
+@pytest.mark.parametrize("kernel_type", KERNEL_TYPES)
+def test_physical_setters_misuse_raises_and_leaves_the_state_alone(kernel_type):
+    """Every bad call raises, changes nothing (a tick after them is a tick without them),
+    and leaves a pending tick pending; every good call drops it."""
+    kernel, reference = (physical_kernel(kernel_type, "cbf") for _ in range(2))
+    for k in (kernel, reference):
+        physical_scene(k)
+    objects = kernel.object_centers
+    for name, args, error in PHYSICAL_MISUSE:
+        with pytest.raises(error):
+            getattr(kernel, name)(*args)
+    assert kernel.object_centers == objects
+    for k in range(40):
+        p_ref = (0.45, 0.01 * k, 0.12 - 0.004 * k)
+        raws = [kernel.step(p_ref), reference.step(p_ref)]
+        assert raws[0] == raws[1], (k, raws)
+        if raws[0] is None:
+            assert kernel.pending() == reference.pending()
+            for k_ in (kernel, reference):
+                k_.finish(0.0, 0.0, 0.0, "fallback", False)
+    external = physical_kernel(kernel_type, "external")
+    physical_scene(external)
+    good = [
+        ("set_collision", ([(0.0,) * 7], (0.0, 0.0, 0.0))),
+        ("set_objects", ([(1.0, 0.1, 0.1, 0.1)] * 2,)),
+        ("set_object_centers", ([(0.1,) * 3] * 2, [(0.0,) * 3] * 2, [(0.0,) * 3] * 2)),
+        ("set_object_enabled", ([True, 0],)),
+        ("set_limits", (-math.inf, (-math.inf,) * 3, (math.inf,) * 3, (0.0,) * 3, math.inf)),
+        ("set_hand", (0.0, 0.0, 0.0, 0.0, 0.0)),
+    ]
+    for (name, args), bad in zip(good, (0, 8, 13, 17, 20, 24), strict=True):
+        assert external.step((0.45, 0.0, 0.15)) is None and external.awaiting_method
+        bad_name, bad_args, error = PHYSICAL_MISUSE[bad]
+        assert bad_name == name
+        with pytest.raises(error):
+            getattr(external, name)(*bad_args)
+        assert external.awaiting_method  # still pending
+        getattr(external, name)(*args)
+        assert not external.awaiting_method
+        with pytest.raises(RuntimeError, match="no tick is waiting"):
+            external.pending()
+    assert external.object_centers == ((0.1, 0.1, 0.1),) * 2
+
+
+@needs_kernel
+def test_physical_setters_misuse_raises_alike_in_both():
+    py, c = physical_pair("cbf")
+    for kernel in (py, c):
+        physical_scene(kernel)
+    for name, args, _error in PHYSICAL_MISUSE:
+        errors = []
+        for kernel in (py, c):
+            try:
+                getattr(kernel, name)(*args)
+            except (TypeError, ValueError) as e:
+                errors.append(e)
+        assert len(errors) == 2 and type(errors[0]) is type(errors[1]), (name, args, errors)
+        # the messages too, but a 3-vector's length (the C reader adds what it got)
+        if isinstance(errors[0], ValueError) and not str(errors[0]).endswith("have 3 numbers"):
+            assert str(errors[0]) == str(errors[1]), (name, args)
+    assert py.object_centers == c.object_centers
+    assert same_raw(py.step((0.45, 0.0, 0.1)), c.step((0.45, 0.0, 0.1)))
+
+
+@pytest.mark.parametrize("kernel_type", KERNEL_TYPES)
+def test_a_turn_stopped_stays_stopped_when_the_callers_solver_fails(kernel_type):
+    """The yaw's turn blocked by `physical.tick` on a tick the caller's OSQP then fails:
+    the result says so (the scene's next yaw was set to the current one all the same)."""
+    kernel = physical_kernel(kernel_type, "cbf", u_max=0.5, r0=(0.04,))
+    kernel.set_centers([(1.0, 1.0, 1.0)], [(0.0,) * 3], [(0.0,) * 3])
+    kernel.set_collision([(0.04, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0)], (0.0, 0.0, 0.0))
+    kernel.set_objects([(0.0, 0.02, 0.0, 0.0)])  # 5 mm from the sphere, on the turn's side
+    kernel.set_object_centers([(0.54, 0.04, 0.2)], [(0.0,) * 3], [(0.0,) * 3])
+    kernel.reset((0.5, 0.0, 0.2))
+    kernel.set_hand(0.0, 0.0, 0.01, 0.0, 0.0)
+    assert kernel.step((0.6, 0.0, 0.2)) is None  # u_no leaves the box: OSQP's
+    raw = kernel.finish(0.0, 0.0, 0.0, "fallback", False)
+    assert raw[_BLOCKED] is True and raw[RESULT_FIELDS.index("qp_ok")] is False
+    assert kernel.step((0.6, 0.0, 0.2)) is None  # the hand as it was: no turn left to stop
+    assert kernel.finish(0.0, 0.0, 0.0, "fallback", False)[_BLOCKED] is False
+
+
+@pytest.mark.parametrize("method", ["apf", "none", "external"])
+def test_a_non_finite_input_ends_the_tick_in_both(method):
+    """No bound U holds a NaN input: the tick ends with it (U does not grow for ever), in
+    both kernels alike."""
+    results = []
+    for kernel_type in KERNEL_TYPES:
+        kernel = physical_kernel(kernel_type, method)
+        physical_scene(kernel)
+        raw = kernel.step((math.nan, 0.0, 0.2))
+        if raw is None:
+            assert kernel.awaiting_method
+            raw = kernel.finish(math.nan, 0.0, 0.0, "method", True)
+        assert math.isnan(raw[RESULT_FIELDS.index("u_safe")][0])
+        results.append(raw)
+    assert all(same_raw(results[0], raw) for raw in results)
+
+
+@needs_kernel
+@pytest.mark.parametrize(
+    "spheres",
+    [
+        [(0.0,) * 7],  # a point: its lowest point is exactly 0
+        [(0.0, 0.0, -0.0, 0.0, 0.0, 0.0, -0.0), (0.01, 0.0, 0.02, 0.01, 0.0, 0.0, 0.0)],
+        [(0.0, 0.0, 0.01, 0.01, 0.0, 0.0, 1.0), (0.0, 0.0, 0.03, 0.01, 0.0, 0.0, 0.0)],
+        [(0.02, 0.0, -0.01, 0.005, 0.0, 0.0, -1.0), (0.0, 0.01, 0.0, 0.004, 0.0, 1.0, 0.0)],
+    ],
+)
+def test_the_table_finds_the_lowest_sphere_alike(spheres):
+    """The table's row from the lowest sphere while the gripper opens and closes (spheres
+    that rise or sink with it, and a lowest point of exactly +-0)."""
+    py, c = physical_pair("cbf")
+    for kernel in (py, c):
+        kernel.set_collision(spheres, (0.0, 0.0, 0.0))
+        kernel.set_limits(0.0, (-math.inf,) * 3, (math.inf,) * 3, (0.0,) * 3, math.inf)
+        kernel.reset((0.4, 0.0, 0.02))
+    caller, hand = Caller(None), Hand(opening=0.0)
+    in_force = 0
+    for k in range(200):
+        hand.send((py, c), 0.0, 0.3 * math.cos(0.05 * k))
+        raw = caller.tick(py, c, (0.4, 0.0, 0.02 - 0.03 * math.sin(0.03 * k)), k)
+        hand.commit(raw)
+        in_force += raw[_MARGIN] < math.inf
+    assert in_force > 10

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 from test_cli import sandbox, write
 
@@ -65,18 +67,34 @@ def test_scene_gripper_yaw_turns_the_robots_hand():
     assert run_scene(scene).metrics["max_path_error_m"] < 0.005
 
 
-def test_unreachable_waypoints_are_refused_by_check_and_run(tmp_path):
-    text = (
-        "version: 1\nname: far\nrobot: panda\nleader:\n  waypoints:\n"
-        "    - {t: 0.0, p: [0.45, 0.0, 0.25]}\n    - {t: 1.0, p: [1.5, 0.0, 0.2]}\n"
-    )
-    path = write(tmp_path, text)
+FAR = (
+    "version: 1\nname: far\nrobot: panda\nduration_s: 2.0\nleader:\n  waypoints:\n"
+    "    - {t: 0.0, p: [0.45, 0.0, 0.25]}\n    - {t: 1.0, p: [1.5, 0.0, 0.2]}\n"
+)
+
+
+def test_unreachable_waypoints_are_refused_by_check_and_run_without_physical_barriers(tmp_path):
+    path = write(tmp_path, FAR + "safety: {physical_barriers: false}\n")
     message = (
         f"error: {path}: leader.waypoints[1].p: [1.5, 0, 0.2] is out of the Panda's reach "
         "with the gripper pointing down; reachable points lie within about 0.85 m of the "
-        "shoulder (0, 0, 0.333) and 0.15 m or more from the base axis, above the ground\n"
+        "shoulder (0, 0, 0.333) and 0.15 m or more from the base axis, above the ground "
+        "(with safety.physical_barriers: true the proxy stays in the workspace instead)\n"
     )
     for command in ("check", "run"):
         result = sandbox(command, str(path))
         assert result.returncode == 2
         assert result.stderr == message
+
+
+def test_with_physical_barriers_a_reference_out_of_reach_holds_the_proxy_in_the_workspace(
+    tmp_path,
+):
+    path = write(tmp_path, FAR)
+    assert sandbox("check", str(path)).returncode == 0
+    out = tmp_path / "out"
+    assert sandbox("run", str(path), "--out", str(out)).returncode == 0
+    trace = np.load(out / "trace.npz")
+    assert trace["p_proxy"][:, 0].max() <= 0.7 + 1e-3  # the workspace box's face
+    assert trace["p_follower"][:, 0].max() <= 0.7 + 0.01  # and the arm followed it there
+    assert json.loads((out / "metrics.json").read_text())["physical_violations"] == 0

@@ -234,26 +234,28 @@ def test_a_hand_pushed_into_the_ground_is_a_table_contact():
     from sandbox.run.runner import run_scene
     from sandbox.scene import scene_from_dict
 
-    scene = scene_from_dict(
-        {
-            "version": 1,
-            "name": "press",
-            "robot": "panda",
-            "duration_s": 2.0,
-            "safety": {"method": "none"},
-            "leader": {
-                "kind": "scripted",
-                "waypoints": [
-                    {"t": 0.0, "p": [0.45, 0.0, 0.1]},
-                    {"t": 1.0, "p": [0.45, 0.0, 0.001]},
-                ],
-            },
+    press = {
+        "version": 1,
+        "name": "press",
+        "robot": "panda",
+        "duration_s": 2.0,
+        "safety": {"method": "none", "physical_barriers": False},
+        "leader": {
+            "kind": "scripted",
+            "waypoints": [
+                {"t": 0.0, "p": [0.45, 0.0, 0.1]},
+                {"t": 1.0, "p": [0.45, 0.0, 0.001]},
+            ],
         },
-        "inline",
-    )
-    metrics = run_scene(scene).metrics
+    }
+    metrics = run_scene(scene_from_dict(press, "inline")).metrics
     assert metrics["table_contacts"] >= 1
     assert metrics["min_table_clearance_m"] < 1e-3  # touching (the ground does not give)
+    # the physical barriers hold the hand above the table: the lowest sphere its clearance
+    held = scene_from_dict({**press, "safety": {"method": "none"}}, "inline")
+    metrics = run_scene(held).metrics
+    assert metrics["table_contacts"] == 0
+    assert metrics["min_table_clearance_m"] >= 0.002
     point = scene_from_dict({**scene_dict_point3d()}, "inline")
     assert run_scene(point).metrics["table_contacts"] is None  # a point robot has no links
 

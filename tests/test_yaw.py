@@ -20,30 +20,46 @@ from sandbox.run.recording.recorder import read_recording
 from sandbox.run.recording.replay import ReplayLeader
 from sandbox.run.runner import run_scene
 from sandbox.safety import SafetyConfig, SafetyLayer
+from sandbox.safety.yaw import MAX_RATE
 from sandbox.scene import scene_from_dict
 
 DATA = Path(__file__).parent / "data"
 
 
+def turn(layer: SafetyLayer, yaw: float | None) -> float:
+    """One tick with the position held, towards the yaw reference; the yaw after it."""
+    layer.step([0.0, 0.0, 0.0], None, yaw)
+    return layer.yaw
+
+
 def test_the_yaw_has_the_dynamics_of_the_position():
-    """A step of the yaw reference is followed as a step of x is by a free proxy."""
-    config = SafetyConfig(method="none")
+    """A step of the yaw reference is followed as a step of x is by a free proxy (one whose
+    rate stays below the yaw's limit)."""
+    config = SafetyConfig(method="none", reference_acceleration=False)
     layer = SafetyLayer(config, [], [0.0, 0.0, 0.0], initial_yaw=0.0)
     free = SafetyLayer(config, [], [0.0, 0.0, 0.0])
     for _ in range(600):
-        yaw = layer.turn(0.5)
-        x = free.step([0.5, 0.0, 0.0]).position[0]
+        yaw = turn(layer, 0.3)
+        x = free.step([0.3, 0.0, 0.0]).position[0]
         assert yaw == pytest.approx(x, abs=1e-9)
-    assert layer.yaw == pytest.approx(0.5, abs=1e-4)
+    assert layer.yaw == pytest.approx(0.3, abs=1e-4)
+
+
+def test_a_jump_of_the_yaw_reference_turns_no_faster_than_the_arm_can():
+    layer = SafetyLayer(SafetyConfig(method="none"), [], [0.0, 0.0, 0.0], initial_yaw=0.0)
+    yaws = [turn(layer, 2.0) for _ in range(1500)]
+    rates = np.diff([0.0, *yaws]) / layer.dt
+    assert rates.max() == pytest.approx(MAX_RATE, abs=1e-9)  # it does reach the limit
+    assert yaws[-1] == pytest.approx(2.0, abs=1e-4)
 
 
 def test_a_yaw_at_rest_stays_put_and_none_holds_the_reference():
     layer = SafetyLayer(SafetyConfig(), [], [0.0, 0.0, 0.0], initial_yaw=0.3)
-    assert [layer.turn(None) for _ in range(5)] == [0.3] * 5
+    assert [turn(layer, None) for _ in range(5)] == [0.3] * 5
     for _ in range(3000):
-        layer.turn(-0.2)
-    assert layer.yaw == -0.2 and layer.turn(None) == -0.2  # settled exactly, then held
-    assert layer.turn(math.nan) == -0.2  # a non-finite reference is not taken
+        turn(layer, -0.2)
+    assert layer.yaw == -0.2 and turn(layer, None) == -0.2  # settled exactly, then held
+    assert turn(layer, math.nan) == -0.2  # a non-finite reference is not taken
 
 
 @settings(max_examples=200)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sandbox.safety.physical import CollisionModel
 from sandbox.sim.world import ROBOT_COLLISION_MARGIN
 
 HAND_SPHERES = Path(__file__).parent / "panda_hand_spheres.json"
@@ -69,6 +70,40 @@ class SphereModel:
         hand = self.hand.copy()
         hand[:, :3] -= TOOL_IN_HAND
         return np.concatenate([hand, left, right])
+
+
+#: [m] how far from the fingers' plane (the hand's x) a ball's centre may lie and still
+#: count as between the pads (`CollisionModel.gap`)
+GAP_HALF_WIDTH = 0.02
+#: The tool frame in the yaw-0 frame (`downward_orientation` at yaw 0: Rx(pi)).
+TOOL_AXES = np.diag([1.0, -1.0, -1.0])
+
+
+def collision_model(path: Path = HAND_SPHERES) -> CollisionModel:
+    """The shipped fit as the physical barriers take it (`safety.physical.CollisionModel`):
+    every sphere in the yaw-0 frame (the tool frame pointing down), the fingers' moving
+    along their opening, and the gap between the pads."""
+    model = load(path)
+    hand = model.hand.copy()
+    hand[:, :3] -= TOOL_IN_HAND
+    left = model.finger.copy()
+    left[:, :3] += FINGER_IN_HAND - TOOL_IN_HAND
+    right = model.finger.copy()
+    right[:, :2] *= -1.0  # half a turn about z
+    right[:, :3] += FINGER_IN_HAND - TOOL_IN_HAND
+    rows = []
+    for spheres, direction in ((hand, 0.0), (left, 1.0), (right, -1.0)):
+        centres = spheres[:, :3] @ TOOL_AXES.T
+        moves = np.tile(TOOL_AXES @ np.array([0.0, direction, 0.0]), (len(spheres), 1))
+        rows.append(np.column_stack([centres, spheres[:, 3], moves]))
+    spheres = np.concatenate(rows)
+    fingers = spheres[len(hand) :]
+    gap = (
+        GAP_HALF_WIDTH,
+        float(np.min(fingers[:, 2] - fingers[:, 3])),
+        float(np.max(fingers[:, 2] + fingers[:, 3])),
+    )
+    return CollisionModel(spheres, gap, MAX_OPENING)
 
 
 def load(path: Path = HAND_SPHERES) -> SphereModel:

@@ -413,6 +413,12 @@ class PandaFollower:
         """Tool-point position p_f, (3,) [m]."""
         return np.array(self._state()[2][0])
 
+    def opening(self) -> tuple[float, float]:
+        """The gripper's opening, each finger's [m] (0 closed, 0.04 open), and its rate
+        [m/s]: the two fingers' mean."""
+        q, qd = self._state()[1]
+        return 0.5 * (q[7] + q[8]), 0.5 * (qd[7] + qd[8])
+
     def tool_velocity(self) -> np.ndarray:
         """Tool-point linear velocity, (3,) [m/s]."""
         return np.array(self._state()[2][1])

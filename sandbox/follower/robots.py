@@ -9,6 +9,7 @@ and franky are imported by the builders, so a point robot's run never loads PyBu
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -18,6 +19,8 @@ import numpy as np
 
 from sandbox.errors import SandboxError, SceneError
 from sandbox.follower.base import Follower
+from sandbox.safety.config import workspace_box
+from sandbox.safety.physical import CollisionModel, Limits
 from sandbox.scene.keys import Flag, Number, Section, Text, Vector, key
 from sandbox.scene.model import FollowerSpec, Scene, frozen, non_negative, positive
 
@@ -159,6 +162,10 @@ class Robot:
         simulated: It lives in the simulated world with the objects' bodies (which the
             loop can move).
         yaw: yaw(scene) -> the gripper's yaw about world z at the start [rad].
+        collision: collision() -> its collision spheres for the physical barriers; None: a
+            point.
+        limits: limits(scene) -> its table and workspace (`safety.workspace` overrides the
+            workspace box).
     """
 
     name: str
@@ -172,6 +179,8 @@ class Robot:
     urdf: Callable[[], str] | None = None
     simulated: bool = False
     yaw: Callable[[Scene], float] = lambda scene: 0.0
+    collision: Callable[[], CollisionModel] | None = None
+    limits: Callable[[Scene], Limits] = lambda scene: _workspace(scene, Limits())
 
     @property
     def planar(self) -> bool:
@@ -182,12 +191,45 @@ class Robot:
 # --- the Panda -------------------------------------------------------------------------------
 
 
+def _workspace(scene: Scene, limits: Limits) -> Limits:
+    """`limits` with the scene's `safety.workspace` box, if it gives one."""
+    if scene.safety.workspace is None:
+        return limits
+    low, high = workspace_box(scene.safety.workspace)
+    return dataclasses.replace(limits, low=np.array(low), high=np.array(high))
+
+
+#: The Panda's workspace for the tool point with the gripper down (`safety.workspace`'s
+#: default): a box the arm reaches everywhere within the reach sphere (tests/test_hand.py),
+#: and that sphere, fitted to the reach measured from the shoulder (0.85 m at 8 cm above
+#: the ground, 0.78 m at the shoulder's height, 0.70 m 21 cm above it).
+PANDA_WORKSPACE = (np.array([0.3, -0.5, 0.0]), np.array([0.7, 0.5, 0.6]))
+PANDA_REACH = (np.array([0.0, 0.0, 0.11]), 0.79)
+
+
+def _panda_limits(scene: Scene) -> Limits:
+    low, high = PANDA_WORKSPACE
+    centre, radius = PANDA_REACH
+    return _workspace(
+        scene, Limits(table=0.0, low=low, high=high, reach_center=centre, reach_radius=radius)
+    )
+
+
+def _panda_collision() -> CollisionModel:
+    from sandbox.follower.hand import collision_model
+
+    return collision_model()
+
+
 def check_reach(scene: Scene) -> None:
-    """Refuse a Panda scene whose scripted path leaves the arm's reach (gripper down).
+    """Refuse a Panda scene whose scripted path leaves the arm's reach (gripper down), when
+    the physical barriers are off (on, they keep the proxy within the workspace).
 
     Raises:
         SceneError: Naming the first waypoint out of reach.
     """
+    if scene.safety.physical_barriers:
+        return
     from sandbox.follower.panda import reachable
     from sandbox.registry import LEADERS
 
@@ -206,7 +248,8 @@ def check_reach(scene: Scene) -> None:
                 "leader.moves" if planned else f"leader.waypoints[{i}].p",
                 f"{where}[{shown}] is out of the Panda's reach with the gripper pointing down; "
                 "reachable points lie within about 0.85 m of the shoulder (0, 0, 0.333) and "
-                "0.15 m or more from the base axis, above the ground",
+                "0.15 m or more from the base axis, above the ground (with "
+                "safety.physical_barriers: true the proxy stays in the workspace instead)",
             )
 
 
@@ -267,6 +310,14 @@ def check_workspace(scene: Scene) -> None:
             f"{spec.workspace_high.tolist()} must exceed workspace_low "
             f"{spec.workspace_low.tolist()} on every axis",
         )
+
+
+def _franka_limits(scene: Scene) -> Limits:
+    """The table at the base's height and the follower's workspace box."""
+    spec = scene.follower
+    assert isinstance(spec, FrankaFollowerSpec)
+    limits = Limits(table=0.0, low=spec.workspace_low, high=spec.workspace_high)
+    return _workspace(scene, limits)
 
 
 def _franka(scene: Scene) -> tuple[Follower, World | None]:
@@ -336,6 +387,8 @@ BUILTIN: tuple[Robot, ...] = (
         urdf=_panda_urdf,
         simulated=True,
         yaw=_panda_yaw,
+        collision=_panda_collision,
+        limits=_panda_limits,
     ),
     Robot("point2d", Point2DFollowerSpec, _point),
     Robot("point3d", Point3DFollowerSpec, _point),
@@ -349,5 +402,7 @@ BUILTIN: tuple[Robot, ...] = (
         report=_arm_report,
         failure=_arm_failure,
         urdf=_panda_urdf,  # a Franka is drawn with the Panda's meshes
+        collision=_panda_collision,
+        limits=_franka_limits,
     ),
 )

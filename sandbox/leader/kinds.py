@@ -199,6 +199,23 @@ def planned_path(scene: Scene) -> ScriptedPath:
     Raises:
         SceneError: A move names no movable sphere of the scene.
     """
+    script = _plan(scene)
+    times = np.array([w["t"] for w in script.waypoints])
+    points = np.array([w["p"] for w in script.waypoints])
+    return times, points, [(g["t"], g["action"] == "close") for g in script.gripper]
+
+
+def planned_yaws(scene: Scene) -> np.ndarray:
+    """(k,) the pick-and-place operator's gripper yaw at its waypoints [rad] (a waypoint
+    without one keeping the previous one's)."""
+    yaws, yaw = [], 0.0
+    for w in _plan(scene).waypoints:
+        yaw = math.radians(w["yaw_deg"]) if "yaw_deg" in w else yaw
+        yaws.append(yaw)
+    return np.array(yaws)
+
+
+def _plan(scene: Scene):  # -> planner.Plan
     from sandbox.leader.planner import START, Ball, plan
 
     spec = scene.leader
@@ -214,17 +231,15 @@ def planned_path(scene: Scene) -> ScriptedPath:
                     f"{name!r} is not a movable sphere of the scene; movable "
                     f"spheres: {', '.join(balls) or 'none'}",
                 )
-    script = plan(
+    return plan(
         [
             Ball(o.name, float(o.position[0]), float(o.position[1]), float(o.radius or 0.0))
             for o in balls.values()
         ],
         [(m.ball, m.over) for m in spec.moves],
         start=spec.points[0] if len(spec.points) else START,
+        yaw=ROBOTS[scene.robot].yaw(scene),
     )
-    times = np.array([w["t"] for w in script.waypoints])
-    points = np.array([w["p"] for w in script.waypoints])
-    return times, points, [(g["t"], g["action"] == "close") for g in script.gripper]
 
 
 def _scripted(scene: Scene, start: np.ndarray) -> Leader:
@@ -234,7 +249,10 @@ def _scripted(scene: Scene, start: np.ndarray) -> Leader:
     assert path is not None
     times, points, events = path(scene)
     speed = scene.leader.operator.speed_scale  # times divided by it (exactly 1: unchanged)
-    yaws = scene.leader.yaws(ROBOTS[scene.robot].yaw(scene)) if path is scripted_path else None
+    if path is scripted_path:
+        yaws = scene.leader.yaws(ROBOTS[scene.robot].yaw(scene))
+    else:
+        yaws = planned_yaws(scene) if path is planned_path else None
     return ScriptedLeader(times / speed, points, [(t / speed, c) for t, c in events], yaws)
 
 

@@ -5,11 +5,13 @@ in Experiment 2 (Fig. 10): go above the ball, descend into it and hold the gripp
 (under IA-ACBF its boundary shrinks after about a second), close, lift, carry it low over the
 other ball (its boundary is crossed for under half a second, so it never shrinks: the proxy
 goes over it) and put it down `PLACE_BEYOND` past it, on the line from the ball through it,
-open, lift. The grasp and the put-down go no lower than keeps the open hand `HAND_CLEARANCE`
-above every other ball (`grasp_height`): a person watching the hand does not push it into the
-neighbouring ball. The path is planned from the objects' positions in the scene as loaded, so a
-layout moved by `--set` or a sweep's jitter gets an operator that aims at it, as a person
-looking at the table would.
+open, lift. It grasps each ball at its centre and puts it down as low, as a person at a
+device would, who does not know where the hand's edges are: the safety layer's physical
+barriers keep the hand off the other balls and the table. Like a person, it turns the hand
+before a grasp so that the fingers open away from the other balls (`grasp_yaw`), and keeps
+that yaw until the ball is put down. The path is planned from the objects' positions in the
+scene as loaded, so a layout moved by `--set` or a sweep's jitter gets an operator that aims
+at it, as a person looking at the table would.
 
 `plan` gives the waypoints and gripper events a `ScriptedLeader` follows; the times are
 rounded to 1 ms and the points to 0.1 mm, as a scene file writes them.
@@ -17,6 +19,7 @@ rounded to 1 ms and the points to 0.1 mm, as a scene file writes them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -37,12 +40,13 @@ SETTLE_S = 0.4  # [s] after putting down, before opening
 OPEN_S = 0.5  # [s] the fingers opening
 START = (0.45, 0.0, 0.25)  # [m] the tool point at t = 0 unless the scene gives a waypoint
 
-#: The hand the operator keeps clear of the other balls: the Panda hand's collision box about
-#: the tool point (gripper pointing down, fingers along world y), measured in PyBullet.
-HAND_HALF_X = 0.036  # [m]
-HAND_HALF_Y = 0.105  # [m]
-HAND_ABOVE_TOOL = 0.038  # [m] the hand's underside above the tool point
-HAND_CLEARANCE = 0.003  # [m]
+#: How the operator turns the hand: the open fingers reach `FINGER_REACH` from the tool
+#: point along their opening line, which for yaw psi is (sin psi, -cos psi) (the Panda's:
+#: world y at yaw 0); the yaw is kept while that line keeps `KEEP_CLEARANCE` from every
+#: other ball, else turned to the best of `YAW_CANDIDATES` in [-90, 90) degrees.
+FINGER_REACH = 0.075  # [m]
+KEEP_CLEARANCE = 0.03  # [m]
+YAW_CANDIDATES = 36
 
 
 @dataclass(frozen=True)
@@ -60,7 +64,8 @@ class Plan:
     """The operator's script.
 
     Attributes:
-        waypoints: [{t [s], p [m]}] as in a scene file.
+        waypoints: [{t [s], p [m]}, with yaw_deg [deg] where the hand turns] as in a
+            scene file.
         gripper: [{t [s], action}] as in a scene file.
         duration_s: When the script is done (a second after its last move) [s].
     """
@@ -90,26 +95,39 @@ def place_point(ball: Ball, over: Ball) -> np.ndarray:
     return b + PLACE_BEYOND * direction
 
 
-def grasp_height(x: float, y: float, z: float, others: Sequence[Ball]) -> float:
-    """The tool-point height for a grasp or put-down at (x, y): `z`, or higher where the open
-    hand over (x, y) would come closer than `HAND_CLEARANCE` to one of `others` [m].
-
-    The hand is the box `HAND_HALF_X` x `HAND_HALF_Y` about the tool point, its underside
-    `HAND_ABOVE_TOOL` above it; a ball (resting on the table, centre at its radius) reaches
-    up to `radius + sqrt(radius^2 - d^2)` at horizontal distance d from its centre.
-    """
+def finger_clearance(x: float, y: float, yaw: float, others: Sequence[Ball]) -> float:
+    """The smallest distance from the open fingers' line at (x, y), turned by `yaw` [rad],
+    to the surface of one of `others` [m] (inf: none)."""
+    ux, uy = math.sin(yaw), -math.cos(yaw)
+    clearance = math.inf
     for other in others:
-        dx = max(abs(other.x - x) - HAND_HALF_X, 0.0)
-        dy = max(abs(other.y - y) - HAND_HALF_Y, 0.0)
-        d2 = dx * dx + dy * dy
-        if d2 < other.radius**2:
-            top = other.radius + (other.radius**2 - d2) ** 0.5
-            z = max(z, top + HAND_CLEARANCE - HAND_ABOVE_TOOL)
-    return z
+        rx, ry = other.x - x, other.y - y
+        t = min(max(rx * ux + ry * uy, -FINGER_REACH), FINGER_REACH)
+        clearance = min(clearance, math.hypot(rx - t * ux, ry - t * uy) - other.radius)
+    return clearance
+
+
+def grasp_yaw(ball: Ball, others: Sequence[Ball], current: float) -> float:
+    """The yaw [rad] the operator grasps `ball` with: `current` while the open fingers keep
+    `KEEP_CLEARANCE` from every other ball there, else the candidate that keeps them
+    farthest (the smallest turn of equals)."""
+    if finger_clearance(ball.x, ball.y, current, others) >= KEEP_CLEARANCE:
+        return current
+    candidates = [math.pi * (k / YAW_CANDIDATES - 0.5) for k in range(YAW_CANDIDATES)]
+    return max(
+        candidates,
+        key=lambda yaw: (
+            round(finger_clearance(ball.x, ball.y, yaw, others), 6),
+            -abs(yaw - current),
+        ),
+    )
 
 
 def plan(
-    balls: Sequence[Ball], moves: Sequence[tuple[str, str]], start: Sequence[float] = START
+    balls: Sequence[Ball],
+    moves: Sequence[tuple[str, str]],
+    start: Sequence[float] = START,
+    yaw: float = 0.0,
 ) -> Plan:
     """The operator's script for a layout (module docstring).
 
@@ -117,19 +135,22 @@ def plan(
         balls: The balls, by name.
         moves: (ball, over) pairs: carry `ball` over `over`, in order.
         start: (3,) the tool point at t = 0 [m].
+        yaw: The gripper's yaw at t = 0 [rad].
 
     Returns:
         Its waypoints, gripper events and duration.
     """
     by_name = {b.name: b for b in balls}  # where each ball is as the moves go on
-    points: list = [{"t": 0.0, "p": [float(x) for x in start]}]
+    points: list = [{"t": 0.0, "p": [float(x) for x in start], "yaw_deg": math.degrees(yaw)}]
     gripper: list = []
     t = 0.0
     for ball_name, over_name in moves:
         ball, over = by_name[ball_name], by_name[over_name]
         others = [b for name, b in by_name.items() if name != ball_name]
-        z_grasp = grasp_height(ball.x, ball.y, ball.radius, others)
+        z_grasp = ball.radius
+        yaw = grasp_yaw(ball, others, yaw)
         t = _go(points, t, (ball.x, ball.y, TRAVEL_Z), TRAVEL_SPEED)
+        points[-1]["yaw_deg"] = round(math.degrees(yaw), 3)  # turned on the way there
         t = _go(points, t, (ball.x, ball.y, z_grasp), (TRAVEL_Z - z_grasp) / DESCEND_S)
         t = _add(points, t + HOLD_S)
         gripper.append({"t": round(t, 3), "action": "close"})
@@ -143,8 +164,7 @@ def plan(
         target = place_point(ball, over)
         t = _go(points, t, (*target, z_pass), PASS_SPEED)
         # the held ball hangs z_grasp - radius below the tool point; it is set down 2 mm high
-        z_place = grasp_height(float(target[0]), float(target[1]), z_grasp + 0.002, others)
-        t = _go(points, t, (*target, z_place), TRAVEL_SPEED / 2)
+        t = _go(points, t, (*target, z_grasp + 0.002), TRAVEL_SPEED / 2)
         t = _add(points, t + SETTLE_S)
         gripper.append({"t": round(t, 3), "action": "open"})
         t = _add(points, t + OPEN_S)

@@ -21,6 +21,13 @@ boundaries in step with the PyBullet world:
 - **A held object is not an obstacle to the hand that holds it.** Its boundary is switched
   off while held (`set_boundary_enabled`). After release it comes back only once the proxy
   is outside it (h~ >= 0), so re-enabling never pushes the proxy: no jolt.
+- **The physical barriers see the objects' true shapes** (`SafetyLayer.set_obstacle_centers`):
+  every tick an object moved, its obstacle gets its centre, velocity and acceleration as its
+  boundary does (with a camera, the camera's centre for an object it tracks). A held
+  object is no obstacle: it joins the collision model as a sphere (`SafetyLayer.hold`),
+  grown to its radius as far as the room around it allows (at the grasp a ball still
+  touches the table), and after release it is an obstacle again once the hand is clear of
+  it (`SafetyLayer.obstacle_margin` >= 0).
 - **A held object may no more hit an obstacle than the gripper may.** While an object is
   held, every other boundary grows by the object's extent from the tool point: its radius
   plus the distance of its centre from the tool point at the grasp (`set_boundary_margin`).
@@ -102,6 +109,17 @@ class ObjectHandling:
         self.grasps = 0  # objects grasped over the run
         self._last_centers: list | None = None  # as last given to the safety layer
         self._force_update = True
+        self.obstacle_names = safety.obstacle_names
+        self._obstacle_of_boundary = [
+            (safety.obstacle_names.index(n), i)
+            for i, n in enumerate(self.boundary_names)
+            if n in safety.obstacle_names
+        ]
+        self._last_obstacles: list | None = None  # as last given to the safety layer
+        self._seen: dict[str, Vec3] = {}  # positions `_update_centers` read this tick
+        self._held_offset = ZERO3  # the held object's centre from the tool point [m]
+        self._held_radius = 0.0  # its sphere's radius in the collision model so far [m]
+        self._obstacles_returning: set[str] = set()
         self._extent = 0.0  # how far the held object reaches from the tool point [m]
         self._growing = False  # a margin below the extent while an object is held
         for name, path in self.paths.items():  # tick 0 predicts the centre of tick 1
@@ -142,10 +160,15 @@ class ObjectHandling:
         if self.paths or self.drags:
             self._move(tick.k)
         self._update_centers(tick.k)
+        self._update_obstacles()
         if self._growing:
             self._grow_margins()
+        if self.held is not None and self._held_radius < self.radius[self.held]:
+            self._grow_held()
         if self._returning:
             self._reenable()
+        if self._obstacles_returning:
+            self._reenable_obstacles()
 
     def _try_grasp(self) -> None:
         world, body, (left_finger, right_finger) = self.world, self.body_id, self.robot.finger_links
@@ -166,9 +189,14 @@ class ObjectHandling:
             safety.set_boundary_enabled(name, False)
         # The held ball reaches this far from the tool point (= the proxy, synchronised).
         centre = np.array(self.world.object_positions((name,))[0])
-        self._extent = self.radius[name] + float(
-            np.linalg.norm(centre - self.follower.tool_point())
-        )
+        offset = centre - self.follower.tool_point()
+        self._extent = self.radius[name] + float(np.linalg.norm(offset))
+        self._obstacles_returning.discard(name)
+        if name in self.obstacle_names:
+            x, y, z = offset.tolist()
+            self._held_offset = (x, y, z)
+            self._held_radius = -1.0  # grown from nothing by _grow_held
+            self._grow_held()
         self._growing = True
         self._grow_margins()
 
@@ -177,6 +205,9 @@ class ObjectHandling:
         self.world.detach(self._constraint)
         name, self.held, self._constraint = self.held, None, None
         self._growing = False
+        if name in self.obstacle_names:
+            self.safety.hold(None)
+            self._obstacles_returning.add(name)
         for other in self.boundary_names:
             self.safety.set_boundary_margin(other, 0.0)
         if name in self.boundary_names:
@@ -210,6 +241,7 @@ class ObjectHandling:
 
     def _set_centers(self, centers: list) -> None:
         """All boundary centres: the world's truth, with the moving obstacles' own."""
+        self._seen = dict(zip(self.boundary_names, centers, strict=True))
         velocities = self.world.object_velocities(self.boundary_names)
         accelerations = [ZERO3] * len(centers)
         index = self._index
@@ -238,20 +270,82 @@ class ObjectHandling:
         if self._static and not self._force_update:
             return
         centers = self.world.object_positions(names)
-        last, held, tol = self._last_centers, self.held, MOVE_TOLERANCE
+        self._seen = dict(zip(names, centers, strict=True))
+        last = self._last_centers
         if (
             last is not None
             and not self._force_update
-            and all(
-                name == held
-                or (abs(a[0] - b[0]) <= tol and abs(a[1] - b[1]) <= tol and abs(a[2] - b[2]) <= tol)
-                for name, a, b in zip(names, centers, last, strict=True)
-            )
+            and not self._any_moved(names, centers, last)
         ):
             return
         velocities = self.world.object_velocities(names)
         self.safety.set_boundary_centers(centers, velocities)
         self._last_centers, self._force_update = centers, False
+
+    def _any_moved(self, names: Sequence[str], centers: list, last: list) -> bool:
+        """Whether an object other than the held one moved by more than MOVE_TOLERANCE."""
+        held, tol = self.held, MOVE_TOLERANCE
+        return not all(
+            name == held
+            or (abs(a[0] - b[0]) <= tol and abs(a[1] - b[1]) <= tol and abs(a[2] - b[2]) <= tol)
+            for name, a, b in zip(names, centers, last, strict=True)
+        )
+
+    def _grow_held(self) -> None:
+        """Grow the held object's sphere in the collision model towards its radius, as far
+        as the room around it allows (every physical barrier it has stays >= 0)."""
+        assert self.held is not None
+        target = self.radius[self.held]
+        grown = min(target, max(self.safety.room(self._held_offset), 0.0))
+        if grown > self._held_radius:
+            self._held_radius = grown
+            self.safety.hold(self.held, self._held_offset, grown)
+
+    def _reenable_obstacles(self) -> None:
+        """A released object is an obstacle again once the hand is clear of it."""
+        safety = self.safety
+        for name in tuple(self._obstacles_returning):
+            safety.set_obstacle_enabled(name, True)
+            if safety.obstacle_margin(name) >= 0.0:
+                self._obstacles_returning.discard(name)
+            else:
+                safety.set_obstacle_enabled(name, False)
+
+    def _update_obstacles(self) -> None:
+        """The obstacles' centres: the world's truth with the moving obstacles' own motion,
+        or the camera's centre for an object it tracks; set when an object moved by more
+        than MOVE_TOLERANCE (or moves by a path). Objects that cannot move are read once;
+        the others' positions are the ones `_update_centers` read this tick where it did."""
+        names = self.obstacle_names
+        if not names:
+            return
+        seen, self._seen = self._seen, {}
+        last = self._last_obstacles
+        if last is None:
+            centers = self.world.object_positions(names)
+        else:
+            centers = list(last)
+            for j, name in enumerate(names):
+                if name in self.movable or name in self.paths or name in self.drags:
+                    position = seen.get(name)
+                    centers[j] = (
+                        self.world.object_positions((name,))[0] if position is None else position
+                    )
+        if self.centers_source is not None and self.boundary_names:
+            perceived = self.safety.centers
+            for j, i in self._obstacle_of_boundary:
+                x, y, z = perceived[i].tolist()
+                centers[j] = (x, y, z)
+        if last is not None and not self._moving and not self._any_moved(names, centers, last):
+            return
+        velocities = self.world.object_velocities(names)
+        accelerations = [ZERO3] * len(names)
+        for j, name in enumerate(names):
+            moving = self._moving.get(name)
+            if moving is not None:
+                centers[j], velocities[j], accelerations[j] = moving
+        self.safety.set_obstacle_centers(centers, velocities, accelerations)
+        self._last_obstacles = centers
 
     def _grow_margins(self) -> None:
         """Grow every other boundary's margin towards the held object's extent, as far as

@@ -26,7 +26,7 @@ from __future__ import annotations
 import gc
 import time
 from collections.abc import Callable, Sequence
-from math import isfinite
+from math import isfinite, nan
 
 import numpy as np
 
@@ -41,6 +41,9 @@ from sandbox.safety import SafetyLayer
 Listener = Callable[[Tick], object]
 
 _new_tick = tuple.__new__
+#: [m] and [m/s]: the gripper's opening is sent to the safety layer when it changed by more
+OPENING_TOLERANCE = 1e-4
+OPENING_RATE_TOLERANCE = 1e-3
 COLLECT_EVERY_S = 1.0  # the collector's pass between ticks, at most this far apart [s]
 
 
@@ -133,6 +136,8 @@ class ControlLoop:
         self.stale_ticks = self.rejected_references = 0
         self._set_yaw = getattr(follower, "set_yaw", None)  # a gripper that turns
         self._yaw_sent = safety.yaw
+        self._opening = getattr(follower, "opening", None)  # a gripper that says how wide
+        self._opening_sent = (nan, nan)
 
     def tick(self) -> Tick:
         """Advance one control period and hand its record to the listeners."""
@@ -144,14 +149,16 @@ class ControlLoop:
         p_f = follower.tool_point()
         if self.direct:
             self.safety.set_state(p_f, follower.tool_velocity())
+        if self._opening is not None:
+            self._send_opening(*self._opening())
         t1 = time.perf_counter_ns()
-        out = self.safety.step(p_r, p_f)
+        out = self.safety.step(p_r, p_f, None if sample.stale else sample.yaw)
         t2 = time.perf_counter_ns()
         if self.direct:
             follower.command_acceleration(out.u_safe / self.safety.config.proxy_mass)
         else:
             follower.command(*out.proxy_state())
-        yaw = self.safety.turn(None if sample.stale else sample.yaw)
+        yaw = self.safety.yaw
         if yaw != self._yaw_sent and self._set_yaw is not None:
             self._set_yaw(yaw)
             self._yaw_sent = yaw
@@ -193,6 +200,18 @@ class ControlLoop:
             listener(tick)
         self.k += 1
         return tick
+
+    def _send_opening(self, opening: float, rate: float) -> None:
+        """Tell the safety layer the gripper's opening when it changed by more than
+        OPENING_TOLERANCE (or its rate by OPENING_RATE_TOLERANCE): the fingers' spheres
+        follow it."""
+        sent, sent_rate = self._opening_sent
+        if not (
+            abs(opening - sent) <= OPENING_TOLERANCE
+            and abs(rate - sent_rate) <= OPENING_RATE_TOLERANCE
+        ):
+            self.safety.set_opening(opening, rate)
+            self._opening_sent = (opening, rate)
 
     def _reference(self, sample: LeaderSample) -> Vec3:
         """The reference of this tick: the sample's, or the held one (stale or rejected)."""

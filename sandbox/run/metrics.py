@@ -152,6 +152,12 @@ def compute_metrics(
         "boundary_violations": int(np.count_nonzero(np.any(h < -VIOLATION_TOLERANCE, axis=1)))
         if h.size
         else 0,
+        "physical_violations": int(
+            np.count_nonzero(arrays["physical_margin"] < -VIOLATION_TOLERANCE)
+        ),
+        "min_physical_margin_m": float(np.min(physical))
+        if (physical := arrays["physical_margin"][np.isfinite(arrays["physical_margin"])]).size
+        else None,
         "qp_failures": int(np.count_nonzero(~arrays["qp_ok"])),
         "max_delta_h_m": {
             n: float(np.max(arrays["delta_h"][:, i], initial=0.0)) for i, n in enumerate(names)

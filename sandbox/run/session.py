@@ -48,6 +48,7 @@ from sandbox.run.loop import ControlLoop, Listener
 from sandbox.run.metrics import compute_metrics, point_clearance
 from sandbox.run.tick import Trace
 from sandbox.safety import Boundary, SafetyLayer
+from sandbox.safety.physical import Obstacle
 from sandbox.scene import Scene
 
 if TYPE_CHECKING:
@@ -97,6 +98,17 @@ def boundaries_of(scene: Scene) -> list[Boundary]:
         for o in scene.objects
         if o.boundary_radius is not None
     ]
+
+
+def obstacles_of(scene: Scene) -> list[Obstacle]:
+    """The true shapes the physical barriers keep the robot off: every object with a body
+    (a box or a sphere; a zone is its safety boundary alone)."""
+    obstacles = []
+    for o in scene.objects:
+        size = o.radius if o.shape == "sphere" else o.size
+        if o.shape in ("sphere", "box") and size is not None:
+            obstacles.append(Obstacle(name=o.name, shape=o.shape, center=o.position, size=size))
+    return obstacles
 
 
 def scripted_path(scene: Scene) -> ScriptedPath:
@@ -325,6 +337,9 @@ class Session:
                 start,
                 dt=scene.dt,
                 initial_yaw=self.robot.yaw(scene),
+                collision=None if self.robot.collision is None else self.robot.collision(),
+                obstacles=obstacles_of(scene),
+                limits=self.robot.limits(scene),
             )
         except ConfigError as e:  # a plugin method's factory refused its options
             raise SceneError(scene.source, "safety.options", str(e)) from e

@@ -196,6 +196,24 @@ QUANTITIES: tuple[Quantity, ...] = (
     Quantity(
         "qp_ok", "scalar", "bool", "-", "false when the braking fallback was used", _step("qp_ok")
     ),
+    Quantity(
+        "physical_margin",
+        "scalar",
+        "float",
+        "m",
+        "smallest physical barrier in force after the step (inf: none)",
+        _step("physical_margin"),
+        recorded=False,
+    ),
+    Quantity(
+        "physical_active",
+        "scalar",
+        "bool",
+        "-",
+        "a physical barrier shaped the input",
+        _step("physical_active"),
+        recorded=False,
+    ),
     Quantity("solve_path", "scalar", "path", "-", "how the filter found u_p", _step("solve_path")),
     Quantity(
         "gripper_closed",

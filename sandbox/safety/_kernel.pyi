@@ -9,9 +9,10 @@ from typing import final
 
 _Vec3 = tuple[float, float, float]
 
-#: A tick's result, in StepResult's order: u_nominal, u_safe, position, velocity (3 each),
-#: h_tilde, confidence, delta_h, interaction (n each), then the events e1, e2 (n), e3, e4,
-#: rho, and qp_ok, solve_path.
+#: A tick's result, in StepResult's order (kernel.RESULT_FIELDS): u_nominal, u_safe,
+#: position, velocity (3 each), h_tilde, confidence, delta_h, interaction (n each), then the
+#: events e1, e2 (n), e3, e4, rho, and qp_ok, solve_path, physical_margin (inf: no physical
+#: row in force), physical_active, yaw_blocked.
 _StepTuple = tuple[
     _Vec3,
     _Vec3,
@@ -28,14 +29,18 @@ _StepTuple = tuple[
     float,
     bool,
     str,
+    float,
+    bool,
+    bool,
 ]
 
 @final
 class Kernel:
-    """A SafetyLayer's tick with len(radii) boundaries of initial radii r0 [m]: centres at
-    the origin and at rest, all enabled, not configured yet."""
+    """A SafetyLayer's tick with len(r0) boundaries of initial radii r0 [m] and the tick dt
+    [s]: centres at the origin and at rest, all enabled, not configured yet; no collision
+    spheres, no objects, no limits."""
 
-    def __new__(cls, radii: Iterable[float]) -> Kernel: ...
+    def __new__(cls, r0: Iterable[float], dt: float) -> Kernel: ...
     @property
     def position(self) -> _Vec3:
         """(x, y, z) proxy position [m]."""
@@ -45,33 +50,10 @@ class Kernel:
     @property
     def n(self) -> int:
         """Number of boundaries."""
-    def configure(
-        self,
-        *,
-        dt: float,
-        proxy_mass: float,
-        barrier_mass: float,
-        stiffness: float,
-        damping: float,
-        reference_acceleration: bool,
-        alpha1: float,
-        alpha2: float,
-        filter_gain: float,
-        method: str,
-        u_max: float | None,
-        fast_path: bool,
-        p_ref: float,
-        h_ref: float,
-        u_ref1: float,
-        u_ref2: float,
-        apf_gain: float,
-        apf_influence: float,
-    ) -> None:
-        """Set the scalars of SafetyConfig (and the tick dt and the reference filter's gain).
-
-        method: ia-acbf, cbf, apf or none; u_max: None for no box. Must be called before the
-        first step.
-        """
+    def configure(self, **config: object) -> None:
+        """Set the SafetyConfig values the tick uses, every name of kernel.CONFIG_FIELDS as
+        a keyword (method, proxy_mass, physical_barriers, clearance, barrier_mass, ...;
+        barrier_mass, u_max: None allowed). Must be called before the first step."""
     def set_params(
         self,
         growth_rate: Iterable[float],
@@ -114,15 +96,56 @@ class Kernel:
         /,
     ) -> None:
         """Overwrite the IntentionState, n values each."""
+    def set_collision(self, spheres: Iterable[Iterable[float]], gap: Iterable[float], /) -> None:
+        """The robot's collision spheres, 7 numbers each (physical.CollisionModel), and the
+        finger pads' gap (3 numbers)."""
+    def set_objects(self, shapes: Iterable[Iterable[float]], /) -> None:
+        """The objects' shapes, (kind, sx, sy, sz) each (physical.Obstacle.kernel_shape);
+        they start at the origin, at rest, enabled."""
+    def set_object_centers(
+        self,
+        centers: Iterable[Iterable[float]],
+        velocities: Iterable[Iterable[float]],
+        accelerations: Iterable[Iterable[float]],
+        /,
+    ) -> None:
+        """The objects' centres [m], velocities [m/s] and accelerations [m/s^2]."""
+    def set_object_enabled(self, flags: Iterable[object], /) -> None:
+        """Which objects are barriers: one truth value each."""
+    def set_limits(
+        self,
+        table: float,
+        low: Iterable[float],
+        high: Iterable[float],
+        reach_center: Iterable[float],
+        reach_radius: float,
+        /,
+    ) -> None:
+        """The table's height (-inf: none), the workspace box's corners and the reach sphere
+        (radius inf: none) [m] (physical.Limits.kernel_limits)."""
+    def set_hand(
+        self, yaw_before: float, yaw: float, yaw_after: float, opening: float, rate: float, /
+    ) -> None:
+        """The yaw at the last tick, now and at the next [rad], the gripper's opening [m] and
+        its rate [m/s]."""
+    @property
+    def object_centers(self) -> tuple[_Vec3, ...]:
+        """The objects' centres [m]."""
+    @property
+    def awaiting_method(self) -> bool:
+        """The pending tick waits for the caller's method's input (external)."""
     def step(
         self, p_reference: Iterable[float], p_follower: Iterable[float] | None = None, /
     ) -> _StepTuple | None:
         """One tick of SafetyLayer.step; None when the filter needs OSQP or the braking
-        fallback: read pending() and call finish()."""
+        fallback, or the external method's input: read pending() and call finish()."""
     def pending(self) -> tuple[_Vec3, tuple[_Vec3, ...], tuple[float, ...]]:
-        """The tick waiting for finish(): (u_nominal, A, b), the rows A u >= b of every
-        boundary."""
+        """The tick waiting for finish(): (target, A, b), the input to project and the rows
+        A u >= b in force (the adaptive, then the physical); while awaiting_method, u_no and
+        the adaptive rows in force."""
     def finish(
         self, ux: float, uy: float, uz: float, solve_path: str, qp_ok: bool, /
-    ) -> _StepTuple:
-        """Complete the pending tick with the safe input u found in Python."""
+    ) -> _StepTuple | None:
+        """Complete the pending tick with the input u found in Python: the method's (then
+        projected on the physical rows), or the projection pending() asked for; None when
+        the physical rows need the caller's solver again (pending())."""

@@ -71,6 +71,7 @@ FIELD_RANGES: dict[str, Range] = {
             "learning_gain",
             "apf_gain",
             "apf_influence",
+            "clearance",
         ),
         _NON_NEGATIVE,
     ),
@@ -94,6 +95,12 @@ class SafetyConfig:
             the paper's "classical CBF" cases). The layer itself is the same; the control
             loop decides whose state it is given.
         proxy_mass: M_p = m_p I3 [kg]. Paper Tables I and II: 1.
+        physical_barriers: Keep the robot's collision spheres off every object's true
+            shape and the table, and the tool point in the workspace (barriers intention
+            never adapts, acting after any method); false: the paper's layer alone. Ours.
+        clearance: Margin of the physical barriers [m]. Ours.
+        workspace: The tool point's box, {min: [x, y, z], max: [x, y, z]} [m]; null: the
+            robot's own (inside the arm's reach with the gripper down).
         barrier_mass: The mass the barrier rows assume [kg]; None: the proxy's own, which
             keeps the boundaries exactly. A smaller value models a barrier designed for a
             lighter proxy than the one it filters, as in the paper's Experiment 1, case 4:
@@ -162,6 +169,9 @@ class SafetyConfig:
     method: str = "ia-acbf"
     framework: Framework = "proxy"
     proxy_mass: float = 1.0
+    physical_barriers: bool = True
+    clearance: float = 0.005
+    workspace: Mapping[str, Any] | None = None
     barrier_mass: float | None = None
     stiffness: float = 400.0
     damping: float = 40.0
@@ -215,6 +225,8 @@ class SafetyConfig:
                     name, value, low=allowed.low, high=allowed.high, low_open=allowed.low_open
                 )
         check_adaptation(self.c1, self.c2, self.delta_h_min, self.delta_h_max)
+        if self.workspace is not None:
+            workspace_box(self.workspace)
 
     @property
     def model_mass(self) -> float:
@@ -224,6 +236,36 @@ class SafetyConfig:
     def replace(self, **changes: Any) -> SafetyConfig:
         """A copy with some fields changed (validated like a new one)."""
         return dataclasses.replace(self, **changes)
+
+
+def workspace_box(workspace: Mapping[str, Any]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The (low, high) corners of a `workspace` value {min: [x, y, z], max: [x, y, z]} [m].
+
+    Raises:
+        ConfigError: Other keys, not 3 finite numbers each, or min not below max on every
+            axis.
+    """
+    if not isinstance(workspace, Mapping) or set(workspace) != {"min", "max"}:
+        raise ConfigError(f"workspace must be a mapping with keys min and max, got {workspace!r}")
+    corners = []
+    for name in ("min", "max"):
+        value = workspace[name]
+        if (
+            not isinstance(value, list | tuple)
+            or len(value) != 3
+            or not all(
+                isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+                for x in value
+            )
+        ):
+            raise ConfigError(f"workspace.{name} must be 3 finite numbers [m], got {value!r}")
+        corners.append(tuple(float(x) for x in value))
+    low, high = corners
+    if not all(a < b for a, b in zip(low, high, strict=True)):
+        raise ConfigError(
+            f"workspace.min {list(low)} must be below workspace.max {list(high)} on every axis"
+        )
+    return low, high
 
 
 _OPTIONAL = frozenset(f.name for f in dataclasses.fields(SafetyConfig) if f.default is None)

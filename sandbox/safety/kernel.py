@@ -1,7 +1,8 @@
 """The per-tick state and arithmetic of the safety layer, behind one interface, in two kernels.
 
 `PyKernel` here is the readable definition, on plain Python floats: the reference filter,
-the nominal input (eq. 10), the barrier rows (`barrier.barrier_rows`), the free check, the
+the nominal input (eq. 10), the barrier rows (`barrier.barrier_rows`) and the physical ones
+(`physical.tick`, projected on with the adaptive rows or after any other method), the free check, the
 closed-form projection and the exact active set (`qp.solve_without_osqp`), the APF and
 `none` methods (`apf.repulsion`), the integration (eq. 9), Events 1-4 (`intention.detect`),
 confidence and Delta h (`intention.IntentionState`). `_kernel.c` (type `Kernel`) transcribes it operation
@@ -25,13 +26,19 @@ The interface, alike in both (n boundaries, 3-vectors as tuples of floats):
     kernel.set_state(position, velocity); kernel.reset(position)
     kernel.intention(); kernel.set_intention(growing, c0, t, confidence, delta_h)
 
+    kernel.set_collision(spheres, gap); kernel.set_objects(shapes)    # physical barriers
+    kernel.set_object_centers(c, v, a); kernel.set_object_enabled(flags)
+    kernel.set_limits(table, low, high, reach_center, reach_radius)
+    kernel.set_hand(yaw_before, yaw, yaw_after, opening, rate)
+
     raw = kernel.step(p_reference, p_follower)   # p_follower: 3 numbers or None
-    if raw is None:                              # u_no unsafe and no closed form,
-        u_nominal, A, b = kernel.pending()       # or non-finite: OSQP, or brake
-        raw = kernel.finish(ux, uy, uz, solve_path, qp_ok)
+    while raw is None:                           # no closed form, non-finite, or a method
+        target, A, b = kernel.pending()          # the rows in force
+        u = method(...) if kernel.awaiting_method else OSQP(target, A, b) or the brake
+        raw = kernel.finish(*u, solve_path, qp_ok)   # None: the physical rows ask again
 
 and the read-only attributes `n`, `dt`, `position`, `velocity`, `centers`, `enabled`, `r0`,
-`margins` and `radii`. `raw` is one tuple, its items named by `RESULT_FIELDS` in order.
+`margins`, `radii`, `object_centers` and `awaiting_method`. `raw` is one tuple, its items named by `RESULT_FIELDS` in order.
 
 Boundary i's radius is r0_i + margin_i - Delta h_i: the margin grows a sphere (a held ball's
 extent), Delta h stays relative to r0 with its saturations [Delta h_min, Delta h_max] of
@@ -51,6 +58,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from sandbox._extensions import optional_extension
+from sandbox.safety import physical
 from sandbox.safety.apf import repulsion
 from sandbox.safety.barrier import BarrierRows, barrier_rows
 from sandbox.safety.intention import (
@@ -80,12 +88,17 @@ RESULT_FIELDS: tuple[str, ...] = (
     "rho",
     "qp_ok",
     "solve_path",
+    "physical_margin",  # the smallest physical barrier in force at the new state [m]; inf: none
+    "physical_active",  # a physical row holds with equality: it shapes the input
+    "yaw_blocked",  # the yaw's turn of this tick was stopped (`physical.YAW_GUARD`)
 )
 
 #: The keyword arguments of `configure`: `SafetyConfig` fields, in their declaration order.
 CONFIG_FIELDS: tuple[str, ...] = (
     "method",
     "proxy_mass",
+    "physical_barriers",
+    "clearance",
     "barrier_mass",  # None: the proxy's own
     "stiffness",
     "damping",
@@ -126,7 +139,9 @@ _DOUBLE_FIELDS = (
     "apf_influence",
     "intention_filter_hz",
     "h_ref_hysteresis",
+    "clearance",
 )
+_ACTIVE_TOL = 1e-6  # a physical row is active when its slack is below this (1 + |b|)
 _ZERO3 = (0.0, 0.0, 0.0)
 _Vec3 = tuple[float, float, float]
 
@@ -139,6 +154,25 @@ class _Tick(NamedTuple):
     radii: list[float]  # r0 + margin - Delta h at the start of the tick [m]
     delta_h: tuple[float, ...]  # Delta h at the start of the tick [m]
     p_follower: tuple[float, float, float] | None
+
+
+class _Solve(NamedTuple):
+    """A projection waiting for the caller: of `target` on the rows A u >= b (the adaptive
+    rows in force `base`, then the physical rows in force), or, with `method`, the caller's
+    method's input still to come."""
+
+    tick: _Tick
+    target: tuple[float, float, float]
+    base_A: list
+    base_b: list
+    box: bool  # the u_max box applies (the QP methods)
+    free_path: str  # the path when the target needs no change
+    physical: physical.Tick | None
+    u_bound: float  # U: the physical rows in force are those with u_drop < U [N]
+    in_force: list  # the physical rows in force
+    A: list
+    b: list
+    method: bool = False
 
 
 class PyKernel:
@@ -177,7 +211,8 @@ class PyKernel:
         self._u_lowpass: tuple[_Vec3, _Vec3] = (_ZERO3, _ZERO3)
         self._h_lowpass: list[float] | None = None
         self._e2 = [False] * n
-        self._pending: _Tick | None = None
+        self._scene = physical.Scene()  # what the physical barriers see
+        self._pending: _Solve | None = None
 
     # -- configuration and state ---------------------------------------------------------
 
@@ -237,6 +272,9 @@ class PyKernel:
         self._event_gain = lowpass_gain(values["intention_filter_hz"], self._dt)
         self._h_release = values["h_ref"] + values["h_ref_hysteresis"]
         self._safe_recovery = recovery == "safe"
+        self._physical = bool(config["physical_barriers"])
+        self._clearance = values["clearance"]
+        self._consts = physical.consts(self._dt, values["alpha1"], values["alpha2"], model_mass)
         self._configured = True
         self._pending = None
 
@@ -287,6 +325,91 @@ class PyKernel:
         p, v = _vec3(position, "position"), _vec3(velocity, "velocity")
         self._p, self._v = p, v
         self._pending = None
+
+    def set_collision(self, spheres: Sequence, gap: Sequence[float]) -> None:
+        """The robot's collision spheres, 7 numbers each (`physical.CollisionModel`), and
+        the finger pads' gap (3 numbers)."""
+        rows = _sequence(spheres, "spheres")
+        values = [tuple(_floats(row, 7, "spheres")) for row in rows]
+        gx, gz_low, gz_high = _vec3(gap, "gap")
+        self._scene.set_spheres(values, (gx, gz_low, gz_high))
+        self._pending = None
+
+    def set_objects(self, shapes: Sequence) -> None:
+        """The objects' shapes, (kind, sx, sy, sz) each (`physical.Obstacle.kernel_shape`);
+        they start at the origin, at rest, enabled."""
+        rows = [_floats(row, 4, "shapes") for row in _sequence(shapes, "shapes")]
+        for kind, *_ in rows:
+            if kind not in (physical.SPHERE, physical.BOX):
+                raise ValueError(f"shapes: kind must be 0 (sphere) or 1 (box), got {kind!r}")
+        m = len(rows)
+        sc = self._scene
+        sc.kinds = [int(row[0]) for row in rows]
+        sc.sizes = [(row[1], row[2], row[3]) for row in rows]
+        sc.centers = [_ZERO3] * m
+        sc.velocities = [_ZERO3] * m
+        sc.accelerations = [_ZERO3] * m
+        sc.enabled = [True] * m
+        sc.between = [False] * m
+        self._pending = None
+
+    def set_object_centers(
+        self, centers: Sequence, velocities: Sequence, accelerations: Sequence
+    ) -> None:
+        """The objects' centres [m], velocities [m/s] and accelerations [m/s^2]."""
+        sc = self._scene
+        m = len(sc.kinds)
+        sc.centers, sc.velocities, sc.accelerations = (
+            _rows3(centers, m, "centers"),
+            _rows3(velocities, m, "velocities"),
+            _rows3(accelerations, m, "accelerations"),
+        )
+        self._pending = None
+
+    def set_object_enabled(self, flags: Sequence[object]) -> None:
+        """Which objects are barriers: one truth value each."""
+        values = [bool(f) for f in _sequence(flags, "flags")]
+        if len(values) != len(self._scene.kinds):
+            raise ValueError(f"flags must have {len(self._scene.kinds)} values, got {len(values)}")
+        self._scene.enabled = values
+        self._pending = None
+
+    def set_limits(
+        self,
+        table: float,
+        low: Sequence[float],
+        high: Sequence[float],
+        reach_center: Sequence[float],
+        reach_radius: float,
+    ) -> None:
+        """The table's height (-inf: none), the workspace box's corners and the reach
+        sphere (radius inf: none) [m] (`physical.Limits.kernel_limits`)."""
+        values = (
+            _as_float(table),
+            _vec3(low, "low"),
+            _vec3(high, "high"),
+            _vec3(reach_center, "reach_center"),
+            _as_float(reach_radius),
+        )  # all read before any is set: a bad one leaves the state as it was
+        sc = self._scene
+        sc.table, sc.low, sc.high, sc.reach_center, sc.reach_radius = values
+        self._pending = None
+
+    def set_hand(
+        self, yaw_before: float, yaw: float, yaw_after: float, opening: float, rate: float
+    ) -> None:
+        """The yaw at the last tick, now and at the next [rad], the gripper's opening [m]
+        and its rate [m/s]."""
+        yaws = (_as_float(yaw_before), _as_float(yaw), _as_float(yaw_after))
+        opening, rate = _as_float(opening), _as_float(rate)  # all read before any is set
+        sc = self._scene
+        sc.yaws, sc.opening, sc.opening_rate = yaws, opening, rate
+        self._pending = None
+
+    @property
+    def awaiting_method(self) -> bool:
+        """The pending tick waits for the caller's method's input (`external`)."""
+        return self._pending is not None and self._pending.method
 
     def reset(self, position: Sequence[float]) -> None:
         """Put the proxy at rest at `position` [m] and forget the reference history and the
@@ -348,6 +471,11 @@ class PyKernel:
     def centers(self) -> tuple[tuple[float, float, float], ...]:
         """n boundary centres [m]."""
         return tuple(self._centers)
+
+    @property
+    def object_centers(self) -> tuple[tuple[float, float, float], ...]:
+        """The objects' centres [m]."""
+        return tuple(self._scene.centers)
 
     @property
     def enabled(self) -> tuple[bool, ...]:
@@ -431,15 +559,15 @@ class PyKernel:
                 else:
                     A = [a for a, e in zip(rows.A, on, strict=True) if e]
                     b = [bi for bi, e in zip(rows.b, on, strict=True) if e]
-                solution = solve_without_osqp(
-                    u_no, A, b, u_max=self._u_max, fast_path=self._fast_path
-                )
-                if solution is not None:
-                    return self._finish(tick, solution.u, solution.path, True)
-            self._pending = tick  # OSQP or the braking fallback: the caller's
+                return self._settle(tick, u_no, A, b, True, "free")
+            self._pending = _Solve(  # the braking fallback: the caller's
+                tick, u_no, [], [], True, "free", None, 0.0, [], list(rows.A), list(rows.b)
+            )
             return None
-        if method == "external":  # the safe input is the caller's
-            self._pending = tick
+        if method == "external":  # the safe input is the caller's, then the physical rows'
+            A = [a for a, e in zip(rows.A, on, strict=True) if e]
+            b = [bi for bi, e in zip(rows.b, on, strict=True) if e]
+            self._pending = _Solve(tick, u_no, [], [], False, "method", None, 0.0, [], A, b, True)
             return None
         if method == "apf":
             force = repulsion(
@@ -449,29 +577,116 @@ class PyKernel:
                 influence=self._apf_influence,
             )
             u_p = (u_no[0] + force[0], u_no[1] + force[1], u_no[2] + force[2])
-            return self._finish(tick, u_p, "free", True)
-        return self._finish(tick, u_no, "free", True)  # none
+            return self._settle(tick, u_p, [], [], False, "free")
+        return self._settle(tick, u_no, [], [], False, "free")  # none
+
+    def _settle(
+        self,
+        tick: _Tick,
+        target: tuple[float, float, float],
+        A0: list,
+        b0: list,
+        box: bool,
+        free_path: str,
+        found: tuple[physical.Tick, float] | None = None,
+    ) -> tuple | None:
+        """Project `target` on the rows A0 u >= b0 and the physical rows in force, growing
+        the bound U until the answer is within it (`physical`'s module docstring), and
+        finish the tick; None when OSQP must decide (`pending`).
+
+        `found`: the physical tick and its U, when resumed from `finish`."""
+        u_max = self._u_max if box else None
+        if not self._physical:
+            if not A0 and u_max is None:
+                return self._finish(tick, target, free_path, True, [])
+            solution = solve_without_osqp(target, A0, b0, u_max=u_max, fast_path=self._fast_path)
+            if solution is None:
+                self._pending = _Solve(tick, target, A0, b0, box, free_path, None, 0.0, [], A0, b0)
+                return None
+            path = free_path if solution.path == "free" else solution.path
+            return self._finish(tick, solution.u, path, True, [])
+        sc, k, clearance = self._scene, self._consts, self._clearance
+        if found is None:
+            u_bound = _norm(target)
+            phys = physical.tick(sc, self._p, self._v, k, clearance, u_bound)
+        else:
+            phys, u_bound = found
+        while True:
+            in_force = [r for r in phys.rows if r.u_drop < u_bound]
+            if in_force:
+                A = A0 + [r.a for r in in_force]
+                b = b0 + [r.b for r in in_force]
+            else:
+                A, b = A0, b0
+            if not A and u_max is None:
+                solution = None
+                u, path = target, free_path
+            else:
+                solution = solve_without_osqp(target, A, b, u_max=u_max, fast_path=self._fast_path)
+                if solution is None:
+                    self._pending = _Solve(
+                        tick, target, A0, b0, box, free_path, phys, u_bound, in_force, A, b
+                    )
+                    return None
+                u = solution.u
+                path = free_path if solution.path == "free" else solution.path
+            size = _norm(u)
+            if size > u_bound:  # rows may join: project again
+                u_bound = size * physical.U_GROWTH
+                physical.grow(sc, phys, self._p, self._v, k, clearance, u_bound)
+            elif size > phys.reach_bound and _has_reach(in_force):
+                physical.bound_reach(sc, phys, self._p, self._v, k, size * physical.U_GROWTH)
+            else:  # NaN too: no U holds it, growing would never end
+                return self._finish(tick, u, path, True, in_force, phys.yaw_blocked)
 
     def pending(self) -> tuple[tuple, tuple, tuple]:
-        """The tick waiting for `finish`: (u_nominal, A, b), the nominal input [N] and the
-        barrier rows A u >= b of every boundary, enabled or not."""
+        """The tick waiting for `finish`: (target, A, b), the input to project [N] and the
+        rows A u >= b in force (the adaptive, then the physical); while `awaiting_method`,
+        u_no and the adaptive rows in force."""
         if self._pending is None:
             raise RuntimeError("no tick is waiting for finish()")
-        tick = self._pending
-        return tick.u_nominal, tuple(tick.rows.A), tuple(tick.rows.b)
+        solve = self._pending
+        return solve.target, tuple(solve.A), tuple(solve.b)
 
-    def finish(self, ux: float, uy: float, uz: float, solve_path: str, qp_ok: bool) -> tuple:
-        """Complete the pending tick with the safe input u [N] found by the caller.
+    def finish(self, ux: float, uy: float, uz: float, solve_path: str, qp_ok: bool) -> tuple | None:
+        """Complete the pending tick with the input u [N] found by the caller: its method's
+        (then projected on the physical rows), or the projection `pending` asked for.
 
         Returns:
-            The result tuple (`RESULT_FIELDS`).
+            The result tuple (`RESULT_FIELDS`), or None when the physical rows need the
+            caller's solver again (`pending`).
         """
         if self._pending is None:
             raise RuntimeError("no tick is waiting for finish()")
         u = (_as_float(ux), _as_float(uy), _as_float(uz))
         if not isinstance(solve_path, str):
             raise TypeError(f"solve_path must be a str, got {solve_path!r}")
-        return self._finish(self._pending, u, solve_path, bool(qp_ok))
+        solve = self._pending
+        self._pending = None
+        if solve.method and qp_ok:  # the method's input, then the physical rows
+            return self._settle(solve.tick, u, [], [], False, solve_path)
+        phys = solve.physical
+        if phys is None or not qp_ok:  # the yaw stopped by `physical.tick` stays stopped
+            blocked = phys is not None and phys.yaw_blocked
+            return self._finish(solve.tick, u, solve_path, bool(qp_ok), solve.in_force, blocked)
+        size, u_bound = _norm(u), solve.u_bound
+        sc, k = self._scene, self._consts
+        if size > u_bound:  # rows may join: project again
+            u_bound = size * physical.U_GROWTH
+            physical.grow(sc, phys, self._p, self._v, k, self._clearance, u_bound)
+        elif size > phys.reach_bound and _has_reach(solve.in_force):
+            physical.bound_reach(sc, phys, self._p, self._v, k, size * physical.U_GROWTH)
+        else:  # NaN too
+            return self._finish(solve.tick, u, solve_path, True, solve.in_force, phys.yaw_blocked)
+        return self._settle(
+            solve.tick,
+            solve.target,
+            solve.base_A,
+            solve.base_b,
+            solve.box,
+            solve.free_path,
+            (phys, u_bound),
+        )
 
     def _update_reference(
         self, rx: float, ry: float, rz: float
@@ -497,16 +712,39 @@ class PyKernel:
         self._v_ref = (nvx, nvy, nvz)
         return self._v_ref, self._a_ref
 
-    def _finish(self, tick: _Tick, u_p: Sequence[float], solve_path: str, qp_ok: bool) -> tuple:
-        """Integration (eq. 9), Events 1-4 at the new state (eqs. 14-17), confidence and
-        Delta h (eqs. 18-21), and the result tuple."""
+    def _finish(
+        self,
+        tick: _Tick,
+        u_p: Sequence[float],
+        solve_path: str,
+        qp_ok: bool,
+        in_force: Sequence[physical.Row],
+        yaw_blocked: bool = False,
+    ) -> tuple:
+        """Integration (eq. 9), the physical rows in force at the new state, Events 1-4 at
+        the new state (eqs. 14-17), confidence and Delta h (eqs. 18-21), and the result
+        tuple."""
         self._pending = None
         dt, s, u_no = self._dt, self._dt / self._proxy_mass, tick.u_nominal
         u_safe = (u_p[0], u_p[1], u_p[2])
-        (px, py, pz), (vx, vy, vz) = self._p, self._v
-        vx, vy, vz = vx + s * u_p[0], vy + s * u_p[1], vz + s * u_p[2]  # semi-implicit Euler
-        px, py, pz = px + dt * vx, py + dt * vy, pz + dt * vz
+        (px0, py0, pz0), (vx0, vy0, vz0) = self._p, self._v
+        vx, vy, vz = vx0 + s * u_p[0], vy0 + s * u_p[1], vz0 + s * u_p[2]  # semi-implicit Euler
+        px, py, pz = px0 + dt * vx, py0 + dt * vy, pz0 + dt * vz
         self._p, self._v = (px, py, pz), (vx, vy, vz)
+        margin, active = math.inf, False
+        if in_force:  # each row's relative position moved from the coasting one by this
+            dx = px - (px0 + dt * vx0)
+            dy = py - (py0 + dt * vy0)
+            dz = pz - (pz0 + dt * vz0)
+            ux, uy, uz = u_safe
+            for row in in_force:
+                ex, ey, ez = row.e_c
+                h = physical.barrier(row.kind, row.size, row.radius, ex + dx, ey + dy, ez + dz)
+                margin = h if h < margin else margin
+                if not active:
+                    ax, ay, az = row.a
+                    slack = ax * ux + ay * uy + az * uz - row.b
+                    active = slack <= _ACTIVE_TOL * (1.0 + abs(row.b))
 
         h_new = []  # h~ at the new position, with this tick's radii
         for (cx, cy, cz), r in zip(self._centers, tick.radii, strict=True):
@@ -590,7 +828,19 @@ class PyKernel:
             *events,
             qp_ok,
             solve_path,
+            margin,
+            active,
+            yaw_blocked,
         )
+
+
+def _has_reach(rows: Sequence[physical.Row]) -> bool:
+    """Whether the reach sphere's row is among `rows`."""
+    return any(row.kind == physical.INSIDE for row in rows)
+
+
+def _norm(u: Sequence[float]) -> float:
+    return math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
 
 
 def _as_float(x: object) -> float:

@@ -54,6 +54,7 @@ from sandbox.safety.kernel import (
     PyKernel,
 )
 from sandbox.safety.methods import FilterInput, FilterMethod
+from sandbox.safety.physical import SPHERE, CollisionModel, Limits, Obstacle
 from sandbox.safety.qp import QPFailure, SafetyQP, SolvePath
 from sandbox.safety.yaw import YawProxy
 
@@ -106,6 +107,7 @@ class _EventsField(_Field):
 
 
 _POSITION, _VELOCITY = RESULT_FIELDS.index("position"), RESULT_FIELDS.index("velocity")
+_YAW_BLOCKED = RESULT_FIELDS.index("yaw_blocked")
 _FIRST_EVENT = RESULT_FIELDS.index(Events._fields[0])
 _RAW_INDEX: dict[str, int | slice] = {
     **{name: i for i, name in enumerate(RESULT_FIELDS)},
@@ -129,6 +131,11 @@ class StepResult:
         qp_ok: False when the braking fallback was used.
         solve_path: `free` (u_no was safe or no filter), `closed-form`, `active-set`, `osqp`,
             `method` (a Python method's input) or `fallback`.
+        physical_margin: The smallest physical barrier in force after the step [m]; inf:
+            none was in force (every one far from its constraint).
+        physical_active: A physical barrier held with equality: it shaped the input.
+        yaw_blocked: The yaw's turn of this tick was stopped (it would have pushed the hand
+            against an object).
 
     Every field is kept in one tuple `_raw`, the kernel's result as it returns it (its items
     named by `RESULT_FIELDS`), and converted when first read.
@@ -145,6 +152,9 @@ class StepResult:
     events = _EventsField()
     qp_ok = _Field()
     solve_path = _Field()
+    physical_margin = _Field()
+    physical_active = _Field()
+    yaw_blocked = _Field()
 
     def __init__(
         self,
@@ -160,8 +170,14 @@ class StepResult:
         events: Events,
         qp_ok: bool,
         solve_path: SolvePath,
+        physical_margin: float = math.inf,
+        physical_active: bool = False,
+        yaw_blocked: bool = False,
     ) -> None:
         items = dict(
+            physical_margin=physical_margin,
+            physical_active=physical_active,
+            yaw_blocked=yaw_blocked,
             u_nominal=u_nominal,
             u_safe=u_safe,
             position=position,
@@ -209,8 +225,10 @@ class SafetyLayer:
         dt: Tick [s]; `config.alpha2 * dt` must be below 1.
         kernel: `auto` runs the C kernel when it is built and SANDBOX_PURE_PYTHON is not
             set, the Python kernel otherwise; `python` or `c` choose (`c` fails without it).
-        initial_yaw: The gripper's yaw about world z the proxy starts with, at rest [rad]
-            (`turn`).
+        initial_yaw: The gripper's yaw about world z the proxy starts with, at rest [rad].
+        collision: The robot's collision spheres (`physical.CollisionModel`); None: a point.
+        obstacles: The objects' true shapes the physical barriers keep the spheres off.
+        limits: The table and the workspace (`physical.Limits`); None: neither.
 
     Raises:
         ConfigError: Invalid arguments (duplicate names, bad shapes, a too long tick,
@@ -226,6 +244,9 @@ class SafetyLayer:
         dt: float = 0.002,
         kernel: KernelChoice = "auto",
         initial_yaw: float = 0.0,
+        collision: CollisionModel | None = None,
+        obstacles: Sequence[Obstacle] = (),
+        limits: Limits | None = None,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ConfigError(f"dt must be a positive number of seconds, got {dt!r}")
@@ -249,6 +270,25 @@ class SafetyLayer:
         self._method: FilterMethod | None = None  # a Python method's, None: the kernel's
         self.method_error: str | None = None  # why a Python method (or a leader) failed
         self._apply_config(config, previous=None)
+        self.collision = CollisionModel.point() if collision is None else collision
+        self.obstacles = tuple(obstacles)
+        self.obstacle_names = tuple(o.name for o in self.obstacles)
+        if len(set(self.obstacle_names)) != len(self.obstacle_names):
+            raise ConfigError(f"obstacle names must be unique, got {list(self.obstacle_names)}")
+        self.limits = Limits() if limits is None else limits
+        self._kernel_collision = self.collision.spheres.tolist()  # as the kernel has it
+        self._kernel.set_collision(self._kernel_collision, self.collision.gap)
+        self._kernel.set_objects([o.kernel_shape() for o in self.obstacles])
+        m = len(self.obstacles)
+        self._kernel.set_object_centers(
+            [tuple(o.center.tolist()) for o in self.obstacles], [(0.0,) * 3] * m, [(0.0,) * 3] * m
+        )
+        self._kernel.set_limits(*self.limits.kernel_limits())
+        self._obstacle_enabled = [True] * m
+        self._held: str | None = None
+        self._opening = (0.0, 0.0)  # the gripper's opening [m] and its rate [m/s]
+        self._hand = (initial_yaw,) * 3 + self._opening  # as the kernel last got it
+        self._kernel.set_hand(*self._hand)
         self.reset(initial_position)
 
     # -- configuration -------------------------------------------------------------------
@@ -480,26 +520,179 @@ class SafetyLayer:
         self,
         p_reference: np.ndarray | Sequence[float],
         p_follower: np.ndarray | Sequence[float] | None = None,
+        yaw_reference: float | None = None,
     ) -> StepResult:
         """Advance the safety layer one tick.
 
         Args:
             p_reference: (3,) operator reference p_r [m].
             p_follower: (3,) follower tool point p_f for Event 1 [m]; None: synchronised.
+            yaw_reference: The leader's gripper yaw about world z [rad]; None (or not
+                finite): the held one (`yaw` after the step).
 
         Returns:
             What the step computed; the layer's state is updated.
         """
-        raw = self._kernel.step(p_reference, p_follower)
-        if raw is None:  # u_no unsafe and no closed form, non-finite, or a Python method
-            u_no, A, b = self._kernel.pending()
-            if self._method is None:
-                u_p, path, qp_ok = self._filter(u_no, A, b)
+        kernel, yaw = self._kernel, self._yaw
+        now = yaw.yaw
+        after = yaw.propose(yaw_reference)
+        hand = (self._hand[1], now, after, *self._opening)
+        if hand != self._hand:
+            kernel.set_hand(*hand)
+            self._hand = hand
+        raw = kernel.step(p_reference, p_follower)
+        while raw is None:  # OSQP, the braking fallback, or a Python method
+            target, A, b = kernel.pending()
+            if kernel.awaiting_method:
+                assert self._method is not None
+                u_p, path, qp_ok = self._external(self._method, target, p_reference)
             else:
-                u_p, path, qp_ok = self._external(self._method, u_no, p_reference)
-            raw = self._kernel.finish(*u_p, path, qp_ok)
+                u_p, path, qp_ok = self._filter(target, A, b)
+            raw = kernel.finish(*u_p, path, qp_ok)
+        if after != now:
+            blocked = raw[_YAW_BLOCKED]
+            yaw.commit(blocked)
+            if blocked or yaw.yaw != after:
+                self._hand = (*self._hand[:2], yaw.yaw, *self._opening)
+        else:
+            yaw.commit()
         self.ticks += 1
         return StepResult._from_raw(raw)
+
+    # -- the physical barriers' geometry -----------------------------------------------------
+
+    def set_obstacle_centers(
+        self,
+        centers: ArrayLike,
+        velocities: ArrayLike | None = None,
+        accelerations: ArrayLike | None = None,
+    ) -> None:
+        """Move the obstacles (their true shapes): (m, 3) centres [m], velocities [m/s]
+        (None: at rest) and accelerations [m/s^2] (None: zero)."""
+        m = len(self.obstacles)
+        zero = [(0.0, 0.0, 0.0)] * m
+        self._kernel.set_object_centers(
+            _rows3(centers, m, "centers"),
+            zero if velocities is None else _rows3(velocities, m, "velocities"),
+            zero if accelerations is None else _rows3(accelerations, m, "accelerations"),
+        )
+
+    @property
+    def obstacle_centers(self) -> np.ndarray:
+        """(m, 3) the obstacles' centres as the physical barriers see them [m]."""
+        return np.array(self._kernel.object_centers, dtype=float).reshape(-1, 3)
+
+    def set_obstacle_enabled(self, name: str, enabled: bool) -> None:
+        """Make an obstacle a barrier or not (a held object is not)."""
+        try:
+            i = self.obstacle_names.index(name)
+        except ValueError:
+            raise ConfigError(
+                f"no obstacle named {name!r}; obstacles: {', '.join(self.obstacle_names)}"
+            ) from None
+        self._obstacle_enabled[i] = bool(enabled)
+        self._kernel.set_object_enabled(self._obstacle_enabled)
+
+    def set_opening(self, opening: float, rate: float = 0.0) -> None:
+        """The gripper's opening [m] (the fingers' spheres follow it) and its rate [m/s]."""
+        self._opening = (float(opening), float(rate))
+        self._hand = (*self._hand[:3], *self._opening)
+        self._kernel.set_hand(*self._hand)
+
+    def hold(
+        self, name: str | None, center: Sequence[float] = (0.0, 0.0, 0.0), radius: float = 0.0
+    ) -> None:
+        """An object is held (None: nothing is): it joins the collision model as a sphere of
+        `radius` [m] at `center`, relative to the tool point in world axes [m], and stops
+        being an obstacle. Letting go puts the model back; the object becomes an obstacle
+        again with `set_obstacle_enabled`, once the hand is clear of it."""
+        model = self.collision
+        if name is not None:
+            c, s = math.cos(self._yaw.yaw), math.sin(self._yaw.yaw)
+            x, y, z = (float(v) for v in center)
+            model = model.with_held((c * x + s * y, c * y - s * x, z), float(radius))
+            if name in self.obstacle_names:
+                self.set_obstacle_enabled(name, False)
+        self._held = name
+        self._kernel_collision = model.spheres.tolist()
+        self._kernel.set_collision(self._kernel_collision, model.gap)
+
+    def _spheres_now(self) -> np.ndarray:
+        """(k, 4) the collision spheres in the world now: centres [m] and radii [m]."""
+        spheres = np.array(self._kernel_collision, dtype=float).reshape(-1, 7)
+        c, s = math.cos(self._yaw.yaw), math.sin(self._yaw.yaw)
+        local = spheres[:, :3] + self._opening[0] * spheres[:, 4:]
+        world = np.column_stack(
+            [c * local[:, 0] - s * local[:, 1], s * local[:, 0] + c * local[:, 1], local[:, 2]]
+        )
+        return np.column_stack([world + self.position, spheres[:, 3]])
+
+    def obstacle_margin(self, name: str) -> float:
+        """The smallest physical barrier of obstacle `name` at the current state [m]
+        (distance less radius less clearance, over the collision spheres; the fingers'
+        ignore an obstacle between the pads, as the kernel's do)."""
+        i = self.obstacle_names.index(name)
+        obstacle = self.obstacles[i]
+        spheres = self._spheres_now()
+        moving = np.any(
+            np.array(self._kernel_collision, float).reshape(-1, 7)[:, 4:] != 0.0, axis=1
+        )
+        centre = self.obstacle_centers[i]
+        kind, sx, sy, sz = obstacle.kernel_shape()
+        if self._in_gap(centre, sx if kind == SPHERE else 0.0):
+            spheres = spheres[~moving]
+        rel = spheres[:, :3] - centre
+        if kind == SPHERE:
+            d = np.linalg.norm(rel, axis=1) - sx
+        else:
+            q = np.abs(rel) - (sx, sy, sz)
+            d = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+        return float(np.min(d - spheres[:, 3] - self._config.clearance, initial=math.inf))
+
+    def _in_gap(self, centre: np.ndarray, radius: float) -> bool:
+        """Whether a centre [m] of a ball of `radius` [m] (0: a box) lies between the finger
+        pads (`CollisionModel.gap`)."""
+        c, s = math.cos(self._yaw.yaw), math.sin(self._yaw.yaw)
+        rx, ry, rz = (centre - self.position).tolist()
+        lx, ly = c * rx + s * ry, c * ry - s * rx
+        gx, low, high = self.collision.gap
+        return (
+            abs(lx) <= gx + radius
+            and abs(ly) <= self._opening[0]
+            and low - radius <= rz <= high + radius
+        )
+
+    def room(self, center: Sequence[float]) -> float:
+        """How large a held sphere at `center` (relative to the tool point, world axes [m])
+        may be with every physical barrier it would have >= 0 [m]: its distance to every
+        obstacle that is on, and to the table, less the clearance."""
+        point = self.position + np.asarray(center, dtype=float)
+        clearance = self._config.clearance
+        room = math.inf
+        if self.limits.table is not None:
+            room = float(point[2]) - self.limits.table - clearance
+        for i, obstacle in enumerate(self.obstacles):
+            if not self._obstacle_enabled[i]:
+                continue
+            kind, sx, sy, sz = obstacle.kernel_shape()
+            rel = point - self.obstacle_centers[i]
+            if kind == SPHERE:
+                d = float(np.linalg.norm(rel)) - sx
+            else:
+                q = np.abs(rel) - (sx, sy, sz)
+                d = float(np.linalg.norm(np.maximum(q, 0.0)) + min(q.max(), 0.0))
+            room = min(room, d - clearance)
+        return room
+
+    @property
+    def opening(self) -> float:
+        """The gripper's opening the collision model has [m] (`set_opening`)."""
+        return self._opening[0]
+
+    @property
+    def held(self) -> str | None:
+        """The object held, None: nothing."""
+        return self._held
 
     def _external(
         self, method: FilterMethod, u_no: Sequence[float], p_reference: Any
@@ -557,17 +750,6 @@ class SafetyLayer:
             return bx, by, bz
         return brake
 
-    def turn(self, yaw_reference: float | None) -> float:
-        """Advance the gripper's yaw one tick (`yaw.YawProxy`), after `step`.
-
-        Args:
-            yaw_reference: The leader's yaw [rad]; None (or not finite): the held one.
-
-        Returns:
-            The proxy's yaw after the tick [rad].
-        """
-        return self._yaw.step(yaw_reference)
-
     @property
     def yaw(self) -> float:
         """The proxy's yaw about world z [rad]."""
@@ -583,7 +765,7 @@ class SafetyLayer:
         assert self.qp is not None
         if all(map(math.isfinite, u_no)) and all(map(math.isfinite, b)):
             try:
-                solution = self.qp.solve(u_no, A, b, self._kernel.enabled, force_osqp=True)
+                solution = self.qp.solve(u_no, A, b, force_osqp=True)
                 return solution.u, solution.path, True
             except QPFailure:
                 pass

@@ -326,13 +326,15 @@ def solve_without_osqp(
 
 
 class SafetyQP:
-    """The QP of eq. (5) over `n_rows` barrier rows and an optional box |u_j| <= u_max.
+    """The QP of eq. (5) over barrier rows and an optional box |u_j| <= u_max.
 
     Rows can be switched off (a held object's boundary) without touching the sparsity
-    pattern: their lower bound becomes -inf.
+    pattern: their lower bound becomes -inf. OSQP is set up once per number of rows, with
+    `n_rows` first; a tick with another number of rows (the physical barriers in force
+    vary) gets a problem of its own, set up once and kept.
 
     Args:
-        n_rows: Number of barrier rows (boundaries).
+        n_rows: Number of barrier rows (boundaries) of the first problem.
         u_max: Optional bound on each component of u [N].
         eps: OSQP absolute and relative tolerance.
         fast_path: Try `project_few` before OSQP.
@@ -344,38 +346,17 @@ class SafetyQP:
         self.n_rows = n_rows
         self.u_max = u_max
         self.fast_path = fast_path
-        n_box = 3 if u_max is not None else 0
-        # A: (n_rows + n_box, 3) in CSC, every barrier entry stored (the rows are dense and
-        # change every tick), then column j's box entry 1 at row n_rows + j.
-        column_rows = np.arange(n_rows)
-        indices = np.concatenate(
-            [np.append(column_rows, n_rows + j) if n_box else column_rows for j in range(3)]
-        )
-        indptr = np.arange(4) * (n_rows + (1 if n_box else 0))
-        self._Ax = np.ones(indices.size)
-        A0 = sp.csc_matrix((self._Ax.copy(), indices, indptr), shape=(n_rows + n_box, 3))
-        self._lower = np.full(n_rows + n_box, -np.inf)
-        self._upper = np.full(n_rows + n_box, np.inf)
-        if u_max is not None:  # the n_box rows
-            self._lower[n_rows:] = -u_max
-            self._upper[n_rows:] = u_max
-        self._solver: osqp.OSQP | None = None
+        self.eps = eps
+        self._problems: dict[int, _Problem] = {}
         if n_rows:
-            self._solver = osqp.OSQP()
-            self._solver.setup(
-                sp.csc_matrix((np.ones(3), np.arange(3), np.arange(4)), shape=(3, 3)),  # P = I
-                np.zeros(3),
-                A0,
-                self._lower,
-                self._upper,
-                eps_abs=eps,
-                eps_rel=eps,
-                polishing=True,
-                warm_starting=True,
-                verbose=False,
-                max_iter=10000,
-            )
+            self._problem(n_rows)
         self.osqp_calls = 0
+
+    def _problem(self, n_rows: int) -> _Problem:
+        problem = self._problems.get(n_rows)
+        if problem is None:
+            problem = self._problems[n_rows] = _Problem(n_rows, self.u_max, self.eps)
+        return problem
 
     def solve(
         self,
@@ -390,9 +371,9 @@ class SafetyQP:
 
         Args:
             u_nominal: (3,) nominal input u_no [N].
-            A: n_rows rows (3,).
-            b: n_rows bounds.
-            enabled: n_rows flags of the rows in force; None: all.
+            A: The rows (3,).
+            b: Their bounds.
+            enabled: A flag per row, of the rows in force; None: all.
             force_osqp: Skip the shortcuts (used to check them against OSQP).
 
         Returns:
@@ -412,19 +393,57 @@ class SafetyQP:
             )
             if solution is not None:
                 return solution
-        return self._solve_osqp(u_nominal, A, b, enabled)
+        u_no = np.array(u_nominal, dtype=float)
+        if not len(A):  # no rows: only the box, if any
+            u = u_no if self.u_max is None else np.clip(u_no, -self.u_max, self.u_max)
+            return QPSolution(tuple(u.tolist()), "free")
+        self.osqp_calls += 1
+        return self._problem(len(A)).solve(u_no, A, b, enabled)
 
-    def _solve_osqp(
+
+class _Problem:
+    """One OSQP problem over `n_rows` rows and the box, set up once, updated in place and
+    warm started."""
+
+    def __init__(self, n_rows: int, u_max: float | None, eps: float) -> None:
+        self.n_rows, self.u_max = n_rows, u_max
+        n_box = 3 if u_max is not None else 0
+        # A: (n_rows + n_box, 3) in CSC, every barrier entry stored (the rows are dense and
+        # change every tick), then column j's box entry 1 at row n_rows + j.
+        column_rows = np.arange(n_rows)
+        indices = np.concatenate(
+            [np.append(column_rows, n_rows + j) if n_box else column_rows for j in range(3)]
+        )
+        indptr = np.arange(4) * (n_rows + (1 if n_box else 0))
+        self._Ax = np.ones(indices.size)
+        A0 = sp.csc_matrix((self._Ax.copy(), indices, indptr), shape=(n_rows + n_box, 3))
+        self._lower = np.full(n_rows + n_box, -np.inf)
+        self._upper = np.full(n_rows + n_box, np.inf)
+        if u_max is not None:  # the n_box rows
+            self._lower[n_rows:] = -u_max
+            self._upper[n_rows:] = u_max
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            sp.csc_matrix((np.ones(3), np.arange(3), np.arange(4)), shape=(3, 3)),  # P = I
+            np.zeros(3),
+            A0,
+            self._lower,
+            self._upper,
+            eps_abs=eps,
+            eps_rel=eps,
+            polishing=True,
+            warm_starting=True,
+            verbose=False,
+            max_iter=10000,
+        )
+
+    def solve(
         self,
-        u_nominal: Sequence[float],
+        u_no: np.ndarray,
         A: Sequence[Sequence[float]],
         b: Sequence[float],
         enabled: Sequence[bool] | None,
     ) -> QPSolution:
-        u_no = np.array(u_nominal, dtype=float)
-        if self._solver is None:  # no rows: only the box, if any
-            u = u_no if self.u_max is None else np.clip(u_no, -self.u_max, self.u_max)
-            return QPSolution(tuple(u.tolist()), "free")
         n = self.n_rows
         A_all = np.array(A, dtype=float).reshape(n, 3)
         b_all = np.array(b, dtype=float)
@@ -438,7 +457,6 @@ class SafetyQP:
             self._Ax.reshape(3, n + 1)[:, :n] = A_all.T  # each column: n rows, then its box 1
         self._lower[:n] = b_all
         self._solver.update(q=-u_no, Ax=self._Ax, l=self._lower)
-        self.osqp_calls += 1
         result = self._solver.solve(raise_error=False)  # statuses are checked below
         u = np.array(result.x, dtype=float)
         if result.info.status_val != osqp.SolverStatus.OSQP_SOLVED or not np.all(np.isfinite(u)):

@@ -9,13 +9,19 @@ filtered finite differences:
     psi <- psi + dt w,
 
 so the yaw has the time constants of the position (m_p is read as the inertia about z,
-[kg m^2]). At rest on its reference it costs a comparison a tick. The physical barriers, once
-they turn with the hand, limit u_psi; the adaptive boundaries never see the yaw.
+[kg m^2]), its rate clipped to `MAX_RATE`. At rest on its reference it costs a comparison a tick. A tick proposes the next
+yaw (`propose`), the physical barriers judge the turn (`physical.YAW_GUARD`), and `commit`
+takes it or stops the turn; the adaptive boundaries never see the yaw.
 """
 
 from __future__ import annotations
 
 import math
+
+#: [rad/s] the yaw's rate is clipped to this, below the Panda's joint 7 limit (2.61 rad/s):
+#: a jump of the reference turns the hand no faster than the arm can, and the turning
+#: spheres move no faster than 0.4 m/s.
+MAX_RATE = 2.5
 
 
 class YawProxy:
@@ -51,25 +57,43 @@ class YawProxy:
         self.rate = 0.0  # [rad/s]
         self._previous: float | None = None
         self._w_r = self._a_r = 0.0
+        self._next: tuple[float, float] | None = None  # (yaw, rate) proposed
 
-    def step(self, reference: float | None) -> float:
-        """One tick towards `reference` [rad] (None: the held one). Returns the yaw [rad]."""
+    def propose(self, reference: float | None) -> float:
+        """The yaw of the next tick towards `reference` [rad] (None: the held one), for
+        `commit` to take or refuse."""
         if reference is not None and math.isfinite(reference):
             self.reference = reference
         psi_r = self.reference
         if psi_r == self.yaw and self.rate == 0.0 and self._w_r == 0.0 and self._a_r == 0.0:
             self._previous = psi_r
+            self._next = None
             return self.yaw  # at rest on the reference
         dt, g = self.dt, self._gain
+        w_r, a_r = self._w_r, self._a_r
         if self._previous is not None:  # filtered finite differences, as the position's
             w_r = self._w_r + g * ((psi_r - self._previous) / dt - self._w_r)
-            self._a_r += g * ((w_r - self._w_r) / dt - self._a_r)
-            self._w_r = w_r
+            a_r = a_r + g * ((w_r - self._w_r) / dt - a_r)
         self._previous = psi_r
-        feedforward = self._mass * self._a_r if self._feedforward else 0.0
-        u = feedforward + self._kd * (self._w_r - self.rate) + self._kp * (psi_r - self.yaw)
-        self.rate += dt * u / self._mass
-        self.yaw += dt * self.rate
+        self._w_r, self._a_r = w_r, a_r
+        feedforward = self._mass * a_r if self._feedforward else 0.0
+        u = feedforward + self._kd * (w_r - self.rate) + self._kp * (psi_r - self.yaw)
+        rate = self.rate + dt * u / self._mass
+        rate = min(max(rate, -MAX_RATE), MAX_RATE)
+        self._next = (self.yaw + dt * rate, rate)
+        return self._next[0]
+
+    def commit(self, blocked: bool = False) -> float:
+        """Take the proposed yaw, or with `blocked` stop the turn where it is (the physical
+        barriers refused it). Returns the yaw [rad]."""
+        if self._next is None:
+            return self.yaw
+        if blocked:
+            self.rate = 0.0
+        else:
+            self.yaw, self.rate = self._next
+        self._next = None
+        psi_r = self.reference
         if (
             abs(psi_r - self.yaw) < 1e-9
             and abs(self.rate) < 1e-9

@@ -55,6 +55,7 @@ from sandbox.studies.report import (
 )
 
 SCENE = "exp1_payload.yaml"
+SCENES = (SCENE,)  # the shipped scenes it runs
 HEAVY_PROXY_MASS = 5.0  # [kg], case 4
 #: The obstacle region of the smoothness "near the obstacle": within this of the ball's
 #: centre [m] (the paper's local view, Fig. 8b).

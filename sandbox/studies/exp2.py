@@ -119,6 +119,7 @@ def scene_dict(
 
 
 SCENE = "ball_classification.yaml"
+SCENES = (SCENE,)  # the shipped scenes it runs
 SMALL_R0 = 0.02  # [m] the manually shrunk fixed boundary of Fig. 12(b)
 
 #: run -> (label, --set overrides of the shipped scene, the paper's outcome)

@@ -47,6 +47,11 @@ PAPER = {
 }
 
 
+#: The shipped scene it runs.
+SCENE = "sim1.yaml"
+SCENES = (SCENE,)
+
+
 def _penetrations(points: np.ndarray, scene) -> tuple[int, float]:
     """Count of penetration episodes over all obstacles and the deepest one [m]."""
     count, depth = 0, 0.0
@@ -80,7 +85,7 @@ SOFT_CASES = {
 def _cases(cases: dict[str, tuple[str, str, list[str]]]) -> tuple[dict, dict[str, RunResult]]:
     """Run `cases` on the shipped scene; their figures, case 1 the baseline."""
     runs = {
-        case: run_scene(load_scene(scene_path("sim1.yaml"), overrides))
+        case: run_scene(load_scene(scene_path(SCENE), overrides))
         for case, (_, _, overrides) in cases.items()
     }
     base = runs["1"].trace.arrays()["p_follower"]

@@ -29,6 +29,10 @@ STUDY = BoxStudy(
 )
 
 
+#: The shipped scenes it runs.
+SCENES = (STUDY.scene_file, STUDY.paper_scene_file)
+
+
 def reproduce(out: Path) -> dict:
     """Run Simulation 3 with IA-ACBF, CBF and APF; print, write results and plots to `out`."""
     return reproduce_boxes(STUDY, out)

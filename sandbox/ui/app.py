@@ -182,6 +182,7 @@ class SandboxApp:
             leader="gizmo" if gizmo_drives(scene) else scene.leader.kind,
             tremor_mm=scene.leader.operator.tremor_mm,
             on_objects=self._show_objects if self.view.object_gizmos else None,
+            on_collision=self.view.show_collision if self.view.has_collision else None,
             allowed=self.control.allowed,
             camera=scene.perception.source == "camera",
             arm=real,

@@ -135,6 +135,7 @@ class Engine:
         self.paused = False
         self.tick_times: deque[float] = deque(maxlen=STATS_WINDOW)
         self.safety_times: deque[float] = deque(maxlen=STATS_WINDOW)
+        self.physical_acting = False  # a physical barrier shaped the input since publish()
         self.tick_starts: deque[float] = deque(maxlen=STATS_WINDOW)
         self.camera_counts: deque[tuple[float, int]] = deque()  # (wall time, frames)
         # a real arm: drawn from its measured joint positions
@@ -187,6 +188,8 @@ class Engine:
         tick = self.loop.tick()
         self.tick_times.append(tick.tick_us)
         self.safety_times.append(tick.safety_us)
+        if tick.step.raw("physical_active"):
+            self.physical_acting = True
 
     def fall_back(self) -> str | None:
         """A plugin that failed: a method is replaced by `FALLBACK_METHOD`; a leader stays
@@ -240,6 +243,9 @@ class Engine:
             "e3": float(out.events.e3) if out else 0.0,
             "e4": float(out.events.e4) if out else 0.0,
             "rho": out.events.rho if out else 1.0,
+            "yaw": safety.yaw,
+            "opening": safety.opening,
+            "physical": float(self.physical_acting),
             **self._camera_status(),
             **self._arm_status(),
         }
@@ -265,6 +271,7 @@ class Engine:
         links, objects = self._poses()
         snapshot = Snapshot(status, vectors, links, objects, boundaries)
         self.snapshots.write(self.layout.encode(snapshot))
+        self.physical_acting = False
 
     def _camera_status(self) -> dict[str, float]:
         """The camera's frame rate over the last second and its newest frame's track counts."""

@@ -65,6 +65,8 @@ class Panel:
         tremor_mm: The hand's tremor on the gizmo at the start (`leader.operator`) [mm].
         on_objects: Called with the "move objects" toggle (every object gets a gizmo);
             None: no toggle (no object to move).
+        on_collision: Called with the "collision spheres" toggle (the robot's spheres the
+            physical barriers keep off the objects); None: no toggle (a point robot).
         allowed: Whether a change from this tab id may reach the loop (`sandbox.ui.tabs`);
             a refused change is put back.
         camera: Show the camera's image with its detections (`perception.source: camera`).
@@ -88,6 +90,7 @@ class Panel:
         leader: str = "gizmo",
         tremor_mm: float = 0.0,
         on_objects: Callable[[bool], None] | None = None,
+        on_collision: Callable[[bool], None] | None = None,
         allowed: Callable[[int | None], bool] = lambda _: True,
         camera: bool = False,
         arm: bool = False,
@@ -139,6 +142,15 @@ class Panel:
                     gui.add_checkbox("move objects", False, hint="A gizmo on every object: drag it")
                 )
                 on(movers, lambda event: on_objects(bool(event.target.value)))
+            if on_collision is not None:
+                spheres = add(
+                    gui.add_checkbox(
+                        "collision spheres",
+                        False,
+                        hint="The hand as the physical barriers see it (red while one acts)",
+                    )
+                )
+                spheres.on_update(lambda event: on_collision(bool(event.target.value)))
         if arm:
             with gui.add_folder("Arm") as folder:
                 self.handles.append(folder)
@@ -295,6 +307,8 @@ class Panel:
         flags = []
         if s["paused"]:
             flags.append("**paused**")
+        if s["physical"]:
+            flags.append("**physical barrier acting**")
         # the follower behind its target: a reference out of reach, or a payload
         lag = float(np.linalg.norm(snap.vectors["p_proxy"] - snap.vectors["p_tool"]))
         self.status.content = "  \n".join(

@@ -31,6 +31,9 @@ STATUS_FIELDS = (
     "e3",
     "e4",
     "rho",
+    "yaw",  # the proxy's gripper yaw [rad]
+    "opening",  # the gripper's opening, as the collision model has it [m]
+    "physical",  # 1 when a physical barrier shaped the input since the last snapshot
     "camera_hz",  # frames the boundary centres got from the camera over the last second; -1: no camera
     "tracked",  # in the camera's newest frame: balls seen,
     "coasting",  # ... unseen for a moment (extrapolated),

@@ -34,6 +34,12 @@ BOUNDARY_COLORS = {
 }
 BOUNDARY_OPACITY = 0.22
 FEEDBACK_COLOR = (245, 130, 20)
+#: The collision spheres (the panel's toggle), and the proxy, while no physical barrier acts
+#: and while one does.
+COLLISION_COLOR = (90, 160, 230)
+COLLISION_OPACITY = 0.35
+PROXY_COLOR = (230, 30, 200)
+ACTING_COLOR = (230, 50, 30)
 FEEDBACK_M_PER_N = 0.02  # arrow length per newton of feedback force [m/N]: 5 N is 10 cm
 FEEDBACK_MIN_N = 0.05  # smaller forces are not drawn [N]
 
@@ -151,7 +157,36 @@ class SceneView:
             )
         self._states = ["idle"] * len(self.spheres)
         self._last_delta_h = np.zeros(len(self.spheres))
-        self.proxy = api.add_icosphere("/proxy", radius=0.008, color=(230, 30, 200))
+        self.proxy = api.add_icosphere("/proxy", radius=0.008, color=PROXY_COLOR)
+        self._acting = False
+        # The collision spheres where the physical barriers see them: on the proxy, turned
+        # by its yaw, the fingers' moving with the opening (`safety.physical`).
+        self.collision = api.add_frame("/collision", show_axes=False, visible=False)
+        self._fingers: list[tuple[viser.FrameHandle, np.ndarray]] = []
+        self._collision_spheres: list[viser.IcosphereHandle] = []
+        model = None if robot.collision is None else robot.collision()
+        if model is not None:
+            groups: dict[tuple[float, float, float], list[np.ndarray]] = {}
+            for sphere in model.spheres:
+                x, y, z = sphere[4:7].tolist()
+                groups.setdefault((x, y, z), []).append(sphere)
+            for g, (direction, spheres) in enumerate(groups.items()):
+                frame = api.add_frame(f"/collision/part{g}", show_axes=False)
+                if any(direction):
+                    self._fingers.append((frame, np.array(direction)))
+                for i, sphere in enumerate(spheres):
+                    self._collision_spheres.append(
+                        api.add_icosphere(
+                            f"/collision/part{g}/sphere{i}",
+                            radius=float(sphere[3]),
+                            color=COLLISION_COLOR,
+                            opacity=COLLISION_OPACITY,
+                            position=tuple(sphere[:3].tolist()),
+                            cast_shadow=False,
+                            receive_shadow=False,
+                        )
+                    )
+        self._opening_drawn = math.nan
         self.tool = api.add_frame("/tool", axes_length=0.04, axes_radius=0.002)
         self.reference = api.add_icosphere(
             "/reference", radius=0.006, color=(40, 40, 40), opacity=0.6
@@ -219,9 +254,32 @@ class SceneView:
                     self._states[i] = state
             self._last_delta_h = delta_h.copy()
             self.proxy.position = tuple(snap.vectors["p_proxy"])
+            acting = bool(snap.status["physical"])
+            if acting != self._acting:  # a physical barrier shapes the input: marked red
+                self.proxy.color = ACTING_COLOR if acting else PROXY_COLOR
+                for sphere in self._collision_spheres:
+                    sphere.color = ACTING_COLOR if acting else COLLISION_COLOR
+                self._acting = acting
+            if self.collision.visible:
+                self.collision.position = tuple(snap.vectors["p_proxy"])
+                self.collision.wxyz = gizmo_wxyz(snap.status["yaw"])
+                opening = snap.status["opening"]
+                if opening != self._opening_drawn:
+                    for frame, direction in self._fingers:
+                        frame.position = tuple((opening * direction).tolist())
+                    self._opening_drawn = opening
             self.tool.position = tuple(snap.vectors["p_tool"])
             self.reference.position = tuple(snap.vectors["p_reference"])
             self._draw_feedback(snap.vectors["p_tool"], snap.vectors["f_feedback"])
+
+    @property
+    def has_collision(self) -> bool:
+        """The robot has collision spheres to show (not a point)."""
+        return bool(self._collision_spheres)
+
+    def show_collision(self, shown: bool) -> None:
+        """Show or hide the collision spheres (drawn from the next `update`)."""
+        self.collision.visible = shown
 
     def show_object_gizmos(self, shown: bool, snap: Snapshot | None) -> None:
         """Show or hide the objects' gizmos; shown, each is put on its object (`snap`'s pose,
