@@ -19,7 +19,7 @@ name: ball-classification
 description: Sort two red and two pink balls into one colour per half.
 robot: panda
 rate_hz: 500
-duration_s: 20.2
+duration_s: 20.5
 
 safety:
   method: ia-acbf

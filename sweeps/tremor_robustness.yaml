@@ -7,7 +7,7 @@
 version: 1
 name: tremor-robustness
 scene: ../scenes/ball_classification.yaml
-runs: 30
+runs: 75
 seed: 7
 grid:
   safety.intention_filter: [none, lowpass-hysteresis]

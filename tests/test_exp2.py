@@ -38,6 +38,14 @@ def test_classical_cbf_with_the_conservative_boundary_cannot_pick(cases):
     assert all(v == 0.0 for v in m["max_delta_h_m"].values())
 
 
+def test_with_the_physical_barriers_ia_acbf_sorts_without_touching_anything(cases):
+    m = cases["ia-acbf-physical"].metrics
+    assert m["task_success"] is True
+    assert m["collisions"] == 0 and m["table_contacts"] == 0
+    assert m["physical_violations"] == 0
+    assert m["max_delta_h_m"]["pink1"] == 0.0 and m["max_delta_h_m"]["red2"] == 0.0
+
+
 def test_classical_cbf_with_a_small_boundary_hits_an_obstacle(cases):
     m = cases["cbf-0.02"].metrics
     assert m["collisions"] >= 1

@@ -126,6 +126,26 @@ def test_the_object_gizmos_drag_a_ball_and_its_boundary(app):
         probe.close()
 
 
+def test_the_collision_spheres_ride_the_proxy_and_a_physical_barrier_is_marked(app):
+    probe = tab(app, watch=("/collision", "/proxy"))
+    try:
+        time.sleep(0.5)
+        assert probe.updates["/collision"] == 0  # hidden until asked for: not moved
+        probe.set_gui("collision spheres", True)
+        until(lambda: probe.updates["/collision"] >= 1, "the spheres drawn")
+        probe.drag_gizmo((0.45, 0.0, -0.2))  # under the table
+        until(lambda: "physical barrier acting" in " ".join(probe.texts()), "the marker")
+        assert app.last_snapshot.vectors["p_proxy"][2] > 0.0  # the proxy stays above it
+
+        def on_proxy() -> bool:  # the spheres ride the proxy down to the table
+            proxy = app.last_snapshot.vectors["p_proxy"]
+            return bool(np.linalg.norm(np.array(probe.positions["/collision"]) - proxy) < 5e-3)
+
+        until(on_proxy, "the spheres on the proxy")
+    finally:
+        probe.close()
+
+
 def gizmo_pixels(png: Path) -> int:
     """Pixels of the gizmos' blue (z) arrows in the 3-D view."""
     import matplotlib.image

@@ -27,7 +27,7 @@ import numpy as np
 
 #: Tool-point heights and timing of the operator.
 TRAVEL_Z = 0.15  # [m] height of the moves between balls
-PASS_ABOVE = 0.04  # [m] the carry passes this far above the centre of the ball it crosses
+PASS_ABOVE = 0.01  # [m] the carried ball passes this far above the top of the ball it crosses
 LEAD_IN = 0.09  # [m] the carry starts its low pass this far before that ball (horizontally)
 PLACE_BEYOND = 0.11  # [m] the ball is put down this far beyond the crossed ball
 TRAVEL_SPEED = 0.15  # [m/s] moves between balls
@@ -158,7 +158,7 @@ def plan(
         t = _go(points, t, (ball.x, ball.y, TRAVEL_Z), (TRAVEL_Z - z_grasp) / LIFT_S)
         a, b = np.array([ball.x, ball.y]), np.array([over.x, over.y])
         direction = (b - a) / np.linalg.norm(b - a)
-        z_pass = over.radius + PASS_ABOVE
+        z_pass = 2.0 * over.radius + ball.radius + PASS_ABOVE  # held at its centre
         lead_in = b - LEAD_IN * direction
         t = _go(points, t, (*lead_in, z_pass), TRAVEL_SPEED)
         target = place_point(ball, over)

@@ -28,8 +28,11 @@ boundaries in step with the PyBullet world:
   grown to its radius as far as the room around it allows (at the grasp a ball still
   touches the table), and after release it is an obstacle again once the hand is clear of
   it (`SafetyLayer.obstacle_margin` >= 0).
-- **A held object may no more hit an obstacle than the gripper may.** While an object is
-  held, every other boundary grows by the object's extent from the tool point: its radius
+- **A held object may no more hit an obstacle than the gripper may.** With the physical
+  barriers, its sphere in the collision model sees to that, and the boundaries (caution for
+  the tool point) stay as they are. With the paper's layer alone (`physical_barriers:
+  false`), while an object is held every other boundary grows by the object's extent from
+  the tool point: its radius
   plus the distance of its centre from the tool point at the grasp (`set_boundary_margin`).
   The proxy then keeps the object's surface as far from the obstacles as it keeps the tool
   point without it. A margin never swallows the proxy: on grasp each grows at once as far as
@@ -41,6 +44,7 @@ boundaries in step with the PyBullet world:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -192,20 +196,22 @@ class ObjectHandling:
         offset = centre - self.follower.tool_point()
         self._extent = self.radius[name] + float(np.linalg.norm(offset))
         self._obstacles_returning.discard(name)
-        if name in self.obstacle_names:
+        if name in self.obstacle_names and safety.config.physical_barriers:
             x, y, z = offset.tolist()
             self._held_offset = (x, y, z)
             self._held_radius = -1.0  # grown from nothing by _grow_held
             self._grow_held()
-        self._growing = True
-        self._grow_margins()
+        else:  # the paper's layer alone: the other boundaries grow by the held ball's extent
+            self._held_radius = math.inf  # and no sphere joins the model
+            self._growing = True
+            self._grow_margins()
 
     def _release(self) -> None:
         assert self._constraint is not None and self.held is not None
         self.world.detach(self._constraint)
         name, self.held, self._constraint = self.held, None, None
         self._growing = False
-        if name in self.obstacle_names:
+        if name in self.obstacle_names and self.safety.config.physical_barriers:
             self.safety.hold(None)
             self._obstacles_returning.add(name)
         for other in self.boundary_names:

@@ -664,9 +664,19 @@ class SafetyLayer:
 
     def room(self, center: Sequence[float]) -> float:
         """How large a held sphere at `center` (relative to the tool point, world axes [m])
-        may be with every physical barrier it would have >= 0 [m]: its distance to every
-        obstacle that is on, and to the table, less the clearance."""
-        point = self.position + np.asarray(center, dtype=float)
+        may be with every physical barrier it would have >= 0, and their psi = dh/dt +
+        alpha1 h >= 0 too (a sphere grown to h = 0 while the hand approaches would let the
+        barrier's recursion take h below 0) [m]: its distance to every obstacle that is on,
+        and to the table, less the clearance, at the proxy now and a tick ago."""
+        offset = np.asarray(center, dtype=float)
+        now = self._room_at(self.position + offset)
+        before = self._room_at(self.position - self.dt * self.velocity + offset)
+        with_rate = now + (now - before) / (self._config.alpha1 * self.dt)
+        return min(now, with_rate)
+
+    def _room_at(self, point: np.ndarray) -> float:
+        """The distance of `point` [m] to every obstacle that is on and to the table, less
+        the clearance [m]."""
         clearance = self._config.clearance
         room = math.inf
         if self.limits.table is not None:

@@ -119,32 +119,42 @@ def scene_dict(
 
 
 SCENE = "ball_classification.yaml"
-SCENES = (SCENE,)  # the shipped scenes it runs
+#: The shipped scenes whose layer `reproduce` states: none, this study says it per case.
+SCENES: tuple[str, ...] = ()
 SMALL_R0 = 0.02  # [m] the manually shrunk fixed boundary of Fig. 12(b)
+PAPERS_LAYER = "safety.physical_barriers=false"
 
-#: run -> (label, --set overrides of the shipped scene, the paper's outcome)
+#: run -> (label, --set overrides of the shipped scene, the paper's outcome). The paper's
+#: three cases run the paper's layer alone; the fourth is the shipped scene as it is, with
+#: the physical barriers.
 CASES: dict[str, tuple[str, list[str], str]] = {
     "ia-acbf": (
         "IA-ACBF, r0 = 0.05 m",
-        [],
+        [PAPERS_LAYER],
         "picks both objects, avoids both obstacles; objects' boundaries shrink",
     ),
     "cbf-0.05": (
         "classical CBF, r0 = 0.05 m",
-        ["safety.method=cbf"],
+        [PAPERS_LAYER, "safety.method=cbf"],
         "cannot pick the object (task fails)",
     ),
     "cbf-0.02": (
         "classical CBF, r0 = 0.02 m",
-        ["safety.method=cbf"] + [f"objects.{b.name}.boundary_radius={SMALL_R0}" for b in LAYOUT],
+        [PAPERS_LAYER, "safety.method=cbf"]
+        + [f"objects.{b.name}.boundary_radius={SMALL_R0}" for b in LAYOUT],
         "picks, but hits an obstacle",
+    ),
+    "ia-acbf-physical": (
+        "IA-ACBF with the physical barriers (the default)",
+        [],
+        "(ours)",
     ),
 }
 PLOTS = ("path_3d.png", "detail.png", "confidence_delta_h.png")
 
 
 def run_cases(overrides: Sequence[str] = ()) -> dict[str, RunResult]:
-    """The three runs on the shipped scene, each with `overrides` added."""
+    """The runs of `CASES` on the shipped scene, each with `overrides` added."""
     return {
         case: run_scene(load_scene(scene_path(SCENE), [*sets, *overrides]))
         for case, (_, sets, _) in CASES.items()
@@ -167,7 +177,7 @@ def summarize(result: RunResult) -> dict:
 
 
 def reproduce(out: Path) -> dict:
-    """Run the three cases, print the table beside the paper's, write results and plots."""
+    """Run the cases, print the table beside the paper's, write results and plots."""
     results = run_cases()
     summary = {case: summarize(r) for case, r in results.items()}
     header = (
@@ -199,6 +209,10 @@ def reproduce(out: Path) -> dict:
             )
         )
     print("Experiment 2: ball classification (paper Sec. VI-B, Figs. 9-12)")
+    print(
+        "safety layer: the paper's alone (safety.physical_barriers: false) in the paper's "
+        "three cases; with the physical barriers in the last (scenes/ball_classification.yaml)"
+    )
     print(text_table(header, rows))
     write_results(out, summary, markdown_table(header, rows))
     plot(results, out)
@@ -213,7 +227,12 @@ def plot(results: dict[str, RunResult], out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     scene = results["ia-acbf"].scene
     arrays = {case: r.trace.arrays() for case, r in results.items()}
-    colors = {"ia-acbf": "tab:blue", "cbf-0.05": "tab:orange", "cbf-0.02": "tab:green"}
+    colors = {
+        "ia-acbf": "tab:blue",
+        "cbf-0.05": "tab:orange",
+        "cbf-0.02": "tab:green",
+        "ia-acbf-physical": "tab:purple",
+    }
 
     fig = plt.figure(figsize=(8, 6))
     ax = fig.add_subplot(projection="3d")
