@@ -6,12 +6,15 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
+from sandbox.leader.scripted import ScriptedLeader
 from sandbox.mailbox import Mailbox
 from sandbox.paths import DEFAULT_SCENE
+from sandbox.run.session import Session, with_operator
 from sandbox.scene import load_scene
 from sandbox.ui.engine import Engine, _quantile
 from sandbox.ui.panel import perception_status
 from sandbox.ui.snapshot import SnapshotLayout
+from sandbox.ui.view import BOUNDARY_COLORS, BOUNDARY_LEVELS, boundary_color
 
 
 def test_mailbox_keeps_the_latest_value_only():
@@ -50,8 +53,7 @@ def test_engine_follows_the_gizmo_applies_settings_and_publishes():
     assert np.allclose(snap.objects[:, :3], [o.position for o in scene.objects], atol=2e-3)
 
 
-def test_holding_the_gizmo_inside_a_sphere_shrinks_it_and_the_page_shows_it():
-    from sandbox.ui.view import SceneView
+def test_holding_the_gizmo_inside_a_sphere_shrinks_it():
 
     scene = load_scene(DEFAULT_SCENE)
     gizmo, snapshots = Mailbox(4), Mailbox(4096)
@@ -72,10 +74,49 @@ def test_holding_the_gizmo_inside_a_sphere_shrinks_it_and_the_page_shows_it():
     first_shrink = next(k for k, r in enumerate(radii) if r < 0.05) * scene.dt
     assert 0.3 < first_shrink < 2.0
     assert radii[-1] < 0.045
-    assert SceneView.boundary_state(True, 0.0, 0.0) == "growing"
-    assert SceneView.boundary_state(False, 0.004, 0.004) == "shrunk"
-    assert SceneView.boundary_state(False, 0.003, 0.004) == "recovering"
-    assert SceneView.boundary_state(False, 0.0, 0.0) == "idle"
+
+
+def test_a_boundary_s_colour_is_what_the_method_decided():
+    """The colour follows c_t and Delta h, not the tick's transient intention."""
+    assert boundary_color(0.0, 0.0, 0.1) == (BOUNDARY_COLORS["idle"], 0)
+    assert boundary_color(1.0, 0.0, 0.1) == (BOUNDARY_COLORS["confident"], BOUNDARY_LEVELS)
+    half, level = boundary_color(0.5, 0.0, 0.1)
+    assert half not in (BOUNDARY_COLORS["idle"], BOUNDARY_COLORS["confident"])
+    assert boundary_color(0.5 + 0.5 / BOUNDARY_LEVELS, 0.0, 0.1, level) == (half, level)
+    assert boundary_color(0.96, 0.004, 0.1)[0] == BOUNDARY_COLORS["shrunk"]
+    assert boundary_color(0.05, 0.004, 0.1)[0] == BOUNDARY_COLORS["recovering"]
+
+
+def test_a_shaking_hand_against_a_ball_does_not_flicker_its_colour():
+    """Held against a ball with 2 mm of tremor: the transient intention flips many times,
+    and the page's colour never goes back to the one it left within 0.2 s (it steps with
+    the confidence, which rises and falls over seconds)."""
+    scene = load_scene(DEFAULT_SCENE, ["leader.operator.tremor_mm=2.0"])
+    layer = Session.from_scene(scene, clock="simulated", judge=False)
+    try:
+        red1 = next(o for o in scene.objects if o.name == "red1")
+        target = np.array([*red1.position[:2], red1.position[2] + 0.03])
+        loop = layer.loop
+        loop.leader = with_operator(scene, ScriptedLeader([0.0], target[None, :], []))
+        i = layer.safety.names.index("red1")
+        flips, last_interaction, level = 0, None, 0
+        shown: list[tuple[int, tuple[int, int, int]]] = []  # (tick, colour) at each change
+        for k in range(1500):
+            tick = loop.tick()
+            interaction = bool(tick.step.raw("interaction")[i])
+            color, level = boundary_color(
+                tick.step.raw("confidence")[i], tick.step.raw("delta_h")[i], scene.safety.c1, level
+            )
+            flips += last_interaction is not None and interaction != last_interaction
+            last_interaction = interaction
+            if not shown or color != shown[-1][1]:
+                shown.append((k, color))
+    finally:
+        layer.close()
+    assert flips > 20  # the transient intention does flicker
+    assert len(shown) > 2  # and the colour does follow the confidence
+    back = [b for a, b in zip(shown, shown[2:], strict=False) if b[1] == a[1] and b[0] - a[0] < 100]
+    assert back == []
 
 
 def test_with_the_camera_the_boundaries_follow_the_perception_process():

@@ -144,8 +144,12 @@ def test_event_2_release_on_the_low_passed_h_is_its_state_machine(h_values, lows
 def test_event_2_outlasts_a_tremor_excursion_and_ends_with_a_departure(kernel):
     """A proxy held at a boundary (E2 on) and then shaken outward past h_release at 9 Hz
     keeps Event 2, its low-passed h~ staying below; released from there to move away, Event
-    2 ends once the low-passed h~ has followed it out, after the raw h~ (the filter's lag)."""
-    config = SafetyConfig(method="cbf", intention_filter="lowpass-hysteresis")
+    2 ends once the low-passed h~ has followed it out, after the raw h~ (the filter's lag).
+    The reference's acceleration is fed forward, which makes the proxy resonate past
+    h_release."""
+    config = SafetyConfig(
+        method="cbf", intention_filter="lowpass-hysteresis", reference_acceleration=True
+    )
     h_release = config.h_ref + config.h_ref_hysteresis
     layer = SafetyLayer(
         config,
@@ -280,15 +284,17 @@ def test_configuration_checks_the_filter():
 
 @pytest.mark.parametrize("intention_filter", ["none", "lowpass-hysteresis"])
 def test_the_ball_task_under_2_mm_of_tremor(intention_filter):
-    """The shipped ball task with 2 mm RMS of 9-Hz tremor (seed 3): the paper's events never
-    let the objects' boundaries shrink enough to grasp; with the filter the task is done and
-    no obstacle's boundary shrinks."""
+    """The shipped ball task with 2 mm RMS of 9-Hz tremor (seed 3), with the paper's eq.
+    (10) feeding the reference's acceleration forward: the paper's events never let the
+    objects' boundaries shrink enough to grasp; with the filter the task is done and no
+    obstacle's boundary shrinks."""
     scene = load_scene(
         scene_path("ball_classification.yaml"),
         [
             "leader.operator.tremor_mm=2",
             "leader.operator.seed=3",
             f"safety.intention_filter={intention_filter}",
+            "safety.reference_acceleration=true",
         ],
     )
     m = run_scene(scene).metrics

@@ -111,7 +111,9 @@ class SafetyConfig:
         reference_filter_hz: Cut-off of the first-order filter on the finite-difference
             reference velocity and acceleration [Hz]. Ours.
         reference_acceleration: Use the filtered reference acceleration as the
-            feed-forward term M_p a_r of eq. (10); False uses 0.
+            feed-forward term M_p a_r of eq. (10); False (ours, the default) uses 0: a
+            step of the reference makes that term a doublet whose second lobe, once a
+            barrier has clipped the first, drives the proxy against the step.
         alpha1: Rate of the first barrier order, psi = dh/dt + alpha1 h [1/s]. Ours: the
             proxy may approach a boundary at up to alpha1 h.
         alpha2: Rate of the second order, dpsi/dt + alpha2 psi >= 0 [1/s]. Ours.
@@ -176,7 +178,7 @@ class SafetyConfig:
     stiffness: float = 400.0
     damping: float = 40.0
     reference_filter_hz: float = 20.0
-    reference_acceleration: bool = True
+    reference_acceleration: bool = False
     alpha1: float = 20.0
     alpha2: float = 20.0
     u_max: float | None = None

@@ -16,7 +16,7 @@ import viser.uplot as uplot
 
 from sandbox.errors import SandboxError
 from sandbox.registry import METHODS
-from sandbox.safety.config import SafetyConfig
+from sandbox.safety.config import INTENTION_FILTERS, SafetyConfig
 from sandbox.ui.snapshot import Snapshot
 
 PLOT_SECONDS = 10.0
@@ -131,6 +131,15 @@ class Panel:
             method = add(gui.add_dropdown("method", METHODS.names(), initial_value=config.method))
             on(method, lambda event: self._change("method", event.target.value))
             self.method = method
+            detection = add(
+                gui.add_dropdown(
+                    "intention detection",
+                    INTENTION_FILTERS,
+                    initial_value=config.intention_filter,
+                    hint="lowpass-hysteresis: tremor-tolerant (the default); none: the paper's",
+                )
+            )
+            on(detection, lambda event: self._change("intention_filter", event.target.value))
             pause = add(gui.add_checkbox("paused", False))
             on(pause, lambda event: send(("pause", event.target.value)))
             reset = add(gui.add_button("reset scene"))

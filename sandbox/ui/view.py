@@ -25,13 +25,18 @@ from sandbox.scene import Scene
 from sandbox.ui.engine import gizmo_drives
 from sandbox.ui.snapshot import Snapshot
 
-#: Boundary states and their colours (r, g, b) on the page.
+#: Boundary colours (r, g, b) on the page, from what the method decided, not from the
+#: tick's transient intention (which a shaking hand flips every few ticks): at its initial
+#: radius the colour goes from `idle` to `confident` with the confidence c_t, in
+#: BOUNDARY_LEVELS steps; with Delta h > 0 it is `shrunk` while c_t > c1 (eq. 20 holds or
+#: grows Delta h) and `recovering` once c_t <= c1 (Delta h comes back down).
 BOUNDARY_COLORS = {
-    "idle": (90, 140, 220),  # at its initial radius, no interaction
-    "growing": (245, 180, 30),  # interaction: the confidence is growing
-    "shrunk": (60, 190, 90),  # Delta h > 0, holding or shrinking
-    "recovering": (235, 110, 40),  # Delta h coming back down to its initial radius
+    "idle": (90, 140, 220),
+    "confident": (245, 180, 30),
+    "shrunk": (60, 190, 90),
+    "recovering": (235, 110, 40),
 }
+BOUNDARY_LEVELS = 4
 BOUNDARY_OPACITY = 0.22
 FEEDBACK_COLOR = (245, 130, 20)
 #: The collision spheres (the panel's toggle), and the proxy, while no physical barrier acts
@@ -155,8 +160,13 @@ class SceneView:
                     receive_shadow=False,
                 )
             )
-        self._states = ["idle"] * len(self.spheres)
-        self._last_delta_h = np.zeros(len(self.spheres))
+        self._colors = [BOUNDARY_COLORS["idle"]] * len(self.spheres)
+        self._levels = [0] * len(self.spheres)  # the confidence ramp's, shown
+        self._c1 = [  # each boundary's eq. (20) threshold
+            float(o.adaptation.get("c1", scene.safety.c1) or scene.safety.c1)
+            for o in scene.objects
+            if o.boundary_radius is not None
+        ]
         self.proxy = api.add_icosphere("/proxy", radius=0.008, color=PROXY_COLOR)
         self._acting = False
         # The collision spheres where the physical barriers see them: on the proxy, turned
@@ -242,17 +252,16 @@ class SceneView:
                     self.objects[o.name].position = tuple(pose[:3])
                     self.objects[o.name].wxyz = _wxyz(pose[3:])
                     self._drawn[i] = pose
-            delta_h = snap.boundary("delta_h")
+            delta_h, confidence = snap.boundary("delta_h"), snap.boundary("confidence")
             for i, sphere in enumerate(self.spheres):
                 sphere.position = tuple(snap.boundaries[i, 0:3])
                 sphere.scale = max(float(snap.boundary("radius")[i]), 1e-4)
-                state = self.boundary_state(
-                    bool(snap.boundary("interaction")[i]), delta_h[i], self._last_delta_h[i]
+                color, self._levels[i] = boundary_color(
+                    float(confidence[i]), float(delta_h[i]), self._c1[i], self._levels[i]
                 )
-                if state != self._states[i]:
-                    sphere.color = BOUNDARY_COLORS[state]
-                    self._states[i] = state
-            self._last_delta_h = delta_h.copy()
+                if color != self._colors[i]:
+                    sphere.color = color
+                    self._colors[i] = color
             self.proxy.position = tuple(snap.vectors["p_proxy"])
             acting = bool(snap.status["physical"])
             if acting != self._acting:  # a physical barrier shapes the input: marked red
@@ -303,11 +312,20 @@ class SceneView:
         if shown != self.feedback.visible:
             self.feedback.visible = shown
 
-    @staticmethod
-    def boundary_state(interaction: bool, delta_h: float, previous: float) -> str:
-        """idle, growing (interaction seen), shrunk, or recovering (Delta h decreasing)."""
-        if interaction:
-            return "growing"
-        if delta_h < previous - 1e-9:
-            return "recovering"
-        return "shrunk" if delta_h > 1e-6 else "idle"
+
+def boundary_color(
+    confidence: float, delta_h: float, c1: float, level: int = 0
+) -> tuple[tuple[int, int, int], int]:
+    """A boundary's colour on the page (`BOUNDARY_COLORS`) from its confidence c_t [-], its
+    Delta h [m] and its threshold c1 [-], and the ramp's level (0 to BOUNDARY_LEVELS) to
+    show next time. `level` is the one shown now: it moves only when c_t is more than
+    three quarters of a step past it, so a confidence that hovers shows one colour."""
+    scaled = min(max(confidence, 0.0), 1.0) * BOUNDARY_LEVELS
+    if abs(scaled - level) > 0.75:
+        level = round(scaled)
+    if delta_h > 1e-6:
+        return BOUNDARY_COLORS["shrunk" if confidence > c1 else "recovering"], level
+    share = level / BOUNDARY_LEVELS
+    idle, confident = BOUNDARY_COLORS["idle"], BOUNDARY_COLORS["confident"]
+    r, g, b = (round(a + share * (c - a)) for a, c in zip(idle, confident, strict=True))
+    return (r, g, b), level
