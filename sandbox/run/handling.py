@@ -302,8 +302,8 @@ class ObjectHandling:
         as the room around it allows (every physical barrier it has stays >= 0)."""
         assert self.held is not None
         target = self.radius[self.held]
-        grown = min(target, max(self.safety.room(self._held_offset), 0.0))
-        if grown > self._held_radius:
+        grown = min(target, self.safety.room(self._held_offset))
+        if grown > max(self._held_radius, 0.0):  # joins once its centre has room around it
             self._held_radius = grown
             self.safety.hold(self.held, self._held_offset, grown)
 
