@@ -244,17 +244,23 @@ def test_physical_barriers_off_give_the_papers_layer():
     assert layer.position[2] < -0.1  # nothing holds the proxy above the table
 
 
+def one_ball(center: list, *, start: list) -> SafetyLayer:
+    """The Panda hand (fingers' opening 0) above the table with one 25 mm ball `b`, the proxy
+    at rest at `start`; the layer's method is cbf."""
+    return SafetyLayer(
+        SafetyConfig(method="cbf"),
+        [],
+        start,
+        collision=HAND,
+        obstacles=[Obstacle("b", "sphere", center, 0.025)],
+        limits=TABLE_LIMITS,
+    )
+
+
 def test_a_turn_into_a_ball_stops():
     """The hand beside a ball with the fingers pointing away; a yaw reference that would swing
     a finger into it: the turn stops short, the hand is never inside."""
-    layer = SafetyLayer(
-        SafetyConfig(method="cbf"),
-        [],
-        [0.45, 0.0, 0.03],
-        collision=HAND,
-        obstacles=[Obstacle("b", "sphere", [0.45 + 0.06, 0.0, 0.025], 0.025)],
-        limits=TABLE_LIMITS,
-    )
+    layer = one_ball([0.45 + 0.06, 0.0, 0.025], start=[0.45, 0.0, 0.03])
     layer.set_opening(0.04)
     assert barriers(layer, 0.04) > 0.0
     blocked = 0
@@ -269,14 +275,7 @@ def test_a_turn_into_a_ball_stops():
 def test_a_ball_between_the_open_pads_can_be_reached():
     """The gap between the pads is free: the hand descends around a ball centred under it
     (its palm stays above it), where a neighbour's spheres would stop it."""
-    layer = SafetyLayer(
-        SafetyConfig(method="cbf"),
-        [],
-        [0.45, 0.0, 0.15],
-        collision=HAND,
-        obstacles=[Obstacle("b", "sphere", [0.45, 0.0, 0.025], 0.025)],
-        limits=TABLE_LIMITS,
-    )
+    layer = one_ball([0.45, 0.0, 0.025], start=[0.45, 0.0, 0.15])
     layer.set_opening(0.04)
     for _ in range(1500):
         layer.step([0.45, 0.0, 0.025])
@@ -285,14 +284,7 @@ def test_a_ball_between_the_open_pads_can_be_reached():
 
 
 def test_a_held_ball_joins_the_model_and_stays_above_the_table():
-    layer = SafetyLayer(
-        SafetyConfig(method="cbf"),
-        [],
-        [0.45, 0.0, 0.2],
-        collision=HAND,
-        obstacles=[Obstacle("b", "sphere", [0.45, 0.0, 0.2], 0.025)],
-        limits=TABLE_LIMITS,
-    )
+    layer = one_ball([0.45, 0.0, 0.2], start=[0.45, 0.0, 0.2])
     layer.hold("b", [0.0, 0.0, 0.0], 0.025)
     assert layer.held == "b" and not layer._obstacle_enabled[0]
     for _ in range(1500):
@@ -306,14 +298,7 @@ def test_the_fingers_follow_the_opening():
     the hand may come down beside it, opened the fingers reach it and hold the hand up."""
 
     def lowest(opening: float) -> float:
-        layer = SafetyLayer(
-            SafetyConfig(method="cbf"),
-            [],
-            [0.45, 0.0, 0.15],
-            collision=HAND,
-            obstacles=[Obstacle("b", "sphere", [0.45, 0.055, 0.025], 0.025)],
-            limits=TABLE_LIMITS,
-        )
+        layer = one_ball([0.45, 0.055, 0.025], start=[0.45, 0.0, 0.15])
         layer.set_opening(opening)
         for _ in range(1500):
             layer.step([0.45, 0.0, 0.03])
