@@ -638,15 +638,10 @@ class SafetyLayer:
             np.array(self._kernel_collision, float).reshape(-1, 7)[:, 4:] != 0.0, axis=1
         )
         centre = self.obstacle_centers[i]
-        kind, sx, sy, sz = obstacle.kernel_shape()
+        kind, sx, _, _ = obstacle.kernel_shape()
         if self._in_gap(centre, sx if kind == SPHERE else 0.0):
             spheres = spheres[~moving]
-        rel = spheres[:, :3] - centre
-        if kind == SPHERE:
-            d = np.linalg.norm(rel, axis=1) - sx
-        else:
-            q = np.abs(rel) - (sx, sy, sz)
-            d = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+        d = _shape_distance(obstacle, spheres[:, :3] - centre)
         return float(np.min(d - spheres[:, 3] - self._config.clearance, initial=math.inf))
 
     def _in_gap(self, centre: np.ndarray, radius: float) -> bool:
@@ -684,13 +679,7 @@ class SafetyLayer:
         for i, obstacle in enumerate(self.obstacles):
             if not self._obstacle_enabled[i]:
                 continue
-            kind, sx, sy, sz = obstacle.kernel_shape()
-            rel = point - self.obstacle_centers[i]
-            if kind == SPHERE:
-                d = float(np.linalg.norm(rel)) - sx
-            else:
-                q = np.abs(rel) - (sx, sy, sz)
-                d = float(np.linalg.norm(np.maximum(q, 0.0)) + min(q.max(), 0.0))
+            d = float(_shape_distance(obstacle, (point - self.obstacle_centers[i])[None])[0])
             room = min(room, d - clearance)
         return room
 
@@ -790,6 +779,16 @@ class _Halted:
 
 
 _HALTED = _Halted()
+
+
+def _shape_distance(obstacle: Obstacle, rel: np.ndarray) -> np.ndarray:
+    """(k,) the signed distance to `obstacle`'s true shape of k points relative to its
+    centre, (k, 3) [m] (numpy's, for the layer's rare checks; the kernels have their own)."""
+    kind, sx, sy, sz = obstacle.kernel_shape()
+    if kind == SPHERE:
+        return np.linalg.norm(rel, axis=1) - sx
+    q = np.abs(rel) - (sx, sy, sz)
+    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
 
 
 def _kernel_type(choice: str) -> type:
