@@ -42,6 +42,7 @@ import numpy as np
 import yaml
 
 from sandbox.errors import SandboxError, SceneError
+from sandbox.run.metrics import ADAPTED_M
 
 SPEC_VERSION = 1
 SPEC_KEYS = ("version", "name", "scene", "runs", "seed", "grid", "random")
@@ -57,7 +58,6 @@ RATES = (
     "objects_reached",
 )
 FALSE_INTENTION_M = 1e-3  # an obstacle whose boundary shrank by more was (falsely) entered [m]
-REACHED_M = 0.01  # an object whose boundary shrank by at least this was reached [m]
 WILSON_Z = 1.959963984540054  # the standard normal's 97.5 % quantile: a 95 % interval
 FIXED_COLUMNS = ("config", "run", "seed", "failed", "error")
 
@@ -423,7 +423,7 @@ def run_outcomes(
             else None
         ),
         "objects_reached": (
-            all(number(f"max_delta_h_m.{o}") >= REACHED_M for o in objects) if objects else None
+            all(number(f"max_delta_h_m.{o}") >= ADAPTED_M for o in objects) if objects else None
         ),
     }
 

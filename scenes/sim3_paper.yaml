@@ -27,8 +27,8 @@ leader:
 
 objects:
   - {name: o1, shape: box, size: [0.08, 0.02, 0.08], position: [0.38, -0.06, 0.2], color: steelblue,
-     role: obstacle, boundary_radius: 0.06}
+     role: obstacle, boundary_radius: 0.06, adaptation: {delta_h_max: 0.015}}
   - {name: o2, shape: box, size: [0.08, 0.02, 0.08], position: [0.45, 0.06, 0.2], color: steelblue,
-     role: obstacle, boundary_radius: 0.06}
+     role: obstacle, boundary_radius: 0.06, adaptation: {delta_h_max: 0.015}}
 
 task: {kind: reach_goal, goal: [0.4, 0.15, 0.2], tolerance: 0.01}

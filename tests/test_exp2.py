@@ -14,14 +14,27 @@ from sandbox.studies import exp2
 from sandbox.studies.exp2 import Ball, Move
 from sandbox.studies.report import scene_path
 
+#: IA-ACBF on the paper's layer with the default intention detection and the paper's events.
+IA_ACBF = ("ia-acbf", "ia-acbf-none")
+
 
 @pytest.fixture(scope="module")
 def cases():
     return exp2.run_cases()
 
 
-def test_ia_acbf_sorts_the_balls_without_touching_an_obstacle(cases):
-    m = cases["ia-acbf"].metrics
+def test_ia_acbf_runs_with_both_intention_detections(cases):
+    detection = {case: cases[case].scene.safety.intention_filter for case in IA_ACBF}
+    assert detection == {"ia-acbf": "lowpass-hysteresis", "ia-acbf-none": "none"}
+    assert exp2.CASES["ia-acbf"][0].startswith("IA-ACBF (lowpass-hysteresis)")
+    assert exp2.CASES["ia-acbf-none"][0].startswith("IA-ACBF (paper's events)")
+    for case in IA_ACBF:
+        assert cases[case].scene.safety.physical_barriers is False  # the paper's layer
+
+
+@pytest.mark.parametrize("case", IA_ACBF)
+def test_ia_acbf_sorts_the_balls_without_touching_an_obstacle(cases, case):
+    m = cases[case].metrics
     assert m["task_success"] is True
     assert m["collisions"] == 0
     assert m["boundary_violations"] == 0 and m["qp_failures"] == 0
@@ -51,8 +64,9 @@ def test_classical_cbf_with_a_small_boundary_hits_an_obstacle(cases):
     assert m["collisions"] >= 1
 
 
-def test_holding_against_an_object_gets_through_in_about_a_second(cases):
-    result = cases["ia-acbf"]
+@pytest.mark.parametrize("case", IA_ACBF)
+def test_holding_against_an_object_gets_through_in_about_a_second(cases, case):
+    result = cases[case]
     a, names = result.trace.arrays(), result.trace.names
     for name in ("red1", "pink2"):
         i = names.index(name)
@@ -65,8 +79,9 @@ def test_holding_against_an_object_gets_through_in_about_a_second(cases):
         assert a["t"][through] - a["t"][at_boundary] <= 2.2
 
 
-def test_crossing_an_obstacle_briefly_never_shrinks_it(cases):
-    result = cases["ia-acbf"]
+@pytest.mark.parametrize("case", IA_ACBF)
+def test_crossing_an_obstacle_briefly_never_shrinks_it(cases, case):
+    result = cases[case]
     a, names = result.trace.arrays(), result.trace.names
     carried = max(float(o.radius) for o in result.scene.objects)
     for name in ("pink1", "red2"):
@@ -203,8 +218,9 @@ def test_the_camera_in_the_loop_gives_the_same_outcome_as_ground_truth(cases):
         assert (m["max_delta_h_m"][name] > 0.03) == (dh > 0.03)
 
 
-def test_a_held_ball_is_no_obstacle_and_its_boundary_returns_without_a_jolt(cases):
-    result = cases["ia-acbf"]
+@pytest.mark.parametrize("case", IA_ACBF)
+def test_a_held_ball_is_no_obstacle_and_its_boundary_returns_without_a_jolt(cases, case):
+    result = cases[case]
     a, names = result.trace.arrays(), result.trace.names
     for name in ("red1", "pink2"):
         i = names.index(name)

@@ -86,7 +86,8 @@ def test_the_physical_barriers_keep_the_hand_off_the_neighbour(grasps):
     assert m["max_delta_h_m"]["neighbour"] == 0.0
 
 
-def test_the_operator_turns_the_hand_and_sorts_the_layout():
+def hidden_layout() -> dict:
+    """The layout with a neighbour beside the first ball along the fingers' line."""
     balls = (
         Ball("red1", "red", 0.44, -0.17, 0.025),
         Ball("pink1", "hotpink", 0.44, -0.17 + NEIGHBOUR_GAP, 0.025),
@@ -94,7 +95,11 @@ def test_the_operator_turns_the_hand_and_sorts_the_layout():
         Ball("red2", "red", 0.58, 0.04, 0.025),
     )
     moves = (Move("red1", "pink1"), Move("pink2", "red2"))
-    result = run_scene(scene_from_dict(exp2.scene_dict(balls, moves), "hidden"))
+    return exp2.scene_dict(balls, moves)
+
+
+def test_the_operator_turns_the_hand_and_sorts_the_layout():
+    result = run_scene(scene_from_dict(hidden_layout(), "hidden"))
     m = result.metrics
     assert m["task_success"] is True
     assert m["collisions"] == 0
@@ -104,3 +109,16 @@ def test_the_operator_turns_the_hand_and_sorts_the_layout():
     assert abs(yaw).max() > 0.5  # it did turn the hand
     for name in ("pink1", "red2"):  # no obstacle's caution shrank
         assert m["max_delta_h_m"][name] == 0.0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_hand_with_2_mm_of_tremor_sorts_the_layout_with_the_defaults(seed):
+    """The shipped defaults (no `safety` keys but the method) under 2 mm RMS of tremor: sorted,
+    no contact, no obstacle's caution shrunk."""
+    data = hidden_layout()
+    data["leader"]["operator"] = {"tremor_mm": 2.0, "seed": seed}
+    m = run_scene(scene_from_dict(data, "hidden-tremor")).metrics
+    assert m["task_success"] is True
+    assert m["collisions"] == 0 and m["table_contacts"] == 0
+    assert m["physical_violations"] == 0
+    assert all(m["max_delta_h_m"][name] <= 1e-3 for name in ("pink1", "red2"))

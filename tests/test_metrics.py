@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sandbox.run.metrics import distance_to_polyline, episodes, point_clearance
+from sandbox.run.metrics import (
+    ADAPTED_M,
+    adaptation_times,
+    distance_to_polyline,
+    episodes,
+    point_clearance,
+)
 from sandbox.scene import ObjectSpec
 
 
@@ -32,3 +38,19 @@ def test_episodes_counts_runs_of_true():
     assert episodes(np.array([], bool)) == 0
     assert episodes(np.array([0, 1, 1, 0, 1, 0, 0, 1], bool)) == 3
     assert episodes(np.array([1, 1, 1], bool)) == 1
+
+
+def test_adaptation_times_from_the_first_touch_to_a_1_cm_shrink():
+    """Boundary 0: touched (h~ <= h_ref) at tick 3, shrunk by 1 cm at tick 7; boundary 1:
+    touched but never shrunk; boundary 2: shrunk (by another means) but never touched."""
+    t = np.arange(10) * 0.5
+    h_ref = 0.0025
+    h_tilde = np.full((10, 3), 0.05)
+    h_tilde[3:, 0] = h_ref  # inclusive, as Event 2
+    h_tilde[5:, 1] = 0.0
+    delta_h = np.zeros((10, 3))
+    delta_h[6, 0] = ADAPTED_M - 1e-9
+    delta_h[7:, 0] = ADAPTED_M
+    delta_h[:, 2] = 0.02
+    assert adaptation_times(t, h_tilde, delta_h, h_ref) == [pytest.approx(2.0), None, None]
+    assert adaptation_times(t[:0], h_tilde[:0], delta_h[:0], h_ref) == [None, None, None]

@@ -23,6 +23,7 @@ PAPER_REDUCTION = 0.378
 def test_proxy_framework_is_robust_where_the_direct_cbf_is_not(tmp_path, capsys):
     results = run_study("sim1", tmp_path)
     printed = capsys.readouterr().out
+    assert printed.startswith("intention detection: not used")  # no IA-ACBF case
     baseline, direct, proxy = (results["cases"][case] for case in ("1", "2", "3"))
     # the baseline itself is safe and gets there
     assert baseline["robot_penetrations"] == 0 and baseline["reached_goal"]

@@ -17,7 +17,7 @@ import pytest
 
 from sandbox.scene import load_scene
 from sandbox.studies import run_study
-from sandbox.studies.boxes import METHODS, gripper_radius, run_methods, summarize
+from sandbox.studies.boxes import VARIANTS, gripper_radius, run_variants, summarize
 from sandbox.studies.exp1 import evaluate, run_cases
 from sandbox.studies.report import scene_path
 
@@ -55,31 +55,41 @@ def exp1(tmp_path_factory):
     return run_study("exp1", out), out / "exp1"
 
 
+#: IA-ACBF with the default intention detection and with the paper's events.
+IA_ACBF = ("ia-acbf", "ia-acbf-none")
+
+
 def check_crowded(results: dict[str, dict]) -> None:
-    """Simulation 2's outcome: CBF trapped, APF through with a larger error, IA-ACBF best."""
-    ia, cbf, apf = results["ia-acbf"], results["cbf"], results["apf"]
+    """Simulation 2's outcome: CBF trapped, APF through with a larger error, IA-ACBF (with
+    either intention detection) best."""
+    cbf, apf = results["cbf"], results["apf"]
     assert not cbf["reached_goal"]  # trapped in the pocket between the overlapping spheres
     assert cbf["final_distance_to_goal_m"] > 0.1
-    assert ia["reached_goal"] and apf["reached_goal"]
-    assert ia["max_path_error_m"] < apf["max_path_error_m"]
-    # against the reference in time, as the paper's CBF figure: the trapped CBF is worst
-    assert ia["max_tracking_error_m"] < apf["max_tracking_error_m"]
-    assert ia["max_tracking_error_m"] < cbf["max_tracking_error_m"]
-    for method in METHODS:  # no robot link ever touches a box
-        assert results[method]["collisions"] == 0, method
-        assert min(results[method]["min_clearance_m"].values()) > 1e-3, method
-    assert ia["max_delta_h_m"]["o1"] > 0.0  # it got through by shrinking the spheres
+    assert apf["reached_goal"]
+    for key in IA_ACBF:
+        ia = results[key]
+        assert ia["reached_goal"], key
+        assert ia["max_path_error_m"] < apf["max_path_error_m"], key
+        # against the reference in time, as the paper's CBF figure: the trapped CBF is worst
+        assert ia["max_tracking_error_m"] < apf["max_tracking_error_m"], key
+        assert ia["max_tracking_error_m"] < cbf["max_tracking_error_m"], key
+        assert ia["max_delta_h_m"]["o1"] > 0.0, key  # it got through by shrinking the spheres
+    for key in VARIANTS:  # no robot link ever touches a box
+        assert results[key]["collisions"] == 0, key
+        assert min(results[key]["min_clearance_m"].values()) > 1e-3, key
 
 
 def check_separated(results: dict[str, dict]) -> None:
-    """Simulation 3's outcome: everyone through, IA-ACBF with the smallest error."""
-    for method in METHODS:
-        assert results[method]["reached_goal"], method
-        assert results[method]["collisions"] == 0, method
-        assert min(results[method]["min_clearance_m"].values()) > 1e-3, method
-    ia = results["ia-acbf"]["max_path_error_m"]
-    assert ia < results["cbf"]["max_path_error_m"]
-    assert ia < results["apf"]["max_path_error_m"]
+    """Simulation 3's outcome: everyone through, IA-ACBF (with either intention detection)
+    with the smallest error."""
+    for key in VARIANTS:
+        assert results[key]["reached_goal"], key
+        assert results[key]["collisions"] == 0, key
+        assert min(results[key]["min_clearance_m"].values()) > 1e-3, key
+    for key in IA_ACBF:
+        ia = results[key]["max_path_error_m"]
+        assert ia < results["cbf"]["max_path_error_m"], key
+        assert ia < results["apf"]["max_path_error_m"], key
 
 
 def check_files(folder, names) -> None:
@@ -92,10 +102,13 @@ def test_sim2_crowded_boxes_trap_the_cbf_and_ia_acbf_gets_through_best(sim2):
     check_crowded(results["methods"])
     check_files(folder, ("path_3d.png", "path_xy.png", "error.png", "delta_h.png"))
     written = json.loads((folder / "results.json").read_text())
-    for method in METHODS:  # our figures are written, and each outcome is the paper's
-        ours = written["methods"][method]
-        assert ours["max_tracking_error_m"] == results["methods"][method]["max_tracking_error_m"]
-        assert ours["reached_goal"] == ours["paper"]["reached_goal"], method
+    for layout in (written, written["paper_layout"]):  # both IA-ACBF detections, on each
+        assert list(layout["methods"]) == list(VARIANTS)
+    for key in VARIANTS:  # our figures are written, and each outcome is the paper's
+        ours = written["methods"][key]
+        assert ours["max_tracking_error_m"] == results["methods"][key]["max_tracking_error_m"]
+        assert ours["reached_goal"] == ours["paper"]["reached_goal"], key
+    assert "safety.intention_filter=none" in written["methods"]["ia-acbf-none"]["overrides"]
 
 
 @pytest.mark.parametrize(
@@ -109,8 +122,8 @@ def test_sim2_crowded_boxes_trap_the_cbf_and_ia_acbf_gets_through_best(sim2):
 )
 def test_sim2_outcome_holds_for_nearby_layouts(moves):
     overrides = [*moved("sim2_crowded.yaml", moves), NEARBY_DURATION]
-    runs = run_methods(scene_path("sim2_crowded.yaml"), overrides)
-    check_crowded({m: summarize(run) for m, run in runs.items()})
+    runs = run_variants(scene_path("sim2_crowded.yaml"), overrides)
+    check_crowded({key: summarize(run) for key, run in runs.items()})
 
 
 def test_sim3_separated_boxes_everyone_through_ia_acbf_best(sim3):
@@ -122,14 +135,17 @@ def test_sim3_separated_boxes_everyone_through_ia_acbf_best(sim3):
 @pytest.mark.parametrize("dx", [-0.01, 0.01], ids=["both boxes x-1cm", "both boxes x+1cm"])
 def test_sim3_outcome_holds_for_nearby_layouts(dx):
     overrides = [*moved("sim3_separated.yaml", {"o1": (dx, 0.0), "o2": (dx, 0.0)}), NEARBY_DURATION]
-    runs = run_methods(scene_path("sim3_separated.yaml"), overrides)
-    check_separated({m: summarize(run) for m, run in runs.items()})
+    runs = run_variants(scene_path("sim3_separated.yaml"), overrides)
+    check_separated({key: summarize(run) for key, run in runs.items()})
 
 
 def test_reproduce_prints_the_papers_figures_beside_ours(sim2, sim3, exp1):
     # run_study printed while the fixtures ran; table.md holds the same table
     assert "(0.189)" in (sim2[1] / "table.md").read_text()
-    assert "(0.041)" in (sim3[1] / "table.md").read_text()
+    sim3_table = (sim3[1] / "table.md").read_text()
+    for key in IA_ACBF:  # each IA-ACBF row, on each layout, beside the paper's IA-ACBF
+        assert sim3_table.count(f"| {VARIANTS[key].label} |") == 2, key
+    assert sim3_table.count("(0.041)") == 4
     table = (exp1[1] / "table.md").read_text()
     assert "(0.0386)" in table and "(0.0134)" in table and "(0.005)" in table
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -187,11 +188,13 @@ def test_event_2_outlasts_a_tremor_excursion_and_ends_with_a_departure(kernel):
     hz=st.floats(7.0, 12.0),
     kernel=st.sampled_from(KERNELS),
 )
-def test_a_boundary_shrinks_only_while_the_reference_is_inside_it(depth, tremor, hz, kernel):
+def test_a_boundary_shrinks_only_while_the_operator_points_into_it(depth, tremor, hz, kernel):
     """With `lowpass-hysteresis`, the interaction holds on a tick only if the operator's
-    reference was inside the boundary at its start (|p_r - c| < r0 - Delta h), so Delta h
-    ends near r0 - |p_r - c|, however the reference shakes: past it by at most the steps k
-    taken while the confidence falls from 1 to c2 (ln(1 / c2) / D = 22 ms, 12 ticks)."""
+    reference lies inside the plane that touches the boundary (radius r = r0 - Delta h)
+    where the line from its centre to the proxy meets it: (p_r - c) . n < r, n the unit
+    vector from c to the proxy. So Delta h ends near r0 - |p_r - c| for a reference held
+    on the axis, however it shakes: past it by at most the steps k taken while the
+    confidence falls from 1 to c2 (ln(1 / c2) / D = 22 ms, 12 ticks)."""
     r0, center = 0.05, (0.0, 0.0, 0.0)
     config = SafetyConfig(intention_filter="lowpass-hysteresis")
     layer = SafetyLayer(
@@ -210,7 +213,9 @@ def test_a_boundary_shrinks_only_while_the_reference_is_inside_it(depth, tremor,
         out = layer.step(p_r)
         if out.interaction[0]:
             grew += 1
-            assert math.dist(p_r, center) < r0 - delta_h
+            n = np.subtract(out.position, center)
+            n /= np.linalg.norm(n)
+            assert float(np.subtract(p_r, center) @ n) < r0 - delta_h
         delta_h = float(out.delta_h[0])
     if tremor <= 0.001:  # (a shallow push shaken harder may not be taken for one)
         assert grew > 0
@@ -271,7 +276,6 @@ def test_the_adaptation_ends_with_the_operators_pull(kernel):
 
 
 def test_configuration_checks_the_filter():
-    assert SafetyConfig().intention_filter == "none"  # the paper's events
     with pytest.raises(
         ConfigError, match="intention_filter must be one of none, lowpass-hysteresis, got 'median'"
     ):
@@ -280,6 +284,43 @@ def test_configuration_checks_the_filter():
         SafetyConfig(intention_filter_hz=0.0)
     with pytest.raises(ConfigError, match="h_ref_hysteresis must be >= 0, got -0.001"):
         SafetyConfig(h_ref_hysteresis=-0.001)
+
+
+def test_the_shipped_default_is_the_tremor_robust_detection(tmp_path):
+    """The shipped ball task, its scene file unchanged, under 3 mm RMS of tremor: the default
+    detection sorts the balls with no obstacle shrinking; the same file with
+    `intention_filter: none` in its safety section runs the paper's events, which under
+    that tremor never shrink an object's boundary far enough to grasp it."""
+    assert SafetyConfig().intention_filter == "lowpass-hysteresis"
+    shipped = scene_path("ball_classification.yaml")
+    text = shipped.read_text()
+    assert "intention_filter" not in text  # the scene takes the default
+    papers = tmp_path / "ball_classification_paper_events.yaml"
+    papers.write_text(text.replace("\nsafety:\n", "\nsafety:\n  intention_filter: none\n", 1))
+    shaking = ["leader.operator.tremor_mm=3", "leader.operator.seed=1"]
+    runs = {}
+    for path in (shipped, papers):
+        scene = load_scene(path, shaking)
+        runs[scene.safety.intention_filter] = run_scene(scene).metrics
+    assert set(runs) == {"lowpass-hysteresis", "none"}
+    default, paper = runs["lowpass-hysteresis"], runs["none"]
+    assert default["task_success"] is True and default["collisions"] == 0
+    assert all(default["max_delta_h_m"][b] <= 1e-3 for b in ("pink1", "red2"))
+    assert paper["task_success"] is False
+    assert min(paper["max_delta_h_m"][b] for b in ("red1", "pink2")) < 0.02
+
+
+def test_tremor_does_not_slow_the_default_adaptation():
+    """How long the operator presses on an object's boundary before it shrinks by 1 cm
+    (`adaptation_time_s`) on the shipped ball task: with 2 mm of tremor it stays within 20 %
+    of the noise-free time."""
+    shipped = scene_path("ball_classification.yaml")
+    still = run_scene(load_scene(shipped)).metrics["adaptation_time_s"]
+    shaking = run_scene(load_scene(shipped, ["leader.operator.tremor_mm=2"])).metrics
+    for ball in ("red1", "pink2"):
+        assert still[ball] is not None and still[ball] > 0.2  # a press, not a touch
+        assert abs(shaking["adaptation_time_s"][ball] - still[ball]) <= 0.2 * still[ball]
+    assert shaking["task_success"] is True
 
 
 @pytest.mark.parametrize("intention_filter", ["none", "lowpass-hysteresis"])

@@ -8,6 +8,7 @@ from sandbox.run.tick import SOLVE_PATHS, Trace
 from sandbox.scene import ObjectSpec, Scene
 
 VIOLATION_TOLERANCE = 1e-3  # [m] h~ below minus this counts as a boundary violation
+ADAPTED_M = 0.01  # a boundary that shrank by at least this has adapted (the object reached) [m]
 
 
 def distance_to_polyline(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
@@ -66,6 +67,28 @@ def episodes(flags: np.ndarray) -> int:
     if not len(flags):
         return 0
     return int(flags[0]) + int(np.count_nonzero(flags[1:] & ~flags[:-1]))
+
+
+def adaptation_times(t: np.ndarray, h_tilde: np.ndarray, delta_h: np.ndarray, h_ref: float):
+    """Per boundary, how long the proxy pressed on it before it yielded: from the first tick
+    with h~ <= h_ref (Event 2: the proxy at the boundary) to the first with Delta h >=
+    `ADAPTED_M` [s]; None where either never happens.
+
+    Args:
+        t: (k,) tick times [s].
+        h_tilde: (k, n) adaptive barrier values [m].
+        delta_h: (k, n) adaptations [m].
+        h_ref: Event 2's threshold [m].
+    """
+    times: list[float | None] = []
+    for i in range(h_tilde.shape[1] if h_tilde.ndim == 2 else 0):
+        touched = np.flatnonzero(h_tilde[:, i] <= h_ref)
+        adapted = np.flatnonzero(delta_h[:, i] >= ADAPTED_M)
+        if not len(touched) or not len(adapted):
+            times.append(None)
+        else:
+            times.append(float(t[adapted[0]] - t[touched[0]]))
+    return times
 
 
 def _stats(values: np.ndarray) -> dict[str, float]:
@@ -162,6 +185,15 @@ def compute_metrics(
         "max_delta_h_m": {
             n: float(np.max(arrays["delta_h"][:, i], initial=0.0)) for i, n in enumerate(names)
         },
+        "adaptation_time_s": dict(
+            zip(
+                names,
+                adaptation_times(
+                    arrays["t"], arrays["h_tilde"], arrays["delta_h"], scene.safety.h_ref
+                ),
+                strict=True,
+            )
+        ),
         "final_delta_h_m": {
             n: float(arrays["delta_h"][-1, i]) if trace.length else 0.0 for i, n in enumerate(names)
         },

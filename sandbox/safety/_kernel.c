@@ -1392,10 +1392,13 @@ finish_tick(KernelObject *k, const double u_safe[3], PyObject *solve_path, int q
         else
             bd->e2 = bd->h_new <= k->cfg.h_ref;
         bd->interaction = e1 && e3 && e4 && bd->e2 && bd->enabled;
-        if (filtered && bd->interaction) { /* ours: and the reference inside the boundary */
+        if (filtered && bd->interaction) { /* ours: and the operator points inside the
+                                              * boundary's plane (kernel.py _points_inside) */
             const double *r = k->has_p_ref_prev ? k->p_ref_prev : p;
-            const double dx = r[0] - bd->c[0], dy = r[1] - bd->c[1], dz = r[2] - bd->c[2];
-            bd->interaction = dx * dx + dy * dy + dz * dz < bd->radius * bd->radius;
+            const double dx = p[0] - bd->c[0], dy = p[1] - bd->c[1], dz = p[2] - bd->c[2];
+            const double along =
+                (r[0] - bd->c[0]) * dx + (r[1] - bd->c[1]) * dy + (r[2] - bd->c[2]) * dz;
+            bd->interaction = along < bd->radius * sqrt(dx * dx + dy * dy + dz * dz);
         }
         double room = INFINITY; /* recovery `safe`: h~ >= 0 and psi / alpha1 >= 0 kept */
         if (k->cfg.recovery == RECOVERY_SAFE) {

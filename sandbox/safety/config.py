@@ -122,14 +122,15 @@ class SafetyConfig:
         h_ref: Event 2 boundary threshold, eq. (15) [m]. Paper: 0.0025.
         u_ref1: Event 3 input threshold on ||u_no||, eq. (16) [N]. Paper: 0.5.
         u_ref2: Event 4 threshold on rho = u_p.u_no / ||u_no||^2, eq. (17) [-]. Paper: 0.4.
-        intention_filter: How the events are evaluated. `none` (the default): the paper's
-            eqs. (14)-(17) on this tick's signals, exactly. `lowpass-hysteresis` (ours), so
+        intention_filter: How the events are evaluated. `none`: the paper's eqs. (14)-(17)
+            on this tick's signals, exactly. `lowpass-hysteresis` (ours, the default), so
             that an operator's tremor (8-12 Hz) neither makes the events flicker nor ends
             them while a boundary shrinks (`docs/safety.md`, "Intention detection under
             tremor"): Events 3 and 4 on u_no and u_p low-passed at `intention_filter_hz`
             (Event 3 also on this tick's ||u_no||); Event 2 held from h~ <= h_ref until
             both h~ and h~ low-passed exceed h_ref + `h_ref_hysteresis`; and the interaction
-            with a boundary also needs the operator's reference inside it (a boundary
+            with a boundary also needs the operator's reference inside the plane that
+            touches it where the line from its centre to the proxy meets it (a boundary
             shrinks no further than where the operator points).
         intention_filter_hz: Cut-off of the first-order low-pass filters on u_no, u_p and h~
             with `lowpass-hysteresis` [Hz]. Ours: a decade below the tremor band, with a lag
@@ -186,7 +187,7 @@ class SafetyConfig:
     h_ref: float = 0.0025
     u_ref1: float = 0.5
     u_ref2: float = 0.4
-    intention_filter: IntentionFilter = "none"
+    intention_filter: IntentionFilter = "lowpass-hysteresis"
     intention_filter_hz: float = 1.0
     h_ref_hysteresis: float = 0.01
     recovery: Recovery = "safe"

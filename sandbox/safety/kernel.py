@@ -688,6 +688,17 @@ class PyKernel:
             (phys, u_bound),
         )
 
+    def _points_inside(self, center: tuple[float, float, float], radius: float) -> bool:
+        """Whether the operator's reference (this tick's) lies inside the plane that touches
+        the boundary where the line from its centre to the proxy meets it: its projection on
+        that line is shorter than the radius, (p_r - c) . (p_p - c) < r ||p_p - c||."""
+        cx, cy, cz = center
+        px, py, pz = self._p
+        rx, ry, rz = self._p_ref_prev if self._p_ref_prev is not None else self._p
+        dx, dy, dz = px - cx, py - cy, pz - cz
+        along = (rx - cx) * dx + (ry - cy) * dy + (rz - cz) * dz
+        return along < radius * math.sqrt(dx * dx + dy * dy + dz * dz)
+
     def _update_reference(
         self, rx: float, ry: float, rz: float
     ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -793,11 +804,10 @@ class PyKernel:
             )
         self._e2 = list(events.e2)
         interaction = events.interaction
-        if self._filtered_events:  # ours: and the operator's reference inside the boundary
-            rx, ry, rz = self._p_ref_prev if self._p_ref_prev is not None else self._p
+        if self._filtered_events:  # ours: and the operator points inside the boundary's plane
             interaction = tuple(
-                i and (rx - cx) * (rx - cx) + (ry - cy) * (ry - cy) + (rz - cz) * (rz - cz) < r * r
-                for i, (cx, cy, cz), r in zip(interaction, self._centers, tick.radii, strict=True)
+                i and self._points_inside(c, r)
+                for i, c, r in zip(interaction, self._centers, tick.radii, strict=True)
             )
         if not all(self._enabled):  # a disabled boundary is never interacted with
             interaction = tuple(i and e for i, e in zip(interaction, self._enabled, strict=True))

@@ -1,11 +1,12 @@
 """Simulations 2 and 3: a straight reference past two boxes (paper Sec. V-B, Figs. 3-5).
 
 The operator draws a straight line from P0 = (0.4, -0.15, 0.2) to Pg = (0.4, 0.15, 0.2);
-two boxes, each inside a spherical safety boundary, stand across it. Each method (IA-ACBF,
+two boxes, each inside a spherical safety boundary, stand across it. Each variant of
+`VARIANTS` (IA-ACBF with the default intention detection and with the paper's events,
 classical CBF, APF, all on the virtual proxy) runs the same scene; `sim2` and `sim3` are the
 two layouts and differ only in their scene file and the paper's figures.
 
-What is measured, per method (all from the follower's tool point, the Panda's
+What is measured, per variant (all from the follower's tool point, the Panda's
 `panda_grasptarget`):
 
 - `max_path_error_m`: the run's path error (`docs/metrics.md`), the largest distance to
@@ -38,6 +39,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from sandbox.leader.kinds import ScriptedLeaderSpec
 from sandbox.run.runner import run_scene
 from sandbox.run.session import RunResult
+from sandbox.safety import SafetyConfig
 from sandbox.scene import ObjectSpec, Scene, load_scene
 from sandbox.studies.report import (
     draw_objects_xy,
@@ -48,9 +50,46 @@ from sandbox.studies.report import (
     write_results,
 )
 
-METHODS: tuple[str, ...] = ("ia-acbf", "cbf", "apf")
-LABELS = {"ia-acbf": "IA-ACBF", "cbf": "classical CBF", "apf": "APF"}
-COLORS = {"ia-acbf": "tab:blue", "cbf": "tab:red", "apf": "tab:green"}
+
+@dataclass(frozen=True)
+class Variant:
+    """One run of a box study.
+
+    Attributes:
+        label: Its row of the table and its entries in the plots' legends.
+        overrides: `--set` overrides of the study's scene.
+        paper: The paper's method whose figures it is printed beside (a key of
+            `BoxStudy.paper`).
+        color: Its colour in the plots.
+        linestyle: The line style of its robot's path in the plots.
+    """
+
+    label: str
+    overrides: tuple[str, ...]
+    paper: str
+    color: str
+    linestyle: str = "-"
+
+
+#: The runs of each layout, by key: IA-ACBF with the default intention detection
+#: (`docs/safety.md`) and with the paper's events (eqs. 14-17), the classical CBF, the APF.
+VARIANTS: dict[str, Variant] = {
+    "ia-acbf": Variant(
+        f"IA-ACBF ({SafetyConfig().intention_filter})",
+        ("safety.method=ia-acbf",),
+        "ia-acbf",
+        "tab:blue",
+    ),
+    "ia-acbf-none": Variant(
+        "IA-ACBF (paper's events)",
+        ("safety.method=ia-acbf", "safety.intention_filter=none"),
+        "ia-acbf",
+        "tab:purple",
+        "-.",
+    ),
+    "cbf": Variant("classical CBF", ("safety.method=cbf",), "cbf", "tab:red"),
+    "apf": Variant("APF", ("safety.method=apf",), "apf", "tab:green"),
+}
 PLOTS = ("path_3d.png", "path_xy.png", "error.png", "delta_h.png")
 
 
@@ -62,7 +101,8 @@ class BoxStudy:
         name: Study name (`sim2`, `sim3`), also the output folder.
         title: Heading of the printed table.
         scene_file: The shipped scene, a file name in `scenes/`.
-        paper: The paper's maximum trajectory error per method [m].
+        paper: The paper's maximum trajectory error per method [m] (`ia-acbf`, `cbf`,
+            `apf`).
         paper_reached: Whether each method completes the task in the paper.
         figure: The paper's figure for this layout.
         notes: Lines printed under the table and written to `table.md`.
@@ -80,14 +120,11 @@ class BoxStudy:
     paper_scene_file: str | None = None
 
 
-def run_methods(
-    scene_file: str | Path,
-    overrides: Sequence[str] = (),
-    methods: Sequence[str] = METHODS,
-) -> dict[str, RunResult]:
-    """Run the scene once per method (each with `--set safety.method=...` and `overrides`)."""
+def run_variants(scene_file: str | Path, overrides: Sequence[str] = ()) -> dict[str, RunResult]:
+    """Run the scene once per variant of `VARIANTS`, each with `overrides` and its own."""
     return {
-        m: run_scene(load_scene(scene_file, [*overrides, f"safety.method={m}"])) for m in methods
+        key: run_scene(load_scene(scene_file, [*overrides, *variant.overrides]))
+        for key, variant in VARIANTS.items()
     }
 
 
@@ -112,18 +149,21 @@ def summarize(run: RunResult) -> dict:
 
 
 def _entries(study: BoxStudy, runs: dict[str, RunResult]) -> dict:
-    """Each method's figures beside the paper's."""
-    return {
-        method: {
-            "label": LABELS[method],
+    """Each variant's figures beside the paper's for its method."""
+    entries = {}
+    for key, run in runs.items():
+        variant = VARIANTS[key]
+        entries[key] = {
+            "label": variant.label,
+            "overrides": list(variant.overrides),
             **summarize(run),
             "paper": {
-                "max_error_m": study.paper[method],
-                "reached_goal": study.paper_reached[method],
+                "method": variant.paper,
+                "max_error_m": study.paper[variant.paper],
+                "reached_goal": study.paper_reached[variant.paper],
             },
         }
-        for method, run in runs.items()
-    }
+    return entries
 
 
 def _rows(entries: dict) -> list[list]:
@@ -147,7 +187,7 @@ def _rows(entries: dict) -> list[list]:
 
 
 def reproduce_boxes(study: BoxStudy, out: Path) -> dict:
-    """Run the three methods on the study's scene, print the table, write results and plots.
+    """Run the variants on the study's scenes, print the tables, write results and plots.
 
     Args:
         study: The layout.
@@ -156,12 +196,11 @@ def reproduce_boxes(study: BoxStudy, out: Path) -> dict:
     Returns:
         The results, as written to `out/results.json`.
     """
-    runs = run_methods(scene_path(study.scene_file))
-    scene = runs[METHODS[0]].scene
+    runs = run_variants(scene_path(study.scene_file))
     results: dict = {
         "study": study.name,
         "scene": study.scene_file,
-        "geometry": geometry(scene),
+        "geometry": geometry(next(iter(runs.values())).scene),
         "methods": _entries(study, runs),
     }
     header = [
@@ -176,10 +215,10 @@ def reproduce_boxes(study: BoxStudy, out: Path) -> dict:
     rows = _rows(results["methods"])
     paper_rows: list[list] = []
     if study.paper_scene_file is not None:
-        paper_runs = run_methods(scene_path(study.paper_scene_file))
+        paper_runs = run_variants(scene_path(study.paper_scene_file))
         results["paper_layout"] = {
             "scene": study.paper_scene_file,
-            "geometry": geometry(paper_runs[METHODS[0]].scene),
+            "geometry": geometry(next(iter(paper_runs.values())).scene),
             "methods": _entries(study, paper_runs),
         }
         paper_rows = _rows(results["paper_layout"]["methods"])
@@ -327,16 +366,11 @@ def _plot_3d(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
         )
     ref = scene.leader.points
     ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], ":", color="gray", lw=1.5, label="operator's line")
-    for method, run in runs.items():
+    for key, run in runs.items():
+        variant = VARIANTS[key]
         p = run.trace.arrays()["p_follower"]
-        ax.plot(
-            p[:, 0],
-            p[:, 1],
-            p[:, 2],
-            color=COLORS[method],
-            lw=1.6,
-            label=f"{LABELS[method]} (robot)",
-        )
+        label = f"{variant.label} (robot)"
+        ax.plot(*p.T, variant.linestyle, color=variant.color, lw=1.6, label=label)
     ax.scatter(*ref[0], color="k", marker="o", s=20)
     ax.scatter(*ref[-1], color="k", marker="*", s=60)
     ax.set_xlim(0.3, 0.52)
@@ -368,20 +402,22 @@ def _plot_xy(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
             )
     ref = scene.leader.points
     ax.plot(ref[:, 0], ref[:, 1], ":", color="gray", lw=1.5, label="operator's line")
-    for method, run in runs.items():
+    for key, run in runs.items():
+        variant = VARIANTS[key]
         arrays = run.trace.arrays()
         p, q = arrays["p_follower"], arrays["p_proxy"]
-        ax.plot(p[:, 0], p[:, 1], color=COLORS[method], lw=1.8, label=f"{LABELS[method]} robot")
+        label = f"{variant.label} robot"
+        ax.plot(*p[:, :2].T, variant.linestyle, color=variant.color, lw=1.8, label=label)
         ax.plot(
             q[:, 0],
             q[:, 1],
             "--",
-            color=COLORS[method],
+            color=variant.color,
             lw=0.8,
             alpha=0.8,
-            label=f"{LABELS[method]} proxy",
+            label=f"{variant.label} proxy",
         )
-        ax.plot(p[-1, 0], p[-1, 1], "o", color=COLORS[method], ms=5)
+        ax.plot(p[-1, 0], p[-1, 1], "o", color=variant.color, ms=5)
     ax.plot(*ref[-1, :2], "k*", ms=10, label="goal")
     ax.set_aspect("equal")
     ax.set_xlim(0.28, 0.56)
@@ -402,15 +438,19 @@ def _plot_error(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None
     from sandbox.run.metrics import distance_to_polyline
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
-    for method, run in runs.items():
+    paper_colors: dict[str, str] = {}  # the paper's method -> the colour of its first variant
+    for key, run in runs.items():
+        variant = VARIANTS[key]
         arrays = run.trace.arrays()
         p = arrays["p_follower"]
         to_line = distance_to_polyline(p, run.scene.leader.points)
         tracking = np.linalg.norm(p - arrays["p_reference"], axis=1)
-        top.plot(arrays["t"], to_line * 1e3, color=COLORS[method], label=LABELS[method])
-        bottom.plot(arrays["t"], tracking * 1e3, color=COLORS[method], label=LABELS[method])
-    for method in runs:
-        bottom.axhline(study.paper[method] * 1e3, color=COLORS[method], ls=":", lw=0.9)
+        style = {"ls": variant.linestyle, "color": variant.color, "label": variant.label}
+        top.plot(arrays["t"], to_line * 1e3, **style)
+        bottom.plot(arrays["t"], tracking * 1e3, **style)
+        paper_colors.setdefault(variant.paper, variant.color)
+    for method, color in paper_colors.items():
+        bottom.axhline(study.paper[method] * 1e3, color=color, ls=":", lw=0.9)
     top.set_ylabel("distance to the line [mm]")
     top.set_title(f"{study.title}: trajectory errors of the tool point")
     top.legend(fontsize=8)
@@ -430,43 +470,34 @@ def _plot_error(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None
 
 
 def _plot_delta_h(path: Path, study: BoxStudy, runs: dict[str, RunResult]) -> None:
-    run = runs["ia-acbf"]
-    arrays = run.trace.arrays()
-    scene = run.scene
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
-    styles = ("-", "--")
-    for i, name in enumerate(run.trace.names):
-        obj = next(o for o in scene.objects if o.name == name)
-        ls = styles[i % len(styles)]
-        top.plot(
-            arrays["t"],
-            arrays["delta_h"][:, i] * 1e3,
-            ls,
-            color="tab:blue",
-            label=f"delta h, {name}",
-        )
-        dh_max = obj.adaptation.get("delta_h_max")
-        if dh_max is not None and i == 0:
-            top.axhline(dh_max * 1e3, color="gray", ls=":", lw=1, label="delta_h_max")
-        bottom.plot(
-            arrays["t"],
-            arrays["confidence"][:, i],
-            ls,
-            color="tab:purple",
-            label=f"confidence, {name}",
-        )
+    """Delta h and the confidence of each box under each IA-ACBF variant."""
+    adapting = {key: run for key, run in runs.items() if run.scene.safety.method == "ia-acbf"}
+    scene = next(iter(adapting.values())).scene
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
+    styles = ("-", "--")  # per box
+    for key, run in adapting.items():
+        variant = VARIANTS[key]
+        arrays = run.trace.arrays()
+        for i, name in enumerate(run.trace.names):
+            style = {"ls": styles[i % len(styles)], "color": variant.color}
+            label = f"{variant.label}, {name}"
+            top.plot(arrays["t"], arrays["delta_h"][:, i] * 1e3, label=label, **style)
+            bottom.plot(arrays["t"], arrays["confidence"][:, i], label=label, **style)
+    dh_max = scene.objects[0].adaptation.get("delta_h_max")
+    if dh_max is not None:
+        top.axhline(dh_max * 1e3, color="gray", ls=":", lw=1, label="delta_h_max")
     cfg = scene.safety
     for level, text in ((cfg.c1, "c1"), (cfg.c2, "c2")):
         bottom.axhline(level, color="gray", ls=":", lw=0.8)
-        bottom.text(arrays["t"][-1], level, f" {text}", va="center", fontsize=8)
+        bottom.text(scene.duration_s, level, f" {text}", va="center", fontsize=8)
     top.set_ylabel("delta h [mm]")
     top.set_title(f"{study.title}: IA-ACBF boundary adaptation (shrink = delta h > 0)")
-    top.legend(fontsize=8, loc="upper left")
+    top.legend(fontsize=7.5, loc="upper left")
     top.grid(alpha=0.3)
     bottom.set_ylabel("confidence c_t")
     bottom.set_ylim(-0.05, 1.05)
     bottom.set_xlabel("t [s]")
-    bottom.legend(fontsize=8, loc="upper left")
+    bottom.legend(fontsize=7.5, loc="upper left")
     bottom.grid(alpha=0.3)
     save_figure(fig, path)
 

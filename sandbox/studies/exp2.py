@@ -12,14 +12,19 @@ lift, carry it across the split low over a ball of the other colour (the leader 
 ball's boundary for under half a second, so it never shrinks: the proxy goes over it), put it
 down beyond, open, lift.
 
-Three runs with the same script:
+The paper's three runs with the same script, on the paper's layer alone, IA-ACBF's twice
+(with the default intention detection, `docs/safety.md`, and with the paper's events,
+eqs. 14-17):
 
-- `ia-acbf` (r0 = 0.05 m): both balls picked and placed, no obstacle contact; the object
-  balls' Delta h grows, the obstacles' stays 0;
+- `ia-acbf`, `ia-acbf-none` (r0 = 0.05 m): both balls picked and placed, no obstacle contact;
+  the object balls' Delta h grows, the obstacles' stays 0;
 - `cbf`, r0 = 0.05 m: the fixed sphere keeps the fingers above the ball, nothing is picked,
   the task fails (Fig. 12a);
 - `cbf`, r0 = 0.02 m (every ball): the balls can be picked, but the small spheres let the
   carried ball hit the ball it is carried over (Fig. 12b).
+
+A last run, `ia-acbf-physical`, is the shipped scene as it is: IA-ACBF with the default
+detection and the physical barriers.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from sandbox.leader import planner
 from sandbox.leader.planner import plan
 from sandbox.run.runner import run_scene
 from sandbox.run.session import RunResult
+from sandbox.safety import SafetyConfig
 from sandbox.scene import load_scene
 from sandbox.studies.report import (
     markdown_table,
@@ -123,15 +129,23 @@ SCENE = "ball_classification.yaml"
 SCENES: tuple[str, ...] = ()
 SMALL_R0 = 0.02  # [m] the manually shrunk fixed boundary of Fig. 12(b)
 PAPERS_LAYER = "safety.physical_barriers=false"
+DEFAULT_DETECTION = SafetyConfig().intention_filter  # docs/safety.md
+PAPERS_IA_ACBF = "picks both objects, avoids both obstacles; objects' boundaries shrink"
 
 #: run -> (label, --set overrides of the shipped scene, the paper's outcome). The paper's
-#: three cases run the paper's layer alone; the fourth is the shipped scene as it is, with
-#: the physical barriers.
+#: cases run the paper's layer alone, IA-ACBF's with the default intention detection and
+#: with the paper's events; the last is the shipped scene as it is, with the physical
+#: barriers.
 CASES: dict[str, tuple[str, list[str], str]] = {
     "ia-acbf": (
-        "IA-ACBF, r0 = 0.05 m",
+        f"IA-ACBF ({DEFAULT_DETECTION}), r0 = 0.05 m",
         [PAPERS_LAYER],
-        "picks both objects, avoids both obstacles; objects' boundaries shrink",
+        PAPERS_IA_ACBF,
+    ),
+    "ia-acbf-none": (
+        "IA-ACBF (paper's events), r0 = 0.05 m",
+        [PAPERS_LAYER, "safety.intention_filter=none"],
+        PAPERS_IA_ACBF,
     ),
     "cbf-0.05": (
         "classical CBF, r0 = 0.05 m",
@@ -145,7 +159,7 @@ CASES: dict[str, tuple[str, list[str], str]] = {
         "picks, but hits an obstacle",
     ),
     "ia-acbf-physical": (
-        "IA-ACBF with the physical barriers (the default)",
+        f"IA-ACBF ({DEFAULT_DETECTION}) with the physical barriers (the default)",
         [],
         "(ours)",
     ),
@@ -211,7 +225,7 @@ def reproduce(out: Path) -> dict:
     print("Experiment 2: ball classification (paper Sec. VI-B, Figs. 9-12)")
     print(
         "safety layer: the paper's alone (safety.physical_barriers: false) in the paper's "
-        "three cases; with the physical barriers in the last (scenes/ball_classification.yaml)"
+        "cases; with the physical barriers in the last (scenes/ball_classification.yaml)"
     )
     print(text_table(header, rows))
     write_results(out, summary, markdown_table(header, rows))
@@ -229,6 +243,7 @@ def plot(results: dict[str, RunResult], out: Path) -> None:
     arrays = {case: r.trace.arrays() for case, r in results.items()}
     colors = {
         "ia-acbf": "tab:blue",
+        "ia-acbf-none": "tab:cyan",
         "cbf-0.05": "tab:orange",
         "cbf-0.02": "tab:green",
         "ia-acbf-physical": "tab:purple",
@@ -238,7 +253,7 @@ def plot(results: dict[str, RunResult], out: Path) -> None:
     ax = fig.add_subplot(projection="3d")
     a = arrays["ia-acbf"]
     ax.plot(*a["p_reference"].T, color="gray", lw=1, label="leader")
-    ax.plot(*a["p_follower"].T, color="tab:blue", lw=1.5, label="follower (IA-ACBF)")
+    ax.plot(*a["p_follower"].T, color="tab:blue", lw=1.5, label=f"follower ({CASES['ia-acbf'][0]})")
     u, v = np.mgrid[0 : 2 * np.pi : 24j, 0 : np.pi : 12j]
     for o in scene.objects:
         assert o.radius is not None  # every object of this study is a sphere
@@ -292,7 +307,9 @@ def plot(results: dict[str, RunResult], out: Path) -> None:
         ls = "-" if role == "object" else "--"
         ax1.plot(a["t"], a["confidence"][:, i], color=color, ls=ls, label=f"{name} ({role})")
         ax2.plot(a["t"], a["delta_h"][:, i] * 1e3, color=color, ls=ls)
-    ax1.set(ylabel="confidence c_t", title="IA-ACBF: confidence and boundary adaptation")
+    ax1.set(
+        ylabel="confidence c_t", title=f"{CASES['ia-acbf'][0]}: confidence and boundary adaptation"
+    )
     ax2.set(ylabel="delta h [mm]", xlabel="t [s]")
     ax1.legend(fontsize=8)
     save_figure(fig, out / PLOTS[2])
