@@ -193,6 +193,23 @@ def error_of(**scene: Any) -> str:
     return str(info.value)
 
 
+def test_object_waypoints_may_start_at_t_0_in_the_leaders_form() -> None:
+    """A first waypoint at t = 0 at the object's position is the path's start: the same path
+    as without it."""
+    data = {
+        "version": 1,
+        "name": "t",
+        "leader": {"waypoints": [{"t": 0.0, "p": [0.4, 0, 0.2]}]},
+    }
+    later = scene_from_dict({**data, "objects": [obj()]}, "s.yaml").objects[0]
+    first = {"t": 0.0, "p": [0.5, 0.0, 0.2]}
+    leaders_form = obj(waypoints=[first, {"t": 1.0, "p": [0.3, 0.0, 0.2]}])
+    at_zero = scene_from_dict({**data, "objects": [leaders_form]}, "s.yaml").objects[0]
+    for a, b in zip(at_zero.path, later.path, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert at_zero.path[0].tolist() == [0.0, 1.0]
+
+
 @pytest.mark.parametrize(
     ("scene", "message"),
     [
@@ -208,8 +225,9 @@ def error_of(**scene: Any) -> str:
         ),
         (
             {"objects": [obj(waypoints=[{"t": 0.0, "p": [0.3, 0, 0.2]}])]},
-            "objects[0].waypoints: must start after t = 0 s: the object is at its `position` at "
-            "t = 0, got a first waypoint at t = 0.0",
+            "objects[0].waypoints: must start where the object is placed: a first one at "
+            "t = 0 s must be its position [0.5, 0.0, 0.2], got [0.3, 0.0, 0.2] (give the start "
+            "as `position`, or start the waypoints later)",
         ),
         (
             {

@@ -42,6 +42,8 @@ from sandbox.scene.keys import (
 from sandbox.scene.problems import show
 
 SCENE_VERSION = 1
+#: How far a first object waypoint at t = 0 may lie from the object's `position` [m]
+WAYPOINT_AT_START_M = 1e-6
 
 GripperAction = Literal["close", "open"]
 Shape = Literal["box", "sphere", "zone"]
@@ -312,15 +314,19 @@ class ObjectSpec:
         default=(),
         only_for={"shape": ("box", "sphere"), "robot": ("panda",)},
         doc="A moving obstacle: from `position` at t = 0 its centre goes through these, "
-        "piecewise-linear in time, held after the last; it needs movable: false",
+        "piecewise-linear in time, held after the last; a first one at t = 0 must be "
+        "`position`; it needs movable: false",
     )
 
     def __post_init__(self) -> None:
-        if self.waypoints and not self.waypoints[0].t > 0.0:
-            raise ConfigError(
-                "waypoints must start after t = 0 s: the object is at its `position` at t = 0, "
-                f"got a first waypoint at t = {show(self.waypoints[0].t)}"
-            )
+        if self.waypoints and self.waypoints[0].t == 0.0:
+            first = self.waypoints[0].p
+            if not np.allclose(first, self.position, rtol=0.0, atol=WAYPOINT_AT_START_M):
+                raise ConfigError(
+                    "waypoints must start where the object is placed: a first one at t = 0 s "
+                    f"must be its position {self.position.tolist()}, got {first.tolist()} "
+                    "(give the start as `position`, or start the waypoints later)"
+                )
         if self.waypoints and self.movable:
             raise ConfigError(
                 "movable must be false for an object that follows waypoints: its path moves "
@@ -331,8 +337,11 @@ class ObjectSpec:
     def path(self) -> tuple[np.ndarray, np.ndarray]:
         """The centre's path: (k,) times [s] and (k, 3) points [m], from `position` at t = 0
         through the waypoints; one point for an object that stays put."""
-        times = frozen([0.0, *(w.t for w in self.waypoints)])
-        return times, frozen([self.position, *(w.p for w in self.waypoints)])
+        waypoints = self.waypoints
+        if waypoints and waypoints[0].t == 0.0:  # the same point as `position`
+            waypoints = waypoints[1:]
+        times = frozen([0.0, *(w.t for w in waypoints)])
+        return times, frozen([self.position, *(w.p for w in waypoints)])
 
 
 @dataclass(frozen=True, kw_only=True)
