@@ -155,6 +155,12 @@ def _parser() -> argparse.ArgumentParser:
     check.add_argument("scene")
     check.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
 
+    repair = sub.add_parser("repair", help="rewrite whole a recording that a crash cut short")
+    repair.add_argument("file", help="the recording (MCAP)")
+    repair.add_argument(
+        "--out", default=None, help="write the whole recording here (default: in its place)"
+    )
+
     sub.add_parser("schema", help="print the JSON Schema of scene files (for editors)")
     sub.add_parser("plugins", help="the installed plugins: leader kinds and safety methods")
     return parser
@@ -261,6 +267,20 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_repair(args: argparse.Namespace) -> int:
+    from sandbox.run.recording.recorder import repair
+
+    cut, seconds = repair(args.file, args.out)
+    where = f" into {args.out}" if args.out else ""
+    if cut:
+        print(f"{args.file}: cut short; rewrote its {seconds:.2f} s whole{where}")
+    elif args.out:
+        print(f"{args.file}: whole already; copied its {seconds:.2f} s{where}")
+    else:
+        print(f"{args.file}: whole already ({seconds:.2f} s), left as it is")
+    return 0
+
+
 def _cmd_schema(args: argparse.Namespace) -> int:
     from sandbox.scene.schema import schema_text
 
@@ -309,6 +329,7 @@ COMMANDS = {
     "sweep": _cmd_sweep,
     "bench": _cmd_bench,
     "check": _cmd_check,
+    "repair": _cmd_repair,
     "schema": _cmd_schema,
     "plugins": _cmd_plugins,
 }

@@ -1,5 +1,6 @@
-"""The recordings' 3-D topics: Foxglove's well-known schemas, every message valid against
-them, and what they draw is the recorded run (the tool, the shrinking safety sphere)."""
+"""The recordings' 3-D topics: the Foxglove SDK's own messages and schemas, every message
+parsed by its file's schema, and what they draw is the recorded run (the tool, the shrinking
+safety sphere); recordings made before, with the same topics as JSON, read alike."""
 
 from __future__ import annotations
 
@@ -9,11 +10,12 @@ from typing import Any
 
 import jsonschema
 import numpy as np
-import pytest
+from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
 from mcap.reader import make_reader
 from test_recording import PANDA
 
-from sandbox.run.recording.foxglove import SCENE_HZ
+from sandbox.run.recording.foxglove import SCENE_HZ, ProtobufDecoder, decode_frames
+from sandbox.run.recording.recorder import LOOP_TOPIC, read_messages
 from sandbox.run.runner import run_scene
 from sandbox.scene import scene_from_dict
 
@@ -45,26 +47,40 @@ def strict(schema: Any) -> Any:
     return schema
 
 
+FIXTURE = Path(__file__).parent / "data" / "recording_json_3d.mcap"  # format 1: JSON /tf, /scene
+
+
 def read(path: Path) -> tuple[dict, dict[str, dict], dict[str, list[tuple[int, dict]]]]:
-    """(metadata, schema of each topic by topic, (log time, message) by topic)."""
+    """(metadata, JSON schema of each JSON topic, (log time, message) by topic), the
+    protobuf topics decoded with the schema their file carries."""
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
         metadata = next(dict(m.metadata) for m in reader.iter_metadata())
-        schemas = {}
+        schemas, decoders = {}, {}
         for channel in summary.channels.values():
             schema = summary.schemas[channel.schema_id]
-            assert (schema.encoding, channel.message_encoding) == ("jsonschema", "json")
-            schemas[channel.topic] = {"name": schema.name, **json.loads(schema.data)}
+            if channel.topic in ("/tf", "/scene"):
+                assert (schema.encoding, channel.message_encoding) == ("protobuf", "protobuf")
+                decoders[channel.topic] = ProtobufDecoder(schema.name, schema.data)
+                schemas[channel.topic] = {"name": schema.name}
+            else:
+                assert (schema.encoding, channel.message_encoding) == ("jsonschema", "json")
+                schemas[channel.topic] = {"name": schema.name, **json.loads(schema.data)}
         messages: dict[str, list[tuple[int, dict]]] = {topic: [] for topic in schemas}
         for _, channel, message in reader.iter_messages():
-            messages[channel.topic].append((message.log_time, json.loads(message.data)))
+            decode = decoders.get(channel.topic, json.loads)
+            messages[channel.topic].append((message.log_time, decode(message.data)))
     return metadata, schemas, messages
 
 
 def validate_all(schemas: dict[str, dict], messages: dict[str, list[tuple[int, dict]]]) -> int:
+    """Every JSON message valid under its schema, strictly; the protobuf ones were parsed."""
     count = 0
     for topic, schema in schemas.items():
+        if topic in ("/tf", "/scene"):
+            count += len(messages[topic])
+            continue
         body = {k: v for k, v in schema.items() if k != "name"}
         validators = [jsonschema.Draft202012Validator(s) for s in (body, strict(body))]
         for validator in validators:
@@ -168,26 +184,59 @@ def test_a_point_robot_recording_has_the_tool_frame_and_the_boundaries(tmp_path)
     }
 
 
-def test_the_validation_catches_a_malformed_message():
-    """The strict check is not vacuous: a misspelt or missing field fails it."""
-    from sandbox.run.recording.foxglove import FRAME_TRANSFORMS_SCHEMA
-
-    validator = jsonschema.Draft202012Validator(strict(FRAME_TRANSFORMS_SCHEMA))
-    good = {
-        "timestamp": {"sec": 1, "nsec": 2},
-        "parent_frame_id": "world",
-        "child_frame_id": "tool",
-        "translation": {"x": 0.0, "y": 0.0, "z": 0.0},
-        "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+def test_the_decoder_gives_every_field_of_an_sdk_message():
+    """A message built with the SDK, encoded and decoded with its schema: every field, the
+    defaults included (proto3 leaves them out of the bytes), the timestamp as {sec, nsec}."""
+    message = FrameTransforms(
+        transforms=[
+            FrameTransform(
+                timestamp=Timestamp(12, 345),
+                parent_frame_id="world",
+                child_frame_id="tool",
+                translation=Vector3(x=0.25, y=0.0, z=-1.5),
+                rotation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+            )
+        ]
+    )
+    decoded = ProtobufDecoder("foxglove.FrameTransforms", FrameTransforms.get_schema().data)
+    assert decoded(message.encode()) == {
+        "transforms": [
+            {
+                "timestamp": {"sec": 12, "nsec": 345},
+                "parent_frame_id": "world",
+                "child_frame_id": "tool",
+                "translation": {"x": 0.25, "y": 0.0, "z": -1.5},
+                "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+            }
+        ]
     }
-    validator.validate({"transforms": [good]})
-    for bad in (
-        {**good, "translation": {"x": 0.0, "y": 0.0}},
-        {**good, "timestamp": {"sec": 1, "nsec": 1_000_000_000}},
-        {**good, "rotation": {"x": 0, "y": 0, "z": 0, "w": "1"}},
-    ):
-        with pytest.raises(jsonschema.ValidationError):
-            validator.validate({"transforms": [bad]})
+
+
+def test_a_recording_made_before_with_json_3d_topics_reads_alike():
+    """The fixture, recorded with the 3-D topics as JSON (format 1): the player's frames come
+    out of it, and they are the run its /loop topic recorded (the boundary's drawn radius is
+    r0 - Delta h at the same tick, the tool frame the follower's point)."""
+    from sandbox.paths import SCENES_DIR
+    from sandbox.scene import load_scene
+
+    metadata, messages = read_messages(FIXTURE, [LOOP_TOPIC, "/tf", "/scene"])
+    assert metadata["format_version"] == "1"
+    scene = load_scene(SCENES_DIR / "ball_classification.yaml")
+    frames = decode_frames(
+        messages["/tf"], messages["/scene"], json.loads(metadata["frames"])[:-1], scene
+    )
+    loop = {round(m["t"] * 500): m for m in messages[LOOP_TOPIC]}
+    assert len(frames.t) == len(messages["/tf"]) >= 50
+    every = round(500 / SCENE_HZ)
+    r0 = [o.boundary_radius for o in scene.objects]
+    for j, t in enumerate(frames.t):
+        state = loop[round(t * 500)]
+        assert round(t * 500) == j * every
+        np.testing.assert_allclose(frames.radii[j], np.subtract(r0, state["delta_h"]), atol=1e-12)
+    tool = [x for x in messages["/tf"][-1]["transforms"] if x["child_frame_id"] == "tool"][0]
+    last = loop[round(frames.t[-1] * 500)]["p_follower"]
+    assert [tool["translation"][a] for a in "xyz"] == last
+    assert np.all(np.abs(frames.links[:, 0, :3]) < 1e-9)  # panda_link0 at the origin
 
 
 def test_the_layout_plots_recorded_fields_and_shows_the_3d_topics():

@@ -70,18 +70,28 @@ def test_a_replayed_run_retraces_the_recorded_follower_path(tmp_path):
     np.testing.assert_allclose(a["delta_h"], b["delta_h"], atol=1e-9)
 
 
-def test_the_recording_is_plain_mcap_with_json_schemas(tmp_path):
+def test_the_recording_is_plain_mcap_with_json_and_foxglove_schemas(tmp_path):
     recording = tmp_path / "run.mcap"
     result = run_scene(scene_from_dict({**PANDA, "duration_s": 0.2}, "inline"), record=recording)
     with open(recording, "rb") as f:  # only the mcap package, as any tool would
         reader = make_reader(f)
         summary = reader.get_summary()
-        schemas = {s.name: (s.encoding, json.loads(s.data)) for s in summary.schemas.values()}
+        schemas = {
+            s.name: (s.encoding, json.loads(s.data) if s.encoding == "jsonschema" else s.data)
+            for s in summary.schemas.values()
+        }
         topics = {c.topic: c.message_encoding for c in summary.channels.values()}
         counts = summary.statistics.channel_message_counts
-        messages = [(c.topic, m.log_time, json.loads(m.data)) for _, c, m in reader.iter_messages()]
-    assert topics == {"/leader": "json", "/loop": "json", "/tf": "json", "/scene": "json"}
+        messages = [
+            (c.topic, m.log_time, json.loads(m.data))
+            for _, c, m in reader.iter_messages()
+            if c.message_encoding == "json"
+        ]
+    assert topics == {"/leader": "json", "/loop": "json", "/tf": "protobuf", "/scene": "protobuf"}
     assert schemas["sandbox.LeaderSample"][0] == schemas["sandbox.LoopState"][0] == "jsonschema"
+    assert (
+        schemas["foxglove.FrameTransforms"][0] == schemas["foxglove.SceneUpdate"][0] == "protobuf"
+    )
     assert set(schemas["sandbox.LoopState"][1]["properties"]) >= {"p_proxy", "f_feedback"}
     assert sorted(counts.values()) == [10, 10, 100, 100]  # the 3-D topics at 50 Hz
     last_leader = [m for topic, _, m in messages if topic == "/leader"][-1]

@@ -178,3 +178,20 @@ def test_a_recording_that_does_not_fit_the_scene_is_a_user_error(recorded, tmp_p
         f"{lost}: the scene it was recorded with (gone/scene.yaml) is "
         "not there; name it: serve SCENE --replay FILE"
     )
+
+
+def test_the_player_opens_a_recording_made_before_with_json_3d_topics():
+    """tests/data/recording_json_3d.mcap: 1.5 s of the ball task, recorded with the 3-D
+    topics as JSON (format 1); the player shows it as it shows a new recording."""
+    from sandbox.paths import SCENES_DIR
+    from sandbox.scene import load_scene
+
+    fixture = Path(__file__).parent / "data" / "recording_json_3d.mcap"
+    playback = Playback(fixture, load_scene(SCENES_DIR / "ball_classification.yaml"))
+    rec = read_recording(fixture)
+    assert playback.duration == pytest.approx(1.498, abs=1e-9)
+    k = len(rec.t) - 1
+    snap = playback.snapshot(playback.index(float(rec.t[k])))
+    np.testing.assert_array_equal(snap.vectors["p_tool"], rec.p_follower[k])
+    np.testing.assert_array_equal(snap.links, playback.frames.links[k // round(500 / SCENE_HZ)])
+    assert np.abs(playback.frames.links[-1] - playback.frames.links[0]).max() > 0.01

@@ -95,18 +95,22 @@ def test_dragging_the_gizmo_moves_the_follower_toward_it(served):
     assert np.linalg.norm(end - target) < 0.01  # free space: the tool reaches the gizmo
 
 
+def served_tool(*args: str) -> np.ndarray:
+    """The tool point the page of `serve ARGS` first shows, (3,) [m]; the server stopped."""
+    server = Served(free_port(), *args)
+    probe = ViewerProbe(f"ws://127.0.0.1:{server.port}")
+    try:
+        return tool_position(probe)
+    finally:
+        probe.close()
+        server.stop()
+
+
 def test_set_overrides_reach_the_loop_process():
     """`serve --set`: the loop process runs the overridden scene (here: where it starts)."""
     start = (0.5, 0.12, 0.27)
     waypoint = f"leader.waypoints=[{{t: 0.0, p: [{start[0]}, {start[1]}, {start[2]}]}}]"
-    server = Served(free_port(), "--set", waypoint)
-    probe = ViewerProbe(f"ws://127.0.0.1:{server.port}")
-    try:
-        tool = tool_position(probe)
-    finally:
-        probe.close()
-        server.stop()
-    np.testing.assert_allclose(tool, start, atol=2e-3)
+    np.testing.assert_allclose(served_tool("--set", waypoint), start, atol=2e-3)
 
 
 def drawn_fractions(png_path: Path) -> tuple[float, int, int]:

@@ -1,11 +1,9 @@
-"""The 3-D topics of the recordings: Foxglove's well-known message schemas, as JSON.
+"""The 3-D topics of the recordings and of the live stream: Foxglove's well-known messages.
 
 Foxglove recognises a channel by its schema name (`foxglove.FrameTransforms`,
-`foxglove.SceneUpdate`) and draws it in its 3-D panel. The schemas here are written from
-Foxglove's published definitions (https://docs.foxglove.dev/docs/visualization/message-schemas,
-the `schemas/jsonschema` folder of github.com/foxglove/schemas), limited to the fields these
-messages carry: Foxglove fills the ones a message leaves out (an entity without `arrows` has
-none), so every message is valid under the full definitions too.
+`foxglove.SceneUpdate`) and draws it in its 3-D panel. The messages are the Foxglove SDK's
+own (`foxglove.messages`, protobuf): a recording stores their bytes with the SDK's schema
+(`schema` below), and `serve --foxglove` logs the same objects to its live channels.
 
 Topics, at `SCENE_HZ` (every `every` ticks of the loop, from tick 0), frame `world` (the
 simulation's, z up, metres):
@@ -19,7 +17,8 @@ simulation's, z up, metres):
   centre), `proxy`, `reference`, and for the Panda `arm` (a line through the link origins).
 
 The page's recording player (`sandbox.ui.replay`) reads the same messages back
-(`decode_frames`).
+(`decode_frames`), from recordings of either encoding: protobuf (`ProtobufDecoder`, with
+the schema the file carries) or the JSON of recordings made before (the same fields).
 """
 
 from __future__ import annotations
@@ -28,8 +27,27 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import msgspec
 import numpy as np
+from foxglove import Schema
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    Duration,
+    FrameTransform,
+    FrameTransforms,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Point3,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    SpherePrimitive,
+    Timestamp,
+    Vector3,
+)
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from google.protobuf.message import Message
 
 if TYPE_CHECKING:
     from sandbox.follower.base import Follower
@@ -47,248 +65,50 @@ PROXY_RGBA, PROXY_DIAMETER = (230 / 255, 30 / 255, 200 / 255, 1.0), 0.016
 REFERENCE_RGBA, REFERENCE_DIAMETER = (40 / 255, 40 / 255, 40 / 255, 0.6), 0.012
 ARM_RGBA, ARM_THICKNESS = (0.55, 0.55, 0.55, 1.0), 0.02
 
-# --- the schemas, from Foxglove's definitions ---------------------------------------------
-
-
-def _numbers(title: str, description: str, names: str) -> dict[str, Any]:
-    return {
-        "title": title,
-        "description": description,
-        "type": "object",
-        "properties": {n: {"type": "number"} for n in names},
-    }
-
-
-def _time(description: str) -> dict[str, Any]:
-    return {
-        "type": "object",
-        "title": "time",
-        "description": description,
-        "properties": {
-            "sec": {"type": "integer", "minimum": 0},
-            "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-        },
-    }
-
-
-def _vector3(description: str) -> dict[str, Any]:
-    return _numbers("foxglove.Vector3", description, "xyz")
-
-
-def _quaternion(description: str) -> dict[str, Any]:
-    return _numbers("foxglove.Quaternion", description, "xyzw")
-
-
-def _color(description: str) -> dict[str, Any]:
-    return _numbers("foxglove.Color", description, "rgba")
-
-
-def _pose(description: str) -> dict[str, Any]:
-    return {
-        "title": "foxglove.Pose",
-        "description": description,
-        "type": "object",
-        "properties": {
-            "position": _vector3("Point denoting position in 3D space"),
-            "orientation": _quaternion("Quaternion denoting orientation in 3D space"),
-        },
-    }
-
-
-def _solid(title: str, what: str) -> dict[str, Any]:
-    """SpherePrimitive or CubePrimitive: pose, size, colour."""
-    return {
-        "title": title,
-        "description": f"A primitive representing a {what}",
-        "type": "object",
-        "properties": {
-            "pose": _pose(f"Position of the center of the {what} and its orientation"),
-            "size": _vector3(f"Size of the {what} along each axis"),
-            "color": _color(f"Color of the {what}"),
-        },
-    }
-
-
-FRAME_TRANSFORMS_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.FrameTransforms",
-    "description": "An array of FrameTransform messages",
-    "type": "object",
-    "properties": {
-        "transforms": {
-            "type": "array",
-            "description": "Array of transforms",
-            "items": {
-                "title": "foxglove.FrameTransform",
-                "description": "A transform between two reference frames in 3D space",
-                "type": "object",
-                "properties": {
-                    "timestamp": _time("Timestamp of transform"),
-                    "parent_frame_id": {
-                        "type": "string",
-                        "description": "Name of the parent frame",
-                    },
-                    "child_frame_id": {"type": "string", "description": "Name of the child frame"},
-                    "translation": _vector3("Translation component of the transform"),
-                    "rotation": _quaternion("Rotation component of the transform"),
-                },
-            },
-        }
-    },
-}
-
-_LINE = {
-    "title": "foxglove.LinePrimitive",
-    "description": "A primitive representing a series of points connected by lines",
-    "type": "object",
-    "properties": {
-        "type": {
-            "title": "foxglove.LineType",
-            "description": "Drawing primitive to use for lines",
-            "oneOf": [
-                {"title": "LINE_STRIP", "const": 0},
-                {"title": "LINE_LOOP", "const": 1},
-                {"title": "LINE_LIST", "const": 2},
-            ],
-        },
-        "pose": _pose("Origin of lines relative to reference frame"),
-        "thickness": {"type": "number", "description": "Line thickness"},
-        "scale_invariant": {
-            "type": "boolean",
-            "description": "Whether `thickness` is in screen "
-            "pixels (true) or world coordinates (false)",
-        },
-        "points": {
-            "type": "array",
-            "description": "Points along the line",
-            "items": _numbers(
-                "foxglove.Point3", "A point representing a position in 3D space", "xyz"
-            ),
-        },
-        "color": _color("Solid color to use for the whole line"),
-    },
-}
-
-SCENE_UPDATE_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.SceneUpdate",
-    "description": "An update to the entities displayed in a 3D scene",
-    "type": "object",
-    "properties": {
-        "deletions": {
-            "type": "array",
-            "description": "Scene entities to delete",
-            "items": {
-                "title": "foxglove.SceneEntityDeletion",
-                "description": "Command to remove previously published entities",
-                "type": "object",
-                "properties": {
-                    "timestamp": _time(
-                        "Timestamp of the deletion. Only matching entities earlier "
-                        "than this timestamp will be deleted."
-                    ),
-                    "type": {
-                        "title": "foxglove.SceneEntityDeletionType",
-                        "description": "Type of deletion action to perform",
-                        "oneOf": [
-                            {"title": "MATCHING_ID", "const": 0},
-                            {"title": "ALL", "const": 1},
-                        ],
-                    },
-                    "id": {
-                        "type": "string",
-                        "description": "Identifier which must match if `type` is `MATCHING_ID`.",
-                    },
-                },
-            },
-        },
-        "entities": {
-            "type": "array",
-            "description": "Scene entities to add or replace",
-            "items": {
-                "title": "foxglove.SceneEntity",
-                "description": "A visual element in a 3D scene. An "
-                "entity may be composed of multiple primitives which all share the same frame of "
-                "reference.",
-                "type": "object",
-                "properties": {
-                    "timestamp": _time("Timestamp of the entity"),
-                    "frame_id": {"type": "string", "description": "Frame of reference"},
-                    "id": {
-                        "type": "string",
-                        "description": "Identifier for the entity. A entity "
-                        "will replace any prior entity on the same topic with the same `id`.",
-                    },
-                    "lifetime": {
-                        "type": "object",
-                        "title": "duration",
-                        "description": "Length of "
-                        "time (relative to `timestamp`) after which the entity should be "
-                        "automatically removed. Zero value indicates the entity should "
-                        "remain visible until it is replaced or deleted.",
-                        "properties": {
-                            "sec": {"type": "integer"},
-                            "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-                        },
-                    },
-                    "frame_locked": {
-                        "type": "boolean",
-                        "description": "Whether the entity should "
-                        "keep its location in the fixed frame (false) or follow the "
-                        "frame specified in `frame_id` as it moves relative to the "
-                        "fixed frame (true)",
-                    },
-                    "cubes": {
-                        "type": "array",
-                        "description": "Cube primitives",
-                        "items": _solid("foxglove.CubePrimitive", "cube"),
-                    },
-                    "spheres": {
-                        "type": "array",
-                        "description": "Sphere primitives",
-                        "items": _solid("foxglove.SpherePrimitive", "sphere or ellipsoid"),
-                    },
-                    "lines": {"type": "array", "description": "Line primitives", "items": _LINE},
-                },
-            },
-        },
-    },
+#: The SDK's schema of each 3-D topic (name `foxglove.*`, encoding protobuf).
+SCHEMAS: dict[str, Schema] = {
+    TF_TOPIC: FrameTransforms.get_schema(),
+    SCENE_TOPIC: SceneUpdate.get_schema(),
 }
 
 # --- writing ------------------------------------------------------------------------------
 
 Values = Sequence[float] | np.ndarray
-_IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
-_ZERO = {"sec": 0, "nsec": 0}
+_IDENTITY = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+_FOREVER = Duration(0, 0)  # an entity's lifetime: until it is replaced
 
 
-def _xyz(v: Values) -> dict[str, float]:
-    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+def _xyz(v: Values) -> Vector3:
+    return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
-def _xyzw(q: Values) -> dict[str, float]:
-    return {"x": float(q[0]), "y": float(q[1]), "z": float(q[2]), "w": float(q[3])}
+def _xyzw(q: Values) -> Quaternion:
+    return Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
 
 
-def _rgba(c: Values) -> dict[str, float]:
-    return {"r": float(c[0]), "g": float(c[1]), "b": float(c[2]), "a": float(c[3])}
+def _pose(pose: Values) -> Pose:
+    return Pose(position=_xyz(pose[:3]), orientation=_xyzw(pose[3:7]))
 
 
-def _entity(stamp: dict[str, int], entity_id: str, **primitives: list) -> dict[str, Any]:
-    return {
-        "timestamp": stamp,
-        "frame_id": WORLD,
-        "id": entity_id,
-        "lifetime": _ZERO,
-        "frame_locked": False,
+def _rgba(c: Values) -> Color:
+    return Color(r=float(c[0]), g=float(c[1]), b=float(c[2]), a=float(c[3]))
+
+
+def _entity(stamp: Timestamp, entity_id: str, **primitives: list) -> SceneEntity:
+    return SceneEntity(
+        timestamp=stamp,
+        frame_id=WORLD,
+        id=entity_id,
+        lifetime=_FOREVER,
+        frame_locked=False,
         **primitives,
-    }
+    )
 
 
-def _solid_of(pose: Values, size: Values, rgba: Values) -> dict:
-    return {
-        "pose": {"position": _xyz(pose[:3]), "orientation": _xyzw(pose[3:7])},
-        "size": _xyz(size),
-        "color": _rgba(rgba),
-    }
+def _sphere(pose: Values, diameter: float, rgba: Values) -> SpherePrimitive:
+    return SpherePrimitive(
+        pose=_pose(pose), size=Vector3(x=diameter, y=diameter, z=diameter), color=_rgba(rgba)
+    )
 
 
 class SceneWriter:
@@ -320,8 +140,9 @@ class SceneWriter:
         """The child frames of `/tf`, in message order."""
         return (*self.links, TOOL)
 
-    def messages(self, tick: Tick, stamp: dict[str, int]) -> tuple[bytes, bytes]:
-        """(`/tf`, `/scene`) of this tick, JSON."""
+    def messages(self, tick: Tick, log_time: int) -> tuple[FrameTransforms, SceneUpdate]:
+        """(`/tf`, `/scene`) of this tick, stamped `log_time` [ns since the epoch]."""
+        stamp = Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000)
         links = objects = None
         if self.world is not None and self.robot is not None:
             links, objects = self.world.poses(
@@ -329,83 +150,107 @@ class SceneWriter:
             )
         tool = tick.p_follower
         transforms = [
-            {
-                "timestamp": stamp,
-                "parent_frame_id": WORLD,
-                "child_frame_id": name,
-                "translation": _xyz(pose[:3]),
-                "rotation": _xyzw(pose[3:]),
-            }
+            FrameTransform(
+                timestamp=stamp,
+                parent_frame_id=WORLD,
+                child_frame_id=name,
+                translation=_xyz(pose[:3]),
+                rotation=_xyzw(pose[3:]),
+            )
             for name, pose in zip(self.links, links if links is not None else (), strict=False)
         ]
         transforms.append(
-            {
-                "timestamp": stamp,
-                "parent_frame_id": WORLD,
-                "child_frame_id": TOOL,
-                "translation": _xyz(tool),
-                "rotation": _IDENTITY,
-            }
+            FrameTransform(
+                timestamp=stamp,
+                parent_frame_id=WORLD,
+                child_frame_id=TOOL,
+                translation=_xyz(tool),
+                rotation=_IDENTITY,
+            )
         )
         entities = []
         for o, i in self.solids:
             pose = objects[i] if objects is not None else (*o.position, 0.0, 0.0, 0.0, 1.0)
             rgba = (*o.color, 1.0)
             if o.shape == "sphere":
-                d = 2.0 * float(o.radius or 0.0)
-                entities.append(
-                    _entity(stamp, f"object/{o.name}", spheres=[_solid_of(pose, (d, d, d), rgba)])
-                )
+                sphere = _sphere(pose, 2.0 * float(o.radius or 0.0), rgba)
+                entities.append(_entity(stamp, f"object/{o.name}", spheres=[sphere]))
             else:
                 assert o.size is not None  # the scene loader requires it of a box
-                entities.append(
-                    _entity(stamp, f"object/{o.name}", cubes=[_solid_of(pose, o.size, rgba)])
-                )
+                cube = CubePrimitive(pose=_pose(pose), size=_xyz(o.size), color=_rgba(rgba))
+                entities.append(_entity(stamp, f"object/{o.name}", cubes=[cube]))
         safety = self.safety
         if self.bounded:
             centers, radii = safety.centers, safety.radii
             for name, center, radius in zip(self.bounded, centers, radii, strict=True):
                 d = 2.0 * max(float(radius), 0.0)
-                entities.append(
-                    _entity(
-                        stamp,
-                        f"boundary/{name}",
-                        spheres=[
-                            _solid_of((*center, 0.0, 0.0, 0.0, 1.0), (d, d, d), BOUNDARY_RGBA)
-                        ],
-                    )
-                )
+                sphere = _sphere((*center, 0.0, 0.0, 0.0, 1.0), d, BOUNDARY_RGBA)
+                entities.append(_entity(stamp, f"boundary/{name}", spheres=[sphere]))
         for name, point, d, rgba in (
             ("proxy", tick.step.raw("position"), PROXY_DIAMETER, PROXY_RGBA),
             ("reference", tick.p_reference, REFERENCE_DIAMETER, REFERENCE_RGBA),
         ):
-            entities.append(
-                _entity(
-                    stamp, name, spheres=[_solid_of((*point, 0.0, 0.0, 0.0, 1.0), (d, d, d), rgba)]
-                )
-            )
+            sphere = _sphere((*point, 0.0, 0.0, 0.0, 1.0), d, rgba)
+            entities.append(_entity(stamp, name, spheres=[sphere]))
         if links is not None:
-            entities.append(
-                _entity(
-                    stamp,
-                    "arm",
-                    lines=[
-                        {
-                            "type": 0,
-                            "pose": {"position": _xyz((0, 0, 0)), "orientation": _IDENTITY},
-                            "thickness": ARM_THICKNESS,
-                            "scale_invariant": False,
-                            "points": [_xyz(p[:3]) for p in links],
-                            "color": _rgba(ARM_RGBA),
-                        }
-                    ],
-                )
+            line = LinePrimitive(
+                type=LinePrimitiveLineType.LineStrip,
+                pose=Pose(position=_xyz((0.0, 0.0, 0.0)), orientation=_IDENTITY),
+                thickness=ARM_THICKNESS,
+                scale_invariant=False,
+                points=[Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in links],
+                color=_rgba(ARM_RGBA),
             )
-        encode = msgspec.json.encode  # a third of json.dumps's time, the same JSON
-        return encode({"transforms": transforms}), encode({"deletions": [], "entities": entities})
+            entities.append(_entity(stamp, "arm", lines=[line]))
+        return FrameTransforms(transforms=transforms), SceneUpdate(deletions=[], entities=entities)
 
 
 # --- reading back -------------------------------------------------------------------------
+
+_SECONDS_NANOS = ("google.protobuf.Timestamp", "google.protobuf.Duration")
+
+
+class ProtobufDecoder:
+    """Decodes a recording's protobuf messages into the dicts of their JSON form (every
+    field, defaults included; a timestamp or duration as {sec, nsec}), from the schema the
+    file carries (a serialised FileDescriptorSet).
+
+    Args:
+        name: The schema's name, the message's full name (`foxglove.SceneUpdate`).
+        data: The schema's data.
+    """
+
+    def __init__(self, name: str, data: bytes) -> None:
+        pool = descriptor_pool.DescriptorPool()
+        for file in descriptor_pb2.FileDescriptorSet.FromString(data).file:
+            pool.Add(file)
+        self._class = message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+    def __call__(self, data: bytes) -> dict[str, Any]:
+        return _as_dict(self._class.FromString(data))
+
+
+def _as_dict(message: Message) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for field in message.DESCRIPTOR.fields:
+        value = getattr(message, field.name)
+        kind = field.message_type
+        if kind is not None and kind.full_name in _SECONDS_NANOS:
+            convert: Any = _seconds_nanos
+        elif kind is not None:
+            convert = _as_dict
+        else:
+            convert = _plain
+        out[field.name] = [convert(v) for v in value] if field.is_repeated else convert(value)
+    return out
+
+
+def _seconds_nanos(message: Any) -> dict[str, int]:
+    return {"sec": int(message.seconds), "nsec": int(message.nanos)}
+
+
+def _plain(value: Any) -> Any:
+    return value
 
 
 @dataclass(frozen=True)
