@@ -511,6 +511,8 @@ def bench_serve(
     browser: bool = False,
     pin: bool = True,
     realtime: bool = True,
+    foxglove: bool = False,
+    record: bool = False,
 ) -> dict:
     """The loop's timing with the viser server running and one websocket client watching.
 
@@ -519,31 +521,51 @@ def bench_serve(
     `browser`, a headless Chromium page (`sandbox.ui.chromium`, software rendering) shows the
     page as well, kept off the loop's core when `pin`. `pin`: the loop keeps a core
     (`SandboxApp(pin_loop=...)`); `realtime`: it asks for a real-time priority (as root it
-    gets one; False measures what a user without the privilege gets).
+    gets one; False measures what a user without the privilege gets). `foxglove`: `serve
+    --foxglove` with a Foxglove client (`FoxgloveProbe`) subscribed to every topic;
+    `record`: `serve --record` to a temporary file.
 
     Returns:
         The share of ticks on time (started within one period of their deadline), the tick
-        p99 (median and worst of the per-second p99s), and the rate at which the client
-        received tool-point updates.
+        p99 (median and worst of the per-second p99s; a tick's time includes the loop's
+        listeners: the recorder, the Foxglove stream), and the rate at which the client
+        received tool-point updates; with `foxglove`, the rate of each topic's messages the
+        Foxglove client received.
     """
     import socket
+    import tempfile
     import threading
+    from pathlib import Path
 
     from sandbox.paths import DEFAULT_SCENE, SCENES_DIR
     from sandbox.ui.app import SandboxApp
-    from sandbox.ui.probe import ViewerProbe
+    from sandbox.ui.probe import FoxgloveProbe, ViewerProbe
 
-    if port == 0:
+    def free_port() -> int:
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
+            return int(s.getsockname()[1])
+
+    if port == 0:
+        port = free_port()
+    folder = tempfile.TemporaryDirectory() if record else None
     app = SandboxApp(
-        DEFAULT_SCENE, SCENES_DIR, host="127.0.0.1", port=port, pin_loop=pin, realtime=realtime
+        DEFAULT_SCENE,
+        SCENES_DIR,
+        host="127.0.0.1",
+        port=port,
+        pin_loop=pin,
+        realtime=realtime,
+        record=str(Path(folder.name) / "bench.mcap") if folder is not None else None,
+        foxglove=free_port() if foxglove else None,
     )
     viewer = threading.Thread(target=app.serve_forever, name="viewer", daemon=True)
     viewer.start()
-    probe = page = None
+    probe = page = counter = None
+    topic_rates: dict[str, float] = {}
     try:
+        if app.foxglove_port is not None:
+            counter = FoxgloveProbe(f"ws://127.0.0.1:{app.foxglove_port}", subscribe_all=True)
         while app.last_snapshot is None:  # the loop process is up and publishing
             time.sleep(0.1)
         if browser:
@@ -575,16 +597,26 @@ def bench_serve(
                 p99s.append(app.last_snapshot.status["tick_p99_us"])
             if elapsed < 1.0:
                 n_updates0 = probe.updates["/tool"]
+                counts0 = counter.counts() if counter is not None else {}
         end = app.last_snapshot.status
         ticks = end["ticks"] - start["ticks"]
         late = end["late_ticks"] - start["late_ticks"]
         rate = (probe.updates["/tool"] - n_updates0) / (seconds - 1.0)
+        if counter is not None:
+            topic_rates = {
+                topic: (n - counts0.get(topic, 0)) / (seconds - 1.0)
+                for topic, n in counter.counts().items()
+            }
     finally:
+        if counter is not None:
+            counter.close()
         if probe is not None:
             probe.close()
         if page is not None:
             page.close()
         app.close()
+        if folder is not None:
+            folder.cleanup()
     return {
         "seconds": seconds,
         "browser": browser,
@@ -595,6 +627,9 @@ def bench_serve(
         "tick_p99_us": {"median": float(np.median(p99s)), "max": float(np.max(p99s))},
         "tick_median_us": end["tick_us"],
         "viewer_updates_hz": rate,
+        "record": record,
+        "foxglove": foxglove,
+        "foxglove_hz": topic_rates,
     }
 
 
@@ -605,11 +640,20 @@ def format_serve(result: dict) -> str:
             f"serve: {result['seconds']:.0f} s with the viser server and one websocket client"
             + (", a Chromium page attached" if result["browser"] else "")
             + ("; the loop on a core of its own" if result["pinned"] else "; no pinning")
-            + ("" if result["realtime"] else "; no real-time priority"),
+            + ("" if result["realtime"] else "; no real-time priority")
+            + ("; recording" if result.get("record") else "")
+            + (
+                "; --foxglove, one Foxglove client on every topic" if result.get("foxglove") else ""
+            ),
             f"  ticks on time {result['on_time_share']:.2%} of {result['ticks']} (target 99.9%)",
             f"  tick median {result['tick_median_us']:.0f} us; p99 per second: median "
             f"{p99['median']:.0f} us, worst {p99['max']:.0f} us",
             f"  viewer updates {result['viewer_updates_hz']:.1f} Hz (target 25 Hz)",
+            *(
+                ["  Foxglove messages " + ", ".join(f"{t} {hz:.0f} Hz" for t, hz in rates.items())]
+                if (rates := result.get("foxglove_hz"))
+                else []
+            ),
         ]
     )
 

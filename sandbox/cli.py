@@ -15,6 +15,7 @@ from sandbox.errors import SandboxError
 from sandbox.registry import METHODS
 
 STUDIES = ("sim1", "sim2", "sim3", "exp1", "exp2")
+FOXGLOVE_PORT = 8765  # `serve --foxglove` without a port (sandbox.ui.live's)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -22,6 +23,17 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         raise SandboxError(f"{self.prog}: {message}")
+
+
+def _tcp_port(text: str) -> int:
+    """A TCP port number, 0 (any free one) to 65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port is a number from 0 to 65535, got {text!r}")
+    return port
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -97,6 +109,16 @@ def _parser() -> argparse.ArgumentParser:
         help="play the recording FILE back with play/pause, speed and a timeline "
         "(drawn with SCENE, default: the scene it was recorded with)",
     )
+    serve.add_argument(
+        "--foxglove",
+        metavar="PORT",
+        type=_tcp_port,
+        nargs="?",
+        const=FOXGLOVE_PORT,
+        default=None,
+        help="also stream the recording's topics live on Foxglove's WebSocket protocol at "
+        f"H:PORT (default {FOXGLOVE_PORT}; docs/foxglove.md)",
+    )
 
     sweep = sub.add_parser("sweep", help="many runs of a scene over a grid and random draws")
     sweep.add_argument("spec", help="sweep spec file (YAML, docs/sweeps.md)")
@@ -149,6 +171,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--seconds", type=float, default=30.0, help="serve: how long to measure (default 30 s)"
+    )
+    bench.add_argument(
+        "--foxglove",
+        action="store_true",
+        help="serve: with --foxglove and a Foxglove client subscribed to every topic",
+    )
+    bench.add_argument(
+        "--record", action="store_true", help="serve: with --record (to a temporary file)"
     )
 
     check = sub.add_parser("check", help="validate a scene file")
@@ -236,7 +266,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         results["tick"] = bench.bench_tick()
     if args.which in ("serve", "all"):
         results["serve"] = bench.bench_serve(
-            seconds=args.seconds, browser=args.browser, pin=args.pin, realtime=args.realtime
+            seconds=args.seconds,
+            browser=args.browser,
+            pin=args.pin,
+            realtime=args.realtime,
+            foxglove=args.foxglove,
+            record=args.record,
         )
     if args.which in ("sweep", "all"):
         results["sweep"] = bench.bench_sweep()
@@ -318,6 +353,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         overrides=args.overrides,
         replay=args.replay,
         remote_arm=args.allow_remote_arm,
+        foxglove=args.foxglove,
     )
     return 0
 

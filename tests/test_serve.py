@@ -3,6 +3,7 @@ headless Chromium on the page, and a websocket client that drags the gizmo like 
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
@@ -38,6 +39,9 @@ def listening_addresses(port: int) -> set[str]:
 
 
 class Served:
+    """`python -m sandbox serve --port PORT ARGS` in a process group of its own, as a
+    terminal runs it; `output` its lines up to the one that says it serves."""
+
     def __init__(self, port: int, *args: str) -> None:
         self.port = port
         self.process = subprocess.Popen(
@@ -46,6 +50,7 @@ class Served:
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
+            start_new_session=True,
         )
         deadline = time.monotonic() + 120
         self.output = []
@@ -57,7 +62,7 @@ class Served:
         assert self.process.poll() is None, "".join(self.output)
 
     def stop(self) -> int:
-        self.process.send_signal(signal.SIGINT)  # what Ctrl-C sends
+        os.killpg(self.process.pid, signal.SIGINT)  # what Ctrl-C sends to the terminal's group
         return self.process.wait(timeout=30)
 
 

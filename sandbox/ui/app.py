@@ -59,13 +59,16 @@ class SandboxApp:
             process (to compare).
         realtime: The loop asks for a real-time priority where the OS grants it; False: it
             runs as any process does (to measure a machine without the privilege).
+        foxglove: Also serve the loop's topics and safety parameters on Foxglove's WebSocket
+            protocol on host:foxglove (`sandbox.ui.live`, in the loop process; 0: any free
+            port); `foxglove_port` then says which.
         remote_arm: The user allows a real arm (`robot: franka`) to be driven from a page
             served beyond this machine (`--allow-remote-arm`); without it such a scene is
             refused on any host but loopback.
 
     Raises:
-        SandboxError: An invalid scene, or a real arm's scene served beyond loopback without
-            `remote_arm`.
+        SandboxError: An invalid scene, a real arm's scene served beyond loopback without
+            `remote_arm`, or a Foxglove port that cannot be bound.
     """
 
     def __init__(
@@ -80,6 +83,7 @@ class SandboxApp:
         pin_loop: bool = True,
         remote_arm: bool = False,
         realtime: bool = True,
+        foxglove: int | None = None,
     ) -> None:
         self.host, self.remote_arm = host, remote_arm
         self.scenes = {p.name: p for p in sorted(scenes_dir.glob("*.yaml"))}
@@ -93,7 +97,9 @@ class SandboxApp:
         self.commands = ctx.Queue()
         self.stop_event = ctx.Event()
         self.errors = ctx.Queue()  # a SandboxError of the loop process (a device that fails)
-        self.notices = ctx.Queue()  # (line, method) of a plugin that failed in the loop
+        self.notices = ctx.Queue()  # (line, {field: value}): a setting the loop changed
+        self.foxglove_started = ctx.Queue()  # the Foxglove server's port, once it listens
+        self.foxglove_port: int | None = None
         # Not a daemon: the loop process starts the perception process of a scene with
         # `perception.source: camera`, and daemons may not have children. `close` stops it.
         # The loop keeps a core to itself where there are two (`sandbox.pacing`); this
@@ -117,7 +123,13 @@ class SandboxApp:
                 self._overrides,
                 self.notices,
             ),
-            kwargs={"camera_view": self.camera_box, "cpus": cpus, "realtime": realtime},
+            kwargs={
+                "camera_view": self.camera_box,
+                "cpus": cpus,
+                "realtime": realtime,
+                "foxglove": None if foxglove is None else (host, foxglove),
+                "started": self.foxglove_started,
+            },
         )
         self.generation = 1
         self.gripper_closed = False
@@ -132,12 +144,32 @@ class SandboxApp:
         if cpus is not None:
             pin(cpus[1])  # before viser starts its threads, which inherit it
         try:
+            if foxglove is not None:  # first: a port in use ends it before the page starts
+                self.foxglove_port = self._foxglove_listening()
             self.server = viser.ViserServer(host=host, port=port, label="IA-ACBF sandbox")
             self.control = Control(self.server)
             self._build()
         except BaseException:  # never leave the loop process running behind a failed start
             self.close()
             raise
+
+    def _foxglove_listening(self, timeout: float = 120.0) -> int:
+        """Wait until the loop process's Foxglove server listens; its port.
+
+        Raises:
+            SandboxError: It could not (the loop process's message), or the process ended.
+        """
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with contextlib.suppress(queue.Empty):
+                return int(self.foxglove_started.get(timeout=0.1))
+            if not self.process.is_alive():
+                with contextlib.suppress(queue.Empty):
+                    raise SandboxError(self.errors.get(timeout=1.0))
+                raise SandboxError(
+                    f"serve --foxglove: the loop process exited (code {self.process.exitcode})"
+                )
+        raise SandboxError(f"serve --foxglove: no server after {timeout:.0f} s")
 
     def _load(self, path: Path) -> Scene:
         scene = load_scene(path, self._overrides if path.resolve() == self._first else ())
@@ -300,9 +332,9 @@ class SandboxApp:
                             next_plot = now + 1.0 / PLOT_HZ
                             self._show_camera()
                 with contextlib.suppress(queue.Empty):
-                    notice, method = self.notices.get_nowait()
+                    notice, changes = self.notices.get_nowait()
                     if self.panel is not None:
-                        self.panel.fell_back(notice, method)
+                        self.panel.changed_by_loop(notice, changes)
                 time.sleep(1.0 / VIEW_HZ)
             if not self._closed:  # the loop process ended by itself: say why, if it can
                 with contextlib.suppress(queue.Empty):
@@ -347,6 +379,7 @@ def serve(
     overrides: Sequence[str] = (),
     replay: str | None = None,
     remote_arm: bool = False,
+    foxglove: int | None = None,
 ) -> None:
     """Open the sandbox page on http://host:port and run until Ctrl-C.
 
@@ -354,6 +387,8 @@ def serve(
         scene_path: The scene; None: the default one, or with `replay` the recorded one.
         replay: Play this recording back (`sandbox.ui.replay`); a scene whose leader is
             `replay` plays its recording back too.
+        foxglove: Also stream the loop live on Foxglove's WebSocket protocol on
+            ws://host:foxglove (`docs/foxglove.md`); not with a recording played back.
 
     Raises:
         SandboxError: The scene or an override is invalid, its device fails to open in the
@@ -362,6 +397,12 @@ def serve(
     from sandbox.paths import DEFAULT_SCENE
     from sandbox.ui.replay import ReplayApp, replayed
 
+    no_stream = SandboxError(
+        "serve --foxglove: a recording played back has no live loop to stream; "
+        "open the recording itself in Foxglove (docs/foxglove.md)"
+    )
+    if replay is not None and foxglove is not None:
+        raise no_stream
     source = replayed(scene_path, replay, overrides)
     app: SandboxApp | ReplayApp
     if source is not None:
@@ -370,6 +411,8 @@ def serve(
                 "serve --record: a recording plays back as it was recorded, "
                 "there is nothing new to record (record with `run --record`)"
             )
+        if foxglove is not None:  # a scene whose leader is `replay`
+            raise no_stream
         app = ReplayApp(*source, host=host, port=port)
     else:
         app = SandboxApp(
@@ -380,12 +423,15 @@ def serve(
             record=record,
             overrides=overrides,
             remote_arm=remote_arm,
+            foxglove=foxglove,
         )
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops as cleanly as Ctrl-C
     try:
         assert app.server is not None  # SandboxApp raises when the server does not start
         port = app.server.get_port()  # viser moves on to the next port if this one is taken
-        print(f"sandbox: {app.scene.name} on http://{host}:{port} (Ctrl-C stops)", flush=True)
+        live = getattr(app, "foxglove_port", None)
+        also = f", Foxglove on ws://{host}:{live}" if live is not None else ""
+        print(f"sandbox: {app.scene.name} on http://{host}:{port}{also} (Ctrl-C stops)", flush=True)
         app.serve_forever()
     except KeyboardInterrupt:
         pass

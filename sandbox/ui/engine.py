@@ -8,6 +8,9 @@ in a `Mailbox` (latest value wins);
 settings and commands arrive on a queue drained every few ticks without blocking; a
 `Snapshot` goes out in another mailbox at the viewer's rate. `serve --record FILE` records
 the first scene from its start until Ctrl-C, or until it is reset or another scene is opened.
+`serve --foxglove` also runs a Foxglove WebSocket server here, started once and kept across
+scenes (`sandbox.ui.live`): its clients' parameter changes join the viewer's commands and
+their `/gizmo` poses the gizmo's mailbox.
 """
 
 from __future__ import annotations
@@ -58,29 +61,46 @@ class GizmoLeader:
     The viewer writes [x, y, z, gripper, yaw] into `mailbox` (`GIZMO_VALUES`: the gizmo's
     position [m], the gripper command, its turn about z [rad]; a writer without the yaw
     leaves it out); `sample` reads the latest value (a few microseconds, never blocking)
-    and holds it between drags.
+    and holds it between drags. `remote`, a second mailbox of the same values, is a
+    Foxglove client's `/gizmo` (`sandbox.ui.live`), where a nan gripper or yaw means "as it
+    was"; whichever mailbox got the newest drag drives (the client's, if both got one since
+    the last tick).
     """
 
-    def __init__(self, mailbox: Mailbox, start: np.ndarray) -> None:
-        self.mailbox = mailbox
+    def __init__(self, mailbox: Mailbox, start: np.ndarray, remote: Mailbox | None = None) -> None:
+        self.mailboxes = (mailbox,) if remote is None else (mailbox, remote)
         self.position = np.array(start, dtype=float)
         self.gripper_closed = False
         self.yaw: float | None = None  # None until the first drag: the scene's yaw holds
         self.t_sample: float | None = None  # loop time the last drag arrived [s]
 
     def sample(self, t: float) -> LeaderSample:
-        values = self.mailbox.read()
-        if values is not None and len(values) in (4, 5) and np.all(np.isfinite(values)):
-            self.position = values[:3]
-            self.gripper_closed = bool(values[3] > 0.5)
-            self.yaw = float(values[4]) if len(values) == 5 else None  # 4: no turn given
-            self.t_sample = t
+        for mailbox in self.mailboxes:
+            values = mailbox.read()
+            if values is not None and len(values) in (4, 5):
+                self._take(values, t)
         return LeaderSample(
             position=self.position,
             gripper_closed=self.gripper_closed,
             t=self.t_sample,
             yaw=self.yaw,
         )
+
+    def _take(self, values: np.ndarray, t: float) -> None:
+        """A drag: a position of 3 finite values, a gripper command (nan: as it was) and a
+        yaw (nan: as it was; none given: the scene's); anything else is not a drag."""
+        finite = np.isfinite(values)
+        gripper = float(values[3])
+        if not finite[:3].all() or np.isinf(gripper) or (len(values) == 5 and np.isinf(values[4])):
+            return
+        self.position = values[:3]
+        if finite[3]:
+            self.gripper_closed = gripper > 0.5
+        if len(values) == 4:  # no turn given
+            self.yaw = None
+        elif finite[4]:
+            self.yaw = float(values[4])
+        self.t_sample = t
 
 
 class Engine:
@@ -93,6 +113,8 @@ class Engine:
         generation: Scene generation, published in every snapshot.
         record: If given, record every tick to this MCAP file until `close`.
         camera_view: Where the camera's annotated frames go (`perception.source: camera`).
+        remote_gizmo: A second mailbox of the gizmo's values (`GizmoLeader`'s `remote`: a
+            Foxglove client's `/gizmo`, `sandbox.ui.live`).
 
     Raises:
         SandboxError: The scene's device cannot be opened, or the recording written.
@@ -106,6 +128,7 @@ class Engine:
         generation: int,
         record: str | None = None,
         camera_view: Mailbox | None = None,
+        remote_gizmo: Mailbox | None = None,
     ) -> None:
         self.scene = scene
         self.snapshots = snapshots
@@ -113,7 +136,7 @@ class Engine:
         self.gizmo: GizmoLeader | None = None  # the hand the panel's tremor applies to
 
         def hand(start: np.ndarray) -> GizmoLeader:
-            self.gizmo = GizmoLeader(gizmo, start)
+            self.gizmo = GizmoLeader(gizmo, start, remote_gizmo)
             return self.gizmo
 
         self.session = Session.from_scene(
@@ -184,9 +207,12 @@ class Engine:
             self.loop.leader = with_operator(dataclasses.replace(scene, leader=leader), self.gizmo)
 
     def tick(self, start: float) -> None:
+        """One tick; its time as the status counts it includes the loop's listeners (the
+        object handling, a recorder, the Foxglove stream): all a tick costs the period."""
         self.tick_starts.append(start)
+        t0 = time.perf_counter_ns()
         tick = self.loop.tick()
-        self.tick_times.append(tick.tick_us)
+        self.tick_times.append((time.perf_counter_ns() - t0) * 1e-3)
         self.safety_times.append(tick.safety_us)
         if tick.step.raw("physical_active"):
             self.physical_acting = True
@@ -338,6 +364,8 @@ def run_engine(
     camera_view: Mailbox | None = None,
     cpus: tuple[int, frozenset[int]] | None = None,
     realtime: bool = True,
+    foxglove: tuple[str, int] | None = None,
+    started: Any = None,
 ) -> None:
     """Entry point of the loop process: run the scene until `stop` is set.
 
@@ -353,18 +381,20 @@ def run_engine(
             not open) before the process ends.
         record: Record the first scene to this MCAP file.
         overrides: `--set` overrides of the first scene, applied whenever it is (re)loaded.
-        notices: Queue that gets (line, method) when a plugin fails (`Engine.fall_back`).
+        notices: Queue that gets (line, {field: value}) when the loop changes a safety
+            setting the page did not: a plugin that failed (`Engine.fall_back`), a
+            Foxglove client's parameter; the page's panel then shows the new values.
         camera_view: Mailbox for the camera's annotated frames, to the viewer.
         cpus: (the loop's CPU, the others) from `pacing.loop_cpus`: this process keeps to
             the first, the processes it starts (the camera's) to the others; None: no pinning.
         realtime: Ask for a real-time priority (`_raise_priority`); False: as any process.
+        foxglove: (host, port) of a Foxglove WebSocket server (`serve --foxglove`,
+            `sandbox.ui.live`), started once before the first scene and kept until the end;
+            the clients' parameter changes join the viewer's commands.
+        started: Queue that gets the Foxglove server's port once it listens (a server that
+            cannot start puts its error on `errors` and ends the process).
     """
-    if cpus is not None:
-        loop_cpu, others = cpus
-        pin({loop_cpu})
-        os.environ[OFF_LOOP_ENV] = ",".join(map(str, sorted(others)))
-    if realtime:
-        _raise_priority()
+    live = None
     generation = 1
     engine = None
     first = Path(scene_path).resolve()
@@ -373,13 +403,31 @@ def run_engine(
         return load_scene(path, overrides if Path(path).resolve() == first else ())
 
     try:
-        engine = Engine(load(scene_path), gizmo, snapshots, generation, record, camera_view)
+        if foxglove is not None:  # its threads keep to the other cores, as the viewer's
+            from sandbox.ui.live import LiveServer
+
+            if cpus is not None:
+                pin(cpus[1])
+            live = LiveServer(*foxglove)
+            if started is not None:
+                started.put(live.port)
+        remote = live.gizmo if live is not None else None
+        if cpus is not None:
+            loop_cpu, others = cpus
+            pin({loop_cpu})
+            os.environ[OFF_LOOP_ENV] = ",".join(map(str, sorted(others)))
+        if realtime:
+            _raise_priority()
+        engine = Engine(load(scene_path), gizmo, snapshots, generation, record, camera_view, remote)
+        if live is not None:
+            live.attach(engine)
         publish_every = max(1, int(round(1.0 / (SNAPSHOT_HZ * engine.scene.dt))))
         with engine.loop.quiet_collector() as collector:
             k = 0
             while not stop.is_set():
                 if k % COMMAND_EVERY == 0:
-                    for kind, value in _drain(commands):
+                    changes = live.drain() if live is not None else []  # a client's
+                    for kind, value in _drain(commands) + changes:
                         if kind in ("reset", "load"):
                             engine.close()
                             engine = None
@@ -392,9 +440,19 @@ def run_engine(
                                 snapshots,
                                 generation,
                                 camera_view=camera_view,
+                                remote_gizmo=remote,
                             )
+                            if live is not None:
+                                live.attach(engine)
                         else:
                             engine.apply((kind, value))
+                    if changes and notices is not None:  # the page's panel follows
+                        config = engine.safety.config
+                        fields = {f: getattr(config, f) for _, value in changes for f in value}
+                        said = ", ".join(f"{f} = {v}" for f, v in fields.items())
+                        notices.put((f"set from Foxglove: {said}", fields))
+                    if live is not None:
+                        live.sync(engine, force=bool(changes))
                 start = engine.pacer.wait()
                 if not engine.held:
                     engine.tick(start)
@@ -402,7 +460,7 @@ def run_engine(
                     engine.publish()
                     failure = engine.fall_back()
                     if failure is not None:
-                        notices.put((failure, engine.safety.config.method))
+                        notices.put((failure, {"method": engine.safety.config.method}))
                 collector.between_ticks()
                 k += 1
     except KeyboardInterrupt:  # Ctrl-C reaches the whole process group; the parent stops us
@@ -412,6 +470,8 @@ def run_engine(
     finally:
         if engine is not None:
             engine.close()
+        if live is not None:
+            live.close()
 
 
 def _raise_priority() -> None:

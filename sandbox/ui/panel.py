@@ -130,7 +130,6 @@ class Panel:
             self.handles.append(folder)
             method = add(gui.add_dropdown("method", METHODS.names(), initial_value=config.method))
             on(method, lambda event: self._change("method", event.target.value))
-            self.method = method
             detection = add(
                 gui.add_dropdown(
                     "intention detection",
@@ -140,6 +139,7 @@ class Panel:
                 )
             )
             on(detection, lambda event: self._change("intention_filter", event.target.value))
+            self.controls: dict[str, Any] = {"method": method, "intention_filter": detection}
             pause = add(gui.add_checkbox("paused", False))
             on(pause, lambda event: send(("pause", event.target.value)))
             reset = add(gui.add_button("reset scene"))
@@ -173,6 +173,7 @@ class Panel:
                 value = float(np.clip(getattr(config, field), low, high))
                 slider = add(gui.add_slider(label, low, high, step, value))
                 on(slider, self._on_slider(field))
+                self.controls[field] = slider
         self.camera = None  # the camera's annotated image (`SandboxApp._show_camera`)
         if camera:
             with gui.add_folder("Camera") as folder:
@@ -196,7 +197,7 @@ class Panel:
         state = {"value": getattr(handle, "value", None)}
 
         def gated(event: Any) -> None:
-            if event.client_id is None:  # the server set it (`fell_back`): nothing to send
+            if event.client_id is None:  # the server set it (`changed_by_loop`): nothing to send
                 state["value"] = getattr(handle, "value", None)
                 return
             if self.allowed(event.client_id):
@@ -212,10 +213,14 @@ class Panel:
     def _on_slider(self, field: str) -> Callable[[Any], None]:
         return lambda event: self._change(field, float(event.target.value))
 
-    def fell_back(self, notice: str, method: str) -> None:
-        """The loop replaced a failing plugin method by `method`: show why, and the method."""
-        self.config = self.config.replace(method=method)
-        self.method.value = method
+    def changed_by_loop(self, notice: str, changes: dict[str, Any]) -> None:
+        """The loop changed safety settings the page did not (a failing plugin method
+        replaced, a Foxglove client's parameter): show why, and the new values."""
+        self.config = self.config.replace(**changes)
+        for field, value in changes.items():
+            control = self.controls.get(field)
+            if control is not None:
+                control.value = value
         self.notice = notice
 
     def _change(self, field: str, value: Any) -> None:

@@ -19,7 +19,34 @@ from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
 
-class ViewerProbe:
+class _Client:
+    """A websocket client whose thread hands every message it receives to `_handle`."""
+
+    def __init__(self, url: str, subprotocols: list[Subprotocol], name: str) -> None:
+        self.socket = connect(url, subprotocols=subprotocols, max_size=None, open_timeout=30)
+        self._closed = False
+        self._thread = threading.Thread(target=self._receive, name=name, daemon=True)
+
+    def _receive(self) -> None:
+        while not self._closed:
+            try:
+                raw = self.socket.recv(timeout=0.5)
+            except TimeoutError:
+                continue
+            except Exception:  # closed by either side
+                return
+            self._handle(raw)
+
+    def _handle(self, raw: str | bytes) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        self._closed = True
+        self.socket.close()
+        self._thread.join(timeout=2.0)
+
+
+class ViewerProbe(_Client):
     """Connect to a sandbox page's websocket and watch it.
 
     Args:
@@ -28,8 +55,7 @@ class ViewerProbe:
     """
 
     def __init__(self, url: str, watch: tuple[str, ...] = ("/tool",)) -> None:
-        subprotocol = Subprotocol(f"viser-v{viser.__version__}")
-        self.socket = connect(url, subprotocols=[subprotocol], max_size=None, open_timeout=30)
+        super().__init__(url, [Subprotocol(f"viser-v{viser.__version__}")], "viewer-probe")
         self.watch = watch
         self.positions: dict[str, tuple[float, float, float]] = {}
         self.updates: Counter[str] = Counter()  # position updates per watched node
@@ -38,8 +64,6 @@ class ViewerProbe:
         self.gui: dict[str, str] = {}  # label -> uuid of the panel's controls this tab has
         self.gui_props: dict[str, dict] = {}  # uuid -> the element's props, updates merged
         self._zstd = zstandard.ZstdDecompressor()
-        self._closed = False
-        self._thread = threading.Thread(target=self._receive, name="viewer-probe", daemon=True)
         self._thread.start()
         # A page reports its camera first; only then does the server count it as a tab
         # (its connect callbacks run: `sandbox.ui.tabs`).
@@ -57,31 +81,24 @@ class ViewerProbe:
         }
         self.socket.send(msgspec.msgpack.encode(camera))
 
-    def _receive(self) -> None:
-        while not self._closed:
-            try:
-                raw = self.socket.recv(timeout=0.5)
-            except TimeoutError:
-                continue
-            except Exception:  # closed by either side
-                return
-            if not isinstance(raw, bytes) or len(raw) < 16:
-                continue
-            size = int.from_bytes(raw[0:8], "little")
-            compressed = int.from_bytes(raw[8:16], "little")
-            inner = self._zstd.decompress(raw[16 : 16 + compressed], max_output_size=size)
-            window = msgspec.msgpack.decode(inner)
-            self.windows += 1
-            moved = False
-            for message in window.get("messages", ()):
-                self._gui(message)
-                name = message.get("name")
-                if name in self.watch and "position" in message:
-                    self.positions[name] = tuple(message["position"])
-                    self.updates[name] += 1
-                    moved = True
-            if moved:
-                self.update_times.append(time.monotonic())
+    def _handle(self, raw: str | bytes) -> None:
+        if not isinstance(raw, bytes) or len(raw) < 16:
+            return
+        size = int.from_bytes(raw[0:8], "little")
+        compressed = int.from_bytes(raw[8:16], "little")
+        inner = self._zstd.decompress(raw[16 : 16 + compressed], max_output_size=size)
+        window = msgspec.msgpack.decode(inner)
+        self.windows += 1
+        moved = False
+        for message in window.get("messages", ()):
+            self._gui(message)
+            name = message.get("name")
+            if name in self.watch and "position" in message:
+                self.positions[name] = tuple(message["position"])
+                self.updates[name] += 1
+                moved = True
+        if moved:
+            self.update_times.append(time.monotonic())
 
     def _gui(self, message: dict) -> None:
         kind, uuid = message.get("type", ""), message.get("uuid")
@@ -123,7 +140,95 @@ class ViewerProbe:
         }
         self.socket.send(msgspec.msgpack.encode(message))
 
-    def close(self) -> None:
-        self._closed = True
-        self.socket.close()
-        self._thread.join(timeout=2.0)
+
+#: What a Foxglove client offers in the handshake: the SDK's server takes only the first,
+#: the new name of the second (the same protocol, renamed).
+FOXGLOVE_SUBPROTOCOLS = (Subprotocol("foxglove.sdk.v1"), Subprotocol("foxglove.websocket.v1"))
+
+
+class FoxgloveProbe(_Client):
+    """A client of `serve --foxglove` speaking Foxglove's WebSocket protocol, as the Foxglove
+    app does: what it was advertised, the messages of what it subscribed to, the parameter
+    values and statuses it was sent, and the channel it may advertise and publish on.
+
+    Used by `bench serve --foxglove` and the tests.
+
+    Args:
+        url: e.g. `ws://127.0.0.1:8765`.
+        subscribe_all: Subscribe to every channel as it is advertised (subscription id =
+            the order of advertising, from 1).
+    """
+
+    def __init__(self, url: str, *, subscribe_all: bool = False) -> None:
+        super().__init__(url, list(FOXGLOVE_SUBPROTOCOLS), "foxglove-probe")
+        self.subscribe_all = subscribe_all
+        self.channels: dict[str, dict] = {}  # advertised, by topic
+        self.topics: dict[int, str] = {}  # subscription id -> topic
+        self.received: dict[int, list[tuple[float, bytes]]] = {}  # (monotonic time, payload)
+        self.parameter_values: list[dict] = []
+        self.statuses: list[dict] = []
+        self._thread.start()
+
+    def counts(self) -> dict[str, int]:
+        """Messages received so far, by topic."""
+        return {self.topics[i]: len(m) for i, m in list(self.received.items())}
+
+    def _handle(self, raw: str | bytes) -> None:
+        if isinstance(raw, bytes):
+            if raw[:1] == b"\x01":  # messageData: opcode, u32 subscription, u64, payload
+                i = int.from_bytes(raw[1:5], "little")
+                self.received.setdefault(i, []).append((time.monotonic(), raw[13:]))
+            return
+        message = msgspec.json.decode(raw)
+        op = message.get("op")
+        if op == "advertise":
+            for channel in message["channels"]:
+                self.channels[channel["topic"]] = channel
+                if self.subscribe_all:
+                    self.subscribe(channel["topic"], len(self.topics) + 1)
+        elif op == "parameterValues":
+            self.parameter_values.append(message)
+        elif op == "status":
+            self.statuses.append(message)
+
+    def send(self, message: dict) -> None:
+        self.socket.send(msgspec.json.encode(message).decode())
+
+    def subscribe(self, topic: str, subscription: int) -> None:
+        self.topics[subscription] = topic
+        self.received.setdefault(subscription, [])
+        channel = self.channels[topic]["id"]
+        self.send(
+            {"op": "subscribe", "subscriptions": [{"id": subscription, "channelId": channel}]}
+        )
+
+    def request(self, op: str, request_id: str, timeout: float = 30.0, **fields) -> dict:
+        """A parameter request (`getParameters`, `setParameters`); its parameterValues
+        answer as {name: value}.
+
+        Raises:
+            TimeoutError: No answer within `timeout` [s].
+        """
+        self.send({"op": op, "id": request_id, **fields})
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            answer = next((m for m in self.parameter_values if m.get("id") == request_id), None)
+            if answer is not None:
+                return {p["name"]: p.get("value") for p in answer["parameters"]}
+            time.sleep(0.02)
+        raise TimeoutError(f"no answer to {op} {request_id}")
+
+    def advertise(self, channel: int, topic: str, schema: dict) -> None:
+        """Advertise a JSON channel of this client's, to publish on."""
+        spec = {
+            "id": channel,
+            "topic": topic,
+            "encoding": "json",
+            "schemaName": schema["title"],
+            "schema": msgspec.json.encode(schema).decode(),
+            "schemaEncoding": "jsonschema",
+        }
+        self.send({"op": "advertise", "channels": [spec]})
+
+    def publish(self, channel: int, data: bytes) -> None:
+        self.socket.send(b"\x01" + channel.to_bytes(4, "little") + data)
