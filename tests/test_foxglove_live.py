@@ -58,8 +58,8 @@ def served():
 class FoxgloveClient(FoxgloveProbe):
     """The probe, once it was advertised the four topics."""
 
-    def __init__(self, port: int) -> None:
-        super().__init__(f"ws://127.0.0.1:{port}")
+    def __init__(self, port: int, **options) -> None:
+        super().__init__(f"ws://127.0.0.1:{port}", **options)
         wait_for(lambda: {"/tf", "/scene", "/leader", "/loop"} <= set(self.channels), "advertise")
 
     def advertise_gizmo(self) -> None:
@@ -89,6 +89,29 @@ def test_a_client_is_advertised_the_recordings_topics(client):
         assert (channel["schemaName"], channel["encoding"]) == (schema["title"], "json")
         assert channel["schemaEncoding"] == "jsonschema"
         assert json.loads(channel["schema"]) == schema
+
+
+def test_a_client_speaking_the_old_subprotocol_name_alone_gets_the_stream(served):
+    """A client made before the rename offers `foxglove.websocket.v1` only: the relay takes
+    it, it is advertised the same channels and gets /tf at its rate."""
+    old = FoxgloveClient(served.foxglove_port, subprotocols=("foxglove.websocket.v1",))
+    try:
+        assert old.socket.subprotocol == "foxglove.websocket.v1"
+        channels = old.channels
+        assert channels["/tf"]["schemaName"] == "foxglove.FrameTransforms"
+        assert channels["/scene"]["schemaName"] == "foxglove.SceneUpdate"
+        old.subscribe("/tf", 1)
+        wait_for(lambda: old.received[1], "the first /tf")
+        assert tf_rate(old, 1) >= 10.0
+        values = old.request("getParameters", "old", parameterNames=["safety.method"])
+        assert set(values) == {"safety.method"}
+    finally:
+        old.close()
+
+
+def test_a_client_offering_neither_name_is_refused(served):
+    with pytest.raises(Exception, match="40[0-9]|subprotocol"):
+        FoxgloveProbe(f"ws://127.0.0.1:{served.foxglove_port}", subprotocols=("chat",)).close()
 
 
 def tf_rate(client: FoxgloveClient, subscription: int, seconds: float = 3.0) -> float:

@@ -34,6 +34,7 @@ from sandbox.run.session import check_scene
 from sandbox.scene import Scene, load_scene
 from sandbox.ui.engine import GIZMO_VALUES, gizmo_drives, run_engine
 from sandbox.ui.panel import Panel
+from sandbox.ui.relay import FoxgloveRelay
 from sandbox.ui.snapshot import Snapshot, SnapshotLayout
 from sandbox.ui.tabs import Control
 from sandbox.ui.view import SceneView, gizmo_wxyz
@@ -60,8 +61,9 @@ class SandboxApp:
         realtime: The loop asks for a real-time priority where the OS grants it; False: it
             runs as any process does (to measure a machine without the privilege).
         foxglove: Also serve the loop's topics and safety parameters on Foxglove's WebSocket
-            protocol on host:foxglove (`sandbox.ui.live`, in the loop process; 0: any free
-            port); `foxglove_port` then says which.
+            protocol on host:foxglove (`sandbox.ui.live`, in the loop process, on a loopback
+            port of its own, reached through `sandbox.ui.relay` under either name of the
+            subprotocol; 0: any free port); `foxglove_port` then says which.
         remote_arm: The user allows a real arm (`robot: franka`) to be driven from a page
             served beyond this machine (`--allow-remote-arm`); without it such a scene is
             refused on any host but loopback.
@@ -100,6 +102,7 @@ class SandboxApp:
         self.notices = ctx.Queue()  # (line, {field: value}): a setting the loop changed
         self.foxglove_started = ctx.Queue()  # the Foxglove server's port, once it listens
         self.foxglove_port: int | None = None
+        self.relay: FoxgloveRelay | None = None
         # Not a daemon: the loop process starts the perception process of a scene with
         # `perception.source: camera`, and daemons may not have children. `close` stops it.
         # The loop keeps a core to itself where there are two (`sandbox.pacing`); this
@@ -127,7 +130,8 @@ class SandboxApp:
                 "camera_view": self.camera_box,
                 "cpus": cpus,
                 "realtime": realtime,
-                "foxglove": None if foxglove is None else (host, foxglove),
+                # the SDK's server on loopback; `FoxgloveRelay` serves host:foxglove
+                "foxglove": None if foxglove is None else ("127.0.0.1", 0),
                 "started": self.foxglove_started,
             },
         )
@@ -145,7 +149,8 @@ class SandboxApp:
             pin(cpus[1])  # before viser starts its threads, which inherit it
         try:
             if foxglove is not None:  # first: a port in use ends it before the page starts
-                self.foxglove_port = self._foxglove_listening()
+                self.relay = FoxgloveRelay(host, foxglove, self._foxglove_listening())
+                self.foxglove_port = self.relay.port
             self.server = viser.ViserServer(host=host, port=port, label="IA-ACBF sandbox")
             self.control = Control(self.server)
             self._build()
@@ -355,6 +360,8 @@ class SandboxApp:
             self.process.join(timeout=2.0)
         if self.server is not None:
             self.server.stop()
+        if self.relay is not None:
+            self.relay.close()
         if self._affinity is not None:  # the calling thread runs where it did before
             pin(self._affinity)
 

@@ -1,7 +1,9 @@
 """`serve --foxglove`: the loop's topics live on Foxglove's WebSocket protocol (`docs/foxglove.md`).
 
 The server runs in the loop process, created once by `run_engine` and kept across resets and
-scene switches (the Foxglove SDK's own threads serve the clients, off the loop's core):
+scene switches (the Foxglove SDK's own threads serve the clients, off the loop's core), on a
+loopback port: the clients reach it through `sandbox.ui.relay`, which takes the protocol's
+old subprotocol name as well as the SDK's:
 
 - **Topics**, those of a recording (`sandbox.run.recording.recorder`), built by the same
   functions: `/leader` and `/loop` (JSON, with their JSON Schemas) every tick, `/tf` and

@@ -141,9 +141,9 @@ class ViewerProbe(_Client):
         self.socket.send(msgspec.msgpack.encode(message))
 
 
-#: What a Foxglove client offers in the handshake: the SDK's server takes only the first,
-#: the new name of the second (the same protocol, renamed).
-FOXGLOVE_SUBPROTOCOLS = (Subprotocol("foxglove.sdk.v1"), Subprotocol("foxglove.websocket.v1"))
+#: What a current Foxglove client offers in the handshake: the protocol's new name and its
+#: old one (the same protocol, renamed; `sandbox.ui.relay`).
+FOXGLOVE_SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
 
 
 class FoxgloveProbe(_Client):
@@ -157,10 +157,17 @@ class FoxgloveProbe(_Client):
         url: e.g. `ws://127.0.0.1:8765`.
         subscribe_all: Subscribe to every channel as it is advertised (subscription id =
             the order of advertising, from 1).
+        subprotocols: The names it offers in the handshake.
     """
 
-    def __init__(self, url: str, *, subscribe_all: bool = False) -> None:
-        super().__init__(url, list(FOXGLOVE_SUBPROTOCOLS), "foxglove-probe")
+    def __init__(
+        self,
+        url: str,
+        *,
+        subscribe_all: bool = False,
+        subprotocols: tuple[str, ...] = FOXGLOVE_SUBPROTOCOLS,
+    ) -> None:
+        super().__init__(url, [Subprotocol(p) for p in subprotocols], "foxglove-probe")
         self.subscribe_all = subscribe_all
         self.channels: dict[str, dict] = {}  # advertised, by topic
         self.topics: dict[int, str] = {}  # subscription id -> topic
