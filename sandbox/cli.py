@@ -7,7 +7,9 @@ no traceback), 1 for an internal error.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
 import sys
 from collections.abc import Sequence
 
@@ -34,6 +36,18 @@ def _tcp_port(text: str) -> int:
     if not 0 <= port <= 65535:
         raise argparse.ArgumentTypeError(f"a port is a number from 0 to 65535, got {text!r}")
     return port
+
+
+def _measured_seconds(text: str) -> float:
+    """How long `bench serve` measures [s]: more than its first second, which it leaves out
+    (the page's first drags)."""
+    try:
+        seconds = float(text)
+    except ValueError:
+        seconds = math.nan
+    if not seconds > 1.0 or not math.isfinite(seconds):
+        raise argparse.ArgumentTypeError(f"more than 1 s (the first is left out), got {text!r}")
+    return seconds
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -170,7 +184,10 @@ def _parser() -> argparse.ArgumentParser:
         help="serve: the loop without a real-time priority, as without root",
     )
     bench.add_argument(
-        "--seconds", type=float, default=30.0, help="serve: how long to measure (default 30 s)"
+        "--seconds",
+        type=_measured_seconds,
+        default=30.0,
+        help="serve: how long to measure, more than 1 s (default 30 s)",
     )
     bench.add_argument(
         "--foxglove",
@@ -256,6 +273,26 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    # with --json, stdout is the JSON alone: what the benchmarks' servers print (viser's
+    # banner) goes to stderr
+    with contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext():
+        results = _bench_results(args)
+    if args.json:
+        print(json.dumps(results, indent=2))
+    else:
+        from sandbox import bench
+
+        texts = [bench.format_safety(results["safety"])] if "safety" in results else []
+        if "python_methods" in results:
+            texts.append(bench.format_python_methods(results["python_methods"]))
+        texts += [bench.format_tick(results["tick"])] if "tick" in results else []
+        texts += [bench.format_serve(results["serve"])] if "serve" in results else []
+        texts += [bench.format_sweep(results["sweep"])] if "sweep" in results else []
+        print("\n\n".join(texts))
+    return 0
+
+
+def _bench_results(args: argparse.Namespace) -> dict:
     from sandbox import bench
 
     results: dict = {}
@@ -275,17 +312,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         )
     if args.which in ("sweep", "all"):
         results["sweep"] = bench.bench_sweep()
-    if args.json:
-        print(json.dumps(results, indent=2))
-    else:
-        texts = [bench.format_safety(results["safety"])] if "safety" in results else []
-        if "python_methods" in results:
-            texts.append(bench.format_python_methods(results["python_methods"]))
-        texts += [bench.format_tick(results["tick"])] if "tick" in results else []
-        texts += [bench.format_serve(results["serve"])] if "serve" in results else []
-        texts += [bench.format_sweep(results["sweep"])] if "sweep" in results else []
-        print("\n\n".join(texts))
-    return 0
+    return results
 
 
 def _cmd_check(args: argparse.Namespace) -> int:

@@ -153,3 +153,16 @@ def test_run_writes_metrics_with_the_contract_keys(tmp_path):
     assert set(metrics["timing"]["tick_us"]) == {"median", "p99"}
     assert (out / "trace.npz").exists()
     assert "reached goal: yes" in result.stdout
+
+
+def test_bench_json_prints_the_json_alone():
+    """`bench serve --json`: stdout is one JSON document (the page server's banner goes to
+    stderr), so `bench ... --json | jq` works."""
+    done = sandbox("bench", "serve", "--json", "--seconds", "2")
+    assert done.returncode == 0, done.stderr
+    results = json.loads(done.stdout)
+    assert results["serve"]["ticks"] > 0
+    assert "viser" in done.stderr  # its banner, moved out of the way
+    short = sandbox("bench", "serve", "--seconds", "1")  # the first second is left out
+    assert short.returncode == 2
+    assert "--seconds: more than 1 s (the first is left out), got '1'" in short.stderr
