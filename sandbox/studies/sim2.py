@@ -24,9 +24,9 @@ STUDY = BoxStudy(
     notes=(
         "Paper: the classical CBF is trapped in a local minimum; IA-ACBF's maximum error is "
         "48.4% below the APF's and 74.1% below the CBF's.",
-        "The Panda's layout (sim2_crowded.yaml): the paper's boxes spread along their diagonal by 1.2 cm in x and y each, "
-        "boxes 6 cm tall, r0 = 0.07 m, delta_h_max = 6.5 mm, fingers closed, APF gain 1e-7 "
-        "(docs/studies.md).",
+        "The Panda's layout (sim2_crowded.yaml): the paper's boxes spread along their "
+        "diagonal by 1.2 cm in x and y each, boxes 6 cm tall, r0 = 0.07 m, delta_h_max = "
+        "6.5 mm, fingers closed, APF gain 1e-7 (docs/studies.md).",
     ),
 )
 

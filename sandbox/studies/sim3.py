@@ -23,8 +23,8 @@ STUDY = BoxStudy(
     notes=(
         "Paper: all three methods complete the task; IA-ACBF's maximum error is 14.6% below "
         "the CBF's and 41.4% below the APF's.",
-        "The Panda's layout (sim3_separated.yaml): the paper's box centres and line; boxes 6 cm tall, r0 = 0.065 m, "
-        "delta_h_max = 1.5 mm, fingers closed (docs/studies.md).",
+        "The Panda's layout (sim3_separated.yaml): the paper's box centres and line; boxes "
+        "6 cm tall, r0 = 0.065 m, delta_h_max = 1.5 mm, fingers closed (docs/studies.md).",
     ),
 )
 
